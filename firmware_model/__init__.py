@@ -1,0 +1,1 @@
+"""The flight controller: mixer, motor output mapping, SMC and PID controllers."""

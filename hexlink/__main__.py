@@ -1,0 +1,3 @@
+from hexlink.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,113 @@
+"""The `hexlink` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _rate(value: str) -> float:
+    try:
+        f = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
+    if not (f > 0 and f < 1e6):
+        raise argparse.ArgumentTypeError(f"rate must be a positive number of Hz, got {value}")
+    return f
+
+
+def _add_experiment(sub) -> None:
+    exp = sub.add_parser("experiment", help="headless experiments (the paper's tables and beyond)")
+    esub = exp.add_subparsers(dest="experiment", required=True)
+
+    paper = esub.add_parser("paper", help="the paper's SMC-vs-PID comparison and robustness tests")
+    paper.add_argument("--rate", type=_rate, default=None, metavar="HZ",
+                       help="sample the controller at HZ (default: continuous-time, as the paper)")
+    paper.add_argument("--plant", choices=("paper", "rigid_body"), default="paper",
+                       help="plant fidelity (rigid_body is the model-error test)")
+    paper.add_argument("--preset", default="paper", help="controller gain preset (default: paper)")
+    paper.add_argument("--duration", type=float, default=20.0, help="horizon T [s] (default 20)")
+    paper.add_argument("--only", choices=("tables", "mass", "inertia"), action="append",
+                       help="run only these groups (repeatable)")
+    paper.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    paper.add_argument("--plots", metavar="DIR", help="write the figures as PNG files")
+    paper.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs)")
+    paper.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    rate = esub.add_parser("rate", help="SMC and PID against controller rate and loop delay")
+    rate.add_argument("--preset", action="append", help="gain presets to study (default: paper and default)")
+    rate.add_argument("--rates", default="100,200,400,500,1000,2000", help="controller rates [Hz]")
+    rate.add_argument("--delays-ms", default="0,2.5,5,10,20", help="added loop delays [ms]")
+    rate.add_argument("--plant", choices=("paper", "rigid_body"), default="paper")
+    rate.add_argument("--duration", type=float, default=6.0, help="horizon of each run [s] (default 6)")
+    rate.add_argument("--json", metavar="FILE")
+    rate.add_argument("--plots", metavar="DIR")
+    rate.add_argument("--workers", type=int, default=None)
+    rate.add_argument("--no-progress", action="store_true")
+
+
+def _add_bench(sub) -> None:
+    bench = sub.add_parser("bench", help="benchmarks (figures are printed, never asserted)")
+    bsub = bench.add_subparsers(dest="bench", required=True)
+    bsim = bsub.add_parser("sim", help="closed-loop headless flight speed in simulated s per wall s")
+    bsim.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
+    bsim.add_argument("--repeat", type=int, default=3)
+    bsim.add_argument("--profile", action="store_true", help="print where a tick's time goes (cProfile)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hexlink", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_experiment(sub)
+    _add_bench(sub)
+    return parser
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SystemExit(f"hexlink: {what}: expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise SystemExit(f"hexlink: {what}: empty list")
+    return values
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "experiment" and args.experiment == "paper":
+        from hexlink.experiments.paper import format_report, run_paper
+        groups = tuple(args.only) if args.only else ("tables", "mass", "inertia")
+        out = run_paper(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration, preset=args.preset,
+                        json_path=args.json, plots_dir=args.plots, workers=args.workers,
+                        progress=not args.no_progress, groups=groups)
+        print(format_report(out))
+        if args.json:
+            print(f"JSON written to {args.json}")
+        for p in out.get("plots", []):
+            print(f"plot: {p}")
+        return 0
+    if args.command == "experiment" and args.experiment == "rate":
+        from hexlink.experiments.rate import format_rate_report, run_rate_study
+        presets = tuple(args.preset) if args.preset else ("paper", "default")
+        out = run_rate_study(rates_hz=_floats(args.rates, "--rates"),
+                             delays_s=[d / 1000.0 for d in _floats(args.delays_ms, "--delays-ms")],
+                             presets=presets, fidelity=args.plant, duration_s=args.duration,
+                             workers=args.workers, progress=not args.no_progress, plots_dir=args.plots)
+        print(format_rate_report(out))
+        if args.json:
+            from hexlink.experiments.paper import json_safe
+            with open(args.json, "w") as fh:
+                json.dump(json_safe(out), fh, indent=1)
+            print(f"JSON written to {args.json}")
+        return 0
+    if args.command == "bench" and args.bench == "sim":
+        from hexlink.experiments.bench_sim import bench_sim
+        print(bench_sim(seconds=args.seconds, repeat=args.repeat, profile=args.profile))
+        return 0
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

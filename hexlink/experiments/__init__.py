@@ -1,0 +1,1 @@
+"""Headless experiments: the paper tables, the rate study, benchmarks."""

@@ -1,0 +1,71 @@
+"""Step-response figures of merit: IAE (eq 31), delta % (eq 32), settling time, overshoot,
+steady-state error, peak thrust and a chattering index."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+AXES = ("z", "roll", "pitch", "yaw")
+
+
+def delta_percent(iae1: float, iae2: float) -> float:
+    """Eq (32): |IAE1 - IAE2| / ((IAE1 + IAE2) / 2) * 100."""
+    mean = 0.5 * (iae1 + iae2)
+    return math.nan if mean == 0 else abs(iae1 - iae2) / mean * 100.0
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray, ref: float, start: float = 0.0, band: float = 0.02,
+                 t_end: float | None = None) -> dict[str, float]:
+    """Settling time (last exit from a +-band * |step| tube), overshoot [% of the step] and the
+    steady-state error (mean error over the last second before t_end)."""
+    if t_end is None:
+        t_end = t[-1]
+        sel = t <= t_end
+    else:  # strictly before a disturbance applied at t_end
+        sel = t < t_end - 1e-9
+    t, y = t[sel], y[sel]
+    step = ref - start
+    tol = band * abs(step) if step != 0 else band
+    outside = np.nonzero(np.abs(y - ref) > tol)[0]
+    if len(outside) == 0:
+        settling = 0.0
+    elif outside[-1] == len(t) - 1:
+        settling = math.inf
+    else:
+        settling = float(t[outside[-1] + 1])
+    if step != 0:
+        overshoot = max(0.0, float(np.max((y - ref) * np.sign(step))) / abs(step) * 100.0)
+    else:
+        overshoot = float(np.max(np.abs(y)))
+    last = t >= t_end - 1.0
+    sse = float(np.mean(ref - y[last]))
+    return {"settling_time_s": settling, "overshoot_pct": overshoot, "steady_state_error": sse}
+
+
+def chattering_index(t: np.ndarray, u: np.ndarray) -> float:
+    """Total variation of a control signal per second: sum |u[k+1] - u[k]| / T (the units of u per s).
+
+    Computed on the signal as recorded (every physics step), so a controller that switches between
+    +-k_D every tick scores about 2 k_D f."""
+    if len(u) < 2:
+        return 0.0
+    span = float(t[-1] - t[0])
+    return float(np.sum(np.abs(np.diff(u)))) / span if span > 0 else 0.0
+
+
+def run_metrics(result, ref_values: dict[str, float], disturbance_time: float | None = None) -> dict:
+    """Per-axis metrics for a closed_loop.RunResult; the step metrics use the part before any
+    disturbance so they describe the step response."""
+    t = result.t
+    t_end = disturbance_time if disturbance_time is not None else None
+    out: dict[str, dict[str, float]] = {}
+    for i, axis in enumerate(AXES):
+        m = step_metrics(t, result.y[:, i], ref_values[axis], t_end=t_end)
+        m["iae"] = float(result.iae[axis])
+        m["chattering_per_s"] = chattering_index(t, result.u[:, i])
+        out[axis] = m
+    out["z"]["peak_thrust_N"] = float(np.max(result.u[:, 0]))
+    out["z"]["final_error_m"] = float(ref_values["z"] - result.y[-1, 0])
+    return out

@@ -1,0 +1,123 @@
+"""Matplotlib figures (PNG) for the experiments: the paper's Figures 3, 5 and 6 redone, and the rate study."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from hexlink.experiments.closed_loop import PAPER_STEP  # noqa: E402
+
+LABELS = {"smc": "SMC", "pid": "PID", "pid_ff": "PID+FF", "smc_true_mass": "SMC (true m)",
+          "pid_unclipped": "PID ideal", "pid_ff_unclipped": "PID+FF ideal"}
+ANGLE_NAMES = ("roll", "pitch", "yaw")
+
+
+def _find(done, group, key, controller):
+    for job, res in done:
+        if job.group == group and job.key == key and job.controller == controller:
+            return res
+    return None
+
+
+def figure3(done, out: Path) -> list[Path]:
+    """Altitude and angle responses, SMC vs PID, without and with each disturbance."""
+    paths = []
+    for dist in ("none", "jump", "load", "loss", "noise"):
+        fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+        refs = (PAPER_STEP.z, PAPER_STEP.roll, PAPER_STEP.pitch, PAPER_STEP.yaw)
+        titles = ("Altitude z [m]", "Roll [deg]", "Pitch [deg]", "Yaw [deg]")
+        found = False
+        for c, style in (("smc", "-"), ("pid", "--"), ("pid_ff", ":")):
+            res = _find(done, "tables", dist, c)
+            if res is None:
+                continue
+            found = True
+            for i, ax in enumerate(axes.flat):
+                scale = 1.0 if i == 0 else 180.0 / math.pi
+                ax.plot(res.t, res.y[:, i] * scale, style, label=LABELS[c])
+        if not found:
+            plt.close(fig)
+            continue
+        for i, ax in enumerate(axes.flat):
+            scale = 1.0 if i == 0 else 180.0 / math.pi
+            ax.axhline(refs[i] * scale, color="k", lw=0.8, alpha=0.5, label="reference")
+            ax.set_title(titles[i])
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_ylim(-1, 3 * PAPER_STEP.z)
+            else:
+                ax.set_ylim(-2, 15)
+        for ax in axes[1]:
+            ax.set_xlabel("time [s]")
+        axes[0, 0].legend()
+        fig.suptitle(f"Figure 3 redone: responses, disturbance '{dist}'")
+        fig.tight_layout()
+        path = out / f"fig3_responses_{dist}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def figure5(done, out: Path) -> list[Path]:
+    """Mass sweep: altitude trajectories and U1 for each controller."""
+    ctrls = [c for c in ("smc", "smc_true_mass", "pid", "pid_ff") if any(
+        j.group == "mass" and j.controller == c for j, _ in done)]
+    if not ctrls:
+        return []
+    fig, axes = plt.subplots(2, len(ctrls), figsize=(4 * len(ctrls), 7), squeeze=False)
+    for col, c in enumerate(ctrls):
+        for job, res in done:
+            if job.group != "mass" or job.controller != c:
+                continue
+            axes[0, col].plot(res.t, res.y[:, 0], label=f"{float(job.key):g} kg")
+            axes[1, col].plot(res.t, res.u[:, 0], label=f"{float(job.key):g} kg")
+        axes[0, col].axhline(PAPER_STEP.z, color="k", lw=0.8, alpha=0.5)
+        axes[0, col].set_title(f"{LABELS[c]}: altitude [m]")
+        axes[0, col].set_ylim(-1, 3 * PAPER_STEP.z)
+        axes[1, col].set_title(f"{LABELS[c]}: U1 [N]")
+        axes[1, col].set_ylim(-10, 200)
+        axes[1, col].set_xlabel("time [s]")
+        for ax in axes[:, col]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Figure 5 redone: mass sweep (U1 clipped to 200 N in view; PID's t = 0 kick is larger)")
+    fig.tight_layout()
+    path = out / "fig5_mass_sweep.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def figure6(done, out: Path) -> list[Path]:
+    """Inertia errors: responses with plant inertia x0.5 and x1.5."""
+    runs = [(j, r) for j, r in done if j.group == "inertia"]
+    if not runs:
+        return []
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    titles = ("Altitude z [m]", "Roll [deg]", "Pitch [deg]", "Yaw [deg]")
+    for job, res in runs:
+        for i, ax in enumerate(axes.flat):
+            scale = 1.0 if i == 0 else 180.0 / math.pi
+            ax.plot(res.t, res.y[:, i] * scale, label=f"{LABELS[job.controller]} I x{job.key}")
+    for i, ax in enumerate(axes.flat):
+        ax.set_title(titles[i])
+        ax.grid(alpha=0.3)
+        ax.set_ylim(*((-1, 3 * PAPER_STEP.z) if i == 0 else (-2, 15)))
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Figure 6 redone: inertia errors")
+    fig.tight_layout()
+    path = out / "fig6_inertia.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def paper_figures(done, out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    return figure3(done, out) + figure5(done, out) + figure6(done, out)

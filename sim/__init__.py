@@ -1,0 +1,1 @@
+"""The hexacopter simulator: parameters, plants, disturbances, noise, integrator."""

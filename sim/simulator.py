@@ -1,0 +1,87 @@
+"""The simulated vehicle: a plant, its state and time, disturbances, sensor noise and the RK4 loop.
+
+Transport-free: the sim process, the in-process experiments and the tests all drive this class.
+Per controller tick: ``sensor_frame()`` (what the sensors report, with noise), then ``set_command``
+with the rotor speeds (or ``set_pwm``), then ``advance(n)`` physics steps of ``dt`` each.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
+from sim.esc import EscCurve
+from sim.integrator import rk4_step
+from sim.noise import NoiseSpec, SensorNoise
+from sim.params import VehicleParams
+from sim.plants import make_plant
+
+# An integrand evaluated with the state: extra quadrature states (e.g. IAE) integrated by the same RK4.
+Integrand = Callable[[float, Sequence[float]], Sequence[float]]
+
+
+class Simulator:
+    def __init__(self, vehicle: VehicleParams, fidelity: str = "rigid_body", physics_dt: float = 1e-3,
+                 disturbances: DisturbanceSpec | None = None, noise: NoiseSpec | None = None):
+        if not physics_dt > 0:
+            raise ValueError("physics_dt must be positive")
+        self.vehicle = vehicle
+        self.plant = make_plant(fidelity, vehicle)
+        self.dt = physics_dt
+        self.disturbances = DisturbanceSchedule(disturbances or DisturbanceSpec())
+        self.noise = SensorNoise(noise) if noise is not None else None
+        self.esc = EscCurve.from_params(vehicle.esc, vehicle.rotors)
+        self.x: list[float] = self.plant.initial_state()
+        self.t = 0.0
+        self.steps = 0
+        self.u = self.plant.command([0.0] * 6)
+        self.omega_sq_cmd: list[float] = [0.0] * 6
+
+    # --- inputs --------------------------------------------------------------------------------
+    def set_command(self, omega_sq: Sequence[float]) -> None:
+        self.omega_sq_cmd = list(omega_sq)
+        self.u = self.plant.command(self.omega_sq_cmd)
+
+    def set_pwm(self, pwm_us: Sequence[float]) -> None:
+        """Six ESC pulse widths [us]: 1000 stopped ... 2000 full speed (see sim.esc)."""
+        omega = self.esc.omega_from_pwm
+        self.set_command([omega(p) ** 2 for p in pwm_us])
+
+    # --- outputs -------------------------------------------------------------------------------
+    def true_frame(self) -> tuple[float, ...]:
+        return self.plant.sensor_frame(self.x)
+
+    def sensor_frame(self) -> tuple[float, ...]:
+        frame = self.plant.sensor_frame(self.x)
+        if self.noise is None:
+            return frame
+        return tuple(a + n for a, n in zip(frame, self.noise.draw()))
+
+    def euler_state(self) -> tuple[float, ...]:
+        return self.plant.euler_state(self.x)
+
+    # --- time ----------------------------------------------------------------------------------
+    def advance(self, n_steps: int = 1, integrand: Integrand | None = None,
+                extra: list[float] | None = None) -> list[float] | None:
+        """Integrate ``n_steps`` RK4 steps with the held command.
+
+        With ``integrand``, the quadrature states ``extra`` are integrated alongside (same stages) and
+        returned updated.
+        """
+        plant, u, dist_at, h = self.plant, self.u, self.disturbances.at, self.dt
+        deriv, step, n = plant.derivative, plant.step, plant.n_states
+        for _ in range(n_steps):
+            for jump in self.disturbances.jumps_due(self.t):
+                self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)
+            if integrand is None:
+                self.x = step(self.x, u, self.t, h, dist_at)
+            else:
+                def f(t: float, xe: Sequence[float]) -> list[float]:
+                    xs = xe[:n]
+                    return [*deriv(xs, u, dist_at(t)), *integrand(t, xs)]
+                xe = rk4_step(f, self.t, [*self.x, *extra], h)
+                self.x = plant.post_step(xe[:n])
+                extra = xe[n:]
+            self.steps += 1
+            self.t = self.steps * h
+        return extra
