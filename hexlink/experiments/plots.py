@@ -121,3 +121,39 @@ def figure6(done, out: Path) -> list[Path]:
 def paper_figures(done, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     return figure3(done, out) + figure5(done, out) + figure6(done, out)
+
+
+def rate_figures(out: dict, path: Path) -> list[Path]:
+    """IAE and chattering of SMC and PID against controller rate, one line per added delay."""
+    path.mkdir(parents=True, exist_ok=True)
+    rates, delays = out["rates_hz"], out["delays_ms"]
+    paths = []
+    for preset, per_ctrl in out["results"].items():
+        fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+        for col, ctrl in enumerate(("smc", "pid")):
+            per_rate = per_ctrl[ctrl]
+            for d in delays:
+                iae = [per_rate[f"{f:g}"][f"{d:g}"]["iae"]["roll"] for f in rates]
+                chat = [per_rate[f"{f:g}"][f"{d:g}"]["chatter"]["roll"] for f in rates]
+                axes[0, col].loglog(rates, iae, "o-", label=f"delay {d:g} ms")
+                axes[1, col].loglog(rates, [max(c, 1e-3) for c in chat], "o-", label=f"delay {d:g} ms")
+            axes[0, col].set_title(f"{ctrl.upper()} [{preset}]: IAE roll")
+            axes[1, col].set_title(f"{ctrl.upper()} [{preset}]: U2 chattering (full swings per s)")
+            axes[1, col].set_xlabel("controller rate [Hz]")
+            if ctrl == "smc":
+                a = out["analytic"][preset]["roll"]["min_rate_hz"]
+                for d in delays:
+                    f_min = a[f"{d:g}"]
+                    if f_min != float("inf") and f_min is not None:
+                        for ax in axes[:, col]:
+                            ax.axvline(f_min, color="gray", lw=0.6, ls="--")
+            for ax in axes[:, col]:
+                ax.grid(alpha=0.3, which="both")
+        axes[0, 0].legend(fontsize=8)
+        fig.suptitle(f"Sampled controllers, preset '{preset}' (dashed: analytic SMC roll stability limit per delay)")
+        fig.tight_layout()
+        p = path / f"rate_{preset}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths

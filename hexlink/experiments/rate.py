@@ -1,0 +1,215 @@
+"""`hexlink experiment rate`: what sampling the paper's continuous-time controllers changes
+(CORRECTIONS.md section 5).
+
+Inside the SMC boundary layer each channel behaves like s' = -(a / delta) s with a the channel's
+authority. Sampled at period h with a zero-order hold and a loop delay D = (m + alpha) h, the
+recursion is  s[k+1] = s[k] - g ((1 - alpha) s[k-m] + alpha s[k-m-1]),  g = (a / delta) h,
+stable while every root of  z^(m+2) - z^(m+1) + g (1 - alpha) z + g alpha  lies inside the unit
+circle (g < 2 without delay, g < 1 with one whole period). Below the resulting minimum rate the
+channel chatters: its control jumps between +-k_D every tick.
+
+The study runs the paper step (sampled, paper plant unless asked otherwise) over a grid of controller
+rates and added loop delays, for SMC and PID of each gain preset, and compares the measured onset of
+chattering with the analytic limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model.gains import ControllerPreset, load_preset
+from hexlink.experiments.closed_loop import AXES, RunSpec
+from hexlink.experiments.paper import REF_VALUES, run_jobs
+from sim.params import VehicleParams, load_vehicle
+
+CHATTER_THRESHOLD = 1.0    # full +-k_D swings per second of the settled control signal
+
+
+def channel_authority(axis: str, vehicle: VehicleParams) -> float:
+    """a of CORRECTIONS.md section 5 per unit k_D (hover, level): 1/m, l/Ix, l/Iy, 1/Iz."""
+    b, l = vehicle.body, vehicle.rotors.arm_length_m
+    return {"z": 1.0 / b.mass_kg, "roll": l / b.ixx_kgm2, "pitch": l / b.iyy_kgm2, "yaw": 1.0 / b.izz_kgm2}[axis]
+
+
+def spectral_radius(g: float, delay_periods: float) -> float:
+    m = int(math.floor(delay_periods + 1e-12))
+    alpha = delay_periods - m
+    coeffs = np.zeros(m + 3)
+    coeffs[0], coeffs[1] = 1.0, -1.0          # z^(m+2) - z^(m+1)
+    coeffs[-2] += g * (1.0 - alpha)           # + g (1 - alpha) z
+    coeffs[-1] += g * alpha                   # + g alpha
+    return float(np.max(np.abs(np.roots(coeffs))))
+
+
+@lru_cache(maxsize=4096)
+def _max_stable_gain(delay_periods: float) -> float:
+    m = int(math.floor(delay_periods + 1e-12))
+    if delay_periods - m < 1e-9:  # whole periods: the closed form 2 sin(pi / (2 (2m + 1)))
+        return 2.0 * math.sin(math.pi / (2.0 * (2 * m + 1)))
+    lo, hi = 0.0, 2.0 + 1e-9
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if spectral_radius(mid, delay_periods) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def max_stable_gain(delay_periods: float) -> float:
+    """Largest g = (a / delta) h for which the sampled boundary-layer loop is stable."""
+    return _max_stable_gain(round(delay_periods, 4))
+
+
+def min_stable_rate(a_over_delta: float, delay_s: float, f_max: float = 1e5) -> float:
+    """Lowest controller rate f [Hz] with (a / delta) / f below the stability limit for delay D."""
+    def stable(f: float) -> bool:
+        return a_over_delta / f < max_stable_gain(delay_s * f)
+    if not stable(f_max):
+        return math.inf
+    lo, hi = 1.0, f_max
+    if stable(lo):
+        return lo
+    for _ in range(30):
+        mid = math.sqrt(lo * hi)
+        if stable(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def analytic_limits(preset: ControllerPreset, vehicle: VehicleParams, delays_s: list[float]) -> dict:
+    out = {}
+    for axis in AXES:
+        g = preset.smc.axis(axis)
+        a_over_delta = channel_authority(axis, vehicle) * g.k_d / g.delta
+        out[axis] = {"a_over_delta_per_s": a_over_delta,
+                     "min_rate_hz": {f"{d * 1e3:g}": min_stable_rate(a_over_delta, d) for d in delays_s}}
+    return out
+
+
+@dataclass(frozen=True)
+class RateJob:
+    group: str
+    key: str
+    controller: str
+    spec: RunSpec
+
+
+def build_rate_jobs(rates_hz, delays_s, presets, fidelity, duration_s) -> list[RateJob]:
+    nominal = load_vehicle()
+    jobs = []
+    for preset in presets:
+        for ctrl in ("smc", "pid"):
+            for f in rates_hz:
+                for d in delays_s:
+                    spec = RunSpec(controller=ctrl, preset=preset, fidelity=fidelity, rate_hz=f,
+                                   duration_s=duration_s, delay_s=d, vehicle=nominal, model=nominal,
+                                   record_every=1)
+                    jobs.append(RateJob("rate", f"{preset}|{f:g}|{d * 1e3:g}", ctrl, spec))
+    return jobs
+
+
+def steady_chatter(t: np.ndarray, u: np.ndarray, k_d: float, window_s: float = 2.0) -> float:
+    """Full +-k_D swings per second of u over the last window (total variation / (2 k_D) per second).
+
+    A settled, smooth controller scores about 0; one that chatters every tick at f scores about f;
+    a delay-driven limit cycle scores its frequency."""
+    sel = t >= t[-1] - window_s
+    tv = float(np.sum(np.abs(np.diff(u[sel]))))
+    span = float(t[sel][-1] - t[sel][0]) or 1.0
+    return tv / span / (2.0 * k_d) if k_d > 0 else 0.0
+
+
+def run_rate_study(rates_hz: list[float], delays_s: list[float], presets=("paper", "default"),
+                   fidelity: str = "paper", duration_s: float = 6.0, workers: int | None = None,
+                   progress: bool = True, plots_dir: str | None = None) -> dict:
+    jobs = build_rate_jobs(rates_hz, delays_s, presets, fidelity, duration_s)
+    done = run_jobs(jobs, workers=workers, progress=progress)  # type: ignore[arg-type]
+    nominal = load_vehicle()
+    results: dict = {}
+    for job, res in done:
+        preset_name, f, d = job.key.split("|")
+        preset = load_preset(preset_name)
+        row = {"iae": dict(res.iae), "mode": res.mode}
+        for i, axis in enumerate(AXES):
+            if job.controller == "smc":
+                k_d = preset.smc.axis(axis).k_d
+            else:  # the PID's natural scale: its proportional action on the step size
+                k_d = max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)
+            row.setdefault("chatter", {})[axis] = steady_chatter(res.t, res.u[:, i], k_d)
+        row["diverged"] = bool(not np.all(np.isfinite(res.y)) or abs(res.y[-1, 0]) > 100)
+        results.setdefault(preset_name, {}).setdefault(job.controller, {}).setdefault(f, {})[d] = row
+    out: dict = {"rates_hz": rates_hz, "delays_ms": [d * 1e3 for d in delays_s], "plant": fidelity,
+                 "duration_s": duration_s, "chatter_threshold": CHATTER_THRESHOLD, "results": results,
+                 "analytic": {}, "measured_onset_hz": {}}
+    for preset_name in presets:
+        preset = load_preset(preset_name)
+        out["analytic"][preset_name] = analytic_limits(preset, nominal, delays_s)
+        onset = {}
+        for axis in AXES:
+            onset[axis] = {}
+            for d in delays_s:
+                dk = f"{d * 1e3:g}"
+                smooth = [f for f in rates_hz
+                          if results[preset_name]["smc"][f"{f:g}"][dk]["chatter"][axis] < CHATTER_THRESHOLD]
+                # the lowest rate from which every higher tested rate is smooth
+                first = None
+                for f in sorted(rates_hz, reverse=True):
+                    if f in smooth:
+                        first = f
+                    else:
+                        break
+                onset[axis][dk] = first
+        out["measured_onset_hz"][preset_name] = onset
+    if plots_dir:
+        from hexlink.experiments.plots import rate_figures
+        out["plots"] = [str(p) for p in rate_figures(out, Path(plots_dir))]
+    return out
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "none"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf"
+    return f"{v:.3g}"
+
+
+def format_rate_report(out: dict) -> str:
+    rates, delays = out["rates_hz"], out["delays_ms"]
+    lines = [f"Sampled control on the '{out['plant']}' plant, paper step, {out['duration_s']:g} s per run.",
+             "Cells: IAE z / IAE roll / chattering of U2 over the last 2 s (full +-k_D swings per second; "
+             f"chattering above {out['chatter_threshold']:g}; '!' diverged)", ""]
+    for preset, per_ctrl in out["results"].items():
+        for ctrl, per_rate in per_ctrl.items():
+            lines.append(f"[{preset}] {ctrl.upper()}   delay [ms] ->")
+            lines.append(f"{'rate Hz':>8}" + "".join(f"{d:>24g}" for d in delays))
+            for f in rates:
+                cells = []
+                for d in delays:
+                    r = per_rate[f"{f:g}"][f"{d:g}"]
+                    flag = "!" if r["diverged"] else ""
+                    cells.append(f"{_cell(r['iae']['z'])}/{_cell(r['iae']['roll'])}/"
+                                 f"{_cell(r['chatter']['roll'])}{flag}")
+                lines.append(f"{f:>8g}" + "".join(f"{c:>24}" for c in cells))
+            lines.append("")
+    lines.append("SMC: analytic minimum stable rate vs measured onset of smooth control [Hz], per delay [ms]")
+    for preset, per_axis in out["analytic"].items():
+        lines.append(f"[{preset}]" + "".join(f"{d:>18g}" for d in delays))
+        for axis, a in per_axis.items():
+            cells = []
+            for d in delays:
+                dk = f"{d:g}"
+                cells.append(f"{_cell(a['min_rate_hz'][dk])} / {_cell(out['measured_onset_hz'][preset][axis][dk])}")
+            lines.append(f"  {axis:<5} a/delta={a['a_over_delta_per_s']:<7.4g}" + "".join(f"{c:>18}" for c in cells))
+        lines.append("")
+    lines.append("(analytic / measured: 'none' means no tested rate was smooth; a measured onset at or just "
+                 "above the analytic limit is the expected agreement, given the grid)")
+    return "\n".join(lines)
