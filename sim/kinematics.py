@@ -14,7 +14,8 @@ TWO_PI = 2.0 * math.pi
 
 def wrap_pi(angle: float) -> float:
     """Wrap an angle to [-pi, pi)."""
-    return (angle + math.pi) % TWO_PI - math.pi
+    wrapped = (angle + math.pi) % TWO_PI - math.pi
+    return -math.pi if wrapped >= math.pi else wrapped  # rounding can land exactly on +pi
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

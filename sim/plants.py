@@ -143,6 +143,7 @@ class RigidBodyPlant:
         self.k_level, self.c_level = gr.level_stiffness_per_s2, gr.level_damping_per_s
         # Penetration correction (only while below z = 0 inside a step); critically damped, 200 rad/s.
         self.k_pen, self.c_pen = 200.0 ** 2, 2.0 * 200.0
+        self._end_wrench: tuple[list[float] | None, tuple] = (None, ())
 
     def initial_state(self) -> State:
         return [0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [0.0] * 9
@@ -244,26 +245,41 @@ class RigidBodyPlant:
         hh = 0.5 * h
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, p, q, r = x[:13]
         acc, wrench = self._accelerations, self.rotor_wrench
-        f0, fh = wrench(w0), wrench(w_half)
-        k1 = acc(pz, vx, vy, vz, qw, qx, qy, qz, p, q, r, f0, d0)
-        v2x, v2y, v2z = vx + hh * k1[0], vy + hh * k1[1], vz + hh * k1[2]
-        k2 = acc(pz + hh * vz, v2x, v2y, v2z, qw + hh * k1[3], qx + hh * k1[4], qy + hh * k1[5],
-                 qz + hh * k1[6], p + hh * k1[7], q + hh * k1[8], r + hh * k1[9], fh, dh)
-        v3x, v3y, v3z = vx + hh * k2[0], vy + hh * k2[1], vz + hh * k2[2]
-        k3 = acc(pz + hh * v2z, v3x, v3y, v3z, qw + hh * k2[3], qx + hh * k2[4], qy + hh * k2[5],
-                 qz + hh * k2[6], p + hh * k2[7], q + hh * k2[8], r + hh * k2[9], fh, dh)
-        v4x, v4y, v4z = vx + h * k3[0], vy + h * k3[1], vz + h * k3[2]
-        k4 = acc(pz + h * v3z, v4x, v4y, v4z, qw + h * k3[3], qx + h * k3[4], qy + h * k3[5],
-                 qz + h * k3[6], p + h * k3[7], q + h * k3[8], r + h * k3[9], wrench(w_end), d1)
+        # The rotor speeds at the end of one step start the next: reuse that wrench.
+        cached = self._end_wrench
+        f0 = cached[1] if cached[0] == w0 else wrench(w0)
+        fh, f1 = wrench(w_half), wrench(w_end)
+        self._end_wrench = (w_end, f1)
+        a1x, a1y, a1z, a1w, a1i, a1j, a1k, a1p, a1q, a1r = acc(pz, vx, vy, vz, qw, qx, qy, qz, p, q, r, f0, d0)
+        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
+        a2x, a2y, a2z, a2w, a2i, a2j, a2k, a2p, a2q, a2r = acc(
+            pz + hh * vz, v2x, v2y, v2z, qw + hh * a1w, qx + hh * a1i, qy + hh * a1j, qz + hh * a1k,
+            p + hh * a1p, q + hh * a1q, r + hh * a1r, fh, dh)
+        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
+        a3x, a3y, a3z, a3w, a3i, a3j, a3k, a3p, a3q, a3r = acc(
+            pz + hh * v2z, v3x, v3y, v3z, qw + hh * a2w, qx + hh * a2i, qy + hh * a2j, qz + hh * a2k,
+            p + hh * a2p, q + hh * a2q, r + hh * a2r, fh, dh)
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z, a4w, a4i, a4j, a4k, a4p, a4q, a4r = acc(
+            pz + h * v3z, v4x, v4y, v4z, qw + h * a3w, qx + h * a3i, qy + h * a3j, qz + h * a3k,
+            p + h * a3p, q + h * a3q, r + h * a3r, f1, d1)
         h6 = h / 6.0
         out = [
             px + h6 * (vx + 2.0 * (v2x + v3x) + v4x),
             py + h6 * (vy + 2.0 * (v2y + v3y) + v4y),
             pz + h6 * (vz + 2.0 * (v2z + v3z) + v4z),
+            vx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x),
+            vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y),
+            vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z),
+            qw + h6 * (a1w + 2.0 * (a2w + a3w) + a4w),
+            qx + h6 * (a1i + 2.0 * (a2i + a3i) + a4i),
+            qy + h6 * (a1j + 2.0 * (a2j + a3j) + a4j),
+            qz + h6 * (a1k + 2.0 * (a2k + a3k) + a4k),
+            p + h6 * (a1p + 2.0 * (a2p + a3p) + a4p),
+            q + h6 * (a1q + 2.0 * (a2q + a3q) + a4q),
+            r + h6 * (a1r + 2.0 * (a2r + a3r) + a4r),
+            *w_end,
         ]
-        base = (vx, vy, vz, qw, qx, qy, qz, p, q, r)
-        out.extend([b0 + h6 * (a1 + 2.0 * (a2 + a3) + a4) for b0, a1, a2, a3, a4 in zip(base, k1, k2, k3, k4)])
-        out.extend(w_end)
         return self.post_step(out)
 
     def post_step(self, x: State) -> State:

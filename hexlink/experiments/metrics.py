@@ -39,7 +39,7 @@ def step_metrics(t: np.ndarray, y: np.ndarray, ref: float, start: float = 0.0, b
         overshoot = max(0.0, float(np.max((y - ref) * np.sign(step))) / abs(step) * 100.0)
     else:
         overshoot = float(np.max(np.abs(y)))
-    last = t >= t_end - 1.0
+    last = t >= t[-1] - 1.0   # the last second of the window
     sse = float(np.mean(ref - y[last]))
     return {"settling_time_s": settling, "overshoot_pct": overshoot, "steady_state_error": sse}
 

@@ -51,7 +51,9 @@ def _max_stable_gain(delay_periods: float) -> float:
     m = int(math.floor(delay_periods + 1e-12))
     if delay_periods - m < 1e-9:  # whole periods: the closed form 2 sin(pi / (2 (2m + 1)))
         return 2.0 * math.sin(math.pi / (2.0 * (2 * m + 1)))
-    lo, hi = 0.0, 2.0 + 1e-9
+    lo, hi = 0.0, 2.0
+    while spectral_radius(hi, delay_periods) < 1.0 and hi < 64.0:  # part-period delays can allow g > 2
+        lo, hi = hi, 2.0 * hi
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         if spectral_radius(mid, delay_periods) < 1.0:
