@@ -1,0 +1,50 @@
+"""The one place where the simulator's frames meet MAVLink's.
+
+Inside the code: world NWU (x north, y west, z up), body FLU (x forward, y left, z up), ZYX Euler angles
+(CORRECTIONS.md section 1). On the wire: MAVLink's local NED and body FRD.
+
+NWU -> NED is a rotation by pi about north: (x, y, z) -> (x, -y, -z), for positions, velocities and
+forces alike, and FLU -> FRD is the same flip of the body axes, so body rates map (p, q, r) -> (p, -q, -r).
+Conjugating R = Rz(psi) Ry(theta) Rx(phi) by that flip gives Rz(-psi) Ry(-theta) Rx(phi): the Euler
+angles map (roll, pitch, yaw) -> (roll, -pitch, -yaw). Yaw in NED is wrapped to [-pi, pi).
+"""
+
+from __future__ import annotations
+
+from sim.kinematics import wrap_pi
+
+Vec3 = tuple[float, float, float]
+
+
+def nwu_to_ned(v: Vec3) -> Vec3:
+    return (v[0], -v[1], -v[2])
+
+
+ned_to_nwu = nwu_to_ned  # the flip is its own inverse
+
+
+def flu_to_frd(v: Vec3) -> Vec3:
+    return (v[0], -v[1], -v[2])
+
+
+frd_to_flu = flu_to_frd
+
+
+def euler_zup_to_ned(roll: float, pitch: float, yaw: float) -> Vec3:
+    return (roll, -pitch, wrap_pi(-yaw))
+
+
+def euler_ned_to_zup(roll: float, pitch: float, yaw: float) -> Vec3:
+    return (roll, -pitch, wrap_pi(-yaw))
+
+
+def frame_to_ned(frame: tuple[float, ...]) -> tuple[float, ...]:
+    """A sensor frame (x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r) from NWU/FLU into NED/FRD."""
+    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
+    return (x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r)
+
+
+def frame_from_ned(frame: tuple[float, ...]) -> tuple[float, ...]:
+    """The inverse of ``frame_to_ned``."""
+    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
+    return (x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r)
