@@ -17,6 +17,14 @@ LABELS = {"smc": "SMC", "pid": "PID", "pid_ff": "PID+FF", "smc_true_mass": "SMC 
 ANGLE_NAMES = ("roll", "pitch", "yaw")
 
 
+def _save(fig, path: Path, title: str) -> Path:
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _find(done, group, key, controller):
     for job, res in done:
         if job.group == group and job.key == key and job.controller == controller:
@@ -55,12 +63,8 @@ def figure3(done, out: Path) -> list[Path]:
         for ax in axes[1]:
             ax.set_xlabel("time [s]")
         axes[0, 0].legend()
-        fig.suptitle(f"Figure 3 redone: responses, disturbance '{dist}'")
-        fig.tight_layout()
-        path = out / f"fig3_responses_{dist}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(fig, out / f"fig3_responses_{dist}.png",
+                           f"Figure 3 redone: responses, disturbance '{dist}'"))
     return paths
 
 
@@ -86,12 +90,8 @@ def figure5(done, out: Path) -> list[Path]:
         for ax in axes[:, col]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Figure 5 redone: mass sweep (U1 clipped to 200 N in view; PID's t = 0 kick is larger)")
-    fig.tight_layout()
-    path = out / "fig5_mass_sweep.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    return [_save(fig, out / "fig5_mass_sweep.png",
+                  "Figure 5 redone: mass sweep (U1 clipped to 200 N in view; PID's t = 0 kick is larger)")]
 
 
 def figure6(done, out: Path) -> list[Path]:
@@ -110,12 +110,7 @@ def figure6(done, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.set_ylim(*((-1, 3 * PAPER_STEP.z) if i == 0 else (-2, 15)))
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("Figure 6 redone: inertia errors")
-    fig.tight_layout()
-    path = out / "fig6_inertia.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    return [_save(fig, out / "fig6_inertia.png", "Figure 6 redone: inertia errors")]
 
 
 def paper_figures(done, out: Path) -> list[Path]:
@@ -150,10 +145,6 @@ def rate_figures(out: dict, path: Path) -> list[Path]:
             for ax in axes[:, col]:
                 ax.grid(alpha=0.3, which="both")
         axes[0, 0].legend(fontsize=8)
-        fig.suptitle(f"Sampled controllers, preset '{preset}' (dashed: analytic SMC roll stability limit per delay)")
-        fig.tight_layout()
-        p = path / f"rate_{preset}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save(fig, path / f"rate_{preset}.png", f"Sampled controllers, preset '{preset}' "
+                           "(dashed: analytic SMC roll stability limit per delay)"))
     return paths
