@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -80,7 +80,6 @@ def build_controller(spec: RunSpec, preset: ControllerPreset, model: VehiclePara
     if spec.controller == "pid":
         gains = preset.pid
         if spec.feedforward is not None and spec.feedforward != gains.hover_feedforward:
-            from dataclasses import replace
             gains = replace(gains, hover_feedforward=spec.feedforward)
         return PidController(gains, model)
     raise ValueError(f"unknown controller {spec.controller!r}")
