@@ -34,8 +34,7 @@ def euler_zup_to_ned(roll: float, pitch: float, yaw: float) -> Vec3:
     return (roll, -pitch, wrap_pi(-yaw))
 
 
-def euler_ned_to_zup(roll: float, pitch: float, yaw: float) -> Vec3:
-    return (roll, -pitch, wrap_pi(-yaw))
+euler_ned_to_zup = euler_zup_to_ned
 
 
 def frame_to_ned(frame: tuple[float, ...]) -> tuple[float, ...]:
@@ -44,7 +43,4 @@ def frame_to_ned(frame: tuple[float, ...]) -> tuple[float, ...]:
     return (x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r)
 
 
-def frame_from_ned(frame: tuple[float, ...]) -> tuple[float, ...]:
-    """The inverse of ``frame_to_ned``."""
-    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
-    return (x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r)
+frame_from_ned = frame_to_ned  # the inverse, since the flip is its own inverse
