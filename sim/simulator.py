@@ -7,17 +7,13 @@ with the rotor speeds (or ``set_pwm``), then ``advance(n)`` physics steps of ``d
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
 from sim.esc import EscCurve
-from sim.integrator import rk4_step
 from sim.noise import NoiseSpec, SensorNoise
 from sim.params import VehicleParams
 from sim.plants import make_plant
-
-# An integrand evaluated with the state: extra quadrature states (e.g. IAE) integrated by the same RK4.
-Integrand = Callable[[float, Sequence[float]], Sequence[float]]
 
 
 class Simulator:
@@ -61,27 +57,13 @@ class Simulator:
         return self.plant.euler_state(self.x)
 
     # --- time ----------------------------------------------------------------------------------
-    def advance(self, n_steps: int = 1, integrand: Integrand | None = None,
-                extra: list[float] | None = None) -> list[float] | None:
-        """Integrate ``n_steps`` RK4 steps with the held command.
-
-        With ``integrand``, the quadrature states ``extra`` are integrated alongside (same stages) and
-        returned updated.
-        """
+    def advance(self, n_steps: int = 1) -> None:
+        """Integrate ``n_steps`` RK4 steps with the held command, applying any state jumps that are due."""
         plant, u, dist_at, h = self.plant, self.u, self.disturbances.at, self.dt
-        deriv, step, n = plant.derivative, plant.step, plant.n_states
+        step = plant.step
         for _ in range(n_steps):
             for jump in self.disturbances.jumps_due(self.t):
                 self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)
-            if integrand is None:
-                self.x = step(self.x, u, self.t, h, dist_at)
-            else:
-                def f(t: float, xe: Sequence[float]) -> list[float]:
-                    xs = xe[:n]
-                    return [*deriv(xs, u, dist_at(t)), *integrand(t, xs)]
-                xe = rk4_step(f, self.t, [*self.x, *extra], h)
-                self.x = plant.post_step(xe[:n])
-                extra = xe[n:]
+            self.x = step(self.x, u, self.t, h, dist_at)
             self.steps += 1
             self.t = self.steps * h
-        return extra
