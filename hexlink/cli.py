@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 
@@ -97,9 +96,8 @@ def main(argv: list[str] | None = None) -> int:
                              workers=args.workers, progress=not args.no_progress, plots_dir=args.plots)
         print(format_rate_report(out))
         if args.json:
-            from hexlink.experiments.paper import json_safe
-            with open(args.json, "w") as fh:
-                json.dump(json_safe(out), fh, indent=1)
+            from hexlink.logs import write_json
+            write_json(args.json, out)
             print(f"JSON written to {args.json}")
         return 0
     if args.command == "bench" and args.bench == "sim":

@@ -6,24 +6,35 @@
 - sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs
   ``substeps`` RK4 steps per tick, exactly the scheme of the SITL pair; an optional loop delay holds
   each command back by a whole number of physics steps. IAE is the trapezoid rule on the physics steps.
+- sampled with ``wire=True``: the SITL pair's computation without its sockets. Each tick's sensor frame
+  is packed into the MAVLink messages of the sim link and parsed back, the flight controller's core
+  (``firmware_model.flight.FlightCore``) answers with whole-microsecond PWMs in a SERVO_OUTPUT_RAW, and
+  the simulator applies those PWMs. A lockstep SITL flight gives the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from firmware_model.control_law import ControlLaw, measurement_from_frame
-from firmware_model.controllers import (
-    Controller,
-    PidController,
-    Setpoint,
-    SlidingModeController,
+from firmware_model.controllers import Setpoint
+from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
+from firmware_model.reference import PAPER_STEP, Reference
+from hexlink.experiments.metrics import IaeAccumulator
+from hexlink.wire import (
+    FC_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+    Codec,
+    FrameAssembler,
+    decode_motor_answer,
+    encode_sensor_frame,
+    encode_servo_output,
+    frame_time_us,
 )
-from firmware_model.gains import ControllerPreset, load_preset
 from sim.disturbances import DisturbanceSpec
 from sim.integrator import rk4_step
 from sim.kinematics import wrap_pi
@@ -31,7 +42,6 @@ from sim.noise import NoiseSpec
 from sim.params import VehicleParams, load_vehicle
 from sim.simulator import Simulator
 
-PAPER_STEP = Setpoint(z=5.0, roll=math.pi / 36, pitch=math.pi / 36, yaw=math.pi / 36)
 AXES = ("z", "roll", "pitch", "yaw")
 
 
@@ -46,13 +56,14 @@ class RunSpec:
     model: VehicleParams | None = None      # the controller's model (default: nominal)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     noise: NoiseSpec | None = None
-    reference: Setpoint = PAPER_STEP
+    reference: Setpoint | Reference = PAPER_STEP
     duration_s: float = 20.0
     rate_hz: float | None = None            # None: continuous-time control
     physics_dt: float = 1e-3                # continuous mode step; sampled: see substeps
     substeps: int | None = None             # physics steps per controller tick (sampled)
     delay_s: float = 0.0                    # added loop delay (sampled only)
     record_every: int = 1                   # keep every n-th physics step in the trace
+    wire: bool = False                      # sampled: through the sim link's MAVLink messages and PWMs
 
     def resolved_substeps(self) -> int:
         if self.rate_hz is None:
@@ -74,15 +85,13 @@ class RunResult:
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
-def build_controller(spec: RunSpec, preset: ControllerPreset, model: VehicleParams) -> Controller:
-    if spec.controller == "smc":
-        return SlidingModeController(preset.smc, model)
-    if spec.controller == "pid":
-        gains = preset.pid
-        if spec.feedforward is not None and spec.feedforward != gains.hover_feedforward:
-            gains = replace(gains, hover_feedforward=spec.feedforward)
-        return PidController(gains, model)
-    raise ValueError(f"unknown controller {spec.controller!r}")
+def controller_choice(spec: RunSpec) -> ControllerChoice:
+    return ControllerChoice(spec.controller, spec.preset, spec.feedforward, spec.ideal_actuator)
+
+
+def reference_of(spec: RunSpec) -> Reference:
+    ref = spec.reference
+    return ref if isinstance(ref, Reference) else Reference.constant(ref)
 
 
 def _truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
@@ -97,9 +106,7 @@ def _abs_errors(ref: Setpoint, s: tuple[float, ...]) -> tuple[float, float, floa
 def run(spec: RunSpec) -> RunResult:
     vehicle = spec.vehicle or load_vehicle()
     model = spec.model or load_vehicle()
-    preset = load_preset(spec.preset)
-    controller = build_controller(spec, preset, model)
-    law = ControlLaw(controller, model, ideal_actuator=spec.ideal_actuator)
+    law = build_law(controller_choice(spec), model)
     if spec.rate_hz is None:
         return _run_continuous(spec, vehicle, law)
     return _run_sampled(spec, vehicle, law)
@@ -107,7 +114,10 @@ def run(spec: RunSpec) -> RunResult:
 
 def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunResult:
     sim = Simulator(vehicle, spec.fidelity, spec.physics_dt, spec.disturbance, spec.noise)
-    plant, ctrl, mixer, ref = sim.plant, law.controller, law.mixer, spec.reference
+    reference = reference_of(spec)
+    if len(reference.segments) > 1:
+        raise ValueError("continuous-time control flies a constant reference; sample it (rate_hz) for a schedule")
+    plant, ctrl, mixer, ref = sim.plant, law.controller, law.mixer, reference.segments[0][1]
     n, nc = plant.n_states, ctrl.n_states
     h = spec.physics_dt
     steps = int(round(spec.duration_s / h))
@@ -167,22 +177,29 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     period = 1.0 / spec.rate_hz
     h = period / sub
     sim = Simulator(vehicle, spec.fidelity, h, spec.disturbance, spec.noise)
-    ref = spec.reference
+    reference = reference_of(spec)
     ticks = int(round(spec.duration_s / period))
     delay_steps = int(round(spec.delay_s / h))
+    if spec.wire and delay_steps:
+        raise ValueError("wire mode has no added delay (the lockstep link answers every frame at once)")
+    wire = _Wire(law, spec.rate_hz, reference) if spec.wire else None
     pending: deque[tuple[int, list[float], tuple]] = deque()
     in_force = (0.0, 0.0, 0.0, 0.0)
-    iae = [0.0, 0.0, 0.0, 0.0]
-    err_prev = _abs_errors(ref, sim.euler_state())
+    iae = IaeAccumulator(reference.at, sim.t, sim.euler_state())
     rec_t, rec_y, rec_u = [], [], []
     lifted = False
     for tick in range(ticks):
-        w2 = law.tick(sim.sensor_frame(), ref, period)
-        if delay_steps == 0:
-            sim.set_command(w2)
+        t_us = frame_time_us(tick, spec.rate_hz)
+        if wire is not None:
+            sim.set_pwm(wire.exchange(t_us, sim.sensor_frame()))
             in_force = law.last_wrench
         else:
-            pending.append((sim.steps + delay_steps, w2, law.last_wrench))
+            w2 = law.tick(sim.sensor_frame(), reference.at(frame_time_s(t_us)), period)
+            if delay_steps == 0:
+                sim.set_command(w2)
+                in_force = law.last_wrench
+            else:
+                pending.append((sim.steps + delay_steps, w2, law.last_wrench))
         for j in range(sub):
             while pending and pending[0][0] <= sim.steps:
                 _, cmd, in_force = pending.popleft()
@@ -192,10 +209,7 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
                 rec_y.append(_truth(sim.euler_state()))
                 rec_u.append(in_force)
             sim.advance(1)
-            err = _abs_errors(ref, sim.euler_state())
-            for i in range(4):
-                iae[i] += 0.5 * h * (err[i] + err_prev[i])
-            err_prev = err
+            iae.add(sim.t, sim.euler_state())
             if sim.x[2] > 0.05:
                 lifted = True
     rec_t.append(sim.t)
@@ -204,5 +218,26 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     mode = f"sampled at {spec.rate_hz:g} Hz ({sub} physics step{'s' if sub > 1 else ''} of {h * 1e3:.3g} ms)"
     if delay_steps:
         mode += f", {delay_steps * h * 1e3:.3g} ms added delay"
-    return RunResult(spec, dict(zip(AXES, iae)), np.array(rec_t), np.array(rec_y), np.array(rec_u), mode,
+    if wire is not None:
+        mode += ", through the sim link's MAVLink messages"
+    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u), mode,
                      lifted_off=lifted)
+
+
+class _Wire:
+    """The lockstep sim link without sockets: the same codec, frame assembly and flight-controller core."""
+
+    def __init__(self, law: ControlLaw, rate_hz: float, reference: Reference):
+        self.sim_codec = Codec(1, SIM_COMPONENT_ID)
+        self.fc_codec = Codec(1, FC_COMPONENT_ID)
+        self.assembler = FrameAssembler()
+        self.core = FlightCore(law, rate_hz, reference)
+        esc = law.model.esc
+        self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
+
+    def exchange(self, t_us: int, frame: tuple[float, ...]) -> tuple[int, ...]:
+        datagram = b"".join(encode_sensor_frame(self.sim_codec, t_us, frame))
+        (got,), _ = self.assembler.feed(self.fc_codec.parse(datagram))
+        answer = encode_servo_output(self.fc_codec, got.t_us, self.core.step(got.t_us, got.frame))
+        (msg,) = self.sim_codec.parse(answer)
+        return decode_motor_answer(msg, *self.pwm_range).pwm_us

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from sim.kinematics import wrap_pi
+
 AXES = ("z", "roll", "pitch", "yaw")
 
 
@@ -69,3 +71,43 @@ def run_metrics(result, ref_values: dict[str, float], disturbance_time: float | 
     out["z"]["peak_thrust_N"] = float(np.max(result.u[:, 0]))
     out["z"]["final_error_m"] = float(ref_values["z"] - result.y[-1, 0])
     return out
+
+
+def abs_errors(sp, state: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """|r - y| for z and the three angles (yaw wrapped); ``state`` is a plant's euler_state."""
+    return (abs(sp.z - state[2]), abs(sp.roll - state[6]), abs(sp.pitch - state[7]),
+            abs(wrap_pi(sp.yaw - state[8])))
+
+
+class IaeAccumulator:
+    """Eq (31) by the trapezoid rule over physics steps; the in-process loop and the SITL state log both
+    feed it, state by state in time order, so the two give the same floats for the same trajectory."""
+
+    def __init__(self, ref_at, t0: float, state0: tuple[float, ...]):
+        self.ref_at = ref_at
+        self.t_prev = t0
+        self.err_prev = abs_errors(ref_at(t0), state0)
+        self.iae = [0.0, 0.0, 0.0, 0.0]
+
+    def add(self, t: float, state: tuple[float, ...]) -> None:
+        err = abs_errors(self.ref_at(t), state)
+        h = t - self.t_prev
+        iae, prev = self.iae, self.err_prev
+        for i in range(4):
+            iae[i] += 0.5 * h * (err[i] + prev[i])
+        self.err_prev = err
+        self.t_prev = t
+
+    def result(self) -> dict[str, float]:
+        return dict(zip(AXES, self.iae))
+
+
+def iae_from_states(rows, ref_at) -> dict[str, float]:
+    """IAE of a state log (rows of t + euler_state, as hexlink.logs.STATE_COLUMNS)."""
+    rows = [tuple(float(v) for v in r) for r in rows]
+    if not rows:
+        return dict.fromkeys(AXES, math.nan)
+    acc = IaeAccumulator(ref_at, rows[0][0], rows[0][1:])
+    for r in rows[1:]:
+        acc.add(r[0], r[1:])
+    return acc.result()

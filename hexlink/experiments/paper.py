@@ -9,7 +9,6 @@ Runs, each T = 20 s from rest with the 5 m / 5 degree steps at t = 0:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -18,6 +17,7 @@ from pathlib import Path
 
 from hexlink.experiments.closed_loop import AXES, PAPER_STEP, RunResult, RunSpec, run
 from hexlink.experiments.metrics import delta_percent, run_metrics
+from hexlink.logs import write_json
 from sim.disturbances import paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import load_vehicle
@@ -228,20 +228,8 @@ def run_paper(rate_hz: float | None = None, fidelity: str = "paper", duration_s:
     done = run_jobs(jobs, workers=workers, progress=progress)
     out = assemble(done, rate_hz, fidelity, preset)
     if json_path:
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_path).write_text(json.dumps(json_safe(out), indent=1))
+        write_json(json_path, out)
     if plots_dir:
         from hexlink.experiments.plots import paper_figures
         out["plots"] = [str(p) for p in paper_figures(done, Path(plots_dir))]
     return out
-
-
-def json_safe(v):
-    """Plain JSON: infinities and NaN (e.g. a settling time never reached) become null."""
-    if isinstance(v, dict):
-        return {str(k): json_safe(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [json_safe(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v

@@ -1,0 +1,91 @@
+"""Time for the processes: stop signals, lockstep pacing (speed-up) and absolute-deadline loops."""
+
+from __future__ import annotations
+
+import signal
+import time
+from array import array
+
+RESYNC_BEHIND_S = 0.5     # pacing: further behind than this (a stall), restart the schedule from now
+
+
+class StopFlag:
+    """Set by SIGTERM / SIGINT; loops check it (their waits are short) and then close their logs."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.signal: int | None = None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.stop = True
+        self.signal = signum
+
+
+class Pacer:
+    """Lockstep pacing: simulated time t runs at ``speedup`` x the wall clock (0: as fast as possible)."""
+
+    def __init__(self, speedup: float):
+        if not (speedup >= 0 and speedup < float("inf")):
+            raise ValueError(f"speed-up must be >= 0, got {speedup}")
+        self.speedup = speedup
+        self._wall0: float | None = None
+        self._sim0 = 0.0
+        self.resyncs = 0
+
+    def start(self, sim_t: float) -> None:
+        self._wall0 = time.monotonic()
+        self._sim0 = sim_t
+
+    def wait(self, sim_t: float) -> None:
+        if self.speedup == 0:
+            return
+        if self._wall0 is None:
+            self.start(sim_t)
+            return
+        target = self._wall0 + (sim_t - self._sim0) / self.speedup
+        now = time.monotonic()
+        if now < target:
+            time.sleep(target - now)
+        elif now - target > RESYNC_BEHIND_S:
+            self.resyncs += 1
+            self.start(sim_t)
+
+
+class DeadlineLoop:
+    """Ticks k at t0 + k * period on the monotonic clock: absolute deadlines, no cumulative drift.
+
+    A tick later than a whole period is an overrun; the ticks it missed are skipped (counted), so the loop
+    never bursts to catch up. ``lateness_s`` keeps how late each tick started.
+    """
+
+    def __init__(self, period_s: float):
+        self.period = period_s
+        self.t0 = time.monotonic()
+        self.k = 0
+        self.overruns = 0
+        self.skipped = 0
+        self.lateness_s = array("d")
+
+    def wait(self) -> int:
+        """Sleep to the next deadline; returns the tick number."""
+        deadline = self.t0 + self.k * self.period
+        now = time.monotonic()
+        if now < deadline:
+            time.sleep(deadline - now)
+            now = time.monotonic()
+        late = now - deadline
+        if late > self.period:
+            self.overruns += 1
+            missed = int(late / self.period)
+            self.skipped += missed
+            self.k += missed
+            late -= missed * self.period
+        self.lateness_s.append(late)
+        k = self.k
+        self.k += 1
+        return k
+
+    def now_tick_time(self, k: int) -> float:
+        return self.t0 + k * self.period
