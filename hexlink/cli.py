@@ -55,9 +55,52 @@ def _add_bench(sub) -> None:
     bsim.add_argument("--profile", action="store_true", help="print where a tick's time goes (cProfile)")
 
 
+def _speedup(value: str) -> float:
+    try:
+        f = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
+    if not (f >= 0 and f < 1e6):
+        raise argparse.ArgumentTypeError(f"speed-up must be >= 0 (0 = as fast as possible), got {value}")
+    return f
+
+
+def _add_sitl(sub) -> None:
+    p = sub.add_parser("sitl", help="start the simulator and the flight controller as two processes",
+                       description="Start the SITL pair (simulator + flight controller over MAVLink/UDP on "
+                                   "127.0.0.1). Prints a line containing 'ready' once both talk; Ctrl-C stops both.")
+    p.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    p.add_argument("--preset", default="default", help="controller gain preset (default, paper)")
+    p.add_argument("--feedforward", choices=("on", "off"), help="PID hover feed-forward (default: the preset's)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speedup", type=_speedup, default=1.0, help="lockstep: F x wall clock; 0 = as fast as possible")
+    p.add_argument("--rate", type=_rate, default=None, metavar="HZ", help="controller rate (default 400)")
+    p.add_argument("--physics-substeps", type=int, default=None, help="RK4 steps per controller tick (default 2)")
+    p.add_argument("--reference", help="scripted reference flown from start-up, e.g. 'paper' or 'z=5' or "
+                                       "'0:z=2; 10:z=5,yaw=90deg' (until the GCS commands land, the way to fly)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--log-dir", metavar="DIR", help="write .tlog files, the state log and flight.json")
+    p.add_argument("--instance", type=int, default=0, help="run beside others: ports + 10 x N, system id N + 1")
+    p.add_argument("--gcs", metavar="HOST:PORT", help="ground-station UDP target (default 127.0.0.1:14550+10N)")
+    p.add_argument("--plant", choices=("rigid_body", "paper"), default="rigid_body")
+    p.add_argument("--vehicle", metavar="FILE.toml", help="the simulated vehicle (and the controller's model)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a simulated-vehicle parameter error, e.g. body.mass_kg=2.5 (the controller keeps its model)")
+    p.add_argument("--disturbances", metavar="FILE.toml", help="disturbance schedule for the simulator")
+    p.add_argument("--paper-disturbance", choices=("none", "jump", "load", "loss"))
+    p.add_argument("--noise", action="store_true", help="the paper's sensor noise")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hexlink", description=__doc__)
+    parser = argparse.ArgumentParser(prog="hexlink", description=__doc__,
+                                     epilog="hexlink sim ... / hexlink fc ... start one process of the pair "
+                                            "(see hexlink sim --help, hexlink fc --help)")
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_sitl(sub)
+    sub.add_parser("sim", help="the simulator process alone (options: hexlink sim --help)", add_help=False)
+    sub.add_parser("fc", help="the flight-controller process alone (options: hexlink fc --help)", add_help=False)
     _add_experiment(sub)
     _add_bench(sub)
     return parser
@@ -73,8 +116,29 @@ def _floats(text: str, what: str) -> list[float]:
     return values
 
 
+def _sitl(args) -> int:
+    from hexlink.launcher import PairOptions, run_sitl
+    opts = PairOptions(instance=args.instance, clock=args.clock, speedup=args.speedup, rate_hz=args.rate,
+                       physics_substeps=args.physics_substeps, controller=args.controller, preset=args.preset,
+                       feedforward=None if args.feedforward is None else args.feedforward == "on",
+                       reference=args.reference, duration_s=args.duration, log_dir=args.log_dir, plant=args.plant,
+                       vehicle=args.vehicle, vehicle_set=tuple(args.set), model=args.vehicle,
+                       disturbances=args.disturbances, paper_disturbance=args.paper_disturbance, noise=args.noise,
+                       seed=args.seed, gcs=args.gcs)
+    return run_sitl(opts, echo=not args.quiet)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "sim":
+        from sim.process import main as sim_main
+        return sim_main(argv[1:], prog="hexlink sim")
+    if argv and argv[0] == "fc":
+        from firmware_model.process import main as fc_main
+        return fc_main(argv[1:], prog="hexlink fc")
     args = build_parser().parse_args(argv)
+    if args.command == "sitl":
+        return _sitl(args)
     if args.command == "experiment" and args.experiment == "paper":
         from hexlink.experiments.paper import format_report, run_paper
         groups = tuple(args.only) if args.only else ("tables", "mass", "inertia")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from array import array
@@ -9,18 +10,45 @@ from array import array
 RESYNC_BEHIND_S = 0.5     # pacing: further behind than this (a stall), restart the schedule from now
 
 
+class Stopped(Exception):
+    """Raised out of a blocking wait by SIGTERM / SIGINT."""
+
+
 class StopFlag:
-    """Set by SIGTERM / SIGINT; loops check it (their waits are short) and then close their logs."""
+    """Set by SIGTERM / SIGINT. Loops check ``stop`` between ticks; while ``blocking`` is set (the process
+    sits in a receive that may never return) the signal raises ``Stopped`` instead, so the process leaves
+    the wait at once and closes its logs on the way out."""
+
+    PARENT_ENV = "HEXLINK_PARENT_PID"    # set by the launcher: stop when it is gone (even after SIGKILL)
 
     def __init__(self) -> None:
         self.stop = False
-        self.signal: int | None = None
+        self.blocking = False
+        self.signal: int | str | None = None
+        parent = os.environ.get(self.PARENT_ENV, "")
+        self.parent = int(parent) if parent.isdigit() else None
+        self._next_parent_check = 0.0
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._handle)
+
+    def check_parent(self) -> None:
+        """At most once a second: stop if the launcher that started this process has gone."""
+        if self.parent is None:
+            return
+        now = time.monotonic()
+        if now < self._next_parent_check:
+            return
+        self._next_parent_check = now + 1.0
+        if os.getppid() != self.parent:
+            self.stop = True
+            self.signal = "launcher gone"
 
     def _handle(self, signum, frame) -> None:
         self.stop = True
         self.signal = signum
+        if self.blocking:
+            self.blocking = False
+            raise Stopped(signal.Signals(signum).name)
 
 
 class Pacer:

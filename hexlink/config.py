@@ -89,3 +89,34 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 def to_dict(obj: Any) -> dict[str, Any]:
     """A dataclass as plain nested dicts and lists (for JSON output)."""
     return dataclasses.asdict(obj)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """'section.key=value' -> (['section', 'key'], value); value in TOML syntax (4.0, true, [1, 2])."""
+    key, eq, raw = text.partition("=")
+    path = [p for p in key.strip().split(".") if p]
+    if not eq or not path:
+        raise ConfigError(f"override {text!r}: expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()          # a bare word is a string
+    return path, value
+
+
+def apply_overrides(obj: T, overrides: list[str], where: str = "") -> T:
+    """A copy of dataclass ``obj`` with ``section.key=value`` overrides, validated as a TOML file would be."""
+    if not overrides:
+        return obj
+    data = dataclasses.asdict(obj)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = data
+        for part in path[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"override {text!r}: {part!r} is not a section of {where or type(obj).__name__}")
+            node = node[part]
+        if path[-1] not in node:
+            raise ConfigError(f"override {text!r}: unknown key {path[-1]!r}; known: {sorted(node)}")
+        node[path[-1]] = value
+    return from_dict(type(obj), data, where or type(obj).__name__)

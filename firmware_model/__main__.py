@@ -1,0 +1,5 @@
+import sys
+
+from firmware_model.process import main
+
+sys.exit(main())

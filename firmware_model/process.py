@@ -1,0 +1,226 @@
+"""The flight-controller process (``python -m firmware_model``, ``hexlink fc``).
+
+Listens on the sim link (default 127.0.0.1:9002 + 10 N) and answers the sender of each sensor frame.
+
+Lockstep (default): every new frame is one controller tick; the answer (SERVO_OUTPUT_RAW echoing the
+frame's time) goes back at once. A duplicate frame (same time) gets the cached answer again and does
+not tick the controller; a gap is counted; a frame whose time goes backwards is a simulator reset: the
+controller starts afresh. Realtime: the loop ticks on absolute wall-clock deadlines at ``--rate`` and
+uses the newest frame received (counting ticks with no new frame and overruns).
+
+docs/sitl.md has the whole contract.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from firmware_model.flight import ControllerChoice, FlightCore, build_law
+from firmware_model.reference import ReferenceError, parse_reference
+from hexlink.clock import DeadlineLoop, StopFlag, Stopped
+from hexlink.config import ConfigError, apply_overrides
+from hexlink.endpoints import Instance, format_addr, parse_addr
+from hexlink.gcs import COPTER_MODE_GUIDED, GcsLink
+from hexlink.logs import write_json
+from hexlink.rates import load_rates
+from hexlink.stats import percentiles_ms
+from hexlink.udp import LinkError, UdpLink
+from hexlink.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
+from sim.params import load_vehicle
+
+IDLE_WAKE_S = 0.1       # lockstep: wake this often without frames (heartbeats, stop signals)
+
+
+def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="hexlink flight-controller process")
+    p.add_argument("--instance", type=int, default=0, help="shift ports by 10 x N, system id N + 1")
+    p.add_argument("--listen", metavar="HOST:PORT", help="sim-link address (default 127.0.0.1:9002+10N)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--rate", type=float, default=None, help="controller rate [Hz] (default rates.toml: 400)")
+    p.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    p.add_argument("--preset", default="default", help="gain preset in controllers.toml (default, paper)")
+    p.add_argument("--feedforward", choices=("on", "off"), help="PID hover feed-forward (default: the preset's)")
+    p.add_argument("--ideal-actuator", action="store_true", help="mix without clipping (a diagnostic)")
+    p.add_argument("--vehicle", metavar="FILE.toml", help="the controller's vehicle model (default: nominal)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a model parameter, e.g. body.mass_kg=2.5 (repeatable)")
+    p.add_argument("--reference", help="fly this scripted reference from start-up (see firmware_model.reference; "
+                                        "'paper' = 5 m and 5 deg steps); without it the motors stay stopped")
+    p.add_argument("--gcs", metavar="HOST:PORT",
+                   help="ground-station UDP target (default 127.0.0.1:14550+10N; 'none' for no GCS link)")
+    p.add_argument("--log-dir", metavar="DIR", help="write gcs.tlog and fc_summary.json")
+    return p
+
+
+class FcProcess:
+    def __init__(self, args: argparse.Namespace, stop: StopFlag):
+        self.args = args
+        self.stop = stop
+        inst = Instance(args.instance)
+        rate = args.rate if args.rate is not None else load_rates().controller_hz
+        if not (rate == rate and 1.0 <= rate <= 10000.0):
+            raise ValueError(f"--rate must be in [1, 10000] Hz, got {rate}")
+        self.rate_hz = rate
+        self.period_us = 1e6 / rate
+        self.model = apply_overrides(load_vehicle(args.vehicle), args.set, "vehicle model")
+        ff = None if args.feedforward is None else args.feedforward == "on"
+        self.choice = ControllerChoice(args.controller, args.preset, ff, args.ideal_actuator)
+        self.reference = parse_reference(args.reference) if args.reference else None
+        self.core = self._new_core()
+        self.codec = Codec(inst.system_id, FC_COMPONENT_ID)
+        listen = parse_addr(args.listen) if args.listen else inst.fc_sim_addr
+        self.link = UdpLink(listen, what="sim link")
+        self.log_dir = Path(args.log_dir) if args.log_dir else None
+        self.gcs = None
+        if (args.gcs or "").lower() != "none":
+            target = parse_addr(args.gcs) if args.gcs else inst.gcs_udp_addr
+            self.gcs = GcsLink(self.codec, target, self.log_dir / "gcs.tlog" if self.log_dir else None)
+        self.assembler = FrameAssembler()
+        self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
+                           rejected_frames=0, foreign_messages=0, stale_ticks=0)
+        self.last_t_us: int | None = None
+        self.last_frame = None
+        self.last_answer: bytes | None = None
+        self.sim_addr = None
+        self.loop: DeadlineLoop | None = None
+        self.wall0 = time.monotonic()
+        self.exit_reason = "running"
+
+    def _new_core(self) -> FlightCore:
+        return FlightCore(build_law(self.choice, self.model), self.rate_hz, self.reference)
+
+    def _frames(self, data: bytes):
+        c = self.counts
+        msgs = self.codec.parse(data)
+        sysid = self.codec.system_id
+        own = []
+        for m in msgs:
+            if m.get_srcSystem() != sysid:
+                c["foreign_messages"] += 1
+            else:
+                own.append(m)
+        frames, _ = self.assembler.feed(own)
+        for f in frames:
+            if not frame_is_finite(f.frame):
+                c["rejected_frames"] += 1
+                continue
+            c["frames"] += 1
+            yield f
+
+    def _tick(self, f) -> bytes:
+        pwm = self.core.step(f.t_us, f.frame)
+        self.counts["ticks"] += 1
+        return encode_servo_output(self.codec, f.t_us, pwm)
+
+    def _service_gcs(self) -> None:
+        self.stop.check_parent()
+        if self.gcs is not None:
+            f = self.last_frame
+            self.gcs.service(self.core.armed, COPTER_MODE_GUIDED, (self.last_t_us or 0) // 1000,
+                             f.frame if f is not None else None)
+
+    # --- lockstep ------------------------------------------------------------------------------------
+    def run_lockstep(self) -> None:
+        link, c = self.link, self.counts
+        while not self.stop.stop:
+            self.stop.blocking = True
+            try:
+                data = link.recv(IDLE_WAKE_S)
+            finally:
+                self.stop.blocking = False
+            if data is not None:
+                for f in self._frames(data):
+                    last = self.last_t_us
+                    if last is not None:
+                        if f.t_us == last:
+                            c["duplicates"] += 1
+                            link.send(self.last_answer, link.last_sender)
+                            continue
+                        if f.t_us < last:
+                            c["resets"] += 1
+                            print(f"fc: simulation time went back from {last} to {f.t_us} us: controller reset",
+                                  file=sys.stderr, flush=True)
+                            self.core = self._new_core()
+                        elif f.t_us - last > 1.5 * self.period_us:
+                            c["gaps"] += 1
+                            c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
+                    self.last_answer = self._tick(f)
+                    self.last_t_us, self.last_frame = f.t_us, f
+                    link.send(self.last_answer, link.last_sender)
+            self._service_gcs()
+
+    # --- realtime ------------------------------------------------------------------------------------
+    def run_realtime(self) -> None:
+        link, c = self.link, self.counts
+        loop = self.loop = DeadlineLoop(1.0 / self.rate_hz)
+        while not self.stop.stop:
+            loop.wait()
+            newest = None
+            for data in link.drain():
+                for f in self._frames(data):
+                    if newest is None or f.t_us > newest.t_us:
+                        newest = f
+            if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
+                c["resets"] += 1
+                self.core = self._new_core()
+            if newest is not None and newest.t_us != self.last_t_us:
+                self.last_t_us, self.last_frame = newest.t_us, newest
+                self.sim_addr = link.last_sender
+            elif self.last_frame is not None:
+                c["stale_ticks"] += 1
+            if self.last_frame is not None:
+                link.send(self._tick(self.last_frame), self.sim_addr)
+            self._service_gcs()
+
+    # --- end -----------------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        wall = time.monotonic() - self.wall0
+        out = {"process": "fc", "clock": self.args.clock, "rate_hz": self.rate_hz,
+               "controller": self.choice.kind, "preset": self.choice.preset,
+               "reference": self.reference.describe() if self.reference else None,
+               "system_id": self.codec.system_id, "listen": format_addr(self.link.local),
+               "wall_time_s": wall, "last_frame_time_s": (self.last_t_us or 0) / 1e6,
+               **self.counts, "bad_data": self.codec.bad_data, "incomplete_frames": self.assembler.ignored,
+               "gcs": format_addr(self.gcs.target) if self.gcs else None,
+               "gcs_messages_in": self.gcs.messages_in if self.gcs else 0,
+               "exit": self.exit_reason}
+        if self.loop is not None:
+            out["overruns"] = self.loop.overruns
+            out["skipped_ticks"] = self.loop.skipped
+            out["tick_lateness_ms"] = percentiles_ms(self.loop.lateness_s)
+        return out
+
+    def close(self) -> None:
+        if self.gcs:
+            self.gcs.close()
+        if self.log_dir:
+            write_json(self.log_dir / "fc_summary.json", self.summary())
+        self.link.close()
+
+
+def main(argv: list[str] | None = None, prog: str = "python -m firmware_model") -> int:
+    args = build_parser(prog).parse_args(argv)
+    stop = StopFlag()
+    try:
+        proc = FcProcess(args, stop)
+    except (ConfigError, ReferenceError, ValueError, LinkError, OSError) as exc:
+        print(f"fc: error: {exc}", file=sys.stderr)
+        return 2
+    gcs = format_addr(proc.gcs.target) if proc.gcs else "none"
+    print(f"fc ready: sim link {format_addr(proc.link.local)}, GCS udp {gcs}, {args.clock}, {proc.rate_hz:g} Hz, "
+          f"{proc.choice.kind} ({proc.choice.preset}), system {proc.codec.system_id}, "
+          f"reference {proc.reference.describe() if proc.reference else 'none (motors stopped)'}", flush=True)
+    try:
+        (proc.run_lockstep if args.clock == "lockstep" else proc.run_realtime)()
+        proc.exit_reason = f"signal {stop.signal}"
+    except Stopped as exc:
+        proc.exit_reason = f"stopped by {exc}"
+    finally:
+        proc.close()
+    c = proc.counts
+    print(f"fc done: {c['ticks']} ticks, {c['duplicates']} duplicate frames, {c['gaps']} gaps, "
+          f"{c['resets']} resets ({proc.exit_reason})", flush=True)
+    return 0

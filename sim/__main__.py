@@ -1,0 +1,5 @@
+import sys
+
+from sim.process import main
+
+sys.exit(main())

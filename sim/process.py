@@ -1,0 +1,329 @@
+"""The simulator process: the vehicle on one end of the sim link (``python -m sim``, ``hexlink sim``).
+
+Lockstep (default): the simulator owns time. Per controller tick it sends one datagram holding the
+sensor frame, waits for the SERVO_OUTPUT_RAW (or HIL_ACTUATOR_CONTROLS) that answers that frame, applies
+its PWMs, integrates ``substeps`` RK4 steps, then paces to ``--speedup`` x wall clock. A missing answer
+is resent (same bytes), then counted as a dropped frame with the last PWMs held.
+
+Realtime: ticks on absolute wall-clock deadlines; at each it applies the newest answer received,
+sends the frame and integrates one tick. A tick later than a whole period is an overrun: the physics
+catches up without frames for the ticks missed.
+
+docs/sitl.md has the whole contract.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from hexlink.clock import DeadlineLoop, Pacer, StopFlag, Stopped
+from hexlink.config import ConfigError, apply_overrides, from_dict, load_toml
+from hexlink.endpoints import Instance, format_addr, parse_addr
+from hexlink.logs import StateLog, TlogWriter, write_json
+from hexlink.rates import Rates, load_rates
+from hexlink.stats import percentiles_ms
+from hexlink.udp import LinkError, UdpLink
+from hexlink.wire import SIM_COMPONENT_ID, Codec, decode_motor_answer, echo_age_us, encode_sensor_frame, frame_time_us
+from sim.disturbances import DisturbanceSpec, paper_disturbance
+from sim.noise import NoiseSpec
+from sim.params import load_vehicle
+from sim.simulator import Simulator
+
+ANSWER_KINDS = ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS")
+
+
+class PeerSilent(RuntimeError):
+    """The flight controller stopped answering (or never did)."""
+
+
+def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog,
+                                description="hexlink simulator process (the vehicle side of the sim link)")
+    p.add_argument("--instance", type=int, default=0, help="shift ports by 10 x N (default 0)")
+    p.add_argument("--fc", metavar="HOST:PORT",
+                   help="the flight controller's sim-link address (default 127.0.0.1:9002+10N)")
+    p.add_argument("--bind", metavar="HOST:PORT", help="this process's address (default 127.0.0.1:9003+10N)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="lockstep pacing: F x wall clock, 0 = as fast as possible")
+    p.add_argument("--rate", type=float, default=None, help="controller tick rate [Hz] (default rates.toml: 400)")
+    p.add_argument("--physics-substeps", type=int, default=None, help="RK4 steps per tick (default rates.toml: 2)")
+    p.add_argument("--plant", choices=("rigid_body", "paper"), default="rigid_body", help="plant fidelity")
+    p.add_argument("--vehicle", metavar="FILE.toml", help="vehicle parameters (default: the shipped hexacopter)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a vehicle parameter, e.g. body.mass_kg=2.5 (repeatable): a parameter error")
+    p.add_argument("--disturbances", metavar="FILE.toml", help="disturbance schedule (sim.disturbances)")
+    p.add_argument("--paper-disturbance", choices=("none", "jump", "load", "loss"),
+                   help="one of the paper's disturbances at --disturbance-time")
+    p.add_argument("--disturbance-time", type=float, default=10.0)
+    p.add_argument("--noise", action="store_true", help="add the paper's sensor noise (seeded by --seed)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--log-dir", metavar="DIR", help="write sim_link.tlog, sim_states.f64 and sim_summary.json")
+    p.add_argument("--answer-timeout", type=float, default=0.1, help="lockstep: resend a frame after this [s]")
+    p.add_argument("--retries", type=int, default=3, help="lockstep: resends before a frame counts as dropped")
+    p.add_argument("--link-timeout", type=float, default=30.0,
+                   help="give up if the flight controller never answers within this [s]")
+    p.add_argument("--peer-timeout", type=float, default=5.0,
+                   help="give up if the flight controller stops answering for this long [s]")
+    return p
+
+
+class SimProcess:
+    def __init__(self, args: argparse.Namespace, stop: StopFlag):
+        self.args = args
+        self.stop = stop
+        inst = Instance(args.instance)
+        rates = load_rates()
+        rates = Rates(args.rate if args.rate is not None else rates.controller_hz,
+                      args.physics_substeps if args.physics_substeps is not None else rates.physics_substeps)
+        self.rates = rates
+        vehicle = apply_overrides(load_vehicle(args.vehicle), args.set, "vehicle")
+        if args.disturbances:
+            dist = from_dict(DisturbanceSpec, load_toml(args.disturbances), args.disturbances)
+        elif args.paper_disturbance:
+            dist = paper_disturbance(args.paper_disturbance, vehicle.body.mass_kg, vehicle.body.gravity_mps2,
+                                     args.disturbance_time)
+        else:
+            dist = DisturbanceSpec()
+        noise = NoiseSpec(seed=args.seed) if args.noise else None
+        self.sim = Simulator(vehicle, args.plant, rates.physics_dt, dist, noise)
+        self.codec = Codec(inst.system_id, SIM_COMPONENT_ID)
+        self.fc_addr = parse_addr(args.fc) if args.fc else inst.fc_sim_addr
+        bind = parse_addr(args.bind) if args.bind else inst.sim_addr
+        if args.speedup < 0 or args.speedup != args.speedup:
+            raise ValueError(f"--speedup must be >= 0, got {args.speedup}")
+        for name in ("answer_timeout", "link_timeout", "peer_timeout"):
+            if not getattr(args, name) > 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be positive")
+        if args.duration is not None and not args.duration > 0:
+            raise ValueError("--duration must be positive")
+        self.link = UdpLink(bind, self.fc_addr, what="sim link")
+        esc = vehicle.esc
+        self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
+        self.log_dir = Path(args.log_dir) if args.log_dir else None
+        self.tlog = TlogWriter(self.log_dir / "sim_link.tlog") if self.log_dir else None
+        self.states = StateLog(self.log_dir / "sim_states.f64") if self.log_dir else None
+        if self.states:
+            self.states.append(self.sim.t, self.sim.euler_state())
+        self.counts = dict(frames_sent=0, answers=0, resends=0, dropped_frames=0, late_answers=0,
+                           future_answers=0, rejected_answers=0, foreign_messages=0, other_messages=0)
+        self.linked_at_wall: float | None = None
+        self.last_answer_wall = 0.0
+        self.tick = 0
+        self.wall0 = time.monotonic()
+        self.loop: DeadlineLoop | None = None
+        self.exit_reason = "running"
+
+    # --- helpers -------------------------------------------------------------------------------------
+    def _frame_datagram(self, t_us: int) -> bytes:
+        bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
+        if self.tlog:
+            self.tlog.write_many(bufs)
+        self.counts["frames_sent"] += 1
+        return b"".join(bufs)
+
+    def _answers(self, data: bytes):
+        """Valid motor answers in a datagram, counting everything else."""
+        msgs = self.codec.parse(data)
+        if self.tlog:
+            self.tlog.write_many([m.get_msgbuf() for m in msgs])
+        c = self.counts
+        sysid = self.codec.system_id
+        for m in msgs:
+            if m.get_srcSystem() != sysid:
+                c["foreign_messages"] += 1
+                continue
+            if m.get_type() not in ANSWER_KINDS:
+                c["other_messages"] += 1
+                continue
+            ans = decode_motor_answer(m, *self.pwm_range)
+            if ans is None:
+                c["rejected_answers"] += 1
+                continue
+            yield ans
+
+    def _linked(self) -> None:
+        now = time.monotonic()
+        self.last_answer_wall = now
+        if self.linked_at_wall is None:
+            self.linked_at_wall = now
+            print(f"sim linked: flight controller answering at {format_addr(self.fc_addr)} "
+                  f"(system {self.codec.system_id}) after {now - self.wall0:.2f} s", flush=True)
+
+    def _advance_tick(self) -> None:
+        sim, states = self.sim, self.states
+        if states is None:
+            sim.advance(self.rates.physics_substeps)
+        else:
+            for _ in range(self.rates.physics_substeps):
+                sim.advance(1)
+                states.append(sim.t, sim.euler_state())
+        self.tick += 1
+
+    def _flush(self) -> None:
+        self.stop.check_parent()
+        if self.tlog:
+            self.tlog.maybe_flush()
+        if self.states:
+            self.states.maybe_flush()
+
+    def _check_peer(self) -> None:
+        now = time.monotonic()
+        if self.linked_at_wall is None:
+            if now - self.wall0 > self.args.link_timeout:
+                raise PeerSilent(f"no answer from the flight controller at {format_addr(self.fc_addr)} within "
+                                 f"{self.args.link_timeout:g} s (is it running, on the same --instance/--rate?)")
+        elif now - self.last_answer_wall > self.args.peer_timeout:
+            raise PeerSilent(f"the flight controller at {format_addr(self.fc_addr)} has not answered for "
+                             f"{now - self.last_answer_wall:.1f} s (sim time {self.sim.t:.3f} s)")
+
+    def _total_ticks(self) -> int | None:
+        d = self.args.duration
+        return None if d is None else int(round(d * self.rates.controller_hz))
+
+    # --- lockstep ------------------------------------------------------------------------------------
+    def _exchange(self, t_us: int, datagram: bytes):
+        link, args, c = self.link, self.args, self.counts
+        link.send(datagram)
+        attempts = 0
+        deadline = time.monotonic() + args.answer_timeout
+        while True:
+            self.stop.blocking = True
+            try:
+                data = link.recv(max(0.0, deadline - time.monotonic()))
+            finally:
+                self.stop.blocking = False
+            if data is not None:
+                for ans in self._answers(data):
+                    age = echo_age_us(t_us, ans)
+                    if age == 0:
+                        c["answers"] += 1
+                        self._linked()
+                        return ans
+                    c["late_answers" if age > 0 else "future_answers"] += 1
+                if time.monotonic() < deadline:
+                    continue
+            if self.stop.stop:
+                return None
+            self._check_peer()
+            attempts += 1
+            if self.linked_at_wall is not None and attempts > args.retries:
+                c["dropped_frames"] += 1
+                return None
+            c["resends"] += 1
+            link.send(datagram)
+            deadline = time.monotonic() + args.answer_timeout
+
+    def run_lockstep(self) -> None:
+        total = self._total_ticks()
+        pacer = Pacer(self.args.speedup)
+        rate = self.rates.controller_hz
+        sim = self.sim
+        while not self.stop.stop and (total is None or self.tick < total):
+            t_us = frame_time_us(self.tick, rate)
+            ans = self._exchange(t_us, self._frame_datagram(t_us))
+            if self.stop.stop:
+                break
+            if ans is not None:
+                sim.set_pwm(ans.pwm_us)
+            if self.tick == 0:
+                pacer.start(sim.t)
+            self._advance_tick()
+            pacer.wait(sim.t)
+            self._flush()
+        self.pace_resyncs = pacer.resyncs
+
+    # --- realtime ------------------------------------------------------------------------------------
+    def run_realtime(self) -> None:
+        total = self._total_ticks()
+        rate = self.rates.controller_hz
+        sim, link, c = self.sim, self.link, self.counts
+        loop = self.loop = DeadlineLoop(1.0 / rate)
+        newest = None
+        while not self.stop.stop and (total is None or self.tick < total):
+            k = loop.wait()
+            while self.tick < k and (total is None or self.tick < total):   # missed ticks: physics catches up
+                self._advance_tick()
+            for data in link.drain():
+                for ans in self._answers(data):
+                    if newest is None or echo_age_us(newest.echo_us, ans) <= 0:
+                        newest = ans
+                    else:
+                        c["late_answers"] += 1      # overtaken by a newer answer already applied
+                    c["answers"] += 1
+                    self._linked()
+            if newest is not None:
+                sim.set_pwm(newest.pwm_us)
+            else:
+                self._check_peer()
+            if self.linked_at_wall is not None:
+                self._check_peer()
+            link.send(self._frame_datagram(frame_time_us(self.tick, rate)))
+            self._advance_tick()
+            self._flush()
+        self.pace_resyncs = 0
+
+    # --- end -----------------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        wall = time.monotonic() - self.wall0
+        out = {
+            "process": "sim", "clock": self.args.clock, "speedup": self.args.speedup,
+            "rate_hz": self.rates.controller_hz, "physics_substeps": self.rates.physics_substeps,
+            "plant": self.args.plant, "system_id": self.codec.system_id,
+            "sim_link": {"bind": format_addr(self.link.local), "fc": format_addr(self.fc_addr)},
+            "ticks": self.tick, "sim_time_s": self.sim.t, "wall_time_s": wall,
+            "real_time_factor": self.sim.t / wall if wall > 0 else None,
+            **self.counts, "bad_data": self.codec.bad_data,
+            "datagrams_in": self.link.datagrams_in, "datagrams_out": self.link.datagrams_out,
+            "send_errors": self.link.send_errors, "pace_resyncs": getattr(self, "pace_resyncs", 0),
+            "exit": self.exit_reason,
+        }
+        if self.loop is not None:
+            out["overruns"] = self.loop.overruns
+            out["skipped_ticks"] = self.loop.skipped
+            out["tick_lateness_ms"] = percentiles_ms(self.loop.lateness_s)
+        if self.states:
+            out["state_log"] = {"file": self.states.path.name, "rows": self.states.rows}
+        return out
+
+    def close(self) -> None:
+        if self.tlog:
+            self.tlog.close()
+        if self.states:
+            self.states.close()
+        if self.log_dir:
+            write_json(self.log_dir / "sim_summary.json", self.summary())
+        self.link.close()
+
+
+def main(argv: list[str] | None = None, prog: str = "python -m sim") -> int:
+    args = build_parser(prog).parse_args(argv)
+    stop = StopFlag()
+    try:
+        proc = SimProcess(args, stop)
+    except (ConfigError, ValueError, LinkError, OSError) as exc:
+        print(f"sim: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"sim ready: {format_addr(proc.link.local)} -> flight controller {format_addr(proc.fc_addr)}, "
+          f"{args.clock}, {proc.rates.controller_hz:g} Hz x {proc.rates.physics_substeps}, plant {args.plant}",
+          flush=True)
+    rc = 0
+    try:
+        (proc.run_lockstep if args.clock == "lockstep" else proc.run_realtime)()
+        proc.exit_reason = f"signal {stop.signal}" if stop.stop else "duration reached"
+    except Stopped as exc:
+        proc.exit_reason = f"stopped by {exc}"
+    except PeerSilent as exc:
+        proc.exit_reason = f"error: {exc}"
+        print(f"sim: error: {exc}", file=sys.stderr)
+        rc = 3
+    finally:
+        proc.close()
+    s = proc.summary()
+    print(f"sim done: {s['ticks']} ticks, {s['sim_time_s']:.3f} s simulated in {s['wall_time_s']:.2f} s, "
+          f"{s['dropped_frames']} dropped, {s['resends']} resent ({proc.exit_reason})", flush=True)
+    return rc
