@@ -33,6 +33,10 @@ def _add_experiment(sub) -> None:
     paper.add_argument("--plots", metavar="DIR", help="write the figures as PNG files")
     paper.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs)")
     paper.add_argument("--no-progress", action="store_true", help="no progress bar")
+    paper.add_argument("--via", choices=("inprocess", "sitl"), default="inprocess",
+                       help="sitl: fly each run through the two real processes in lockstep and show the IAE next "
+                            "to the in-process runs (sampled at --rate, default 400 Hz; tables group unless --only)")
+    paper.add_argument("--keep-logs", metavar="DIR", help="--via sitl: keep each flight's logs under DIR")
 
     rate = esub.add_parser("rate", help="SMC and PID against controller rate and loop delay")
     rate.add_argument("--preset", action="append", help="gain presets to study (default: paper and default)")
@@ -53,6 +57,11 @@ def _add_bench(sub) -> None:
     bsim.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
     bsim.add_argument("--repeat", type=int, default=3)
     bsim.add_argument("--profile", action="store_true", help="print where a tick's time goes (cProfile)")
+    block = bsub.add_parser("lockstep", help="lockstep SITL ticks per second next to the wire limit")
+    block.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
+    block.add_argument("--repeat", type=int, default=3)
+    block.add_argument("--exchanges", type=int, default=20000, help="ping-pong exchanges per wire-limit run")
+    block.add_argument("--profile", action="store_true", help="also profile both processes")
 
 
 def _speedup(value: str) -> float:
@@ -139,6 +148,17 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "sitl":
         return _sitl(args)
+    if args.command == "experiment" and args.experiment == "paper" and args.via == "sitl":
+        from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
+        out = run_paper_via_sitl(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration,
+                                 preset=args.preset, groups=tuple(args.only) if args.only else ("tables",),
+                                 workers=args.workers, progress=not args.no_progress, keep_logs=args.keep_logs)
+        print(format_sitl_report(out))
+        if args.json:
+            from hexlink.logs import write_json
+            write_json(args.json, out)
+            print(f"JSON written to {args.json}")
+        return 0
     if args.command == "experiment" and args.experiment == "paper":
         from hexlink.experiments.paper import format_report, run_paper
         groups = tuple(args.only) if args.only else ("tables", "mass", "inertia")
@@ -163,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
             from hexlink.logs import write_json
             write_json(args.json, out)
             print(f"JSON written to {args.json}")
+        return 0
+    if args.command == "bench" and args.bench == "lockstep":
+        from hexlink.experiments.bench_lockstep import bench_lockstep
+        print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges,
+                             profile=args.profile))
         return 0
     if args.command == "bench" and args.bench == "sim":
         from hexlink.experiments.bench_sim import bench_sim

@@ -58,6 +58,7 @@ class PairOptions:
     gcs: str | None = None
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
+    python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
 
     def common(self) -> list[str]:
         out = ["--instance", str(self.instance), "--clock", self.clock]
@@ -66,8 +67,8 @@ class PairOptions:
         return out
 
     def sim_argv(self) -> list[str]:
-        a = [sys.executable, "-m", "sim", *self.common(), "--speedup", repr(float(self.speedup)),
-             "--plant", self.plant, "--seed", str(self.seed)]
+        a = [sys.executable, *self.python_prefix.get("sim", []), "-m", "sim", *self.common(),
+             "--speedup", repr(float(self.speedup)), "--plant", self.plant, "--seed", str(self.seed)]
         if self.physics_substeps is not None:
             a += ["--physics-substeps", str(self.physics_substeps)]
         if self.duration_s is not None:
@@ -87,8 +88,8 @@ class PairOptions:
         return a + list(self.extra_sim)
 
     def fc_argv(self) -> list[str]:
-        a = [sys.executable, "-m", "firmware_model", *self.common(), "--controller", self.controller,
-             "--preset", self.preset]
+        a = [sys.executable, *self.python_prefix.get("fc", []), "-m", "firmware_model", *self.common(),
+             "--controller", self.controller, "--preset", self.preset]
         if self.feedforward is not None:
             a += ["--feedforward", "on" if self.feedforward else "off"]
         if self.reference:
