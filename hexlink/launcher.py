@@ -224,7 +224,8 @@ class Pair:
             clock = "lockstep, as fast as possible"
         return (f"hexlink sitl ready: instance {o.instance} (system {inst.system_id}); "
                 f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS udp {gcs}; "
-                f"{clock}; {o.controller} ({o.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz"
+                f"{clock}; {o.controller} ({o.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz; "
+                f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
 
     def poll_dead(self) -> Child | None:

@@ -226,8 +226,8 @@ class SimProcess:
         while not self.stop.stop and (total is None or self.tick < total):
             t_us = frame_time_us(self.tick, rate)
             ans = self._exchange(t_us, self._frame_datagram(t_us))
-            if self.stop.stop:
-                break
+            if ans is None and self.stop.stop:
+                break          # an answered frame completes its tick, so the logs end on a whole tick
             if ans is not None:
                 sim.set_pwm(ans.pwm_us)
             if self.tick == 0:
