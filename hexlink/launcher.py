@@ -331,7 +331,10 @@ def run_sitl(opts: PairOptions, echo: bool = True) -> int:
     flight = pair.flight()
     if flight.log_dir:
         s = flight.summary
-        line = f"hexlink sitl: {s.get('ticks')} ticks, {s.get('duration_s') or 0:.2f} s simulated"
+        line = (f"hexlink sitl: {s.get('ticks')} ticks, {s.get('duration_s') or 0:.2f} s simulated, "
+                f"{s.get('frames_lost')} frames lost")
+        if flight.states is not None and len(flight.states):
+            line += f"; altitude {flight.states[-1, 3]:.3f} m"
         if flight.iae:
             line += "; IAE " + ", ".join(f"{k} {v:.4g}" for k, v in flight.iae.items())
         print(line + f"; summary {flight.log_dir / 'flight.json'}", flush=True)

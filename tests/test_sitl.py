@@ -334,3 +334,12 @@ def test_paper_via_sitl_matches_the_inprocess_wire_run():
     assert len(out["runs"]) == 10
     assert all(r["identical"] for r in out["runs"]), format_sitl_report(out)
     assert "10 of 10 SITL runs identical" in format_sitl_report(out)
+
+
+def test_bench_lockstep_runs_and_reports_ratios():
+    """A smoke run of the benchmark (its figures are printed, never asserted)."""
+    from hexlink.experiments.bench_lockstep import bench_lockstep
+    out = bench_lockstep(seconds=0.5, repeat=1, exchanges=300, profile=True)
+    for text in ("wire limit, raw", "wire limit, same frames", "lockstep pair, no logs", "vs wire", "targets:",
+                 "simulator: ", "flight controller: ", "physics", "control"):
+        assert text in out, out

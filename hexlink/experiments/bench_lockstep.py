@@ -107,12 +107,13 @@ def lockstep_rate(seconds: float, log: bool, instance: int, prefix: dict[str, li
 
 
 CATEGORIES = (
-    ("system calls", ("method 'sendto'", "method 'recvfrom'", "method 'settimeout'", "method 'recv'",
-                      "method 'poll'", "select")),
+    ("socket calls, incl. waiting for the peer", ("method 'sendto'", "method 'recvfrom'", "method 'settimeout'",
+                                                  "method 'recv'", "method 'poll'", "select")),
     ("codec (pymavlink)", ("pymavlink",)),
     ("sim link layer (hexlink.wire)", ("hexlink/wire.py",)),
-    ("physics", ("sim/plants.py", "sim/simulator.py", "sim/integrator.py", "sim/kinematics.py",
-                 "sim/disturbances.py", "sim/esc.py", "sim/noise.py")),
+    ("physics", ("sim/plants.py", "sim/simulator.py", "sim/integrator.py", "sim/disturbances.py",
+                 "sim/noise.py")),
+    ("ESC curve and kinematics", ("sim/esc.py", "sim/kinematics.py")),
     ("control", ("firmware_model/",)),
     ("logging", ("hexlink/logs.py",)),
     ("sleep / pacing", ("time.sleep",)),
