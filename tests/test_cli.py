@@ -56,3 +56,22 @@ def test_no_command_is_a_usage_error():
     proc = _hexlink(timeout=60.0)
     assert proc.returncode == 2
     assert "usage" in proc.stderr.lower()
+
+
+@pytest.mark.parametrize("cmd, option", [("sim", "--fc"), ("fc", "--listen"), ("sitl", "--speedup")])
+def test_process_commands_have_their_options(cmd, option):
+    proc = _hexlink(cmd, "--help")
+    assert proc.returncode == 0, proc.stderr
+    assert option in proc.stdout and f"hexlink {cmd}" in proc.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("sitl", "--speedup", "-1"), "speed-up must be >= 0"),
+    (("sim", "--rate", "0", "--instance", "40"), "controller_hz must be in"),
+    (("fc", "--instance", "300"), "--instance must be in 0..254"),
+    (("fc", "--instance", "40", "--set", "body.mass_kg=-1"), "mass_kg must be a positive"),
+])
+def test_bad_process_options_are_refused_clearly(args, message):
+    proc = _hexlink(*args, timeout=60)
+    assert proc.returncode == 2
+    assert message in proc.stderr
