@@ -6,8 +6,10 @@ and the tests run this same object, so a SITL flight and an in-process flight co
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 
+from firmware_model.autopilot import Landed, Mode, Result, Status
 from firmware_model.control_law import ControlLaw
 from firmware_model.controllers import Controller, make_controller
 from firmware_model.gains import load_preset
@@ -64,3 +66,64 @@ class FlightCore:
             return self._off
         sp = self.reference.at(frame_time_s(t_us))
         return self.law.pwm(self.law.tick(frame, sp, self.period_s))
+
+
+class ScriptedFlight:
+    """A FlightCore seen by ground stations: telemetry and parameters work, commands are refused (the
+    scripted reference is flying, armed, in GUIDED, from start-up)."""
+
+    REFUSAL = "Scripted reference flight: commands are off"
+
+    def __init__(self, core: FlightCore, wall_clock=time.monotonic):
+        self.core = core
+        self.wall = wall_clock
+        self.frame: tuple[float, ...] | None = None
+        self.t = 0.0
+        self.pwm: tuple[int, ...] = tuple(core.law.motors_off(int(core.law.model.esc.pwm_min_us)))
+        self.last_frame_wall: float | None = None
+        self.messages: list[tuple[int, str]] = []
+        self.changed = False
+        self.sim_timeout_s = 0.5
+
+    def step(self, t_us: int, frame: tuple[float, ...]) -> list[int]:
+        self.frame, self.t, self.last_frame_wall = frame, t_us / 1e6, self.wall()
+        pwm = self.core.step(t_us, frame)
+        self.pwm = tuple(pwm)
+        return pwm
+
+    def status(self):
+        ok = self.last_frame_wall is not None and self.wall() - self.last_frame_wall <= self.sim_timeout_s
+        sp = self.core.reference.at(self.t) if self.core.reference else None
+        flying = self.frame is not None and self.frame[2] > 0.2
+        return Status(self.core.armed, Mode.GUIDED, Landed.IN_AIR if flying else Landed.ON_GROUND, self.frame,
+                      self.t, self.pwm, ok, False, self.core.law.controller.name,
+                      (0.0, 0.0, sp.z if sp else 0.0))
+
+    def _refuse(self):
+        self.messages.append((4, self.REFUSAL))
+        return Result("denied", self.REFUSAL)
+
+    def arm(self, force: bool = False):
+        return self._refuse()
+
+    def disarm(self, force: bool = False):
+        return self._refuse()
+
+    def set_mode(self, number: int):
+        return self._refuse()
+
+    def takeoff(self, alt_m: float):
+        return self._refuse()
+
+    def land(self):
+        return self._refuse()
+
+    def rtl(self):
+        return self._refuse()
+
+    def set_position_target(self, x, y, z):
+        return self._refuse()
+
+    def drain_messages(self) -> list[tuple[int, str]]:
+        out, self.messages = self.messages, []
+        return out

@@ -16,14 +16,21 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from firmware_model.flight import ControllerChoice, FlightCore, build_law
+from firmware_model.autopilot import Autopilot
+from firmware_model.control_law import ControlLaw
+from firmware_model.controllers import make_controller
+from firmware_model.flight import ControllerChoice, FlightCore, ScriptedFlight
+from firmware_model.gains import load_preset
+from firmware_model.params import ParamError, ParamStore, controller_kind, gains_from, parameter_table
 from firmware_model.reference import ReferenceError, parse_reference
+from firmware_model.settings import load_flight_settings
 from hexlink.clock import DeadlineLoop, StopFlag, Stopped
 from hexlink.config import ConfigError, apply_overrides
 from hexlink.endpoints import Instance, format_addr, parse_addr
-from hexlink.gcs import COPTER_MODE_GUIDED, GcsLink
+from hexlink.gcs import GcsServer, LinkSpec, parse_gcs_url
 from hexlink.logs import write_json
 from hexlink.rates import load_rates
 from hexlink.stats import percentiles_ms
@@ -31,7 +38,7 @@ from hexlink.udp import LinkError, UdpLink
 from hexlink.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
 from sim.params import load_vehicle
 
-IDLE_WAKE_S = 0.1       # lockstep: wake this often without frames (heartbeats, stop signals)
+IDLE_WAKE_S = 0.02      # lockstep: wake this often without frames (ground stations, stop signals)
 
 
 def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentParser:
@@ -49,9 +56,13 @@ def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentPar
                    help="override a model parameter, e.g. body.mass_kg=2.5 (repeatable)")
     p.add_argument("--reference", help="fly this scripted reference from start-up (see firmware_model.reference; "
                                         "'paper' = 5 m and 5 deg steps); without it the motors stay stopped")
-    p.add_argument("--gcs", metavar="HOST:PORT",
-                   help="ground-station UDP target (default 127.0.0.1:14550+10N; 'none' for no GCS link)")
-    p.add_argument("--log-dir", metavar="DIR", help="write gcs.tlog and fc_summary.json")
+    p.add_argument("--gcs", metavar="URL", action="append", default=[],
+                   help="another ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT "
+                        "(repeatable; defaults udpout:127.0.0.1:14550+10N and tcpin:127.0.0.1:5760+10N; "
+                        "'none' drops the defaults)")
+    p.add_argument("--params", metavar="FILE.parm",
+                   help="parameters: loaded at start if the file exists, saved (atomically) on every change")
+    p.add_argument("--log-dir", metavar="DIR", help="write gcs_*.tlog and fc_summary.json")
     return p
 
 
@@ -69,15 +80,31 @@ class FcProcess:
         ff = None if args.feedforward is None else args.feedforward == "on"
         self.choice = ControllerChoice(args.controller, args.preset, ff, args.ideal_actuator)
         self.reference = parse_reference(args.reference) if args.reference else None
-        self.core = self._new_core()
+        self.preset = load_preset(args.preset)
+        pid0 = self.preset.pid if ff is None else replace(self.preset.pid, hover_feedforward=ff)
+        self.params = ParamStore(parameter_table(self.preset.smc, pid0, load_flight_settings(), args.controller, rate,
+                                                 inst.system_id))
+        self.param_warnings: list[str] = []
+        if args.params and Path(args.params).exists():
+            self.param_warnings = self.params.load(args.params)
+        if args.params:
+            self.params.path = Path(args.params)
+            self.params.save(self.params.path)
+        self.brain = self._new_brain()
         self.codec = Codec(inst.system_id, FC_COMPONENT_ID)
         listen = parse_addr(args.listen) if args.listen else inst.fc_sim_addr
         self.link = UdpLink(listen, what="sim link")
         self.log_dir = Path(args.log_dir) if args.log_dir else None
-        self.gcs = None
-        if (args.gcs or "").lower() != "none":
-            target = parse_addr(args.gcs) if args.gcs else inst.gcs_udp_addr
-            self.gcs = GcsLink(self.codec, target, self.log_dir / "gcs.tlog" if self.log_dir else None)
+        specs = [parse_gcs_url(u) for u in args.gcs if u.lower() != "none"]
+        if not any(u.lower() == "none" for u in args.gcs):
+            specs = [LinkSpec("udpout", inst.gcs_udp_addr), LinkSpec("tcpin", inst.gcs_tcp_addr)] + specs
+        esc = self.model.esc
+        try:
+            self.gcs = GcsServer(specs, self.brain, self.params, self.model.home, inst.system_id,
+                                 (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats)
+        except LinkError:
+            self.link.close()
+            raise
         self.assembler = FrameAssembler()
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, stale_ticks=0)
@@ -89,8 +116,29 @@ class FcProcess:
         self.wall0 = time.monotonic()
         self.exit_reason = "running"
 
-    def _new_core(self) -> FlightCore:
-        return FlightCore(build_law(self.choice, self.model), self.rate_hz, self.reference)
+    def _new_brain(self):
+        """The scripted flight (--reference) or the autopilot, with the gains of the parameters."""
+        smc, pid = gains_from(self.params, self.preset.smc, self.preset.pid)
+        if self.reference is not None:
+            kind = controller_kind(self.params)
+            law = ControlLaw(make_controller(kind, smc, pid, self.model), self.model,
+                             ideal_actuator=self.choice.ideal_actuator)
+            return ScriptedFlight(FlightCore(law, self.rate_hz, self.reference))
+        return Autopilot(self.model, self.preset.smc, self.preset.pid, self.params, self.rate_hz)
+
+    def _reset_brain(self) -> None:
+        if isinstance(self.brain, ScriptedFlight):
+            self.brain = self._new_brain()
+            self.gcs.brain = self.brain
+        else:
+            self.brain.disarm(force=True, why="Simulator reset: disarmed")
+            self.brain.law.controller.reset()
+
+    def _link_stats(self) -> tuple[float, int]:
+        c = self.counts
+        seen = c["frames"] + c["frames_missed"]
+        return (c["frames_missed"] / seen if seen else 0.0,
+                c["rejected_frames"] + self.codec.bad_data + self.assembler.ignored)
 
     def _frames(self, data: bytes):
         c = self.counts
@@ -111,16 +159,13 @@ class FcProcess:
             yield f
 
     def _tick(self, f) -> bytes:
-        pwm = self.core.step(f.t_us, f.frame)
+        pwm = self.brain.step(f.t_us, f.frame)
         self.counts["ticks"] += 1
         return encode_servo_output(self.codec, f.t_us, pwm)
 
     def _service_gcs(self) -> None:
         self.stop.check_parent()
-        if self.gcs is not None:
-            f = self.last_frame
-            self.gcs.service(self.core.armed, COPTER_MODE_GUIDED, (self.last_t_us or 0) // 1000,
-                             f.frame if f is not None else None)
+        self.gcs.service()
 
     # --- lockstep ------------------------------------------------------------------------------------
     def run_lockstep(self) -> None:
@@ -143,7 +188,7 @@ class FcProcess:
                             c["resets"] += 1
                             print(f"fc: simulation time went back from {last} to {f.t_us} us: controller reset",
                                   file=sys.stderr, flush=True)
-                            self.core = self._new_core()
+                            self._reset_brain()
                         elif f.t_us - last > 1.5 * self.period_us:
                             c["gaps"] += 1
                             c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
@@ -165,7 +210,7 @@ class FcProcess:
                         newest = f
             if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
                 c["resets"] += 1
-                self.core = self._new_core()
+                self._reset_brain()
             if newest is not None and newest.t_us != self.last_t_us:
                 self.last_t_us, self.last_frame = newest.t_us, newest
                 self.sim_addr = link.last_sender
@@ -184,8 +229,7 @@ class FcProcess:
                "system_id": self.codec.system_id, "listen": format_addr(self.link.local),
                "wall_time_s": wall, "last_frame_time_s": (self.last_t_us or 0) / 1e6,
                **self.counts, "bad_data": self.codec.bad_data, "incomplete_frames": self.assembler.ignored,
-               "gcs": format_addr(self.gcs.target) if self.gcs else None,
-               "gcs_messages_in": self.gcs.messages_in if self.gcs else 0,
+               "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
                "exit": self.exit_reason}
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
@@ -194,8 +238,7 @@ class FcProcess:
         return out
 
     def close(self) -> None:
-        if self.gcs:
-            self.gcs.close()
+        self.gcs.close()
         if self.log_dir:
             write_json(self.log_dir / "fc_summary.json", self.summary())
         self.link.close()
@@ -206,11 +249,13 @@ def main(argv: list[str] | None = None, prog: str = "python -m firmware_model") 
     stop = StopFlag()
     try:
         proc = FcProcess(args, stop)
-    except (ConfigError, ReferenceError, ValueError, LinkError, OSError) as exc:
+    except (ConfigError, ReferenceError, ParamError, ValueError, LinkError, OSError) as exc:
         print(f"fc: error: {exc}", file=sys.stderr)
         return 2
-    gcs = format_addr(proc.gcs.target) if proc.gcs else "none"
-    print(f"fc ready: sim link {format_addr(proc.link.local)}, GCS udp {gcs}, {args.clock}, {proc.rate_hz:g} Hz, "
+    for w in proc.param_warnings:
+        print(f"fc: warning: {w}", file=sys.stderr)
+    gcs = proc.gcs.describe()
+    print(f"fc ready: sim link {format_addr(proc.link.local)}, GCS {gcs}, {args.clock}, {proc.rate_hz:g} Hz, "
           f"{proc.choice.kind} ({proc.choice.preset}), system {proc.codec.system_id}, "
           f"reference {proc.reference.describe() if proc.reference else 'none (motors stopped)'}", flush=True)
     try:

@@ -90,7 +90,10 @@ def _add_sitl(sub) -> None:
     p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     p.add_argument("--log-dir", metavar="DIR", help="write .tlog files, the state log and flight.json")
     p.add_argument("--instance", type=int, default=0, help="run beside others: ports + 10 x N, system id N + 1")
-    p.add_argument("--gcs", metavar="HOST:PORT", help="ground-station UDP target (default 127.0.0.1:14550+10N)")
+    p.add_argument("--gcs", metavar="URL", action="append", default=[],
+                   help="another ground-station link (udpout:H:P, udpin:H:P, tcpin:H:P; repeatable; 'none' drops "
+                        "the defaults udpout 127.0.0.1:14550+10N and tcpin 127.0.0.1:5760+10N)")
+    p.add_argument("--params", metavar="FILE.parm", help="parameter file: loaded at start, saved on every change")
     p.add_argument("--plant", choices=("rigid_body", "paper"), default="rigid_body")
     p.add_argument("--vehicle", metavar="FILE.toml", help="the simulated vehicle (and the controller's model)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -110,6 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     sub.add_parser("sim", help="the simulator process alone (options: hexlink sim --help)", add_help=False)
     sub.add_parser("fc", help="the flight-controller process alone (options: hexlink fc --help)", add_help=False)
+    demo = sub.add_parser("demo", help="start the pair and fly takeoff, hold, move, land through the GCS link")
+    demo.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    demo.add_argument("--speedup", type=_speedup, default=1.0, help="lockstep pacing (default 1: real time)")
+    demo.add_argument("--instance", type=int, default=0)
+    demo.add_argument("--out", default="out/demo", help="where the summary, plots and logs go (default out/demo)")
+    from hexlink.gcs_cli import add_client_commands
+    add_client_commands(sub, "the vehicle's GCS link (default udpin:127.0.0.1:14550+10N; "
+                             "tcp:127.0.0.1:5760 if another ground station holds 14550)")
     _add_experiment(sub)
     _add_bench(sub)
     return parser
@@ -133,7 +144,7 @@ def _sitl(args) -> int:
                        reference=args.reference, duration_s=args.duration, log_dir=args.log_dir, plant=args.plant,
                        vehicle=args.vehicle, vehicle_set=tuple(args.set), model=args.vehicle,
                        disturbances=args.disturbances, paper_disturbance=args.paper_disturbance, noise=args.noise,
-                       seed=args.seed, gcs=args.gcs)
+                       seed=args.seed, gcs=tuple(args.gcs), params=args.params)
     return run_sitl(opts, echo=not args.quiet)
 
 
@@ -148,6 +159,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "sitl":
         return _sitl(args)
+    if args.command == "demo":
+        from hexlink.demo import run_demo
+        return run_demo(out_dir=args.out, controller=args.controller, speedup=args.speedup, instance=args.instance)
+    if args.command in ("arm", "disarm", "takeoff", "land", "mode", "param", "watch"):
+        from hexlink.gcs_cli import run_client_command
+        return run_client_command(args)
     if args.command == "experiment" and args.experiment == "paper" and args.via == "sitl":
         from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
         out = run_paper_via_sitl(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration,

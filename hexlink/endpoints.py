@@ -39,6 +39,10 @@ class Instance:
     def gcs_udp_addr(self) -> tuple[str, int]:
         return (LOOPBACK, self.port(GCS_UDP_PORT))
 
+    @property
+    def gcs_tcp_addr(self) -> tuple[str, int]:
+        return (LOOPBACK, self.port(GCS_TCP_PORT))
+
 
 def parse_addr(text: str, default_host: str = LOOPBACK) -> tuple[str, int]:
     """'HOST:PORT', ':PORT' or 'PORT' -> (host, port); a clear ValueError otherwise."""

@@ -55,7 +55,8 @@ class PairOptions:
     disturbance_time_s: float = 10.0
     noise: bool = False
     seed: int = 0
-    gcs: str | None = None
+    gcs: tuple[str, ...] = ()              # more ground-station links (URLs), or ("none",)
+    params: str | None = None              # .parm file: loaded at start, saved on every change
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
     python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
@@ -100,8 +101,10 @@ class PairOptions:
             a += ["--vehicle", self.model]
         for s in self.model_set:
             a += ["--set", s]
-        if self.gcs:
-            a += ["--gcs", self.gcs]
+        for url in self.gcs:
+            a += ["--gcs", url]
+        if self.params:
+            a += ["--params", self.params]
         return a + list(self.extra_fc)
 
 
@@ -218,12 +221,14 @@ class Pair:
         rates = load_rates()
         rate = o.rate_hz or rates.controller_hz
         sub = o.physics_substeps or rates.physics_substeps
-        gcs = o.gcs or format_addr(inst.gcs_udp_addr)
+        gcs = ", ".join([] if "none" in o.gcs else [f"udp {format_addr(inst.gcs_udp_addr)}",
+                                                    f"tcp {format_addr(inst.gcs_tcp_addr)}"]
+                        + [u for u in o.gcs if u != "none"]) or "none"
         clock = f"lockstep x{o.speedup:g}" if o.clock == "lockstep" else "realtime"
         if o.clock == "lockstep" and o.speedup == 0:
             clock = "lockstep, as fast as possible"
         return (f"hexlink sitl ready: instance {o.instance} (system {inst.system_id}); "
-                f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS udp {gcs}; "
+                f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS {gcs}; "
                 f"{clock}; {o.controller} ({o.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz; "
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))

@@ -17,7 +17,8 @@ LABELS = {"smc": "SMC", "pid": "PID", "pid_ff": "PID+FF", "smc_true_mass": "SMC 
 ANGLE_NAMES = ("roll", "pitch", "yaw")
 
 
-def _save(fig, path: Path, title: str) -> Path:
+def save_figure(fig, path: Path, title: str) -> Path:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -63,7 +64,7 @@ def figure3(done, out: Path) -> list[Path]:
         for ax in axes[1]:
             ax.set_xlabel("time [s]")
         axes[0, 0].legend()
-        paths.append(_save(fig, out / f"fig3_responses_{dist}.png",
+        paths.append(save_figure(fig, out / f"fig3_responses_{dist}.png",
                            f"Figure 3 redone: responses, disturbance '{dist}'"))
     return paths
 
@@ -90,7 +91,7 @@ def figure5(done, out: Path) -> list[Path]:
         for ax in axes[:, col]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    return [_save(fig, out / "fig5_mass_sweep.png",
+    return [save_figure(fig, out / "fig5_mass_sweep.png",
                   "Figure 5 redone: mass sweep (U1 clipped to 200 N in view; PID's t = 0 kick is larger)")]
 
 
@@ -110,7 +111,7 @@ def figure6(done, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.set_ylim(*((-1, 3 * PAPER_STEP.z) if i == 0 else (-2, 15)))
     axes[0, 0].legend(fontsize=7)
-    return [_save(fig, out / "fig6_inertia.png", "Figure 6 redone: inertia errors")]
+    return [save_figure(fig, out / "fig6_inertia.png", "Figure 6 redone: inertia errors")]
 
 
 def paper_figures(done, out: Path) -> list[Path]:
@@ -145,6 +146,6 @@ def rate_figures(out: dict, path: Path) -> list[Path]:
             for ax in axes[:, col]:
                 ax.grid(alpha=0.3, which="both")
         axes[0, 0].legend(fontsize=8)
-        paths.append(_save(fig, path / f"rate_{preset}.png", f"Sampled controllers, preset '{preset}' "
+        paths.append(save_figure(fig, path / f"rate_{preset}.png", f"Sampled controllers, preset '{preset}' "
                            "(dashed: analytic SMC roll stability limit per delay)"))
     return paths

@@ -1,0 +1,431 @@
+"""The autopilot: modes, arming, takeoff, landing, RTL, the position loop and bumpless controller switching.
+
+Transport-free: the flight-controller process feeds it sensor frames (``step``) and ground-station
+commands (``arm``, ``set_mode``, ``takeoff``, ...), and the GCS layer (``hexlink.gcs``) turns its answers
+and ``status()`` into MAVLink. Time is simulation time (the frames' time), so in lockstep a flight is
+repeatable; only the simulator-link health uses the wall clock.
+
+Modes (ArduCopter numbers):
+- STABILIZE 0 / ALT_HOLD 2: attitude level, altitude held (no RC input in SITL: throttle centred); x/y drift.
+- GUIDED 4: takeoff (NAV_TAKEOFF), then hold or fly to position targets.
+- LOITER 5: hold the position and altitude where the mode was entered.
+- RTL 6: climb to at least RTL_ALT, fly home, land there.
+- LAND 9: descend at LAND_SPEED where the mode was entered, detect touchdown, disarm.
+
+The paper's laws control z and the three angles. The outer position loop here turns the horizontal
+position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
+    v_d = clip(HX_POS_P * (p_target - p), WPNAV_SPEED),  a_d = HX_VEL_P * (v_d - v),  |a_d| <= g tan(ANGLE_MAX)
+    pitch_d = atan(a_forward / g),  roll_d = -atan(a_left / g)     (NWU world, FLU body, z up)
+Altitude changes move the z reference at WPNAV_SPEED_UP / WPNAV_SPEED_DN / LAND_SPEED, with the rate as
+the reference's z_rate, so the z law never sees a step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from enum import IntEnum
+from typing import NamedTuple
+
+from firmware_model.control_law import ControlLaw, measurement_from_frame
+from firmware_model.controllers import Controller, PidController, Setpoint, SlidingModeController
+from firmware_model.gains import PidGains, SmcGains
+from firmware_model.params import FLIGHT_PARAMS, ParamStore, controller_kind, gains_from, settings_from
+from firmware_model.settings import FlightSettings
+from sim.params import VehicleParams
+
+
+class Mode(IntEnum):
+    STABILIZE = 0
+    ALT_HOLD = 2
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+
+
+class Landed(IntEnum):           # MAV_LANDED_STATE
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
+ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
+MAX_TAKEOFF_ALT_M = 1000.0
+GROUND_Z_M = 0.2               # below this (and still) is on the ground
+STILL_MPS = 0.15
+AT_TARGET_M = 0.5
+
+
+class Result(NamedTuple):
+    result: str                # accepted | failed | denied | unsupported | temporarily_rejected
+    text: str = ""
+
+
+ACCEPTED = Result("accepted")
+
+
+class Status(NamedTuple):
+    armed: bool
+    mode: Mode
+    landed: Landed
+    frame: tuple[float, ...] | None     # NWU / FLU sensor frame last used
+    t_s: float                          # its simulation time
+    pwm: tuple[int, ...]
+    sim_link_ok: bool
+    prearm_ok: bool
+    controller: str
+    target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
+
+
+class BlendedController:
+    """Cross-fade from one controller to another over ``steps`` ticks: bumpless by construction (the first
+    tick's output is the old controller's, the wrench then moves linearly to the new one's)."""
+
+    def __init__(self, old: Controller, new: Controller, steps: int):
+        self.old, self.new = old, new
+        self.steps = max(1, steps)
+        self.k = 0
+        self.name = new.name
+        self.n_states = new.n_states
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.steps
+
+    def update(self, meas: tuple, sp: Setpoint, dt: float, rotor_omega: float = 0.0):
+        a = self.old.update(meas, sp, dt, rotor_omega)
+        b = self.new.update(meas, sp, dt, rotor_omega)
+        w = min(1.0, self.k / self.steps)
+        self.k += 1
+        return tuple((1.0 - w) * x + w * y for x, y in zip(a, b))
+
+    def reset(self) -> None:
+        self.old.reset()
+        self.new.reset()
+
+
+def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: tuple, sp: Setpoint) -> None:
+    """Set the PID's integrators so its output now equals ``wrench`` (and its derivative filters so the
+    derivative term starts at 0): the PID takes over where the other controller was."""
+    e = pid.errors(meas, sp)
+    ff = pid.model.m * pid.model.g / max(1e-3, math.cos(meas[6]) * math.cos(meas[7])) \
+        if pid.gains.hover_feedforward else 0.0
+    for i, (g, err) in enumerate(zip(pid.axes, e)):
+        pid.state[2 * i + 1] = err
+        if g.ki > 0:
+            pid.state[2 * i] = (wrench[i] - g.kp * err - (ff if i == 0 else 0.0)) / g.ki
+
+
+class Autopilot:
+    def __init__(self, model: VehicleParams, smc: SmcGains, pid: PidGains, params: ParamStore, rate_hz: float,
+                 wall_clock: Callable[[], float] = time.monotonic):
+        self.model = model
+        self.params = params
+        self.period_s = 1.0 / rate_hz
+        self.wall = wall_clock
+        self._smc0, self._pid0 = smc, pid
+        self.smc, self.pid = gains_from(params, smc, pid)
+        self.settings: FlightSettings = settings_from(params)
+        self.kind = controller_kind(params)
+        self.law = ControlLaw(self._make(self.kind), model)
+        self.esc_min = int(model.esc.pwm_min_us)
+        self.esc_span = int(model.esc.pwm_max_us) - self.esc_min
+        self.armed = False
+        self.mode = Mode.STABILIZE
+        self.landed = Landed.ON_GROUND
+        self.frame: tuple[float, ...] | None = None
+        self.t = 0.0
+        self.last_frame_wall: float | None = None
+        self.target = [0.0, 0.0, 0.0]           # x, y, z NWU
+        self.takeoff_alt = 0.0
+        self.z_ref = 0.0
+        self.yaw_target = 0.0
+        self.rtl_phase = ""
+        self.armed_at = 0.0
+        self.still_since: float | None = None
+        self.pwm: tuple[int, ...] = (self.esc_min,) * 6
+        self.messages: list[tuple[int, str]] = []    # (MAV_SEVERITY, text) for STATUSTEXT
+        self.changed = False                         # armed or mode changed: the GCS sends a heartbeat now
+        self._last_meas: tuple | None = None
+        self._last_sp = Setpoint()
+        params.listeners.append(self._on_param)
+
+    # --- configuration -------------------------------------------------------------------------------
+    def _make(self, kind: str) -> Controller:
+        return SlidingModeController(self.smc, self.model) if kind == "smc" else PidController(self.pid, self.model)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name.startswith(("SMC_", "PID_", "HX_PID_")):
+            smc, pid = gains_from(self.params, self._smc0, self._pid0)   # raises on a value the gains refuse
+            self.smc, self.pid = smc, pid
+            ctrl = self.law.controller
+            if isinstance(ctrl, BlendedController):
+                ctrl = ctrl.new
+                self.law.controller = ctrl
+            if ctrl.name.startswith("pid"):
+                fresh = PidController(pid, self.model)
+                fresh.state = list(ctrl.state)
+                self.law.controller = fresh
+            else:
+                self.law.controller = SlidingModeController(smc, self.model)
+        elif name == "HX_CTRL":
+            kind = controller_kind(self.params)
+            if kind != self.kind:
+                self._switch_controller(kind)
+        elif name in FLIGHT_PARAM_NAMES:
+            self.settings = settings_from(self.params)
+
+    def _switch_controller(self, kind: str) -> None:
+        old = self.law.controller
+        if isinstance(old, BlendedController):
+            old = old.new
+        new = self._make(kind)
+        if isinstance(new, PidController) and self._last_meas is not None:
+            preload_pid(new, self.law.last_wrench, self._last_meas, self._last_sp)
+        steps = int(round(self.settings.blend_s / self.period_s))
+        self.law.controller = BlendedController(old, new, steps) if self.armed and steps > 0 else new
+        self.kind = kind
+        self.messages.append((6, f"Controller: {kind.upper()} (cross-fade {self.settings.blend_s:g} s)"))
+
+    # --- health --------------------------------------------------------------------------------------
+    @property
+    def sim_link_ok(self) -> bool:
+        return self.last_frame_wall is not None and self.wall() - self.last_frame_wall <= self.settings.sim_timeout_s
+
+    def prearm_failure(self) -> str | None:
+        if not self.sim_link_ok:
+            return "PreArm: no sensor frames from the simulator"
+        if self.params.get("ARMING_CHECK") == 0:
+            return None
+        f = self.frame
+        tilt = math.radians(self.settings.arm_max_tilt_deg)
+        if abs(f[6]) > tilt or abs(f[7]) > tilt:
+            return f"PreArm: leaning more than {self.settings.arm_max_tilt_deg:g} deg"
+        if f[2] > 0.3 or math.sqrt(f[3] ** 2 + f[4] ** 2 + f[5] ** 2) > 0.3:
+            return "PreArm: not landed and still"
+        return None
+
+    # --- commands ------------------------------------------------------------------------------------
+    def arm(self, force: bool = False) -> Result:
+        if self.armed:
+            return ACCEPTED
+        if self.mode not in ARMABLE and not force:
+            return self._refuse("failed", f"Arm: mode {self.mode.name} not armable")
+        if not force:
+            why = self.prearm_failure()
+            if why:
+                return self._refuse("failed", why)
+        elif not self.sim_link_ok:
+            return self._refuse("failed", "Arm: no sensor frames from the simulator")
+        self.armed = True
+        self.changed = True
+        self.armed_at = self.t
+        self.landed = Landed.ON_GROUND if self._on_ground() else Landed.IN_AIR
+        f = self.frame
+        self.target = [f[0], f[1], f[2]]
+        self.z_ref = f[2]
+        self.yaw_target = f[8]
+        self.law.controller.reset()
+        self.messages.append((6, "Arming motors"))
+        return ACCEPTED
+
+    def disarm(self, force: bool = False, why: str = "Disarming motors") -> Result:
+        if not self.armed:
+            return ACCEPTED
+        if self.landed != Landed.ON_GROUND and not force:
+            return self._refuse("failed", "Disarm: flying (force with param2 = 21196)")
+        self.armed = False
+        self.changed = True
+        self.landed = Landed.ON_GROUND if self._on_ground() else self.landed
+        self.messages.append((6, why))
+        return ACCEPTED
+
+    def set_mode(self, number: int) -> Result:
+        try:
+            mode = Mode(int(number))
+        except ValueError:
+            return self._refuse("failed", f"Mode change: unknown mode {number}")
+        if mode == self.mode:
+            return ACCEPTED
+        self.mode = mode
+        self.changed = True
+        f = self.frame
+        if f is not None:
+            if mode in (Mode.LOITER, Mode.GUIDED, Mode.LAND, Mode.STABILIZE, Mode.ALT_HOLD):
+                self.target = [f[0], f[1], max(f[2], 0.0)]
+                self.z_ref = f[2]
+            if mode == Mode.RTL:
+                self.rtl_phase = "climb"
+                self.target = [f[0], f[1], max(self.settings.rtl_alt_m, f[2])]
+                self.z_ref = f[2]
+        self.still_since = None
+        return ACCEPTED
+
+    def takeoff(self, alt_m: float) -> Result:
+        if not (isinstance(alt_m, (int, float)) and math.isfinite(alt_m) and 0 < alt_m <= MAX_TAKEOFF_ALT_M):
+            return self._refuse("denied", f"Takeoff: altitude {alt_m!r} m is not in (0, {MAX_TAKEOFF_ALT_M:g}]")
+        if not self.armed:
+            return self._refuse("failed", "Takeoff: not armed")
+        if self.mode != Mode.GUIDED:
+            return self._refuse("failed", f"Takeoff: needs GUIDED (mode is {self.mode.name})")
+        if self.landed == Landed.TAKEOFF and abs(self.takeoff_alt - alt_m) < 1e-6:
+            return ACCEPTED                                  # a retry of the takeoff in progress
+        if self.landed != Landed.ON_GROUND:
+            return self._refuse("failed", "Takeoff: already flying")
+        alt = max(alt_m, self.settings.takeoff_alt_m)
+        f = self.frame
+        self.takeoff_alt = alt_m
+        self.target = [f[0], f[1], alt]
+        self.z_ref = f[2]
+        self.landed = Landed.TAKEOFF
+        self.law.controller.reset()
+        self.messages.append((6, f"Takeoff to {alt:g} m"))
+        return ACCEPTED
+
+    def land(self) -> Result:
+        return self.set_mode(Mode.LAND)
+
+    def rtl(self) -> Result:
+        return self.set_mode(Mode.RTL)
+
+    def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result:
+        """A GUIDED target in NWU metres from home (None keeps that coordinate)."""
+        vals = [v for v in (x, y, z) if v is not None]
+        if not all(math.isfinite(v) for v in vals) or (z is not None and not 0 <= z <= MAX_TAKEOFF_ALT_M):
+            return self._refuse("denied", "Guided: target out of range")
+        if self.mode != Mode.GUIDED or not self.armed or self.landed in (Landed.ON_GROUND, Landed.LANDING):
+            return Result("temporarily_rejected", "Guided: take off in GUIDED first")
+        for i, v in enumerate((x, y, z)):
+            if v is not None:
+                self.target[i] = v
+        return ACCEPTED
+
+    def _refuse(self, result: str, text: str) -> Result:
+        self.messages.append((4, text))        # MAV_SEVERITY_WARNING
+        return Result(result, text)
+
+    # --- the tick ------------------------------------------------------------------------------------
+    def _on_ground(self) -> bool:
+        f = self.frame
+        return f is None or (f[2] < GROUND_Z_M and abs(f[5]) < STILL_MPS)
+
+    def _idle_pwm(self) -> tuple[int, ...]:
+        return (self.esc_min + int(round(self.settings.spin_armed * self.esc_span)),) * 6
+
+    def step(self, t_us: int, frame: tuple[float, ...]) -> list[int]:
+        self.t = t_us / 1e6
+        self.frame = frame
+        self.last_frame_wall = self.wall()
+        if not self.armed:
+            self.pwm = (self.esc_min,) * 6
+            return list(self.pwm)
+        if isinstance(self.law.controller, BlendedController) and self.law.controller.done:
+            self.law.controller = self.law.controller.new
+        if self.landed == Landed.ON_GROUND:
+            return list(self._on_ground_tick())
+        sp = self._setpoint(frame)
+        if self.landed == Landed.LANDING and self._touchdown(frame):
+            self.landed = Landed.ON_GROUND
+            self.disarm(why="Land complete: disarming")
+            self.pwm = (self.esc_min,) * 6
+            return list(self.pwm)
+        self._last_meas = measurement_from_frame(frame)
+        self._last_sp = sp
+        self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s)))
+        return list(self.pwm)
+
+    def _on_ground_tick(self) -> tuple[int, ...]:
+        self.law.controller.reset()
+        if self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase in ("", "land")):
+            self.disarm(why="Land complete: disarming")
+        elif self.settings.disarm_delay_s > 0 and self.t - self.armed_at >= self.settings.disarm_delay_s:
+            self.disarm(why="Disarming: armed on the ground without takeoff")
+        self.pwm = self._idle_pwm() if self.armed else (self.esc_min,) * 6
+        return self.pwm
+
+    def _touchdown(self, f: tuple[float, ...]) -> bool:
+        if f[2] < GROUND_Z_M and abs(f[5]) < STILL_MPS:
+            if self.still_since is None:
+                self.still_since = self.t
+            return self.t - self.still_since >= self.settings.land_detect_s
+        self.still_since = None
+        return False
+
+    def _setpoint(self, f: tuple[float, ...]) -> Setpoint:
+        s, dt = self.settings, self.period_s
+        mode = self.mode
+        hold_xy = mode in (Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND)
+        landing = mode == Mode.LAND or (mode == Mode.RTL and self.rtl_phase == "land")
+        if mode == Mode.RTL:
+            self._rtl_progress(f)
+        if landing:
+            self.landed = Landed.LANDING
+            z_rate = -s.land_speed_mps
+            self.z_ref = max(self.z_ref + z_rate * dt, f[2] - 1.0, -1.0)
+        else:
+            if self.landed == Landed.LANDING:
+                self.landed = Landed.IN_AIR
+            self.still_since = None
+            err = self.target[2] - self.z_ref
+            step = (s.takeoff_speed_mps if err > 0 else s.descent_speed_mps) * dt
+            if abs(err) <= step:
+                self.z_ref = self.target[2]
+                z_rate = 0.0
+                if self.landed == Landed.TAKEOFF:
+                    self.landed = Landed.IN_AIR
+            else:
+                self.z_ref += math.copysign(step, err)
+                z_rate = math.copysign(step / dt, err)
+        roll_d = pitch_d = 0.0
+        if hold_xy:
+            roll_d, pitch_d = self._position_loop(f)
+        return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=z_rate)
+
+    def _rtl_progress(self, f: tuple[float, ...]) -> None:
+        s = self.settings
+        if self.rtl_phase == "climb" and f[2] >= self.target[2] - AT_TARGET_M:
+            self.rtl_phase = "return"
+            self.target[0], self.target[1] = 0.0, 0.0
+            self.messages.append((6, "RTL: returning home"))
+        elif self.rtl_phase == "return":
+            if math.hypot(f[0], f[1]) < AT_TARGET_M and math.hypot(f[3], f[4]) < 0.5:
+                self.rtl_phase = "land"
+                self.z_ref = f[2]
+                self.messages.append((6, "RTL: landing"))
+        elif self.rtl_phase == "":
+            self.rtl_phase = "climb"
+            self.target[2] = max(s.rtl_alt_m, f[2])
+
+    def _position_loop(self, f: tuple[float, ...]) -> tuple[float, float]:
+        s = self.settings
+        g = self.model.body.gravity_mps2
+        vx = s.pos_p * (self.target[0] - f[0])
+        vy = s.pos_p * (self.target[1] - f[1])
+        v = math.hypot(vx, vy)
+        if v > s.horizontal_speed_mps:
+            vx, vy = vx * s.horizontal_speed_mps / v, vy * s.horizontal_speed_mps / v
+        ax = s.vel_p * (vx - f[3])
+        ay = s.vel_p * (vy - f[4])
+        a_max = g * math.tan(math.radians(s.angle_max_deg))
+        a = math.hypot(ax, ay)
+        if a > a_max:
+            ax, ay = ax * a_max / a, ay * a_max / a
+        c, sn = math.cos(f[8]), math.sin(f[8])
+        a_fwd = c * ax + sn * ay
+        a_left = -sn * ax + c * ay
+        return -math.atan(a_left / g), math.atan(a_fwd / g)
+
+    # --- what the GCS shows --------------------------------------------------------------------------
+    def status(self) -> Status:
+        prearm_ok = self.frame is not None and self.prearm_failure() is None
+        return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
+                      prearm_ok, self.kind, tuple(self.target))
+
+    def drain_messages(self) -> list[tuple[int, str]]:
+        out, self.messages = self.messages, []
+        return out

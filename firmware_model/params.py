@@ -1,0 +1,226 @@
+"""The flight controller's MAVLink parameters: every gain of the paper, the controller choice, the rate and
+the flight settings, with units and ranges; validated sets; ``.parm`` files (``NAME VALUE`` lines, as
+MAVProxy's ``param save`` / ``param load`` write and read them), saved atomically.
+
+Names follow ArduCopter where ArduCopter has the setting (LAND_SPEED, RTL_ALT, WPNAV_SPEED_UP, ANGLE_MAX,
+DISARM_DELAY, ... in ArduCopter's units: cm, cm/s, centidegrees), ``SMC_*`` / ``PID_*`` for the paper's
+gains and ``HX_*`` for hexlink's own.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+from firmware_model.gains import PidAxis, PidGains, SmcAxis, SmcGains
+from firmware_model.settings import FlightSettings
+
+AXIS_CODES = (("z", "Z"), ("roll", "RLL"), ("pitch", "PIT"), ("yaw", "YAW"))
+CONTROLLERS = ("smc", "pid")
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    units: str
+    description: str
+    integer: bool = False
+    read_only: bool = False
+    restart: bool = False                 # stored and saved, takes effect at the next start
+    target: tuple[str, ...] = ()          # where it lands: ("smc", axis, field), ("flight", field, scale), ...
+
+    def __post_init__(self) -> None:
+        if len(self.name) > 16:
+            raise ValueError(f"parameter name {self.name!r} is longer than MAVLink's 16 characters")
+
+
+# flight settings: (param name, field, scale from the field's SI unit to the parameter's, units, lo, hi, text)
+FLIGHT_PARAMS = (
+    ("WPNAV_SPEED_UP", "takeoff_speed_mps", 100.0, "cm/s", 10, 1000, "climb rate of takeoff and altitude changes"),
+    ("WPNAV_SPEED_DN", "descent_speed_mps", 100.0, "cm/s", 10, 500, "descent rate of altitude changes"),
+    ("LAND_SPEED", "land_speed_mps", 100.0, "cm/s", 10, 200, "final descent rate of LAND and RTL"),
+    ("WPNAV_SPEED", "horizontal_speed_mps", 100.0, "cm/s", 10, 2000, "horizontal speed towards targets"),
+    ("RTL_ALT", "rtl_alt_m", 100.0, "cm", 0, 30000, "RTL climbs to at least this height first"),
+    ("PILOT_TKOFF_ALT", "takeoff_alt_m", 100.0, "cm", 0, 100000, "minimum takeoff altitude"),
+    ("DISARM_DELAY", "disarm_delay_s", 1.0, "s", 0, 127, "auto-disarm when armed on the ground this long (0: off)"),
+    ("HX_LAND_DET_S", "land_detect_s", 1.0, "s", 0.1, 10, "still on the ground this long = touchdown"),
+    ("ANGLE_MAX", "angle_max_deg", 100.0, "cdeg", 500, 6000, "largest tilt the position loop asks for"),
+    ("HX_POS_P", "pos_p", 1.0, "1/s", 0, 10, "position loop: velocity demand per metre of error"),
+    ("HX_VEL_P", "vel_p", 1.0, "1/s", 0, 20, "position loop: acceleration demand per m/s of error"),
+    ("HX_ARM_TILT", "arm_max_tilt_deg", 1.0, "deg", 1, 90, "pre-arm: refuse to arm when leaning more"),
+    ("MOT_SPIN_ARM", "spin_armed", 1.0, "", 0, 0.3, "throttle of the motors when armed on the ground"),
+    ("HX_SIM_TIMEOUT", "sim_timeout_s", 1.0, "s", 0.05, 10, "no sensor frame this long: simulator link down"),
+    ("HX_BLEND_S", "blend_s", 1.0, "s", 0, 5, "SMC <-> PID switch cross-fade time"),
+)
+
+
+def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, controller: str, rate_hz: float,
+                    system_id: int) -> list[ParamDef]:
+    defs = [
+        ParamDef("SYSID_THISMAV", system_id, 1, 255, "", "MAVLink system id (set by --instance)", integer=True,
+                 read_only=True),
+        ParamDef("FRAME_CLASS", 2, 2, 2, "", "2 = hexacopter", integer=True, read_only=True),
+        ParamDef("FRAME_TYPE", 1, 1, 1, "", "1 = X", integer=True, read_only=True),
+        ParamDef("ARMING_CHECK", 1, 0, 1, "", "1: pre-arm checks on; 0: off", integer=True,
+                 target=("arming_check",)),
+        ParamDef("HX_CTRL", CONTROLLERS.index(controller), 0, 1, "", "controller: 0 = SMC, 1 = PID (bumpless switch)",
+                 integer=True, target=("controller",)),
+        ParamDef("HX_RATE_HZ", rate_hz, 1, 10000, "Hz", "controller rate (takes effect at restart)", restart=True),
+        ParamDef("HX_PID_FF", int(pid.hover_feedforward), 0, 1, "", "PID hover feed-forward on U1", integer=True,
+                 target=("pid_flag", "hover_feedforward")),
+        ParamDef("HX_PID_AW", int(pid.anti_windup), 0, 1, "", "PID anti-windup (conditional integration)",
+                 integer=True, target=("pid_flag", "anti_windup")),
+    ]
+    for axis, code in AXIS_CODES:
+        s, p = smc.axis(axis), pid.axis(axis)
+        u = "N m" if axis == "yaw" else "N"
+        e = "m" if axis == "z" else "rad"
+        defs += [
+            ParamDef(f"SMC_{code}_LAMBDA", s.lam, 0.01, 1000, "1/s", f"SMC {axis}: sliding-surface slope (eq 13)",
+                     target=("smc", axis, "lam")),
+            ParamDef(f"SMC_{code}_KD", s.k_d, 0, 10000, u, f"SMC {axis}: switching gain k_D (eq 26)",
+                     target=("smc", axis, "k_d")),
+            ParamDef(f"SMC_{code}_DELTA", s.delta, 1e-4, 1000, f"{e}/s", f"SMC {axis}: boundary layer (eq 26)",
+                     target=("smc", axis, "delta")),
+            ParamDef(f"PID_{code}_KP", p.kp, 0, 10000, f"{u}/{e}", f"PID {axis}: proportional gain",
+                     target=("pid", axis, "kp")),
+            ParamDef(f"PID_{code}_KI", p.ki, 0, 10000, f"{u}/({e} s)", f"PID {axis}: integral gain",
+                     target=("pid", axis, "ki")),
+            ParamDef(f"PID_{code}_KD", p.kd, 0, 10000, f"{u} s/{e}", f"PID {axis}: derivative gain",
+                     target=("pid", axis, "kd")),
+            ParamDef(f"PID_{code}_N", p.n, 0.1, 10000, "1/s", f"PID {axis}: derivative filter coefficient",
+                     target=("pid", axis, "n")),
+        ]
+    for name, field_name, scale, units, lo, hi, text in FLIGHT_PARAMS:
+        defs.append(ParamDef(name, getattr(settings, field_name) * scale, lo, hi, units, text,
+                             target=("flight", field_name, str(scale))))
+    return defs
+
+
+class ParamError(ValueError):
+    pass
+
+
+class ParamStore:
+    """Values by name, in a fixed order (the MAVLink index). ``set`` validates and keeps the old value on refusal."""
+
+    def __init__(self, defs: list[ParamDef], path: str | Path | None = None):
+        self.defs = {d.name: d for d in defs}
+        self.names = [d.name for d in defs]
+        self.values = {d.name: float(d.default) for d in defs}
+        self.path = Path(path) if path else None
+        self.listeners: list[Callable[[str, float], None]] = []
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def get(self, name: str) -> float:
+        return self.values[name]
+
+    def check(self, name: str, value: float) -> float:
+        """The value as it would be stored, or ParamError saying why not."""
+        d = self.defs.get(name)
+        if d is None:
+            raise ParamError(f"no parameter {name!r}")
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParamError(f"{name}: {value!r} is not a finite number")
+        if d.integer:
+            value = float(round(value))
+        if not d.lo <= value <= d.hi:
+            raise ParamError(f"{name}: {value:g} out of range [{d.lo:g}, {d.hi:g}] {d.units}".rstrip())
+        if d.read_only and value != self.values[name]:
+            raise ParamError(f"{name} is read-only")
+        return float(value)
+
+    def set(self, name: str, value: float, save: bool = True) -> float:
+        v = self.check(name, value)
+        old = self.values[name]
+        self.values[name] = v
+        try:
+            for listener in self.listeners:
+                listener(name, v)
+        except (ValueError, ParamError):
+            self.values[name] = old          # e.g. a gain the controller's own validation refuses
+            raise
+        if save and self.path is not None:
+            self.save(self.path)
+        return v
+
+    # --- files ---------------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w") as fh:
+            for name in self.names:
+                fh.write(f"{name:<16} {_fmt(self.values[name])}\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    def load(self, path: str | Path) -> list[str]:
+        """Apply a .parm file; returns warnings (unknown names are skipped). A bad value raises ParamError."""
+        warnings = []
+        for lineno, raw in enumerate(Path(path).read_text().splitlines(), 1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = line.replace(",", " ").split()
+            if len(parts) < 2:
+                raise ParamError(f"{path}:{lineno}: expected NAME VALUE, got {raw!r}")
+            name = parts[0]
+            try:
+                value = float(parts[1])
+            except ValueError:
+                raise ParamError(f"{path}:{lineno}: {parts[1]!r} is not a number") from None
+            if name not in self.defs:
+                warnings.append(f"{path}:{lineno}: unknown parameter {name} skipped")
+                continue
+            if self.defs[name].read_only:
+                continue
+            try:
+                self.set(name, value, save=False)
+            except ParamError as exc:
+                raise ParamError(f"{path}:{lineno}: {exc}") from None
+        return warnings
+
+
+def _fmt(v: float) -> str:
+    return str(int(v)) if v == int(v) and abs(v) < 1e15 else repr(v)
+
+
+# --- from parameters back to the typed configuration ------------------------------------------------------
+
+def gains_from(store: ParamStore, smc: SmcGains, pid: PidGains) -> tuple[SmcGains, PidGains]:
+    smc_axes = {}
+    pid_axes = {}
+    for axis, code in AXIS_CODES:
+        smc_axes[axis] = SmcAxis(store.get(f"SMC_{code}_LAMBDA"), store.get(f"SMC_{code}_KD"),
+                                 store.get(f"SMC_{code}_DELTA"))
+        base: PidAxis = pid.axis(axis)
+        pid_axes[axis] = replace(base, kp=store.get(f"PID_{code}_KP"), ki=store.get(f"PID_{code}_KI"),
+                                 kd=store.get(f"PID_{code}_KD"), n=store.get(f"PID_{code}_N"))
+    new_pid = replace(pid, **pid_axes, hover_feedforward=bool(store.get("HX_PID_FF")),
+                      anti_windup=bool(store.get("HX_PID_AW")))
+    return SmcGains(**smc_axes), new_pid
+
+
+def settings_from(store: ParamStore) -> FlightSettings:
+    values = {}
+    for name, field_name, scale, *_ in FLIGHT_PARAMS:
+        values[field_name] = store.get(name) / scale
+    known = {f.name for f in fields(FlightSettings)}
+    return FlightSettings(**{k: v for k, v in values.items() if k in known})
+
+
+def controller_kind(store: ParamStore) -> str:
+    return CONTROLLERS[int(store.get("HX_CTRL"))]

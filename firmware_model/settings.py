@@ -1,0 +1,43 @@
+"""The autopilot's flight settings as data (``firmware_model/data/flight.toml``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from hexlink.config import ConfigError, from_dict, load_toml
+
+
+@dataclass(frozen=True)
+class FlightSettings:
+    takeoff_speed_mps: float = 1.5
+    descent_speed_mps: float = 1.0
+    land_speed_mps: float = 0.5
+    horizontal_speed_mps: float = 3.0
+    rtl_alt_m: float = 15.0
+    takeoff_alt_m: float = 0.0
+    disarm_delay_s: float = 10.0
+    land_detect_s: float = 1.0
+    angle_max_deg: float = 20.0
+    pos_p: float = 0.8
+    vel_p: float = 1.5
+    arm_max_tilt_deg: float = 10.0
+    spin_armed: float = 0.10
+    sim_timeout_s: float = 0.5
+    blend_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"flight setting {f.name} must be finite and >= 0, got {v!r}")
+
+
+def flight_settings_path() -> Path:
+    return Path(__file__).resolve().parent / "data" / "flight.toml"
+
+
+def load_flight_settings(path: str | Path | None = None) -> FlightSettings:
+    source = flight_settings_path() if path is None else Path(path)
+    return from_dict(FlightSettings, load_toml(source), where=str(source))

@@ -1,0 +1,222 @@
+"""A small ground-station client over pymavlink: what `hexlink arm|takeoff|land|mode|param|watch` and
+`hexlink demo` use, and what a user's script can use. It talks to the vehicle exactly as an outside
+client would (commands with acks and retries, mode changes checked on the heartbeat).
+
+Every wait here is bounded by a timeout.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+
+from pymavlink import mavutil
+
+from hexlink.endpoints import GCS_UDP_PORT, Instance
+
+MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}
+CLIENT_SYSTEM_ID = 250          # not 255 (QGC) or 245 (MAVSDK), so it can run beside them
+CLIENT_COMPONENT_ID = 190       # MAV_COMP_ID_MISSIONPLANNER
+
+
+class ClientError(RuntimeError):
+    pass
+
+
+def default_url(instance: int = 0) -> str:
+    return f"udpin:127.0.0.1:{Instance(instance).port(GCS_UDP_PORT)}"
+
+
+class Vehicle:
+    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0):
+        self.conn = mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID,
+                                               source_component=CLIENT_COMPONENT_ID, autoreconnect=True)
+        self.url = url
+        self.latest: dict[str, object] = {}
+        self.statustexts: deque[str] = deque(maxlen=50)
+        self.received = 0
+        self.first_rx: float | None = None
+        self.target_system = 0
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID \
+                    and m.get_srcComponent() == 1:
+                self.target_system = m.get_srcSystem()
+                self._store(m)
+                break
+        else:
+            self.conn.close()
+            raise ClientError(f"no vehicle heartbeat on {url} within {timeout_s:g} s (is hexlink sitl running, "
+                              f"on this --instance?)")
+        self.conn.target_system, self.conn.target_component = self.target_system, 1
+
+    # --- receiving -----------------------------------------------------------------------------------
+    def _store(self, m) -> None:
+        if m.get_srcSystem() != self.target_system and self.target_system:
+            return
+        kind = m.get_type()
+        self.latest[kind] = m
+        self.received += 1
+        if self.first_rx is None:
+            self.first_rx = time.monotonic()
+        if kind == "STATUSTEXT":
+            self.statustexts.append(m.text)
+
+    def pump(self, duration_s: float = 0.0, until=None):
+        """Read for up to ``duration_s``; stop early when ``until(self)`` is true (returns its value)."""
+        end = time.monotonic() + duration_s
+        while True:
+            if until is not None:
+                v = until(self)
+                if v:
+                    return v
+            left = end - time.monotonic()
+            if left <= 0:
+                return None
+            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
+            if m is not None and m.get_type() != "BAD_DATA":
+                self._store(m)
+
+    def wait(self, predicate, timeout_s: float, what: str):
+        v = self.pump(timeout_s, predicate)
+        if not v:
+            raise ClientError(f"timed out after {timeout_s:g} s waiting for {what}"
+                              + (f"; last vehicle message: {self.statustexts[-1]}" if self.statustexts else ""))
+        return v
+
+    # --- state ---------------------------------------------------------------------------------------
+    @property
+    def heartbeat(self):
+        return self.latest.get("HEARTBEAT")
+
+    @property
+    def armed(self) -> bool:
+        hb = self.heartbeat
+        return bool(hb and hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def mode(self) -> str:
+        hb = self.heartbeat
+        return MODE_NAMES.get(hb.custom_mode, str(hb.custom_mode)) if hb else "?"
+
+    @property
+    def altitude_m(self) -> float:
+        g = self.latest.get("GLOBAL_POSITION_INT")
+        return g.relative_alt / 1000.0 if g else math.nan
+
+    @property
+    def local_ned(self) -> tuple[float, float, float]:
+        p = self.latest.get("LOCAL_POSITION_NED")
+        return (p.x, p.y, p.z) if p else (math.nan,) * 3
+
+    @property
+    def landed_state(self) -> int:
+        e = self.latest.get("EXTENDED_SYS_STATE")
+        return e.landed_state if e else 0
+
+    @property
+    def prearm_ok(self) -> bool:
+        s = self.latest.get("SYS_STATUS")
+        return bool(s and s.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+
+    # --- commands ------------------------------------------------------------------------------------
+    def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            self.conn.mav.command_long_send(self.target_system, 1, command, attempt, *p)
+            ack = self.pump(timeout_s, lambda v: _ack_for(v, command))
+            if ack is not None:
+                self.latest.pop("COMMAND_ACK", None)
+                return ack.result
+        raise ClientError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
+
+    def set_mode(self, name: str, timeout_s: float = 5.0) -> int:
+        number = MODES.get(name.upper())
+        if number is None:
+            raise ClientError(f"unknown mode {name!r}; known: {', '.join(MODES)}")
+        result = self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, number)
+        if result == 0:
+            self.wait(lambda v: v.heartbeat.custom_mode == number, timeout_s, f"mode {name.upper()} in the heartbeat")
+        return result
+
+    def arm(self, force: bool = False, timeout_s: float = 5.0) -> int:
+        result = self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989 if force else 0)
+        if result == 0:
+            self.wait(lambda v: v.armed, timeout_s, "armed in the heartbeat")
+        return result
+
+    def disarm(self, force: bool = False, timeout_s: float = 5.0) -> int:
+        result = self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+        if result == 0:
+            self.wait(lambda v: not v.armed, timeout_s, "disarmed in the heartbeat")
+        return result
+
+    def takeoff(self, alt_m: float) -> int:
+        return self.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
+
+    def goto_local(self, north_m: float, east_m: float, up_m: float) -> None:
+        """A GUIDED position target in the home-relative local NED frame."""
+        ignore_all_but_position = 0b0000_1111_1111_1000
+        self.conn.mav.set_position_target_local_ned_send(0, self.target_system, 1,
+                                                         mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+                                                         ignore_all_but_position, north_m, east_m, -up_m,
+                                                         0, 0, 0, 0, 0, 0, 0, 0)
+
+    # --- parameters ----------------------------------------------------------------------------------
+    def param_get(self, name: str, timeout_s: float = 3.0) -> float:
+        for _ in range(3):
+            self.conn.mav.param_request_read_send(self.target_system, 1, name.encode(), -1)
+            m = self.pump(timeout_s / 3, lambda v: _param_named(v, name))
+            if m is not None:
+                return m.param_value
+        raise ClientError(f"no PARAM_VALUE for {name}")
+
+    def param_set(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        """Set and return the echoed value (the old one if the vehicle refused the new one)."""
+        self.latest.pop("PARAM_VALUE", None)
+        for _ in range(3):
+            self.conn.mav.param_set_send(self.target_system, 1, name.encode(), float(value),
+                                         mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            m = self.pump(timeout_s / 3, lambda v: _param_named(v, name))
+            if m is not None:
+                return m.param_value
+        raise ClientError(f"no PARAM_VALUE echo for {name}")
+
+    def param_list(self, timeout_s: float = 10.0) -> dict[str, float]:
+        got: dict[str, float] = {}
+        count = [None]
+
+        def collect(v):
+            m = v.latest.pop("PARAM_VALUE", None)
+            if m is not None:
+                got[m.param_id] = m.param_value
+                count[0] = m.param_count
+            return count[0] is not None and len(got) >= count[0]
+
+        self.conn.mav.param_request_list_send(self.target_system, 1)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not collect(self):
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is not None:
+                self._store(m)
+        if count[0] is None or len(got) < count[0]:
+            raise ClientError(f"parameter list incomplete: {len(got)} of {count[0]}")
+        return got
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _ack_for(v: Vehicle, command: int):
+    a = v.latest.get("COMMAND_ACK")
+    return a if a is not None and a.command == command else None
+
+
+def _param_named(v: Vehicle, name: str):
+    m = v.latest.get("PARAM_VALUE")
+    return m if m is not None and m.param_id == name else None
