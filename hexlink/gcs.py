@@ -256,11 +256,12 @@ class GcsServer:
                 self._handle(link, peer, msg)
         st = self.brain.status()
         if self.brain.changed or now >= self._next_heartbeat:
+            if self.brain.changed:                   # armed, mode or landed state changed: say so at once
+                self._broadcast(tm.extended_sys_state(st))
             self.brain.changed = False
             self._next_heartbeat = now + 1.0
             self._broadcast(tm.heartbeat(st))
-        for severity, text in self.brain.drain_messages():
-            self._broadcast(tm.statustext(severity, text))
+        self._flush_messages()
         for link in self.links:
             for peer in link.all_peers():
                 for msg_id, interval in peer.intervals.items():
@@ -271,6 +272,11 @@ class GcsServer:
                         link.send(peer, self._stream(msg_id, st))
             if link.tlog:
                 link.tlog.maybe_flush()
+
+    def _flush_messages(self) -> None:
+        """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""
+        for severity, text in self.brain.drain_messages():
+            self._broadcast(tm.statustext(severity, text))
 
     def _broadcast(self, msg) -> None:
         for link in self.links:
@@ -346,24 +352,27 @@ class GcsServer:
 
     def _command_long(self, link, peer, msg) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(link, peer, msg, msg.command, p, frame=None)
+        self._command(link, peer, msg, msg.command, p, frame=None, retry=msg.confirmation > 0)
 
     def _command_int(self, link, peer, msg) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-        self._command(link, peer, msg, msg.command, p, frame=msg.frame)
+        self._command(link, peer, msg, msg.command, p, frame=msg.frame, retry=False)
 
-    def _command(self, link, peer, msg, command: int, p: tuple, frame: int | None) -> None:
+    def _command(self, link, peer, msg, command: int, p: tuple, frame: int | None, retry: bool) -> None:
+        """Execute and ack. A retransmission (COMMAND_LONG confirmation > 0) of a command answered in the last
+        two seconds gets that answer again without acting twice."""
         self.counts["commands"] += 1
         now = time.monotonic()
         key = (msg.get_srcSystem(), msg.get_srcComponent(), command, tuple(0.0 if v != v else v for v in p), frame)
         for k, (t, _) in list(self._recent.items()):
             if now - t > RETRY_WINDOW_S:
                 del self._recent[k]
-        if key in self._recent:                      # a retry: the same answer, no second action
+        if retry and key in self._recent:
             self._ack(link, peer, msg, command, self._recent[key][1])
             return
         result, follow_up = self._execute(command, p, frame)
         self._recent[key] = (now, result)
+        self._flush_messages()
         self._ack(link, peer, msg, command, result)
         if follow_up is not None:
             link.send(peer, follow_up)
@@ -438,6 +447,7 @@ class GcsServer:
             result = M.MAV_RESULT_UNSUPPORTED
         else:
             result = RESULTS[self.brain.set_mode(msg.custom_mode).result]
+        self._flush_messages()
         self._ack(link, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)   # ArduPilot acks SET_MODE as command 11
         if self.brain.changed:
             self.service(force=True)
@@ -472,6 +482,7 @@ class GcsServer:
         except (ParamError, ValueError) as exc:
             self.counts["param_refused"] += 1
             self.brain.messages.append((4, f"Param refused: {exc}"[:50]))
+        self._flush_messages()
         self._broadcast(self._param_msg(name))      # the echo: the new value, or the old one kept
 
     # --- missions, FTP, time -------------------------------------------------------------------------
