@@ -32,7 +32,6 @@ class ParamDef:
     description: str
     integer: bool = False
     read_only: bool = False
-    restart: bool = False                 # stored and saved, takes effect at the next start
     target: tuple[str, ...] = ()          # where it lands: ("smc", axis, field), ("flight", field, scale), ...
 
     def __post_init__(self) -> None:
@@ -71,7 +70,8 @@ def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, cont
                  target=("arming_check",)),
         ParamDef("HX_CTRL", CONTROLLERS.index(controller), 0, 1, "", "controller: 0 = SMC, 1 = PID (bumpless switch)",
                  integer=True, target=("controller",)),
-        ParamDef("HX_RATE_HZ", rate_hz, 1, 10000, "Hz", "controller rate (takes effect at restart)", restart=True),
+        ParamDef("HX_RATE_HZ", rate_hz, 1, 10000, "Hz", "controller rate (set with --rate on both processes)",
+                 read_only=True),
         ParamDef("HX_PID_FF", int(pid.hover_feedforward), 0, 1, "", "PID hover feed-forward on U1", integer=True,
                  target=("pid_flag", "hover_feedforward")),
         ParamDef("HX_PID_AW", int(pid.anti_windup), 0, 1, "", "PID anti-windup (conditional integration)",

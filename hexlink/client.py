@@ -127,6 +127,7 @@ class Vehicle:
     # --- commands ------------------------------------------------------------------------------------
     def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
         p = list(params) + [0.0] * (7 - len(params))
+        self.latest.pop("COMMAND_ACK", None)         # an old ack must not answer this command
         for attempt in range(retries + 1):
             self.conn.mav.command_long_send(self.target_system, 1, command, attempt, *p)
             ack = self.pump(timeout_s, lambda v: _ack_for(v, command))

@@ -118,7 +118,6 @@ def test_identity_parameters():
     assert store.get("ARMING_CHECK") == 1
     for name in ("SYSID_THISMAV", "FRAME_CLASS", "FRAME_TYPE"):
         assert store.defs[name].read_only and store.defs[name].integer
-    assert store.defs["HX_RATE_HZ"].restart
 
 
 # --- set -------------------------------------------------------------------------------------------------

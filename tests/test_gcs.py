@@ -343,3 +343,68 @@ def test_hexlink_client_commands(tmp_path):
     r = subprocess.run([sys.executable, "-m", "hexlink", "arm", "--instance", "49", "--timeout", "1"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 1 and "no vehicle heartbeat" in r.stderr
+
+
+def test_qgroundcontrol_connect_sequence_gets_prompt_answers(tmp_path):
+    """QGroundControl cannot run here (no display): replay what it sends on connect (client-requirements.md
+    section 5) and check each answer it waits for."""
+    m = mavutil.mavlink
+    with _Running(50, tmp_path, speedup=2.0) as run:
+        v = Vehicle(run.udp)
+        try:
+            mav, sysid = v.conn.mav, v.target_system
+
+            def reply(kind, pred=lambda x: True, timeout=3.0):
+                v.latest.pop(kind, None)
+                return v.wait(lambda v: (x := v.latest.get(kind)) is not None and pred(x) and x, timeout, kind)
+
+            mav.command_long_send(sysid, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                  0, 0, 0, 0, 0, 0)
+            av = reply("AUTOPILOT_VERSION")
+            assert av.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and av.flight_sw_version >> 24 == 4
+            assert v.command(m.MAV_CMD_REQUEST_MESSAGE, 435) == DENIED          # AVAILABLE_MODES
+            assert v.command(m.MAV_CMD_REQUEST_MESSAGE, 397) == DENIED          # COMPONENT_METADATA
+            # MAVLink FTP: OpenFileRO @PARAM/param.pck -> NAK FileNotFound, so it falls back to PARAM_*
+            path = b"@PARAM/param.pck?withdefaults=1"
+            payload = bytearray(251)
+            payload[0:2] = (7).to_bytes(2, "little")
+            payload[3], payload[4] = 4, len(path)                                   # OpenFileRO, size
+            payload[12:12 + len(path)] = path
+            mav.file_transfer_protocol_send(0, sysid, 1, list(payload))
+            nak = bytes(reply("FILE_TRANSFER_PROTOCOL").payload)
+            assert nak[3] == 129 and nak[5] == 4 and nak[12] == 10 and int.from_bytes(nak[0:2], "little") == 8
+            for mission_type in (0, 1, 2):
+                mav.mission_request_list_send(sysid, 1, mission_type)
+                mc = reply("MISSION_COUNT", lambda x, t=mission_type: x.mission_type == t)
+                assert mc.count == 0 and mc.target_system == 250
+            assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_HOME_POSITION, 1e6) == ACCEPTED
+            assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 1e6) == DENIED
+            mav.request_data_stream_send(sysid, 1, m.MAV_DATA_STREAM_ALL, 4, 1)
+            mav.timesync_send(0, 123456789)
+            ts = reply("TIMESYNC")
+            assert ts.ts1 == 123456789 and ts.tc1 > 0
+            # SET_MODE (the legacy message) is acked as command 11, and the heartbeat shows the mode
+            mav.set_mode_send(sysid, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
+            ack = reply("COMMAND_ACK", lambda a: a.command == 11)
+            assert ack.result == ACCEPTED
+            v.wait(lambda v: v.mode == "GUIDED", 3, "GUIDED")
+            assert v.arm() == ACCEPTED
+            # QGC's APM takeoff: COMMAND_INT NAV_TAKEOFF in a relative-altitude frame; any other frame is denied
+            v.latest.pop("COMMAND_ACK", None)
+            mav.command_int_send(sysid, 1, m.MAV_FRAME_GLOBAL, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 4.0)
+            assert reply("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_NAV_TAKEOFF).result == DENIED
+            mav.command_int_send(sysid, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, m.MAV_CMD_NAV_TAKEOFF, 0, 0,
+                                 0, 0, 0, 0, 0, 0, 4.0)
+            assert reply("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_NAV_TAKEOFF).result == ACCEPTED
+            v.wait(lambda v: v.altitude_m > 3.8, 15, "4 m")
+            # a move by SET_POSITION_TARGET_GLOBAL_INT, 10 m north of home
+            home = reply("HOME_POSITION")
+            lat = home.latitude + int(round(10.0 / 6378137.0 * 180 / math.pi * 1e7))
+            position_only = 0b0000_1111_1111_1000
+            mav.set_position_target_global_int_send(0, sysid, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, position_only,
+                                                    lat, home.longitude, 4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            v.wait(lambda v: abs(v.local_ned[0] - 10.0) < 0.3, 20, "10 m north")
+            g = v.latest["GLOBAL_POSITION_INT"]
+            assert abs(g.lat - lat) < 30 and abs(g.relative_alt - 4000) < 300
+        finally:
+            v.close()
