@@ -16,8 +16,10 @@ The paper's laws control z and the three angles. The outer position loop here tu
 position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
     v_d = clip(HX_POS_P * (p_target - p), WPNAV_SPEED),  a_d = HX_VEL_P * (v_d - v),  |a_d| <= g tan(ANGLE_MAX)
     pitch_d = atan(a_forward / g),  roll_d = -atan(a_left / g)     (NWU world, FLU body, z up)
-Altitude changes move the z reference at WPNAV_SPEED_UP / WPNAV_SPEED_DN / LAND_SPEED, with the rate as
-the reference's z_rate, so the z law never sees a step.
+Altitude changes move the z reference on a trapezoidal profile: at most PILOT_ACCEL_Z of acceleration, a
+cruise at WPNAV_SPEED_UP / WPNAV_SPEED_DN / LAND_SPEED, braking to arrive with zero rate. Position and rate
+are continuous and the rate goes to the z law as z_rate; the acceleration is not fed forward (it steps at
+the ends of the profile, and the SMC's u_eq would pass that step straight to the thrust).
 """
 
 from __future__ import annotations
@@ -144,6 +146,7 @@ class Autopilot:
         self.target = [0.0, 0.0, 0.0]           # x, y, z NWU
         self.takeoff_alt = 0.0
         self.z_ref = 0.0
+        self.z_rate_ref = 0.0
         self.yaw_target = 0.0
         self.rtl_phase = ""
         self.armed_at = 0.0
@@ -170,6 +173,9 @@ class Autopilot:
             if ctrl.name.startswith("pid"):
                 fresh = PidController(pid, self.model)
                 fresh.state = list(ctrl.state)
+                if self.armed and self._last_meas is not None:
+                    # new gains (or feed-forward on/off) must not step the output: re-preset the integrators
+                    preload_pid(fresh, self.law.last_wrench, self._last_meas, self._last_sp)
                 self.law.controller = fresh
             else:
                 self.law.controller = SlidingModeController(smc, self.model)
@@ -228,7 +234,7 @@ class Autopilot:
         self.landed = Landed.ON_GROUND if self._on_ground() else Landed.IN_AIR
         f = self.frame
         self.target = [f[0], f[1], f[2]]
-        self.z_ref = f[2]
+        self.z_ref, self.z_rate_ref = f[2], 0.0
         self.yaw_target = f[8]
         self.law.controller.reset()
         self.messages.append((6, "Arming motors"))
@@ -248,7 +254,7 @@ class Autopilot:
     def set_mode(self, number: int) -> Result:
         try:
             mode = Mode(int(number))
-        except ValueError:
+        except (ValueError, OverflowError, TypeError):
             return self._refuse("failed", f"Mode change: unknown mode {number}")
         if mode == self.mode:
             return ACCEPTED
@@ -258,11 +264,11 @@ class Autopilot:
         if f is not None:
             if mode in (Mode.LOITER, Mode.GUIDED, Mode.LAND, Mode.STABILIZE, Mode.ALT_HOLD):
                 self.target = [f[0], f[1], max(f[2], 0.0)]
-                self.z_ref = f[2]
+                self.z_ref, self.z_rate_ref = f[2], f[5]
             if mode == Mode.RTL:
                 self.rtl_phase = "climb"
                 self.target = [f[0], f[1], max(self.settings.rtl_alt_m, f[2])]
-                self.z_ref = f[2]
+                self.z_ref, self.z_rate_ref = f[2], f[5]
         self.still_since = None
         return ACCEPTED
 
@@ -281,7 +287,7 @@ class Autopilot:
         f = self.frame
         self.takeoff_alt = alt_m
         self.target = [f[0], f[1], alt]
-        self.z_ref = f[2]
+        self.z_ref, self.z_rate_ref = f[2], 0.0
         self.landed = Landed.TAKEOFF
         self.law.controller.reset()
         self.messages.append((6, f"Takeoff to {alt:g} m"))
@@ -322,6 +328,9 @@ class Autopilot:
         self.frame = frame
         self.last_frame_wall = self.wall()
         if not self.armed:
+            if self.landed != Landed.ON_GROUND and self._on_ground():     # e.g. fell after a forced disarm
+                self.landed = Landed.ON_GROUND
+                self.changed = True
             self.pwm = (self.esc_min,) * 6
             return list(self.pwm)
         if isinstance(self.law.controller, BlendedController) and self.law.controller.done:
@@ -363,24 +372,28 @@ class Autopilot:
         landing = mode == Mode.LAND or (mode == Mode.RTL and self.rtl_phase == "land")
         if mode == Mode.RTL:
             self._rtl_progress(f)
+        a = s.vertical_accel_mps2
         if landing:
             self.landed = Landed.LANDING
-            z_rate = -s.land_speed_mps
-            self.z_ref = max(self.z_ref + z_rate * dt, f[2] - 1.0, -1.0)
+            rate_d = -s.land_speed_mps
         else:
             if self.landed == Landed.LANDING:
                 self.landed = Landed.IN_AIR
             self.still_since = None
             err = self.target[2] - self.z_ref
-            step = (s.takeoff_speed_mps if err > 0 else s.descent_speed_mps) * dt
-            if abs(err) <= step:
-                self.z_ref = self.target[2]
-                z_rate = 0.0
-                if self.landed == Landed.TAKEOFF:
-                    self.landed = Landed.IN_AIR
-            else:
-                self.z_ref += math.copysign(step, err)
-                z_rate = math.copysign(step / dt, err)
+            cap = s.takeoff_speed_mps if err > 0 else s.descent_speed_mps
+            # trapezoidal profile: accelerate at a, cruise at the cap, brake to arrive with zero rate
+            rate_d = math.copysign(min(cap, math.sqrt(2.0 * a * abs(err))), err)
+        dv = min(max(rate_d - self.z_rate_ref, -a * dt), a * dt)
+        self.z_rate_ref += dv
+        self.z_ref += self.z_rate_ref * dt
+        if landing:
+            self.z_ref = max(self.z_ref, f[2] - 1.0, -1.0)
+        elif abs(self.target[2] - self.z_ref) < 1e-3 and abs(self.z_rate_ref) <= 2 * a * dt:
+            self.z_ref, self.z_rate_ref = self.target[2], 0.0
+            if self.landed == Landed.TAKEOFF:
+                self.landed = Landed.IN_AIR
+        z_rate = self.z_rate_ref
         roll_d = pitch_d = 0.0
         if hold_xy:
             roll_d, pitch_d = self._position_loop(f)
@@ -395,7 +408,7 @@ class Autopilot:
         elif self.rtl_phase == "return":
             if math.hypot(f[0], f[1]) < AT_TARGET_M and math.hypot(f[3], f[4]) < 0.5:
                 self.rtl_phase = "land"
-                self.z_ref = f[2]
+                self.z_ref, self.z_rate_ref = f[2], f[5]
                 self.messages.append((6, "RTL: landing"))
         elif self.rtl_phase == "":
             self.rtl_phase = "climb"

@@ -44,6 +44,8 @@ FLIGHT_PARAMS = (
     ("WPNAV_SPEED_UP", "takeoff_speed_mps", 100.0, "cm/s", 10, 1000, "climb rate of takeoff and altitude changes"),
     ("WPNAV_SPEED_DN", "descent_speed_mps", 100.0, "cm/s", 10, 500, "descent rate of altitude changes"),
     ("LAND_SPEED", "land_speed_mps", 100.0, "cm/s", 10, 200, "final descent rate of LAND and RTL"),
+    ("PILOT_ACCEL_Z", "vertical_accel_mps2", 100.0, "cm/s/s", 50, 1000, "largest acceleration of the altitude "
+                                                                         "reference"),
     ("WPNAV_SPEED", "horizontal_speed_mps", 100.0, "cm/s", 10, 2000, "horizontal speed towards targets"),
     ("RTL_ALT", "rtl_alt_m", 100.0, "cm", 0, 30000, "RTL climbs to at least this height first"),
     ("PILOT_TKOFF_ALT", "takeoff_alt_m", 100.0, "cm", 0, 100000, "minimum takeoff altitude"),

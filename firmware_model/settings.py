@@ -14,6 +14,7 @@ class FlightSettings:
     takeoff_speed_mps: float = 1.5
     descent_speed_mps: float = 1.0
     land_speed_mps: float = 0.5
+    vertical_accel_mps2: float = 2.5
     horizontal_speed_mps: float = 3.0
     rtl_alt_m: float = 15.0
     takeoff_alt_m: float = 0.0

@@ -76,12 +76,19 @@ class LinkSpec:
         return f"{self.kind}:{self.addr[0]}:{self.addr[1]}"
 
 
+SCHEMES = {"udpout": "udpout", "udpin": "udpin", "tcpin": "tcpin", "udp": "udpin", "tcp": "tcpin"}
+
+
 def parse_gcs_url(text: str) -> LinkSpec:
+    """``udpout:H:P``, ``udpin:H:P``, ``tcpin:H:P`` (``udp:`` = udpin, ``tcp:`` = tcpin; ``://`` allowed,
+    case-insensitive), or a bare ``H:P`` = udpout. An unknown scheme is an error, not a host name."""
     t = text.strip().replace("://", ":")
-    kind, sep, rest = t.partition(":")
-    if kind not in ("udpout", "udpin", "tcpin", "udp", "tcp") or not sep:
+    head, sep, rest = t.partition(":")
+    kind = SCHEMES.get(head.lower())
+    if kind is None:
+        if ":" in rest:
+            raise ValueError(f"unknown GCS link scheme {head!r} in {text!r}: use udpout:, udpin: or tcpin:")
         kind, rest = "udpout", t
-    kind = {"udp": "udpin", "tcp": "tcpin"}.get(kind, kind)
     return LinkSpec(kind, parse_addr(rest))
 
 

@@ -121,9 +121,11 @@ def test_guided_takeoff_to_5_m(controller):
     assert landed_sequence(samples) == [Landed.TAKEOFF, Landed.IN_AIR]
     up = rig.store.get("WPNAV_SPEED_UP") / 100.0
     assert max(s.f[5] for s in samples) <= up + CLIMB_MARGIN_MPS
-    # the reference climbs at WPNAV_SPEED_UP: IN_AIR once it has reached 5 m, 5 / 1.5 s after the takeoff
+    # the reference climbs on a trapezoid (PILOT_ACCEL_Z, then WPNAV_SPEED_UP): IN_AIR once it has reached
+    # 5 m, 5 / v + v / a after the takeoff
+    acc = rig.store.get("PILOT_ACCEL_Z") / 100.0
     t_in_air = next(s.t for s in samples if s.landed == Landed.IN_AIR) - samples[0].t
-    assert t_in_air == pytest.approx(5.0 / up, abs=0.01)
+    assert t_in_air == pytest.approx(5.0 / up + up / acc, abs=0.1)
     mid = [s.f[5] for s in samples if 1.5 < s.f[2] < 3.5]
     assert sum(mid) / len(mid) == pytest.approx(up, abs=0.25)
     assert max(abs(s.f[0]) + abs(s.f[1]) for s in samples) < 0.01         # straight up
@@ -493,9 +495,6 @@ def test_disarm_in_flight_needs_force():
     assert rig.ap.disarm() == Result("accepted")                             # already disarmed
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: after a forced disarm in flight the landed state stays IN_AIR "
-                                       "for ever, even lying disarmed on the ground (Autopilot.step returns "
-                                       "early when disarmed and never re-evaluates self.landed)")
 def test_landed_state_returns_to_on_ground_after_a_forced_disarm_and_fall():
     rig = Rig()
     rig.take_off(2.0, seconds=3.0)
@@ -722,15 +721,17 @@ def test_gain_the_controller_refuses_keeps_the_old_value(monkeypatch):
     assert rig.ap.law.controller is ctrl
 
 
-def test_live_pid_gain_change_keeps_the_integrators():
+def test_live_pid_gain_change_is_bumpless():
+    """New PID gains in flight: the integrators are re-preset so the output carries on where it was."""
     rig = Rig("pid")
     rig.take_off(5.0, seconds=8.0)
-    state = list(rig.ap.law.controller.state)
+    before = rig.ap.law.last_wrench
     rig.store.set("PID_Z_KP", 9.0)
+    rig.store.set("PID_Z_KI", 3.0)
     ctrl = rig.ap.law.controller
-    assert isinstance(ctrl, PidController) and ctrl.gains.z.kp == 9.0
-    assert ctrl.state == state
+    assert isinstance(ctrl, PidController) and ctrl.gains.z.kp == 9.0 and ctrl.gains.z.ki == 3.0
     samples = rig.run(2.0)
+    assert abs(samples[0].u1 - before[0]) < 0.1
     assert all(abs(s.f[2] - 5.0) < 0.2 for s in samples)
 
 
@@ -746,9 +747,6 @@ def test_flight_setting_change_takes_effect():
     assert max(abs(s.f[7]) for s in samples) < math.radians(12)             # ANGLE_MAX limits the lean
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: toggling HX_PID_FF in flight rebuilds the PID with the old "
-                                       "integrator state, so U1 jumps by m*g (~17.9 N) in one tick and the "
-                                       "vehicle drops about 2 m; the integrators are not re-preloaded")
 def test_hover_feedforward_toggle_in_flight_is_bumpless():
     rig = Rig("pid")
     rig.take_off(5.0, seconds=8.0)
@@ -774,11 +772,6 @@ def test_pid_thrust_stays_smooth_through_the_end_of_the_climb():
     assert max_step(u1) < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the z reference's rate steps from WPNAV_SPEED_UP to 0 in one tick "
-                                       "when the ramp reaches its target (Autopilot._setpoint), so the SMC's "
-                                       "sliding variable jumps by 1.5 m/s and U1 drops ~19.5 N in one tick, "
-                                       "from hover thrust to below zero (a motor cut), contrary to 'the z law "
-                                       "never sees a step'")
 def test_smc_thrust_stays_smooth_through_the_end_of_the_climb():
     u1 = _thrust_during_takeoff("smc")
     assert min(u1) > 0.25 * HOVER_U1                                         # no motor cut in a 1.5 m/s climb

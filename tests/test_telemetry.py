@@ -341,10 +341,7 @@ def test_parse_gcs_url_refuses_bad_addresses(url):
         parse_gcs_url(url)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: parse_gcs_url treats an unknown scheme as part of a udpout host "
-                                       "('tcpout:127.0.0.1:5760' -> udpout to host 'tcpout:127.0.0.1') "
-                                       "instead of raising ValueError")
-@pytest.mark.parametrize("url", ["tcpout:127.0.0.1:5760", "udpn:127.0.0.1:14550", "UDPIN:0.0.0.0:14550"])
+@pytest.mark.parametrize("url", ["tcpout:127.0.0.1:5760", "udpn:127.0.0.1:14550", "serial:/dev/tty:57600"])
 def test_parse_gcs_url_refuses_an_unknown_scheme(url):
     with pytest.raises(ValueError):
         parse_gcs_url(url)
