@@ -14,7 +14,8 @@ Modes (ArduCopter numbers):
 
 The paper's laws control z and the three angles. The outer position loop here turns the horizontal
 position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
-    v_d = clip(HX_POS_P * (p_target - p), WPNAV_SPEED),  a_d = HX_VEL_P * (v_d - v),  |a_d| <= g tan(ANGLE_MAX)
+    v_d = clip(HX_POS_P * (p_target - p), WPNAV_SPEED),  a_d = HX_VEL_P * (v_d - v) + HX_VEL_I * int(v_d - v),
+    |a_d| <= g tan(ANGLE_MAX)
     pitch_d = atan(a_forward / g),  roll_d = -atan(a_left / g)     (NWU world, FLU body, z up)
 Altitude changes move the z reference on a trapezoidal profile: at most PILOT_ACCEL_Z of acceleration, a
 cruise at WPNAV_SPEED_UP / WPNAV_SPEED_DN / LAND_SPEED, braking to arrive with zero rate. Position and rate
@@ -61,6 +62,8 @@ MAX_TAKEOFF_ALT_M = 1000.0
 GROUND_Z_M = 0.2               # below this (and still) is on the ground
 STILL_MPS = 0.15
 AT_TARGET_M = 0.5
+INTEGRATE_WITHIN_M = 1.0       # the position loop's integrator runs only this close to the target
+INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
 
 
 class Result(NamedTuple):
@@ -149,6 +152,7 @@ class Autopilot:
         self.z_rate_ref = 0.0
         self.yaw_target = 0.0
         self.rtl_phase = ""
+        self.vel_int = [0.0, 0.0]
         self.armed_at = 0.0
         self.still_since: float | None = None
         self.pwm: tuple[int, ...] = (self.esc_min,) * 6
@@ -289,6 +293,7 @@ class Autopilot:
         self.target = [f[0], f[1], alt]
         self.z_ref, self.z_rate_ref = f[2], 0.0
         self.landed = Landed.TAKEOFF
+        self.vel_int = [0.0, 0.0]
         self.law.controller.reset()
         self.messages.append((6, f"Takeoff to {alt:g} m"))
         return ACCEPTED
@@ -350,6 +355,7 @@ class Autopilot:
 
     def _on_ground_tick(self) -> tuple[int, ...]:
         self.law.controller.reset()
+        self.vel_int = [0.0, 0.0]
         if self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase in ("", "land")):
             self.disarm(why="Land complete: disarming")
         elif self.settings.disarm_delay_s > 0 and self.t - self.armed_at >= self.settings.disarm_delay_s:
@@ -422,9 +428,18 @@ class Autopilot:
         v = math.hypot(vx, vy)
         if v > s.horizontal_speed_mps:
             vx, vy = vx * s.horizontal_speed_mps / v, vy * s.horizontal_speed_mps / v
-        ax = s.vel_p * (vx - f[3])
-        ay = s.vel_p * (vy - f[4])
         a_max = g * math.tan(math.radians(s.angle_max_deg))
+        # the integral of the velocity error holds station against a steady push (wind): clamped to half the
+        # tilt, and integrating only near the target, so a move's own velocity error does not wind it up
+        dt, lim = self.period_s, 0.5 * a_max
+        ix, iy = self.vel_int
+        if math.hypot(self.target[0] - f[0], self.target[1] - f[1]) < INTEGRATE_WITHIN_M \
+                and math.hypot(f[3], f[4]) < INTEGRATE_BELOW_MPS:
+            ix = min(max(ix + s.vel_i * (vx - f[3]) * dt, -lim), lim)
+            iy = min(max(iy + s.vel_i * (vy - f[4]) * dt, -lim), lim)
+            self.vel_int = [ix, iy]
+        ax = s.vel_p * (vx - f[3]) + ix
+        ay = s.vel_p * (vy - f[4]) + iy
         a = math.hypot(ax, ay)
         if a > a_max:
             ax, ay = ax * a_max / a, ay * a_max / a

@@ -54,6 +54,7 @@ FLIGHT_PARAMS = (
     ("ANGLE_MAX", "angle_max_deg", 100.0, "cdeg", 500, 6000, "largest tilt the position loop asks for"),
     ("HX_POS_P", "pos_p", 1.0, "1/s", 0, 10, "position loop: velocity demand per metre of error"),
     ("HX_VEL_P", "vel_p", 1.0, "1/s", 0, 20, "position loop: acceleration demand per m/s of error"),
+    ("HX_VEL_I", "vel_i", 1.0, "1/s^2", 0, 10, "position loop: integral of the velocity error (wind)"),
     ("HX_ARM_TILT", "arm_max_tilt_deg", 1.0, "deg", 1, 90, "pre-arm: refuse to arm when leaning more"),
     ("MOT_SPIN_ARM", "spin_armed", 1.0, "", 0, 0.3, "throttle of the motors when armed on the ground"),
     ("HX_SIM_TIMEOUT", "sim_timeout_s", 1.0, "s", 0.05, 10, "no sensor frame this long: simulator link down"),

@@ -23,6 +23,7 @@ class FlightSettings:
     angle_max_deg: float = 20.0
     pos_p: float = 0.8
     vel_p: float = 1.5
+    vel_i: float = 0.5
     arm_max_tilt_deg: float = 10.0
     spin_armed: float = 0.10
     sim_timeout_s: float = 0.5

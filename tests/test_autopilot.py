@@ -776,3 +776,19 @@ def test_smc_thrust_stays_smooth_through_the_end_of_the_climb():
     u1 = _thrust_during_takeoff("smc")
     assert min(u1) > 0.25 * HOVER_U1                                         # no motor cut in a 1.5 m/s climb
     assert max_step(u1) < 2.0
+
+
+@pytest.mark.parametrize("controller", ["smc", "pid"])
+def test_position_hold_against_wind_and_a_push(controller):
+    """The outer loop holds station: 3 m/s steady wind with gusts, and a 2 N sideways push for 1 s."""
+    from sim.disturbances import DisturbanceSpec, ForceTorque, Wind
+    rig = Rig(controller)
+    rig.sim = Simulator(VEHICLE, "rigid_body", 1 / 800, DisturbanceSpec(
+        forces=(ForceTorque(12.0, 13.0, force_N=(0.0, 2.0, 0.0)),),
+        wind=Wind(steady_mps=(3.0, 0.0, 0.0), gust_amplitude_mps=(1.0, 1.0, 0.0), seed=3)))
+    rig.take_off(5.0, seconds=8.0)
+    samples = rig.run(12.0)
+    drift = max(xy_dist(s.f, 0.0, 0.0) for s in samples)
+    assert drift < 0.6
+    assert xy_dist(samples[-1].f, 0.0, 0.0) < 0.25
+    assert all(abs(s.f[2] - 5.0) < 0.3 for s in samples)
