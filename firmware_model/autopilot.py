@@ -158,6 +158,7 @@ class Autopilot:
         self.pwm: tuple[int, ...] = (self.esc_min,) * 6
         self.messages: list[tuple[int, str]] = []    # (MAV_SEVERITY, text) for STATUSTEXT
         self.changed = False                         # armed or mode changed: the GCS sends a heartbeat now
+        self.sensor_failsafe = False
         self._last_meas: tuple | None = None
         self._last_sp = Setpoint()
         params.listeners.append(self._on_param)
@@ -316,6 +317,38 @@ class Autopilot:
                 self.target[i] = v
         return ACCEPTED
 
+    # --- failsafes -----------------------------------------------------------------------------------
+    def flying(self) -> bool:
+        return self.armed and self.landed != Landed.ON_GROUND
+
+    def gcs_lost(self) -> None:
+        """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): LAND if flying and FS_GCS_ENABLE."""
+        if self.settings.gcs_fs_enable and self.flying() and self.mode not in (Mode.LAND, Mode.RTL):
+            self.messages.append((2, "Failsafe: GCS heartbeat lost, landing"))    # MAV_SEVERITY_CRITICAL
+            self.set_mode(Mode.LAND)
+
+    def sensor_gap(self, age_s: float) -> list[int] | None:
+        """Realtime: no new sensor frame for ``age_s``. None while within HX_FS_SENS_S (the controller goes on
+        with the last frame); then LAND and, until frames return, the last output held for another HX_FS_SENS_S
+        and a blind, level descent at HX_FS_SENS_THR of hover thrust; on the ground, motors off."""
+        s = self.settings
+        if age_s <= s.sensor_fs_s or not self.armed:
+            return None
+        if not self.sensor_failsafe:
+            self.sensor_failsafe = True
+            self.messages.append((2, f"Failsafe: no sensor frames for {age_s:.2f} s, landing"))
+            if self.mode != Mode.LAND:
+                self.set_mode(Mode.LAND)
+        if self.landed == Landed.ON_GROUND:
+            self.disarm(force=True, why="Failsafe: on the ground without sensors, disarmed")
+            return [self.esc_min] * 6
+        if age_s <= 2 * s.sensor_fs_s:
+            return list(self.pwm)
+        m = self.model.body
+        u1 = s.sensor_fs_throttle * m.mass_kg * m.gravity_mps2
+        self.pwm = tuple(self.law.pwm(self.law.mixer.rotor_speed_sq(u1, 0.0, 0.0, 0.0)))
+        return list(self.pwm)
+
     def _refuse(self, result: str, text: str) -> Result:
         self.messages.append((4, text))        # MAV_SEVERITY_WARNING
         return Result(result, text)
@@ -328,10 +361,15 @@ class Autopilot:
     def _idle_pwm(self) -> tuple[int, ...]:
         return (self.esc_min + int(round(self.settings.spin_armed * self.esc_span)),) * 6
 
-    def step(self, t_us: int, frame: tuple[float, ...]) -> list[int]:
+    def step(self, t_us: int, frame: tuple[float, ...], received_wall: float | None = None) -> list[int]:
+        """One controller tick with the sensor frame of simulation time ``t_us`` (received at wall time
+        ``received_wall``: in realtime a tick may reuse an old frame, which must not look like a live link)."""
         self.t = t_us / 1e6
         self.frame = frame
-        self.last_frame_wall = self.wall()
+        self.last_frame_wall = self.wall() if received_wall is None else received_wall
+        if self.sensor_failsafe:
+            self.sensor_failsafe = False
+            self.messages.append((5, "Sensor frames back"))
         if not self.armed:
             if self.landed != Landed.ON_GROUND and self._on_ground():     # e.g. fell after a forced disarm
                 self.landed = Landed.ON_GROUND

@@ -85,8 +85,9 @@ class ScriptedFlight:
         self.changed = False
         self.sim_timeout_s = 0.5
 
-    def step(self, t_us: int, frame: tuple[float, ...]) -> list[int]:
-        self.frame, self.t, self.last_frame_wall = frame, t_us / 1e6, self.wall()
+    def step(self, t_us: int, frame: tuple[float, ...], received_wall: float | None = None) -> list[int]:
+        self.frame, self.t = frame, t_us / 1e6
+        self.last_frame_wall = self.wall() if received_wall is None else received_wall
         pwm = self.core.step(t_us, frame)
         self.pwm = tuple(pwm)
         return pwm

@@ -59,6 +59,10 @@ FLIGHT_PARAMS = (
     ("MOT_SPIN_ARM", "spin_armed", 1.0, "", 0, 0.3, "throttle of the motors when armed on the ground"),
     ("HX_SIM_TIMEOUT", "sim_timeout_s", 1.0, "s", 0.05, 10, "no sensor frame this long: simulator link down"),
     ("HX_BLEND_S", "blend_s", 1.0, "s", 0, 5, "SMC <-> PID switch cross-fade time"),
+    ("HX_FS_SENS_S", "sensor_fs_s", 1.0, "s", 0.05, 10, "realtime: no sensor frame this long = LAND failsafe"),
+    ("HX_FS_SENS_THR", "sensor_fs_throttle", 1.0, "", 0.5, 1.0, "blind descent thrust / hover thrust"),
+    ("FS_GCS_ENABLE", "gcs_fs_enable", 1.0, "", 0, 1, "1: LAND when the GCS heartbeat is lost in flight"),
+    ("FS_GCS_TIMEOUT", "gcs_fs_timeout_s", 1.0, "s", 1, 120, "seconds without a GCS heartbeat = GCS lost"),
 )
 
 

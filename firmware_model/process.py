@@ -31,6 +31,7 @@ from hexlink.clock import DeadlineLoop, StopFlag, Stopped
 from hexlink.config import ConfigError, apply_overrides
 from hexlink.endpoints import Instance, format_addr, parse_addr
 from hexlink.gcs import GcsServer, LinkSpec, parse_gcs_url
+from hexlink.linkstats import LinkStats
 from hexlink.logs import write_json
 from hexlink.rates import load_rates
 from hexlink.stats import percentiles_ms
@@ -106,8 +107,11 @@ class FcProcess:
             self.link.close()
             raise
         self.assembler = FrameAssembler()
+        self.rx_stats = LinkStats("sim->fc")
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
-                           rejected_frames=0, foreign_messages=0, stale_ticks=0)
+                           rejected_frames=0, foreign_messages=0, stale_ticks=0,
+                           failsafe_ticks=0)
+        self.last_new_frame_wall = time.monotonic()
         self.last_t_us: int | None = None
         self.last_frame = None
         self.last_answer: bytes | None = None
@@ -135,14 +139,14 @@ class FcProcess:
             self.brain.law.controller.reset()
 
     def _link_stats(self) -> tuple[float, int]:
+        """SYS_STATUS drop rate and error count: sim-link messages lost (sequence gaps) and rejected."""
         c = self.counts
-        seen = c["frames"] + c["frames_missed"]
-        return (c["frames_missed"] / seen if seen else 0.0,
-                c["rejected_frames"] + self.codec.bad_data + self.assembler.ignored)
+        return (self.rx_stats.loss_fraction(), c["rejected_frames"] + self.codec.bad_data + self.assembler.ignored)
 
     def _frames(self, data: bytes):
         c = self.counts
         msgs = self.codec.parse(data)
+        self.rx_stats.observe(msgs, len(data))
         sysid = self.codec.system_id
         own = []
         for m in msgs:
@@ -156,10 +160,11 @@ class FcProcess:
                 c["rejected_frames"] += 1
                 continue
             c["frames"] += 1
+            self.rx_stats.arrival("frame")
             yield f
 
-    def _tick(self, f) -> bytes:
-        pwm = self.brain.step(f.t_us, f.frame)
+    def _tick(self, f, received_wall: float | None = None) -> bytes:
+        pwm = self.brain.step(f.t_us, f.frame, received_wall)
         self.counts["ticks"] += 1
         return encode_servo_output(self.codec, f.t_us, pwm)
 
@@ -211,13 +216,21 @@ class FcProcess:
             if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
                 c["resets"] += 1
                 self._reset_brain()
+            now = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
                 self.last_t_us, self.last_frame = newest.t_us, newest
                 self.sim_addr = link.last_sender
+                self.last_new_frame_wall = now
             elif self.last_frame is not None:
                 c["stale_ticks"] += 1
             if self.last_frame is not None:
-                link.send(self._tick(self.last_frame), self.sim_addr)
+                gap = getattr(self.brain, "sensor_gap", None)
+                pwm = gap(now - self.last_new_frame_wall) if gap else None
+                if pwm is None:
+                    link.send(self._tick(self.last_frame, self.last_new_frame_wall), self.sim_addr)
+                else:
+                    c["failsafe_ticks"] += 1
+                    link.send(encode_servo_output(self.codec, self.last_t_us, pwm), self.sim_addr)
             self._service_gcs()
 
     # --- end -----------------------------------------------------------------------------------------
@@ -231,6 +244,8 @@ class FcProcess:
                **self.counts, "bad_data": self.codec.bad_data, "incomplete_frames": self.assembler.ignored,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
                "exit": self.exit_reason}
+        self.rx_stats.rejected = self.codec.bad_data + self.counts["rejected_frames"]
+        out["link_in"] = self.rx_stats.summary(wall)
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
             out["skipped_ticks"] = self.loop.skipped

@@ -28,6 +28,10 @@ class FlightSettings:
     spin_armed: float = 0.10
     sim_timeout_s: float = 0.5
     blend_s: float = 0.5
+    sensor_fs_s: float = 0.5
+    sensor_fs_throttle: float = 0.9
+    gcs_fs_enable: float = 1.0
+    gcs_fs_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -102,6 +102,9 @@ def _add_sitl(sub) -> None:
     p.add_argument("--paper-disturbance", choices=("none", "jump", "load", "loss"))
     p.add_argument("--noise", action="store_true", help="the paper's sensor noise")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--faults", metavar="SPEC", help="inject faults on the sim <-> controller link through a relay, "
+                                                    "e.g. 'loss=0.1,delay=5ms,jitter=3ms,seed=1' (docs/faults.md)")
+    p.add_argument("--gcs-faults", metavar="SPEC", help="inject faults on the UDP ground-station link (14550)")
     p.add_argument("--quiet", action="store_true", help="do not echo the processes' output")
 
 
@@ -113,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     sub.add_parser("sim", help="the simulator process alone (options: hexlink sim --help)", add_help=False)
     sub.add_parser("fc", help="the flight-controller process alone (options: hexlink fc --help)", add_help=False)
+    sub.add_parser("relay", help="a fault-injecting MAVLink/UDP relay (options: hexlink relay --help)",
+                   add_help=False)
     demo = sub.add_parser("demo", help="start the pair and fly takeoff, hold, move, land through the GCS link")
     demo.add_argument("--controller", choices=("smc", "pid"), default="smc")
     demo.add_argument("--speedup", type=_speedup, default=1.0, help="lockstep pacing (default 1: real time)")
@@ -144,7 +149,8 @@ def _sitl(args) -> int:
                        reference=args.reference, duration_s=args.duration, log_dir=args.log_dir, plant=args.plant,
                        vehicle=args.vehicle, vehicle_set=tuple(args.set), model=args.vehicle,
                        disturbances=args.disturbances, paper_disturbance=args.paper_disturbance, noise=args.noise,
-                       seed=args.seed, gcs=tuple(args.gcs), params=args.params)
+                       seed=args.seed, gcs=tuple(args.gcs), params=args.params, faults=args.faults,
+                       gcs_faults=args.gcs_faults)
     return run_sitl(opts, echo=not args.quiet)
 
 
@@ -156,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "fc":
         from firmware_model.process import main as fc_main
         return fc_main(argv[1:], prog="hexlink fc")
+    if argv and argv[0] == "relay":
+        from hexlink.relay import main as relay_main
+        return relay_main(argv[1:], prog="hexlink relay")
     args = build_parser().parse_args(argv)
     if args.command == "sitl":
         return _sitl(args)

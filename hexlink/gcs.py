@@ -252,6 +252,7 @@ class GcsServer:
         self._recent: dict[tuple, tuple[float, int]] = {}
         self.counts = {"commands": 0, "unsupported": 0, "ignored": 0, "param_sets": 0, "param_refused": 0}
         self.last_gcs_heartbeat: float | None = None
+        self.gcs_lost = False
 
     def service(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -261,6 +262,7 @@ class GcsServer:
         for link in self.links:
             for peer, msg in link.receive():
                 self._handle(link, peer, msg)
+        self._check_gcs_heartbeat(now)
         st = self.brain.status()
         if self.brain.changed or now >= self._next_heartbeat:
             if self.brain.changed:                   # armed, mode or landed state changed: say so at once
@@ -279,6 +281,20 @@ class GcsServer:
                         link.send(peer, self._stream(msg_id, st))
             if link.tlog:
                 link.tlog.maybe_flush()
+
+    def _check_gcs_heartbeat(self, now: float) -> None:
+        """GCS failsafe: once a ground station has sent heartbeats, their loss (FS_GCS_TIMEOUT) is reported
+        to the autopilot once; heartbeats coming back re-arm the check."""
+        last = self.last_gcs_heartbeat
+        if last is None or not hasattr(self.brain, "gcs_lost"):
+            return
+        lost = now - last > self.params.get("FS_GCS_TIMEOUT")
+        if lost and not self.gcs_lost:
+            self.gcs_lost = True
+            self.brain.gcs_lost()
+        elif not lost and self.gcs_lost:
+            self.gcs_lost = False
+            self.brain.messages.append((5, "GCS heartbeat back"))
 
     def _flush_messages(self) -> None:
         """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""

@@ -20,10 +20,13 @@ from pathlib import Path
 
 from hexlink.clock import StopFlag
 from hexlink.endpoints import Instance, format_addr
+from hexlink.faults import REORDER_EXTRA_S, parse_faults
 from hexlink.logs import load_states, write_json
 from hexlink.rates import load_rates
 
-NAMES = {"sim": "simulator", "fc": "flight controller"}
+NAMES = {"sim": "simulator", "fc": "flight controller", "relay": "sim-link relay", "gcs_relay": "GCS-link relay"}
+SIM_RELAY_PORT = 9004          # + 10 N: the fault-injecting relay between the simulator and the controller
+GCS_RELAY_PORT = 14551         # + 10 N: the relay between the controller and ground stations on 14550
 START_TIMEOUT_S = 30.0
 STOP_GRACE_S = 5.0
 
@@ -60,6 +63,25 @@ class PairOptions:
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
     python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
+    faults: str | None = None              # sim <-> FC link faults (hexlink.faults SPEC): a relay in between
+    gcs_faults: str | None = None          # FC <-> ground station (UDP 14550) faults
+
+    def _inst(self) -> Instance:
+        return Instance(self.instance)
+
+    def relay_argv(self, key: str) -> list[str]:
+        inst = self._inst()
+        if key == "relay":
+            listen, target, spec = inst.port(SIM_RELAY_PORT), inst.fc_sim_addr, self.faults
+        else:
+            listen, target, spec = inst.port(GCS_RELAY_PORT), inst.gcs_udp_addr, self.gcs_faults
+        a = [sys.executable, "-m", "hexlink.relay", "--listen", f"127.0.0.1:{listen}",
+             "--target", format_addr(target), "--faults", spec or ""]
+        if key == "gcs_relay":
+            a.append("--wall-time")
+        if self.log_dir:
+            a += ["--summary", str(Path(self.log_dir) / f"{key}_summary.json")]
+        return a
 
     def common(self) -> list[str]:
         out = ["--instance", str(self.instance), "--clock", self.clock]
@@ -86,6 +108,12 @@ class PairOptions:
             a += ["--paper-disturbance", self.paper_disturbance, "--disturbance-time", repr(self.disturbance_time_s)]
         if self.noise:
             a.append("--noise")
+        if self.faults is not None:
+            a += ["--fc", f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}"]
+            f = parse_faults(self.faults)
+            # resend a lost frame soon after its answer is overdue: twice the worst injected one-way delay
+            overdue = 2 * (f.delay_s + 2 * f.jitter_s + (REORDER_EXTRA_S if f.reorder else 0.0)) + 0.01
+            a += ["--answer-timeout", repr(round(max(0.02, overdue), 4))]
         return a + list(self.extra_sim)
 
     def fc_argv(self) -> list[str]:
@@ -101,7 +129,12 @@ class PairOptions:
             a += ["--vehicle", self.model]
         for s in self.model_set:
             a += ["--set", s]
-        for url in self.gcs:
+        gcs = list(self.gcs)
+        if self.gcs_faults is not None and "none" not in gcs:
+            inst = self._inst()
+            gcs = ["none", f"udpout:127.0.0.1:{inst.port(GCS_RELAY_PORT)}",
+                   f"tcpin:{format_addr(inst.gcs_tcp_addr)}"] + gcs
+        for url in gcs:
             a += ["--gcs", url]
         if self.params:
             a += ["--params", self.params]
@@ -203,9 +236,14 @@ class Pair:
             fc = self.children["fc"] = Child("fc", self.opts.fc_argv(), self.echo)
             if not fc.wait_for("fc ready", timeout):
                 raise LaunchError(self._failure(fc, "did not start"))
+            for key, spec in (("relay", self.opts.faults), ("gcs_relay", self.opts.gcs_faults)):
+                if spec is not None:
+                    relay = self.children[key] = Child(key, self.opts.relay_argv(key), self.echo)
+                    if not relay.wait_for("relay ready", timeout):
+                        raise LaunchError(self._failure(relay, "did not start"))
             sim = self.children["sim"] = Child("sim", self.opts.sim_argv(), self.echo)
             if not sim.wait_for("sim linked", timeout):
-                dead = next((c for c in (fc, sim) if c.proc.poll() is not None), sim)
+                dead = next((c for c in self.children.values() if c.proc.poll() is not None), sim)
                 raise LaunchError(self._failure(dead, "did not link"))
         except BaseException:
             self.stop()
@@ -241,7 +279,7 @@ class Pair:
 
     def stop(self) -> None:
         # The simulator first: it owns the clock, so the controller's last answer is in the sim's log.
-        for key in ("sim", "fc"):
+        for key in ("sim", "relay", "fc", "gcs_relay"):
             if key in self.children:
                 self.children[key].stop()
                 self.children[key].join(STOP_GRACE_S)
@@ -257,7 +295,7 @@ class Pair:
         if log_dir is None:
             return flight
         import json
-        for key in ("sim", "fc"):
+        for key in ("sim", "fc", "relay", "gcs_relay"):
             p = log_dir / f"{key}_summary.json"
             if p.exists():
                 summary[key] = json.loads(p.read_text())

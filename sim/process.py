@@ -22,6 +22,7 @@ from pathlib import Path
 from hexlink.clock import DeadlineLoop, Pacer, StopFlag, Stopped
 from hexlink.config import ConfigError, apply_overrides, from_dict, load_toml
 from hexlink.endpoints import Instance, format_addr, parse_addr
+from hexlink.linkstats import LinkStats
 from hexlink.logs import StateLog, TlogWriter, write_json
 from hexlink.rates import Rates, load_rates
 from hexlink.stats import percentiles_ms
@@ -67,6 +68,9 @@ def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
     p.add_argument("--retries", type=int, default=3, help="lockstep: resends before a frame counts as dropped")
     p.add_argument("--link-timeout", type=float, default=30.0,
                    help="give up if the flight controller never answers within this [s]")
+    p.add_argument("--pwm-timeout", type=float, default=0.5,
+                   help="no motor answer for this long [s] (simulated time in lockstep): the ESCs stop the motors, "
+                        "until answers return")
     p.add_argument("--peer-timeout", type=float, default=5.0,
                    help="give up if the flight controller stops answering for this long [s]")
     return p
@@ -96,7 +100,7 @@ class SimProcess:
         bind = parse_addr(args.bind) if args.bind else inst.sim_addr
         if args.speedup < 0 or args.speedup != args.speedup:
             raise ValueError(f"--speedup must be >= 0, got {args.speedup}")
-        for name in ("answer_timeout", "link_timeout", "peer_timeout"):
+        for name in ("answer_timeout", "link_timeout", "peer_timeout", "pwm_timeout"):
             if not getattr(args, name) > 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be positive")
         if args.duration is not None and not args.duration > 0:
@@ -110,7 +114,11 @@ class SimProcess:
         if self.states:
             self.states.append(self.sim.t, self.sim.euler_state())
         self.counts = dict(frames_sent=0, answers=0, resends=0, dropped_frames=0, late_answers=0,
-                           future_answers=0, rejected_answers=0, foreign_messages=0, other_messages=0)
+                           future_answers=0, rejected_answers=0, foreign_messages=0, other_messages=0,
+                           pwm_timeouts=0)
+        self.last_answer_t = 0.0              # simulation time of the last applied answer
+        self.motors_cut = False
+        self.rx_stats = LinkStats("fc->sim")
         self.linked_at_wall: float | None = None
         self.last_answer_wall = 0.0
         self.tick = 0
@@ -129,6 +137,7 @@ class SimProcess:
     def _answers(self, data: bytes):
         """Valid motor answers in a datagram, counting everything else."""
         msgs = self.codec.parse(data)
+        self.rx_stats.observe(msgs, len(data))
         if self.tlog:
             self.tlog.write_many([m.get_msgbuf() for m in msgs])
         c = self.counts
@@ -144,6 +153,7 @@ class SimProcess:
             if ans is None:
                 c["rejected_answers"] += 1
                 continue
+            self.rx_stats.arrival("answer")
             yield ans
 
     def _linked(self) -> None:
@@ -153,6 +163,21 @@ class SimProcess:
             self.linked_at_wall = now
             print(f"sim linked: flight controller answering at {format_addr(self.fc_addr)} "
                   f"(system {self.codec.system_id}) after {now - self.wall0:.2f} s", flush=True)
+
+    def _motor_signal(self, ans, silent_for_s: float) -> None:
+        """Apply an answer; with none for --pwm-timeout, stop the motors as an ESC does on signal loss."""
+        if ans is not None:
+            self.sim.set_pwm(ans.pwm_us)
+            if self.motors_cut:
+                self.motors_cut = False
+                print(f"sim: motor answers back at t={self.sim.t:.3f} s", file=sys.stderr, flush=True)
+            return
+        if not self.motors_cut and self.linked_at_wall is not None and silent_for_s >= self.args.pwm_timeout:
+            self.motors_cut = True
+            self.counts["pwm_timeouts"] += 1
+            self.sim.set_pwm([self.pwm_range[0]] * 6)
+            print(f"sim: no motor answer for {silent_for_s:.2f} s at t={self.sim.t:.3f} s: motors stopped "
+                  f"(ESC signal loss)", file=sys.stderr, flush=True)
 
     def _advance_tick(self) -> None:
         sim, states = self.sim, self.states
@@ -229,7 +254,8 @@ class SimProcess:
             if ans is None and self.stop.stop:
                 break          # an answered frame completes its tick, so the logs end on a whole tick
             if ans is not None:
-                sim.set_pwm(ans.pwm_us)
+                self.last_answer_t = sim.t
+            self._motor_signal(ans, sim.t - self.last_answer_t)
             if self.tick == 0:
                 pacer.start(sim.t)
             self._advance_tick()
@@ -241,9 +267,9 @@ class SimProcess:
     def run_realtime(self) -> None:
         total = self._total_ticks()
         rate = self.rates.controller_hz
-        sim, link, c = self.sim, self.link, self.counts
+        link, c = self.link, self.counts
         loop = self.loop = DeadlineLoop(1.0 / rate)
-        newest = None
+        newest = applied = None
         while not self.stop.stop and (total is None or self.tick < total):
             k = loop.wait()
             while self.tick < k and (total is None or self.tick < total):   # missed ticks: physics catches up
@@ -256,9 +282,10 @@ class SimProcess:
                         c["late_answers"] += 1      # overtaken by a newer answer already applied
                     c["answers"] += 1
                     self._linked()
-            if newest is not None:
-                sim.set_pwm(newest.pwm_us)
-            else:
+            fresh = newest is not None and newest is not applied
+            self._motor_signal(newest if fresh else None, time.monotonic() - self.last_answer_wall)
+            applied = newest
+            if newest is None:
                 self._check_peer()
             if self.linked_at_wall is not None:
                 self._check_peer()
@@ -282,6 +309,8 @@ class SimProcess:
             "send_errors": self.link.send_errors, "pace_resyncs": getattr(self, "pace_resyncs", 0),
             "exit": self.exit_reason,
         }
+        self.rx_stats.rejected = self.codec.bad_data + self.counts["rejected_answers"]
+        out["link_in"] = self.rx_stats.summary(wall)
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
             out["skipped_ticks"] = self.loop.skipped
