@@ -39,6 +39,7 @@ from hexlink.udp import LinkError, UdpLink
 from hexlink.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
 from sim.params import load_vehicle
 
+RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
 IDLE_WAKE_S = 0.02      # lockstep: wake this often without frames (ground stations, stop signals)
 
 
@@ -110,7 +111,7 @@ class FcProcess:
         self.rx_stats = LinkStats("sim->fc")
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, stale_ticks=0,
-                           failsafe_ticks=0)
+                           failsafe_ticks=0, late_frames=0)
         self.last_new_frame_wall = time.monotonic()
         self.last_t_us: int | None = None
         self.last_frame = None
@@ -189,6 +190,9 @@ class FcProcess:
                             c["duplicates"] += 1
                             link.send(self.last_answer, link.last_sender)
                             continue
+                        if last - RESET_BACK_US < f.t_us < last:
+                            c["late_frames"] += 1          # a delayed copy of an answered frame: ignore it
+                            continue
                         if f.t_us < last:
                             c["resets"] += 1
                             print(f"fc: simulation time went back from {last} to {f.t_us} us: controller reset",
@@ -214,8 +218,12 @@ class FcProcess:
                     if newest is None or f.t_us > newest.t_us:
                         newest = f
             if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
-                c["resets"] += 1
-                self._reset_brain()
+                if newest.t_us > self.last_t_us - RESET_BACK_US:
+                    c["late_frames"] += 1                  # overtaken by a newer frame: keep the newer one
+                    newest = None
+                else:
+                    c["resets"] += 1
+                    self._reset_brain()
             now = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
                 self.last_t_us, self.last_frame = newest.t_us, newest

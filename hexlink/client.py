@@ -32,7 +32,7 @@ def default_url(instance: int = 0) -> str:
 
 
 class Vehicle:
-    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0):
+    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0, send_heartbeats: bool = True):
         self.conn = mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID,
                                                source_component=CLIENT_COMPONENT_ID, autoreconnect=True)
         self.url = url
@@ -41,6 +41,10 @@ class Vehicle:
         self.received = 0
         self.first_rx: float | None = None
         self.target_system = 0
+        # A ground station's 1 Hz heartbeat: the vehicle's GCS failsafe (FS_GCS_*) watches for it. One-shot
+        # command-line clients leave it off, so their exit does not look like a lost ground station.
+        self.send_heartbeats = send_heartbeats
+        self._next_heartbeat = 0.0
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
@@ -75,7 +79,12 @@ class Vehicle:
                 v = until(self)
                 if v:
                     return v
-            left = end - time.monotonic()
+            now = time.monotonic()
+            if self.send_heartbeats and now >= self._next_heartbeat:
+                self._next_heartbeat = now + 1.0
+                self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                             0, 0, 0)
+            left = end - now
             if left <= 0:
                 return None
             m = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))

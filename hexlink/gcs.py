@@ -263,6 +263,7 @@ class GcsServer:
             for peer, msg in link.receive():
                 self._handle(link, peer, msg)
         self._check_gcs_heartbeat(now)
+        self._flush_messages()                       # the why (STATUSTEXT) before the what (HEARTBEAT)
         st = self.brain.status()
         if self.brain.changed or now >= self._next_heartbeat:
             if self.brain.changed:                   # armed, mode or landed state changed: say so at once
@@ -270,7 +271,6 @@ class GcsServer:
             self.brain.changed = False
             self._next_heartbeat = now + 1.0
             self._broadcast(tm.heartbeat(st))
-        self._flush_messages()
         for link in self.links:
             for peer in link.all_peers():
                 for msg_id, interval in peer.intervals.items():

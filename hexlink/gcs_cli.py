@@ -41,7 +41,9 @@ def add_client_commands(sub, url_help: str) -> None:
 
 
 def _connect(args) -> Vehicle:
-    return Vehicle(args.connect or default_url(args.instance), timeout_s=args.timeout)
+    # only `watch` stays connected: the others would trip the GCS failsafe when they exit
+    return Vehicle(args.connect or default_url(args.instance), timeout_s=args.timeout,
+                   send_heartbeats=args.command == "watch")
 
 
 def _result(name: str, code: int, v: Vehicle) -> int:

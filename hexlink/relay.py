@@ -67,6 +67,7 @@ class Relay:
         self.peer_a: tuple[str, int] | None = None
         self.models = (FaultModel(forward, FORWARD), FaultModel(backward or forward, BACKWARD))
         self.sim_time = sim_time
+        self.newest_t_us = 0
         self.codec = Codec(255, 0)
         self.heap: list[tuple[float, int, int, bytes]] = []
         self.n = 0
@@ -75,10 +76,13 @@ class Relay:
         self.bytes = [0, 0]
 
     def _link_time(self, data: bytes, now: float) -> tuple[float, int | None]:
+        """(the link's time for blackouts, the packet's own time for keyed decisions). The link's time is the
+        newest simulation time seen either way: an answer echoing an old frame during a blackout is inside it."""
         if self.sim_time:
             t_us = packet_time_us(self.codec, data)
             if t_us is not None:
-                return t_us / 1e6, t_us
+                self.newest_t_us = max(self.newest_t_us, t_us)
+                return self.newest_t_us / 1e6, t_us
         return now - self.t0, None
 
     def _receive(self, sock: socket.socket, direction: int, now: float) -> None:

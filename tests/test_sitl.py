@@ -206,6 +206,11 @@ def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_ti
         _, m1 = exchange(2500)
         _, m2 = exchange(10000)                                    # 5000 and 7500 never came: a gap
         assert (m1.time_usec, m2.time_usec) == (2500, 10000)
+        sock.sendto(b"".join(encode_sensor_frame(sim, 7500, HOVER_FRAME)), fc_addr)   # late: no answer
+        sock.settimeout(0.3)
+        with pytest.raises(TimeoutError):
+            sock.recv(65535)
+        sock.settimeout(5.0)
         big = 2**32 + 2500                                         # the 32-bit echo wraps
         _, m3 = exchange(big)
         assert m3.time_usec == 2500
@@ -223,7 +228,7 @@ def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_ti
         fc.wait(30)
     s = json.loads((log_dir / "fc_summary.json").read_text())
     assert s["duplicates"] == 1 and s["gaps"] == 2 and s["resets"] == 1 and s["ticks"] == 5
-    assert s["frames_missed"] >= 2 and s["foreign_messages"] == 3
+    assert s["frames_missed"] >= 2 and s["foreign_messages"] == 3 and s["late_frames"] == 1
 
 
 def test_sim_accepts_hil_actuator_controls_and_holds_on_silence(tmp_path):
