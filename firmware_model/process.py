@@ -33,6 +33,7 @@ from hexlink.endpoints import Instance, format_addr, parse_addr
 from hexlink.gcs import GcsServer, LinkSpec, parse_gcs_url
 from hexlink.linkstats import LinkStats
 from hexlink.logs import write_json
+from hexlink.looptiming import LoopTiming
 from hexlink.rates import load_rates
 from hexlink.stats import percentiles_ms
 from hexlink.udp import LinkError, UdpLink
@@ -103,12 +104,13 @@ class FcProcess:
         esc = self.model.esc
         try:
             self.gcs = GcsServer(specs, self.brain, self.params, self.model.home, inst.system_id,
-                                 (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats)
+                                 (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats, self._live_values)
         except LinkError:
             self.link.close()
             raise
         self.assembler = FrameAssembler()
         self.rx_stats = LinkStats("sim->fc")
+        self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, stale_ticks=0,
                            failsafe_ticks=0, late_frames=0)
@@ -138,6 +140,11 @@ class FcProcess:
         else:
             self.brain.disarm(force=True, why="Simulator reset: disarmed")
             self.brain.law.controller.reset()
+
+    def _live_values(self) -> dict[str, float]:
+        """For the ground station, once a second: loop timing p99s [ms] and the sim-link loss [%]."""
+        return {**self.timing.live(), "SIM_LOSS": 100.0 * self.rx_stats.loss_fraction(),
+                "LOOP_OVR": float(self.timing.overruns)}
 
     def _link_stats(self) -> tuple[float, int]:
         """SYS_STATUS drop rate and error count: sim-link messages lost (sequence gaps) and rejected."""
@@ -183,6 +190,7 @@ class FcProcess:
             finally:
                 self.stop.blocking = False
             if data is not None:
+                arrived = time.monotonic()
                 for f in self._frames(data):
                     last = self.last_t_us
                     if last is not None:
@@ -201,9 +209,11 @@ class FcProcess:
                         elif f.t_us - last > 1.5 * self.period_us:
                             c["gaps"] += 1
                             c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
+                    start = time.monotonic()
                     self.last_answer = self._tick(f)
                     self.last_t_us, self.last_frame = f.t_us, f
                     link.send(self.last_answer, link.last_sender)
+                    self.timing.tick(start, time.monotonic(), arrived)
             self._service_gcs()
 
     # --- realtime ------------------------------------------------------------------------------------
@@ -224,11 +234,11 @@ class FcProcess:
                 else:
                     c["resets"] += 1
                     self._reset_brain()
-            now = time.monotonic()
+            now = start = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
                 self.last_t_us, self.last_frame = newest.t_us, newest
                 self.sim_addr = link.last_sender
-                self.last_new_frame_wall = now
+                self.last_new_frame_wall = now           # drained at this tick's start: its age at use is 0..1 tick
             elif self.last_frame is not None:
                 c["stale_ticks"] += 1
             if self.last_frame is not None:
@@ -239,6 +249,7 @@ class FcProcess:
                 else:
                     c["failsafe_ticks"] += 1
                     link.send(encode_servo_output(self.codec, self.last_t_us, pwm), self.sim_addr)
+                self.timing.tick(start, time.monotonic(), self.last_new_frame_wall)
             self._service_gcs()
 
     # --- end -----------------------------------------------------------------------------------------
@@ -254,6 +265,7 @@ class FcProcess:
                "exit": self.exit_reason}
         self.rx_stats.rejected = self.codec.bad_data + self.counts["rejected_frames"]
         out["link_in"] = self.rx_stats.summary(wall)
+        out["loop"] = self.timing.summary()
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
             out["skipped_ticks"] = self.loop.skipped
@@ -261,6 +273,7 @@ class FcProcess:
         return out
 
     def close(self) -> None:
+        self.timing.close()
         self.gcs.close()
         if self.log_dir:
             write_json(self.log_dir / "fc_summary.json", self.summary())

@@ -126,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     from hexlink.gcs_cli import add_client_commands
     add_client_commands(sub, "the vehicle's GCS link (default udpin:127.0.0.1:14550+10N; "
                              "tcp:127.0.0.1:5760 if another ground station holds 14550)")
+    rep = sub.add_parser("report", help="a timing-and-loss report of a flight from its logs, with plots")
+    rep.add_argument("flight_dir", help="a --log-dir of hexlink sitl (or out/demo/logs)")
+    rep.add_argument("--plots", metavar="DIR", help="where the PNGs go (default FLIGHT_DIR/report)")
+    rep.add_argument("--json", metavar="FILE", help="write the report as JSON")
     _add_experiment(sub)
     _add_bench(sub)
     return parser
@@ -168,6 +172,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "sitl":
         return _sitl(args)
+    if args.command == "report":
+        from hexlink.report import run_report
+        try:
+            print(run_report(args.flight_dir, args.plots, args.json))
+        except FileNotFoundError as exc:
+            print(f"hexlink report: {exc}", file=sys.stderr)
+            return 1
+        return 0
     if args.command == "demo":
         from hexlink.demo import run_demo
         return run_demo(out_dir=args.out, controller=args.controller, speedup=args.speedup, instance=args.instance)

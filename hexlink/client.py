@@ -70,6 +70,8 @@ class Vehicle:
             self.first_rx = time.monotonic()
         if kind == "STATUSTEXT":
             self.statustexts.append(m.text)
+        elif kind == "NAMED_VALUE_FLOAT":
+            self.latest["NAMED:" + m.name] = m
 
     def pump(self, duration_s: float = 0.0, until=None):
         """Read for up to ``duration_s``; stop early when ``until(self)`` is true (returns its value)."""

@@ -232,13 +232,16 @@ class GcsServer:
 
     def __init__(self, specs: list[LinkSpec], brain, params: ParamStore, home: Home, system_id: int,
                  pwm_range: tuple[int, int], log_dir: Path | None = None,
-                 link_stats: Callable[[], tuple[float, int]] = lambda: (0.0, 0)):
+                 link_stats: Callable[[], tuple[float, int]] = lambda: (0.0, 0),
+                 live_values: Callable[[], dict[str, float]] = dict):
         self.brain = brain
         self.params = params
         self.home = home
         self.system_id = system_id
         self.pwm_range = pwm_range
         self.link_stats = link_stats
+        self.live_values = live_values
+        self._next_named = 0.0
         self.links: list[GcsLink] = []
         try:
             for spec in specs:
@@ -271,6 +274,11 @@ class GcsServer:
             self.brain.changed = False
             self._next_heartbeat = now + 1.0
             self._broadcast(tm.heartbeat(st))
+        if now >= self._next_named:                  # loop timing and link loss, 1 Hz, as NAMED_VALUE_FLOAT
+            self._next_named = now + 1.0
+            for name, value in self.live_values().items():
+                self._broadcast(M.MAVLink_named_value_float_message(int(st.t_s * 1000) & 0xFFFFFFFF,
+                                                                    name.encode()[:10], float(value)))
         for link in self.links:
             for peer in link.all_peers():
                 for msg_id, interval in peer.intervals.items():

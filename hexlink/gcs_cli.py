@@ -123,6 +123,12 @@ def status_lines(v: Vehicle) -> list[str]:
     if sys_st:
         lines.append(f"link: sim-link drop {sys_st.drop_rate_comm / 100:.2f} %, errors {sys_st.errors_comm}; "
                      f"heartbeat age {hb_age:.1f} s; {v.received} messages received")
+    named = {k[6:]: m.value for k, m in v.latest.items() if k.startswith("NAMED:")}
+    if named:
+        lines.append("loop p99: period error {:.2f} ms, compute {:.2f} ms, sensor age {:.2f} ms; late ticks {:.0f}; "
+                     "sim-link loss {:.2f} %".format(named.get("LOOP_ERR", math.nan), named.get("LOOP_CPU", math.nan),
+                                                     named.get("SENS_AGE", math.nan), named.get("LOOP_OVR", math.nan),
+                                                     named.get("SIM_LOSS", math.nan)))
     if v.statustexts:
         lines.append(f"last message: {v.statustexts[-1]}")
     if hb is None:

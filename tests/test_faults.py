@@ -311,3 +311,27 @@ def test_relay_command_refuses_a_bad_spec():
                        cwd=ROOT)
     assert r.returncode == 2 and "probability" in r.stderr
     assert load_states is not None
+
+
+def test_report_recovers_loss_and_timing_from_the_logs(tmp_path):
+    """A realtime flight through 10% loss; `hexlink report` re-reads the .tlogs and finds the loss the relay
+    injected on the answers, the round trip, the loop timing, and writes its plots."""
+    log_dir = tmp_path / "flight"
+    flight = fly(PairOptions(instance=65, clock="realtime", reference="z=5", duration_s=4.0, log_dir=str(log_dir),
+                             faults="loss=0.1,seed=9"), timeout_s=120)
+    r = subprocess.run([sys.executable, "-m", "hexlink", "report", str(log_dir), "--json", str(tmp_path / "r.json")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    back = flight.summary["relay"]["backward"]
+    injected = back["dropped_loss"] / back["packets"]
+    measured = rep["sim_link"]["received"]["loss_fraction"]
+    assert abs(measured - injected) < 0.01 and abs(measured - 0.1) < 0.04
+    assert rep["sim_link"]["round_trip_ms"]["n"] > 1000
+    assert rep["loop"]["ticks"] > 1200 and rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
+    for name in ("altitude", "loss", "latency", "loop"):
+        assert (log_dir / "report" / f"report_{name}.png").stat().st_size > 5000
+    assert "Controller loop" in r.stdout and "round trip" in r.stdout
+    bad = subprocess.run([sys.executable, "-m", "hexlink", "report", str(tmp_path / "nothing")],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert bad.returncode == 1 and "no such flight directory" in bad.stderr

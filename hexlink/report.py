@@ -1,0 +1,218 @@
+"""`hexlink report FLIGHT_DIR`: a timing-and-loss report of a flight, recovered after the fact from its logs.
+
+Reads what `hexlink sitl --log-dir` (or `hexlink demo`) left: the .tlog files (re-parsed with pymavlink,
+so a log from any MAVLink program with the same messages works), the state log and the controller's loop
+log. Prints per link and direction the messages, sequence-gap loss, duplicates and out-of-order arrivals,
+the sim link's round trip (frame sent -> its answer received) and loss over time, the controller's period
+error, compute time and sensor age, and writes PNG plots (altitude vs reference, loss over time, latency
+histogram, loop-period histogram).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from hexlink.linkstats import LinkStats
+from hexlink.logs import load_states
+from hexlink.stats import percentiles_ms
+from hexlink.wire import SIM_COMPONENT_ID
+
+LOOP_COLUMNS = 4
+
+
+def read_tlog(path: Path) -> list:
+    """Every message of a .tlog with its logged time (``m._timestamp``, Unix seconds)."""
+    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    out = []
+    try:
+        while True:
+            m = conn.recv_match()
+            if m is None:
+                break
+            if m.get_type() != "BAD_DATA":
+                out.append(m)
+    finally:
+        conn.close()
+    return out
+
+
+def sim_link_report(msgs: list) -> dict:
+    """The simulator's log: what it sent (component 25) and what it received (the controller's answers)."""
+    sent, received = LinkStats("sim->fc (as sent)"), LinkStats("fc->sim (as received)")
+    frame_sent: dict[int, float] = {}
+    rtt, answered = [], set()
+    times = []
+    for m in msgs:
+        t = m._timestamp
+        if m.get_srcComponent() == SIM_COMPONENT_ID:
+            sent.observe([m])
+            if m.get_type() == "SYSTEM_TIME":
+                frame_sent.setdefault(int(m.time_unix_usec) & 0xFFFFFFFF, t)
+        else:
+            received.observe([m])
+            if m.get_type() == "SERVO_OUTPUT_RAW":
+                key = int(m.time_usec)
+                if key in frame_sent and key not in answered:
+                    answered.add(key)
+                    rtt.append(t - frame_sent[key])
+                times.append((t, received.lost))
+    span = (msgs[-1]._timestamp - msgs[0]._timestamp) if len(msgs) > 1 else 0.0
+    return {"sent": sent.summary(span), "received": received.summary(span), "round_trip_ms": percentiles_ms(rtt),
+            "frames_sent": len(frame_sent), "frames_answered": len(answered), "_rtt": rtt, "_loss_t": times}
+
+
+def gcs_link_report(msgs: list, vehicle_component: int = 1) -> dict:
+    out_stats, in_stats = LinkStats("vehicle->gcs"), LinkStats("gcs->vehicle")
+    sysid = None
+    for m in msgs:
+        if m.get_srcComponent() == vehicle_component and m.get_type() == "HEARTBEAT" and sysid is None:
+            sysid = m.get_srcSystem()
+    for m in msgs:
+        (out_stats if m.get_srcSystem() == sysid and m.get_srcComponent() == vehicle_component
+         else in_stats).observe([m])
+    span = (msgs[-1]._timestamp - msgs[0]._timestamp) if len(msgs) > 1 else 0.0
+    return {"vehicle_system": sysid, "sent": out_stats.summary(span), "received": in_stats.summary(span)}
+
+
+def load_loop(path: Path) -> np.ndarray:
+    raw = np.fromfile(path, dtype="<f8")
+    return raw[: len(raw) // LOOP_COLUMNS * LOOP_COLUMNS].reshape(-1, LOOP_COLUMNS)
+
+
+def build_report(flight_dir: str | Path) -> dict:
+    d = Path(flight_dir)
+    if not d.is_dir():
+        raise FileNotFoundError(f"{d}: no such flight directory")
+    rep: dict = {"dir": str(d)}
+    flight = d / "flight.json"
+    if flight.exists():
+        rep["flight"] = json.loads(flight.read_text())
+    sim_tlog = d / "sim_link.tlog"
+    if sim_tlog.exists():
+        rep["sim_link"] = sim_link_report(read_tlog(sim_tlog))
+    rep["gcs_links"] = {p.name: gcs_link_report(read_tlog(p)) for p in sorted(d.glob("gcs_*.tlog"))}
+    loop = d / "fc_loop.f64"
+    if loop.exists():
+        a = load_loop(loop)
+        rep["loop"] = {"ticks": len(a), "period_error_ms": percentiles_ms(a[:, 1].copy()),
+                       "compute_ms": percentiles_ms(a[:, 2].copy()), "sensor_age_ms": percentiles_ms(a[:, 3].copy()),
+                       "_a": a}
+    states = d / "sim_states.f64"
+    if states.exists():
+        rep["_states"] = load_states(states)
+    if not any(k in rep for k in ("sim_link", "loop", "_states")) and not rep["gcs_links"]:
+        raise FileNotFoundError(f"{d}: no hexlink logs (sim_link.tlog, gcs_*.tlog, fc_loop.f64, sim_states.f64)")
+    return rep
+
+
+def _line(name: str, s: dict) -> str:
+    return (f"  {name:<26} {s['received']:>7} msgs  lost {s['lost']:>5} ({100 * s['loss_fraction']:.2f} %)  "
+            f"dup {s['duplicates']:>3}  out-of-order {s['out_of_order']:>3}")
+
+
+def _fmt_p(p: dict) -> str:
+    if not p or p.get("n", 0) == 0:
+        return "-"
+    return f"p50 {p['p50']:.3f} / p99 {p['p99']:.3f} / max {p['max']:.3f} ms"
+
+
+def format_report(rep: dict) -> str:
+    lines = [f"Flight {rep['dir']}"]
+    f = rep.get("flight")
+    if f:
+        lines.append(f"  {f.get('clock')} clock, controller {f.get('controller')}, {f.get('ticks')} ticks, "
+                     f"{(f.get('duration_s') or 0):.2f} s simulated, frames lost {f.get('frames_lost')}"
+                     + (f", IAE z {f['iae']['z']:.4g}" if f.get("iae") else ""))
+        for key in ("relay", "gcs_relay"):
+            r = f.get(key)
+            if r:
+                lines.append(f"  {key}: faults {r['faults']['forward']}; forward {r['forward']['packets']} in, "
+                             f"{r['forward']['delivered']} out; backward {r['backward']['packets']} in, "
+                             f"{r['backward']['delivered']} out; own lateness {_fmt_p(r['own_lateness_ms'])}")
+    s = rep.get("sim_link")
+    if s:
+        lines.append("Sim link (sim_link.tlog, the simulator's view):")
+        lines.append(_line("sent by the simulator", s["sent"]))
+        lines.append(_line("answers received", s["received"]))
+        lines.append(f"  frames {s['frames_sent']}, answered {s['frames_answered']}; "
+                     f"round trip {_fmt_p(s['round_trip_ms'])}")
+    for name, g in rep.get("gcs_links", {}).items():
+        lines.append(f"GCS link {name} (vehicle system {g['vehicle_system']}):")
+        lines.append(_line("sent by the vehicle", g["sent"]))
+        lines.append(_line("received from GCS", g["received"]))
+        rates = g["sent"].get("rates_per_s", {})
+        if rates:
+            top = ", ".join(f"{k} {v:.1f}" for k, v in sorted(rates.items(), key=lambda kv: -kv[1])[:6])
+            lines.append(f"  vehicle message rates per s: {top}")
+    lp = rep.get("loop")
+    if lp:
+        lines.append(f"Controller loop ({lp['ticks']} ticks): period error {_fmt_p(lp['period_error_ms'])}; "
+                     f"compute {_fmt_p(lp['compute_ms'])}; sensor age {_fmt_p(lp['sensor_age_ms'])}")
+    return "\n".join(lines)
+
+
+def write_plots(rep: dict, out: Path) -> list[str]:
+    from hexlink.experiments.plots import plt, save_figure
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    st = rep.get("_states")
+    if st is not None and len(st):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(st[:, 0], st[:, 3], label="altitude")
+        ref = (rep.get("flight") or {}).get("reference")
+        if ref:
+            from firmware_model.reference import parse_reference
+            r = parse_reference(ref)
+            ax.plot(st[:, 0], [r.at(t).z for t in st[:, 0]], "k--", lw=0.8, label="reference")
+        ax.set_xlabel("simulated time [s]")
+        ax.set_ylabel("z up [m]")
+        ax.legend()
+        paths.append(str(save_figure(fig, out / "report_altitude.png", "Altitude vs reference")))
+    s = rep.get("sim_link")
+    if s and s["_loss_t"]:
+        t = np.array([x[0] for x in s["_loss_t"]])
+        lost = np.array([x[1] for x in s["_loss_t"]])
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(t - t[0], lost)
+        ax.set_xlabel("wall time [s]")
+        ax.set_ylabel("answers lost (cumulative, sequence gaps)")
+        paths.append(str(save_figure(fig, out / "report_loss.png", "Sim link: loss over time")))
+    if s and s["_rtt"]:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.hist(np.array(s["_rtt"]) * 1e3, bins=80)
+        ax.set_xlabel("frame sent -> answer received [ms]")
+        ax.set_ylabel("frames")
+        ax.set_yscale("log")
+        paths.append(str(save_figure(fig, out / "report_latency.png", "Sim link round trip")))
+    lp = rep.get("loop")
+    if lp and lp["ticks"]:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.hist(lp["_a"][:, 1] * 1e3, bins=100)
+        ax.set_xlabel("period error [ms] (tick start-to-start minus the period)")
+        ax.set_ylabel("ticks")
+        ax.set_yscale("log")
+        paths.append(str(save_figure(fig, out / "report_loop.png", "Controller loop period")))
+    return paths
+
+
+def public(rep: dict) -> dict:
+    """The report without the raw arrays (for JSON)."""
+    def strip(v):
+        if isinstance(v, dict):
+            return {k: strip(x) for k, x in v.items() if not k.startswith("_")}
+        return v
+    return strip(rep)
+
+
+def run_report(flight_dir: str, plots_dir: str | None = None, json_path: str | None = None) -> str:
+    rep = build_report(flight_dir)
+    text = format_report(rep)
+    paths = write_plots(rep, Path(plots_dir) if plots_dir else Path(flight_dir) / "report")
+    if json_path:
+        from hexlink.logs import write_json
+        write_json(json_path, public(rep))
+    return text + "\n" + "\n".join(f"plot: {p}" for p in paths)
