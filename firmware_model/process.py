@@ -41,7 +41,8 @@ from hexlink.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_ou
 from sim.params import load_vehicle
 
 RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
-IDLE_WAKE_S = 0.02      # lockstep: wake this often without frames (ground stations, stop signals)
+IDLE_WAKE_S = 0.02            # lockstep: wake this often without frames (ground stations, stop signals)
+ALIGN_AFTER_FRAME_S = 0.0005  # realtime: ticks fall this long after the sensor frames arrive
 
 
 def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentParser:
@@ -220,6 +221,7 @@ class FcProcess:
     def run_realtime(self) -> None:
         link, c = self.link, self.counts
         loop = self.loop = DeadlineLoop(1.0 / self.rate_hz)
+        aligned = False
         while not self.stop.stop:
             loop.wait()
             newest = None
@@ -227,6 +229,18 @@ class FcProcess:
                 for f in self._frames(data):
                     if newest is None or f.t_us > newest.t_us:
                         newest = f
+            if newest is not None and not aligned:
+                # Once: catch the next frame's arrival and put the ticks just after it, as an autopilot runs
+                # its loop on its sensor sample. Without this the loop's phase is chance, and a tick that falls
+                # just before each frame adds a whole period of latency.
+                aligned = True
+                data = link.recv(2.0 / self.rate_hz)
+                if data is not None:
+                    arrival = time.monotonic()
+                    loop.align(arrival, ALIGN_AFTER_FRAME_S)
+                    for f in self._frames(data):
+                        if f.t_us > newest.t_us:
+                            newest = f
             if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
                 if newest.t_us > self.last_t_us - RESET_BACK_US:
                     c["late_frames"] += 1                  # overtaken by a newer frame: keep the newer one

@@ -62,6 +62,8 @@ def _add_bench(sub) -> None:
     block.add_argument("--repeat", type=int, default=3)
     block.add_argument("--exchanges", type=int, default=20000, help="ping-pong exchanges per wire-limit run")
     block.add_argument("--profile", action="store_true", help="also profile both processes")
+    brt = bsub.add_parser("realtime", help="realtime loop timing and latency next to the machine's floor")
+    brt.add_argument("--seconds", type=float, default=60.0, help="length of each run (floor, then the pair)")
 
 
 def _speedup(value: str) -> float:
@@ -226,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
         from hexlink.experiments.bench_lockstep import bench_lockstep
         print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges,
                              profile=args.profile))
+        return 0
+    if args.command == "bench" and args.bench == "realtime":
+        from hexlink.experiments.bench_realtime import bench_realtime
+        print(bench_realtime(seconds=args.seconds))
         return 0
     if args.command == "bench" and args.bench == "sim":
         from hexlink.experiments.bench_sim import bench_sim

@@ -117,3 +117,13 @@ class DeadlineLoop:
 
     def now_tick_time(self, k: int) -> float:
         return self.t0 + k * self.period
+
+    def align(self, event_time: float, offset_s: float) -> None:
+        """Move the schedule (once) so ticks fall ``offset_s`` after events that recur every period, e.g.
+        a sensor frame: a flight controller running just after its sample arrives. Still absolute deadlines
+        from the new origin, so no drift."""
+        now = time.monotonic()
+        first = event_time + offset_s
+        while first < now:
+            first += self.period
+        self.t0 = first - self.k * self.period
