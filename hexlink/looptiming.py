@@ -27,6 +27,8 @@ class LoopTiming:
         self.sensor_age = array("d")
         self.recent = deque(maxlen=RECENT)
         self.overruns = 0
+        if log_path:
+            Path(log_path).parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(log_path, "wb") if log_path else None
         self._buf = array("d")
         self._last_flush = self.t0

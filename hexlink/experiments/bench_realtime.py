@@ -164,7 +164,8 @@ def bench_realtime(seconds: float = 60.0) -> str:
     d99 = pr["period_error_ms"]["p99"] - fl["period_error_ms"]["p99"]
     dov = pr["late_by_a_period_pct"] - fl["late_by_a_period_pct"]
     dlat = pr["round_trip_ms"]["p99"] - fl["round_trip_ms"]["p99"]
-    lines.append(f"controller compute per tick p50 {pr['compute_ms']['p50']:.3f} ms, p99 {pr['compute_ms']['p99']:.3f} ms")
+    lines.append(f"controller compute per tick p50 {pr['compute_ms']['p50']:.3f} ms, "
+                 f"p99 {pr['compute_ms']['p99']:.3f} ms")
     lines.append(f"targets: p99 period error <= floor + 0.5 ms ({'met' if d99 <= 0.5 else 'NOT met'}: {d99:+.2f}), "
                  f"late ticks <= floor + 0.1 points ({'met' if dov <= 0.1 else 'NOT met'}: {dov:+.2f}), "
                  f"round trip p99 <= floor + 1 ms ({'met' if dlat <= 1.0 else 'NOT met'}: {dlat:+.2f})")
