@@ -38,6 +38,15 @@ def _add_experiment(sub) -> None:
                             "to the in-process runs (sampled at --rate, default 400 Hz; tables group unless --only)")
     paper.add_argument("--keep-logs", metavar="DIR", help="--via sitl: keep each flight's logs under DIR")
 
+    ls = esub.add_parser("link-sweep", help="SMC vs PID takeoff/hold/land over a grid of link loss and delay")
+    ls.add_argument("--losses", default="0,0.1,0.2,0.3", help="loss probabilities, each way")
+    ls.add_argument("--delays-ms", default="0,10,25,50", help="one-way delays [ms] (+-30%% jitter)")
+    ls.add_argument("--seed", type=int, default=0)
+    ls.add_argument("--json", metavar="FILE")
+    ls.add_argument("--plots", metavar="DIR")
+    ls.add_argument("--workers", type=int, default=None)
+    ls.add_argument("--no-progress", action="store_true")
+
     rate = esub.add_parser("rate", help="SMC and PID against controller rate and loop delay")
     rate.add_argument("--preset", action="append", help="gain presets to study (default: paper and default)")
     rate.add_argument("--rates", default="100,200,400,500,1000,2000", help="controller rates [Hz]")
@@ -207,6 +216,19 @@ def main(argv: list[str] | None = None) -> int:
                         progress=not args.no_progress, groups=groups)
         print(format_report(out))
         if args.json:
+            print(f"JSON written to {args.json}")
+        for p in out.get("plots", []):
+            print(f"plot: {p}")
+        return 0
+    if args.command == "experiment" and args.experiment == "link-sweep":
+        from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
+        out = run_link_sweep(losses=_floats(args.losses, "--losses"), delays_ms=_floats(args.delays_ms, "--delays-ms"),
+                             seed=args.seed, workers=args.workers, progress=not args.no_progress,
+                             plots_dir=args.plots)
+        print(format_link_sweep(out))
+        if args.json:
+            from hexlink.logs import write_json
+            write_json(args.json, out)
             print(f"JSON written to {args.json}")
         for p in out.get("plots", []):
             print(f"plot: {p}")
