@@ -85,6 +85,7 @@ class Status(NamedTuple):
     prearm_ok: bool
     controller: str
     target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
+    failsafe: str = ""                  # the failsafe in force ("" none): ground stations see MAV_STATE_CRITICAL
 
 
 class BlendedController:
@@ -159,6 +160,7 @@ class Autopilot:
         self.messages: list[tuple[int, str]] = []    # (MAV_SEVERITY, text) for STATUSTEXT
         self.changed = False                         # armed or mode changed: the GCS sends a heartbeat now
         self.sensor_failsafe = False
+        self.gcs_failsafe = False
         self._last_meas: tuple | None = None
         self._last_sp = Setpoint()
         params.listeners.append(self._on_param)
@@ -325,7 +327,12 @@ class Autopilot:
         """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): LAND if flying and FS_GCS_ENABLE."""
         if self.settings.gcs_fs_enable and self.flying() and self.mode not in (Mode.LAND, Mode.RTL):
             self.messages.append((2, "Failsafe: GCS heartbeat lost, landing"))    # MAV_SEVERITY_CRITICAL
+            self.gcs_failsafe = True
             self.set_mode(Mode.LAND)
+
+    def gcs_back(self) -> None:
+        self.gcs_failsafe = False
+        self.messages.append((5, "GCS heartbeat back"))
 
     def sensor_gap(self, age_s: float) -> list[int] | None:
         """Realtime: no new sensor frame for ``age_s``. None while within HX_FS_SENS_S (the controller goes on
@@ -489,8 +496,9 @@ class Autopilot:
     # --- what the GCS shows --------------------------------------------------------------------------
     def status(self) -> Status:
         prearm_ok = self.frame is not None and self.prearm_failure() is None
+        failsafe = "sensors" if self.sensor_failsafe else ("gcs" if self.gcs_failsafe and self.armed else "")
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
-                      prearm_ok, self.kind, tuple(self.target))
+                      prearm_ok, self.kind, tuple(self.target), failsafe)
 
     def drain_messages(self) -> list[tuple[int, str]]:
         out, self.messages = self.messages, []

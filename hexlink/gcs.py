@@ -302,7 +302,7 @@ class GcsServer:
             self.brain.gcs_lost()
         elif not lost and self.gcs_lost:
             self.gcs_lost = False
-            self.brain.messages.append((5, "GCS heartbeat back"))
+            self.brain.gcs_back()
 
     def _flush_messages(self) -> None:
         """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""

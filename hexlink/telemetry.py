@@ -52,7 +52,7 @@ def heartbeat(st: Status):
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if int(st.mode) == 4:
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    if not st.sim_link_ok and st.armed:
+    if st.armed and (not st.sim_link_ok or st.failsafe):
         status = mavlink.MAV_STATE_CRITICAL
     else:
         status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY

@@ -241,6 +241,7 @@ def test_gcs_heartbeat_loss_lands_the_vehicle(tmp_path):
             v.send_heartbeats = False                       # the ground station goes quiet
             v.wait(lambda v: v.mode == "LAND", 6, "the GCS failsafe's LAND")
             assert any("GCS heartbeat lost" in t for t in v.statustexts)
+            assert v.heartbeat.system_status == 5                 # MAV_STATE_CRITICAL while the failsafe holds
             v.wait(lambda v: not v.armed, 30, "landed and disarmed")
             v.send_heartbeats = True
             v.wait(lambda v: any("GCS heartbeat back" in t for t in v.statustexts), 5, "the recovery message")
@@ -250,12 +251,13 @@ def test_gcs_heartbeat_loss_lands_the_vehicle(tmp_path):
         pair.stop()
 
 
-def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands(tmp_path):
-    pair = Pair(PairOptions(instance=63, clock="realtime", log_dir=str(tmp_path),
+@pytest.mark.parametrize("controller, instance", [("smc", 63), ("pid", 66)])
+def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands(tmp_path, controller, instance):
+    pair = Pair(PairOptions(instance=instance, clock="realtime", log_dir=str(tmp_path), controller=controller,
                             faults="loss=0.1,delay=5ms,jitter=3ms,seed=8"))
     pair.start()
     try:
-        v = _connect(63)
+        v = _connect(instance)
         try:
             _take_off(v)
             v.pump(5.0)
@@ -268,8 +270,8 @@ def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands
     flight = pair.flight()
     t, z = flight.states[:, 0], flight.states[:, 3]
     reached = np.nonzero(z > 4.85)[0][0]
-    hold = (t > t[reached] + 1.0) & (t < t[reached] + 5.0)
-    assert np.max(np.abs(z[hold] - 5.0)) < 0.3                 # the band held under the bad link
+    hold = (t > t[reached] + 2.0) & (t < t[reached] + 5.0)
+    assert np.max(np.abs(z[hold] - 5.0)) < 0.4                 # the band held under the bad link (PID: overshoot)
     assert z[-1] < 0.05
     relay = flight.summary["relay"]
     fwd = relay["forward"]
@@ -279,13 +281,15 @@ def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands
     assert flight.summary["fc"]["failsafe_ticks"] == 0         # 10% loss is not a sensor failure
 
 
-def test_a_1s_sim_link_blackout_while_hovering_trips_the_failsafe_and_the_vehicle_recovers(tmp_path):
+@pytest.mark.parametrize("controller, instance", [("smc", 64), ("pid", 67)])
+def test_a_1s_sim_link_blackout_while_hovering_trips_the_failsafe_and_the_vehicle_recovers(tmp_path, controller,
+                                                                                          instance):
     blackout = (14.0, 15.0)                                    # simulation time: after the climb, while hovering
-    pair = Pair(PairOptions(instance=64, clock="realtime", log_dir=str(tmp_path),
+    pair = Pair(PairOptions(instance=instance, clock="realtime", log_dir=str(tmp_path), controller=controller,
                             faults=f"blackout={blackout[0]:g}-{blackout[1]:g}"))
     pair.start()
     try:
-        v = _connect(64)
+        v = _connect(instance)
         try:
             _take_off(v)
             v.wait(lambda v: any("no sensor frames" in t for t in v.statustexts), 25, "the sensor failsafe")
@@ -297,7 +301,7 @@ def test_a_1s_sim_link_blackout_while_hovering_trips_the_failsafe_and_the_vehicl
     flight = pair.flight()
     t, z, vz = flight.states[:, 0], flight.states[:, 3], flight.states[:, 6]
     during = (t > blackout[0]) & (t < blackout[1] + 3.0)
-    assert z[(t > blackout[0] - 1) & (t < blackout[0])].min() > 4.7   # hovering when the link went down
+    assert abs(z[(t > blackout[0] - 1) & (t < blackout[0])] - 5.0).max() < 0.3   # hovering when it went down
     assert z[during].min() > 0.5                                       # never hit the ground while blind
     touch = np.nonzero(z > 0.05)[0][-1]
     assert -vz[touch - 40:touch].min() < 1.0                           # and landed gently afterwards
