@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from array import array
 from dataclasses import replace
 from pathlib import Path
 
@@ -111,6 +112,8 @@ class FcProcess:
             raise
         self.assembler = FrameAssembler()
         self.rx_stats = LinkStats("sim->fc")
+        self.frame_latency = array("d")
+        self.best_skew = float("inf")
         self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, stale_ticks=0,
@@ -250,6 +253,12 @@ class FcProcess:
                     self._reset_brain()
             now = start = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
+                # one-way age of the frame at use, above the best case seen: simulated time runs on the
+                # simulator's wall clock here, so (now - frame time) minus its running minimum is the delay
+                # the link and the loop added beyond the fastest frame (queueing, jitter, the wait for a tick)
+                skew = now - newest.t_us / 1e6
+                self.best_skew = min(self.best_skew, skew)
+                self.frame_latency.append(skew - self.best_skew)
                 self.last_t_us, self.last_frame = newest.t_us, newest
                 self.sim_addr = link.last_sender
                 self.last_new_frame_wall = now           # drained at this tick's start: its age at use is 0..1 tick
@@ -274,12 +283,16 @@ class FcProcess:
                "reference": self.reference.describe() if self.reference else None,
                "system_id": self.codec.system_id, "listen": format_addr(self.link.local),
                "wall_time_s": wall, "last_frame_time_s": (self.last_t_us or 0) / 1e6,
-               **self.counts, "bad_data": self.codec.bad_data, "incomplete_frames": self.assembler.ignored,
+               **self.counts, "bad_data": self.codec.bad_data, "unknown_ids": self.codec.unknown,
+               "incomplete_frames": self.assembler.ignored,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
+               "gcs_links": self.gcs.link_summary(wall),
                "exit": self.exit_reason}
-        self.rx_stats.rejected = self.codec.bad_data + self.counts["rejected_frames"]
+        self.rx_stats.rejected = self.codec.bad_data + self.codec.unknown + self.counts["rejected_frames"]
         out["link_in"] = self.rx_stats.summary(wall)
         out["loop"] = self.timing.summary()
+        if self.frame_latency:
+            out["sim_frame_latency_above_best_ms"] = percentiles_ms(self.frame_latency)
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
             out["skipped_ticks"] = self.loop.skipped

@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_model.params import ParamError, ParamStore
 from hexlink import telemetry as tm
 from hexlink.endpoints import LOOPBACK, parse_addr
+from hexlink.linkstats import LinkStats
 from hexlink.logs import TlogWriter
 from hexlink.udp import MAX_DATAGRAM, LinkError
 from hexlink.wire import FC_COMPONENT_ID, Codec
@@ -110,6 +111,7 @@ class GcsLink:
         self.system_id = system_id
         self.tlog = TlogWriter(log_path) if log_path else None
         self.peers: dict[object, Peer] = {}
+        self.stats = LinkStats(spec.label)
         self.sock: socket.socket | None = None
         self.clients: dict[socket.socket, Peer] = {}
         try:
@@ -199,6 +201,8 @@ class GcsLink:
 
     def _parse(self, peer: Peer, data: bytes) -> list:
         msgs = peer.codec.parse(data)
+        self.stats.observe(msgs, len(data))
+        self.stats.rejected = sum(p.codec.bad_data + p.codec.unknown for p in self.all_peers())
         peer.messages_in += len(msgs)
         if self.tlog:
             for m in msgs:
@@ -580,6 +584,16 @@ class GcsServer:
         if lat is not None and lon is not None:
             x, y = tm.global_to_local(self.home, lat, lon)
         self.brain.set_position_target(x, y, alt)
+
+    def link_summary(self, seconds: float) -> dict:
+        """Per GCS link: what arrived from ground stations (sequence-gap loss per sender, rejected, rates) and
+        what the vehicle sent."""
+        out = {}
+        for link in self.links:
+            peers = link.all_peers()
+            out[link.spec.label] = {"received": link.stats.summary(seconds), "peers": len(peers),
+                                    "sent_dropped": sum(p.dropped_out for p in peers)}
+        return out
 
     def close(self) -> None:
         for link in self.links:

@@ -58,6 +58,7 @@ class Codec:
         self.system_id = system_id
         self.component_id = component_id
         self.bad_data = 0
+        self.unknown = 0
 
     def pack(self, msg) -> bytes:
         mav = self.mav
@@ -66,14 +67,18 @@ class Codec:
         return buf
 
     def parse(self, data: bytes) -> list:
-        """Complete messages in ``data``; corrupt bytes are counted in ``bad_data`` and skipped."""
+        """Complete messages in ``data``; corrupt bytes (bad CRC, bad length) are counted in ``bad_data`` and
+        messages of an id this dialect does not know in ``unknown``, and both are skipped."""
         msgs = self.mav.parse_buffer(data)
         if not msgs:
             return []
         good = []
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
+            kind = m.get_type()
+            if kind == "BAD_DATA":
                 self.bad_data += 1
+            elif kind.startswith("UNKNOWN_"):
+                self.unknown += 1
             else:
                 good.append(m)
         return good

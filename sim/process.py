@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from array import array
 from pathlib import Path
 
 from hexlink.clock import DeadlineLoop, Pacer, StopFlag, Stopped
@@ -119,6 +120,8 @@ class SimProcess:
         self.last_answer_t = 0.0              # simulation time of the last applied answer
         self.motors_cut = False
         self.rx_stats = LinkStats("fc->sim")
+        self.sent_wall: dict[int, float] = {}
+        self.round_trip = array("d")
         self.linked_at_wall: float | None = None
         self.last_answer_wall = 0.0
         self.tick = 0
@@ -128,6 +131,9 @@ class SimProcess:
 
     # --- helpers -------------------------------------------------------------------------------------
     def _frame_datagram(self, t_us: int) -> bytes:
+        self.sent_wall[t_us & 0xFFFFFFFF] = time.monotonic()
+        if len(self.sent_wall) > 4096:
+            self.sent_wall.pop(next(iter(self.sent_wall)))
         bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
         if self.tlog:
             self.tlog.write_many(bufs)
@@ -168,6 +174,9 @@ class SimProcess:
         """Apply an answer; with none for --pwm-timeout, stop the motors as an ESC does on signal loss."""
         if ans is not None:
             self.sim.set_pwm(ans.pwm_us)
+            sent = self.sent_wall.get(ans.echo_us & 0xFFFFFFFF)
+            if sent is not None:                 # sensor frame out -> the PWMs answering it in force
+                self.round_trip.append(time.monotonic() - sent)
             if self.motors_cut:
                 self.motors_cut = False
                 print(f"sim: motor answers back at t={self.sim.t:.3f} s", file=sys.stderr, flush=True)
@@ -304,13 +313,14 @@ class SimProcess:
             "sim_link": {"bind": format_addr(self.link.local), "fc": format_addr(self.fc_addr)},
             "ticks": self.tick, "sim_time_s": self.sim.t, "wall_time_s": wall,
             "real_time_factor": self.sim.t / wall if wall > 0 else None,
-            **self.counts, "bad_data": self.codec.bad_data,
+            **self.counts, "bad_data": self.codec.bad_data, "unknown_ids": self.codec.unknown,
             "datagrams_in": self.link.datagrams_in, "datagrams_out": self.link.datagrams_out,
             "send_errors": self.link.send_errors, "pace_resyncs": getattr(self, "pace_resyncs", 0),
             "exit": self.exit_reason,
         }
-        self.rx_stats.rejected = self.codec.bad_data + self.counts["rejected_answers"]
+        self.rx_stats.rejected = self.codec.bad_data + self.codec.unknown + self.counts["rejected_answers"]
         out["link_in"] = self.rx_stats.summary(wall)
+        out["frame_to_pwm_ms"] = percentiles_ms(self.round_trip)
         if self.loop is not None:
             out["overruns"] = self.loop.overruns
             out["skipped_ticks"] = self.loop.skipped
