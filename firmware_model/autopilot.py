@@ -161,6 +161,7 @@ class Autopilot:
         self.changed = False                         # armed or mode changed: the GCS sends a heartbeat now
         self.sensor_failsafe = False
         self.gcs_failsafe = False
+        self.hardware_failsafe = ""
         self._last_meas: tuple | None = None
         self._last_sp = Setpoint()
         params.listeners.append(self._on_param)
@@ -330,6 +331,11 @@ class Autopilot:
             self.gcs_failsafe = True
             self.set_mode(Mode.LAND)
 
+    def hardware_fault(self, text: str, active: bool) -> None:
+        """A fault the hardware reports (the simulator's ESCs): shown as MAV_STATE_CRITICAL while active."""
+        self.hardware_failsafe = text if active else ""
+        self.changed = True
+
     def gcs_back(self) -> None:
         self.gcs_failsafe = False
         self.messages.append((5, "GCS heartbeat back"))
@@ -496,7 +502,8 @@ class Autopilot:
     # --- what the GCS shows --------------------------------------------------------------------------
     def status(self) -> Status:
         prearm_ok = self.frame is not None and self.prearm_failure() is None
-        failsafe = "sensors" if self.sensor_failsafe else ("gcs" if self.gcs_failsafe and self.armed else "")
+        failsafe = ("sensors" if self.sensor_failsafe else "gcs" if self.gcs_failsafe and self.armed
+                    else "motors" if self.hardware_failsafe else "")
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
                       prearm_ok, self.kind, tuple(self.target), failsafe)
 

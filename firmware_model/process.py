@@ -112,6 +112,7 @@ class FcProcess:
             raise
         self.assembler = FrameAssembler()
         self.rx_stats = LinkStats("sim->fc")
+        self.hardware_text = ""
         self.frame_latency = array("d")
         self.best_skew = float("inf")
         self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
@@ -166,7 +167,15 @@ class FcProcess:
                 c["foreign_messages"] += 1
             else:
                 own.append(m)
-        frames, _ = self.assembler.feed(own)
+        frames, others = self.assembler.feed(own)
+        for m in others:
+            if m.get_type() == "STATUSTEXT":             # the simulator's hardware reporting (an ESC fault)
+                text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
+                if text != self.hardware_text:           # repeated while it lasts: pass each change on once
+                    self.hardware_text = text
+                    self.brain.messages.append((m.severity, text))
+                    if hasattr(self.brain, "hardware_fault"):
+                        self.brain.hardware_fault(text, m.severity <= 2)
         for f in frames:
             if not frame_is_finite(f.frame):
                 c["rejected_frames"] += 1

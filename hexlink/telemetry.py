@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.autopilot import Landed, Status
 from hexlink.frames import frame_to_ned
+from hexlink.wire import statustext  # noqa: F401  (re-exported: the GCS layer's messages live here)
 from sim.params import Home
 
 EARTH_RADIUS_M = 6378137.0
@@ -150,10 +151,6 @@ def servo_output_raw(st: Status):
 def autopilot_version(system_id: int):
     return mavlink.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"hexlink\0"),
                                                      [0] * 8, [0] * 8, 0, 0, 0x4858_0000 + system_id)
-
-
-def statustext(severity: int, text: str):
-    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
 
 
 def param_value(name: str, value: float, integer: bool, count: int, index: int):

@@ -195,6 +195,12 @@ def echo_age_us(sent_t_us: int, answer: MotorAnswer) -> int:
     return d if d < ECHO_MODULUS // 2 else d - ECHO_MODULUS
 
 
+def statustext(severity: int, text: str):
+    """A STATUSTEXT (MAV_SEVERITY, at most 50 ASCII bytes): the simulator's hardware faults on the sim link and
+    the autopilot's messages to ground stations."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
+
+
 # --- ids -----------------------------------------------------------------------------------------------
 
 def sender(msg) -> tuple[int, int]:

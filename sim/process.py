@@ -28,7 +28,15 @@ from hexlink.logs import StateLog, TlogWriter, write_json
 from hexlink.rates import Rates, load_rates
 from hexlink.stats import percentiles_ms
 from hexlink.udp import LinkError, UdpLink
-from hexlink.wire import SIM_COMPONENT_ID, Codec, decode_motor_answer, echo_age_us, encode_sensor_frame, frame_time_us
+from hexlink.wire import (
+    SIM_COMPONENT_ID,
+    Codec,
+    decode_motor_answer,
+    echo_age_us,
+    encode_sensor_frame,
+    frame_time_us,
+    statustext,
+)
 from sim.disturbances import DisturbanceSpec, paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import load_vehicle
@@ -118,6 +126,7 @@ class SimProcess:
                            future_answers=0, rejected_answers=0, foreign_messages=0, other_messages=0,
                            pwm_timeouts=0)
         self.last_answer_t = 0.0              # simulation time of the last applied answer
+        self.esc_report = None                # (STATUSTEXT, frames left or None) for the flight controller
         self.motors_cut = False
         self.rx_stats = LinkStats("fc->sim")
         self.sent_wall: dict[int, float] = {}
@@ -135,6 +144,11 @@ class SimProcess:
         if len(self.sent_wall) > 4096:
             self.sent_wall.pop(next(iter(self.sent_wall)))
         bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
+        if self.esc_report is not None:
+            msg, left = self.esc_report
+            bufs = [self.codec.pack(msg)] + bufs
+            if left is not None:
+                self.esc_report = (msg, left - 1) if left > 1 else None
         if self.tlog:
             self.tlog.write_many(bufs)
         self.counts["frames_sent"] += 1
@@ -179,14 +193,22 @@ class SimProcess:
                 self.round_trip.append(time.monotonic() - sent)
             if self.motors_cut:
                 self.motors_cut = False
+                self._tell_fc(5, "ESC: motor signal back", repeats=20)
                 print(f"sim: motor answers back at t={self.sim.t:.3f} s", file=sys.stderr, flush=True)
             return
         if not self.motors_cut and self.linked_at_wall is not None and silent_for_s >= self.args.pwm_timeout:
             self.motors_cut = True
             self.counts["pwm_timeouts"] += 1
             self.sim.set_pwm([self.pwm_range[0]] * 6)
+            self._tell_fc(2, "ESC: no motor signal, motors stopped", repeats=None)
             print(f"sim: no motor answer for {silent_for_s:.2f} s at t={self.sim.t:.3f} s: motors stopped "
                   f"(ESC signal loss)", file=sys.stderr, flush=True)
+
+    def _tell_fc(self, severity: int, text: str, repeats: int | None) -> None:
+        """Report an ESC state to the flight controller as a STATUSTEXT in the frame datagrams (it passes it on
+        to ground stations), as real ESCs report to their autopilot: in every frame while it lasts
+        (``repeats`` None) or in the next ``repeats`` frames, so a lossy link still delivers it."""
+        self.esc_report = (statustext(severity, text), repeats)
 
     def _advance_tick(self) -> None:
         sim, states = self.sim, self.states

@@ -293,6 +293,8 @@ def test_a_1s_sim_link_blackout_while_hovering_trips_the_failsafe_and_the_vehicl
         try:
             _take_off(v)
             v.wait(lambda v: any("no sensor frames" in t for t in v.statustexts), 25, "the sensor failsafe")
+            v.wait(lambda v: any("ESC: motor signal back" in t for t in v.statustexts), 10, "the ESCs' report")
+            assert any("ESC: no motor signal" in t for t in v.statustexts)
             v.wait(lambda v: not v.armed, 40, "landed and disarmed")
         finally:
             v.close()
