@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from hexlink.client import ClientError, Vehicle, default_url
+from hexlink.endpoints import Instance
 from hexlink.launcher import LaunchError, Pair, PairOptions
 from hexlink.logs import write_json
 
@@ -45,7 +46,11 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
     pace = max(speedup, 1e-9) if speedup > 0 else 20.0       # wall seconds per simulated second, roughly 1/pace
     wall = lambda sim_s: timeout_scale * (5.0 + sim_s / pace)  # noqa: E731 - a bound for a step of sim_s seconds
     try:
-        vehicle = Vehicle(default_url(instance), timeout_s=20)
+        try:
+            vehicle = Vehicle(default_url(instance), timeout_s=20)
+        except OSError:                  # another ground station (QGroundControl?) holds UDP 14550: use TCP
+            tcp = Instance(instance).gcs_tcp_addr
+            vehicle = Vehicle(f"tcp:{tcp[0]}:{tcp[1]}", timeout_s=20)
         _log(f"connected to system {vehicle.target_system} on {vehicle.url}: {vehicle.mode}, "
              f"{'armed' if vehicle.armed else 'disarmed'}")
         vehicle.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, wall(10),
