@@ -156,6 +156,13 @@ def _floats(text: str, what: str) -> list[float]:
     return values
 
 
+def _write_json(path: str | None, out: dict) -> None:
+    if path:
+        from hexlink.logs import write_json
+        write_json(path, out)
+        print(f"JSON written to {path}")
+
+
 def _sitl(args) -> int:
     from hexlink.launcher import PairOptions, run_sitl
     opts = PairOptions(instance=args.instance, clock=args.clock, speedup=args.speedup, rate_hz=args.rate,
@@ -203,10 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                                  preset=args.preset, groups=tuple(args.only) if args.only else ("tables",),
                                  workers=args.workers, progress=not args.no_progress, keep_logs=args.keep_logs)
         print(format_sitl_report(out))
-        if args.json:
-            from hexlink.logs import write_json
-            write_json(args.json, out)
-            print(f"JSON written to {args.json}")
+        _write_json(args.json, out)
         return 0
     if args.command == "experiment" and args.experiment == "paper":
         from hexlink.experiments.paper import format_report, run_paper
@@ -226,10 +230,7 @@ def main(argv: list[str] | None = None) -> int:
                              seed=args.seed, workers=args.workers, progress=not args.no_progress,
                              plots_dir=args.plots)
         print(format_link_sweep(out))
-        if args.json:
-            from hexlink.logs import write_json
-            write_json(args.json, out)
-            print(f"JSON written to {args.json}")
+        _write_json(args.json, out)
         for p in out.get("plots", []):
             print(f"plot: {p}")
         return 0
@@ -241,10 +242,7 @@ def main(argv: list[str] | None = None) -> int:
                              presets=presets, fidelity=args.plant, duration_s=args.duration,
                              workers=args.workers, progress=not args.no_progress, plots_dir=args.plots)
         print(format_rate_report(out))
-        if args.json:
-            from hexlink.logs import write_json
-            write_json(args.json, out)
-            print(f"JSON written to {args.json}")
+        _write_json(args.json, out)
         return 0
     if args.command == "bench" and args.bench == "lockstep":
         from hexlink.experiments.bench_lockstep import bench_lockstep

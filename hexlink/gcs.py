@@ -32,7 +32,7 @@ from hexlink.endpoints import LOOPBACK, parse_addr
 from hexlink.linkstats import LinkStats
 from hexlink.logs import TlogWriter
 from hexlink.udp import MAX_DATAGRAM, LinkError
-from hexlink.wire import FC_COMPONENT_ID, Codec
+from hexlink.wire import FC_COMPONENT_ID, Codec, statustext
 from sim.params import Home
 
 SERVICE_PERIOD_S = 0.005
@@ -202,7 +202,6 @@ class GcsLink:
     def _parse(self, peer: Peer, data: bytes) -> list:
         msgs = peer.codec.parse(data)
         self.stats.observe(msgs, len(data))
-        self.stats.rejected = sum(p.codec.bad_data + p.codec.unknown for p in self.all_peers())
         peer.messages_in += len(msgs)
         if self.tlog:
             for m in msgs:
@@ -260,6 +259,7 @@ class GcsServer:
         self.counts = {"commands": 0, "unsupported": 0, "ignored": 0, "param_sets": 0, "param_refused": 0}
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
+        self.handlers = self._handlers()
 
     def service(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -311,7 +311,7 @@ class GcsServer:
     def _flush_messages(self) -> None:
         """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""
         for severity, text in self.brain.drain_messages():
-            self._broadcast(tm.statustext(severity, text))
+            self._broadcast(statustext(severity, text))
 
     def _broadcast(self, msg) -> None:
         for link in self.links:
@@ -362,7 +362,7 @@ class GcsServer:
             return
         if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == FC_COMPONENT_ID:
             return                                   # our own echo on a shared port
-        handler = self._handlers().get(kind)
+        handler = self.handlers.get(kind)
         if handler is None:
             self.counts["ignored"] += 1
             return
@@ -591,6 +591,7 @@ class GcsServer:
         out = {}
         for link in self.links:
             peers = link.all_peers()
+            link.stats.rejected = sum(p.codec.bad_data + p.codec.unknown for p in peers)
             out[link.spec.label] = {"received": link.stats.summary(seconds), "peers": len(peers),
                                     "sent_dropped": sum(p.dropped_out for p in peers)}
         return out

@@ -9,6 +9,7 @@ With a ``duration`` the simulator's normal end (exit 0 after the last tick) ends
 from __future__ import annotations
 
 import collections
+import json
 import os
 import signal
 import subprocess
@@ -294,7 +295,6 @@ class Pair:
         flight = Flight(summary, log_dir)
         if log_dir is None:
             return flight
-        import json
         for key in ("sim", "fc", "relay", "gcs_relay"):
             p = log_dir / f"{key}_summary.json"
             if p.exists():

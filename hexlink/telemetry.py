@@ -12,7 +12,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.autopilot import Landed, Status
 from hexlink.frames import frame_to_ned
-from hexlink.wire import statustext  # noqa: F401  (re-exported: the GCS layer's messages live here)
 from sim.params import Home
 
 EARTH_RADIUS_M = 6378137.0

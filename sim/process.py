@@ -316,10 +316,7 @@ class SimProcess:
             fresh = newest is not None and newest is not applied
             self._motor_signal(newest if fresh else None, time.monotonic() - self.last_answer_wall)
             applied = newest
-            if newest is None:
-                self._check_peer()
-            if self.linked_at_wall is not None:
-                self._check_peer()
+            self._check_peer()
             link.send(self._frame_datagram(frame_time_us(self.tick, rate)))
             self._advance_tick()
             self._flush()

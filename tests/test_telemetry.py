@@ -19,6 +19,7 @@ from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink import telemetry as tm
 from hexlink.gcs import GcsServer, LinkSpec, _masked, _param_name, parse_gcs_url
+from hexlink.wire import statustext
 from sim.params import Home, load_vehicle
 
 HOME = Home()
@@ -255,7 +256,7 @@ def test_time_fields_wrap_at_32_bits():
     ("", ""),
 ])
 def test_statustext_truncated_to_50_bytes(text, sent):
-    msg = tm.statustext(4, text)
+    msg = statustext(4, text)
     assert len(msg.pack(m.MAVLink(None, 1, 1))) <= 12 + 54 + 2     # MAVLink 2 header + payload + CRC
     got = roundtrip(msg)
     assert got.severity == 4
@@ -290,7 +291,7 @@ BUILDERS = {
     "system_time": lambda s: tm.system_time(s),
     "servo_output_raw": lambda s: tm.servo_output_raw(s),
     "autopilot_version": lambda s: tm.autopilot_version(255),
-    "statustext": lambda s: tm.statustext(6, "Arming motors"),
+    "statustext": lambda s: statustext(6, "Arming motors"),
     "param_value": lambda s: tm.param_value("SMC_Z_LAMBDA", 1.5, False, 51, 8),
 }
 STATUSES = {

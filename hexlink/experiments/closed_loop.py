@@ -24,7 +24,7 @@ from firmware_model.control_law import ControlLaw, measurement_from_frame
 from firmware_model.controllers import Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
-from hexlink.experiments.metrics import IaeAccumulator
+from hexlink.experiments.metrics import IaeAccumulator, abs_errors
 from hexlink.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -37,7 +37,6 @@ from hexlink.wire import (
 )
 from sim.disturbances import DisturbanceSpec
 from sim.integrator import rk4_step
-from sim.kinematics import wrap_pi
 from sim.noise import NoiseSpec
 from sim.params import VehicleParams, load_vehicle
 from sim.simulator import Simulator
@@ -99,10 +98,6 @@ def _truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, 
     return (s[2], s[6], s[7], s[8], s[0], s[1])
 
 
-def _abs_errors(ref: Setpoint, s: tuple[float, ...]) -> tuple[float, float, float, float]:
-    return (abs(ref.z - s[2]), abs(ref.roll - s[6]), abs(ref.pitch - s[7]), abs(wrap_pi(ref.yaw - s[8])))
-
-
 def run(spec: RunSpec) -> RunResult:
     vehicle = spec.vehicle or load_vehicle()
     model = spec.model or load_vehicle()
@@ -138,7 +133,7 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         u_plant = plant.command(mixer.rotor_speed_sq(*u))
         truth = plant.euler_state(x)
         return [*plant.derivative(x, u_plant, dist_at(t)), *ctrl.derivative(xc, meas, ref),
-                *_abs_errors(ref, truth)]
+                *abs_errors(ref, truth)]
 
     xa = [*plant.initial_state(), *([0.0] * nc), 0.0, 0.0, 0.0, 0.0]
     rec_t, rec_y, rec_u = [], [], []
