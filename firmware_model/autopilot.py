@@ -1,9 +1,10 @@
 """The autopilot: modes, arming, takeoff, landing, RTL, the position loop and bumpless controller switching.
 
 Transport-free: the flight-controller process feeds it sensor frames (``step``) and ground-station
-commands (``arm``, ``set_mode``, ``takeoff``, ...), and the GCS layer (``hexlink.gcs``) turns its answers
-and ``status()`` into MAVLink. Time is simulation time (the frames' time), so in lockstep a flight is
-repeatable; only the simulator-link health uses the wall clock.
+commands (``arm``, ``set_mode``, ``takeoff``, ...), and the GCS side (``firmware_model.gcs``) turns its
+answers and ``status()`` into MAVLink. It implements ``firmware_model.interface.FlightSoftware``. Time is
+simulation time (the frames' time), so in lockstep a flight is repeatable; only the simulator-link health uses
+the wall clock.
 
 Modes (ArduCopter numbers):
 - STABILIZE 0 / ALT_HOLD 2: attitude level, altitude held (no RC input in SITL: throttle centred); x/y drift.
@@ -28,33 +29,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from enum import IntEnum
-from typing import NamedTuple
 
-from firmware_model.control_law import ControlLaw, measurement_from_frame
-from firmware_model.controllers import Controller, PidController, Setpoint, SlidingModeController
-from firmware_model.gains import PidGains, SmcGains
+from firmware_model.control.control_law import ControlLaw, measurement_from_frame
+from firmware_model.control.controllers import Controller, PidController, Setpoint, SlidingModeController
+from firmware_model.control.gains import PidGains, SmcGains
+from firmware_model.interface import ACCEPTED, Landed, Mode, Result, Status
 from firmware_model.params import FLIGHT_PARAMS, ParamStore, controller_kind, gains_from, settings_from
 from firmware_model.settings import FlightSettings
-from sim.params import VehicleParams
-
-
-class Mode(IntEnum):
-    STABILIZE = 0
-    ALT_HOLD = 2
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-
-
-class Landed(IntEnum):           # MAV_LANDED_STATE
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
+from hexlink.link.airframe import Airframe
+from hexlink.link.state import EulerState, SensorFrame
 
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
 ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
@@ -64,28 +47,6 @@ STILL_MPS = 0.15
 AT_TARGET_M = 0.5
 INTEGRATE_WITHIN_M = 1.0       # the position loop's integrator runs only this close to the target
 INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
-
-
-class Result(NamedTuple):
-    result: str                # accepted | failed | denied | unsupported | temporarily_rejected
-    text: str = ""
-
-
-ACCEPTED = Result("accepted")
-
-
-class Status(NamedTuple):
-    armed: bool
-    mode: Mode
-    landed: Landed
-    frame: tuple[float, ...] | None     # NWU / FLU sensor frame last used
-    t_s: float                          # its simulation time
-    pwm: tuple[int, ...]
-    sim_link_ok: bool
-    prearm_ok: bool
-    controller: str
-    target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
-    failsafe: str = ""                  # the failsafe in force ("" none): ground stations see MAV_STATE_CRITICAL
 
 
 class BlendedController:
@@ -115,11 +76,11 @@ class BlendedController:
         self.new.reset()
 
 
-def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: tuple, sp: Setpoint) -> None:
+def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: EulerState, sp: Setpoint) -> None:
     """Set the PID's integrators so its output now equals ``wrench`` (and its derivative filters so the
     derivative term starts at 0): the PID takes over where the other controller was."""
     e = pid.errors(meas, sp)
-    ff = pid.model.m * pid.model.g / max(1e-3, math.cos(meas[6]) * math.cos(meas[7])) \
+    ff = pid.model.m * pid.model.g / max(1e-3, math.cos(meas.roll) * math.cos(meas.pitch)) \
         if pid.gains.hover_feedforward else 0.0
     for i, (g, err) in enumerate(zip(pid.axes, e)):
         pid.state[2 * i + 1] = err
@@ -128,7 +89,7 @@ def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: tuple, sp: 
 
 
 class Autopilot:
-    def __init__(self, model: VehicleParams, smc: SmcGains, pid: PidGains, params: ParamStore, rate_hz: float,
+    def __init__(self, model: Airframe, smc: SmcGains, pid: PidGains, params: ParamStore, rate_hz: float,
                  wall_clock: Callable[[], float] = time.monotonic):
         self.model = model
         self.params = params
@@ -144,7 +105,7 @@ class Autopilot:
         self.armed = False
         self.mode = Mode.STABILIZE
         self.landed = Landed.ON_GROUND
-        self.frame: tuple[float, ...] | None = None
+        self.frame: SensorFrame | None = None
         self.t = 0.0
         self.last_frame_wall: float | None = None
         self.target = [0.0, 0.0, 0.0]           # x, y, z NWU
@@ -157,12 +118,12 @@ class Autopilot:
         self.armed_at = 0.0
         self.still_since: float | None = None
         self.pwm: tuple[int, ...] = (self.esc_min,) * 6
-        self.messages: list[tuple[int, str]] = []    # (MAV_SEVERITY, text) for STATUSTEXT
-        self.changed = False                         # armed or mode changed: the GCS sends a heartbeat now
+        self._messages: list[tuple[int, str]] = []   # (MAV_SEVERITY, text) for STATUSTEXT
+        self._changed = False                        # armed or mode changed: the GCS sends a heartbeat now
         self.sensor_failsafe = False
         self.gcs_failsafe = False
         self.hardware_failsafe = ""
-        self._last_meas: tuple | None = None
+        self._last_meas: EulerState | None = None
         self._last_sp = Setpoint()
         params.listeners.append(self._on_param)
 
@@ -204,7 +165,7 @@ class Autopilot:
         steps = int(round(self.settings.blend_s / self.period_s))
         self.law.controller = BlendedController(old, new, steps) if self.armed and steps > 0 else new
         self.kind = kind
-        self.messages.append((6, f"Controller: {kind.upper()} (cross-fade {self.settings.blend_s:g} s)"))
+        self.notify(6, f"Controller: {kind.upper()} (cross-fade {self.settings.blend_s:g} s)")
 
     # --- health --------------------------------------------------------------------------------------
     @property
@@ -218,9 +179,9 @@ class Autopilot:
             return None
         f = self.frame
         tilt = math.radians(self.settings.arm_max_tilt_deg)
-        if abs(f[6]) > tilt or abs(f[7]) > tilt:
+        if abs(f.roll) > tilt or abs(f.pitch) > tilt:
             return f"PreArm: leaning more than {self.settings.arm_max_tilt_deg:g} deg"
-        if f[2] > 0.3 or math.sqrt(f[3] ** 2 + f[4] ** 2 + f[5] ** 2) > 0.3:
+        if f.z > 0.3 or math.sqrt(f.vx ** 2 + f.vy ** 2 + f.vz ** 2) > 0.3:
             return "PreArm: not landed and still"
         return None
 
@@ -237,15 +198,15 @@ class Autopilot:
         elif not self.sim_link_ok:
             return self._refuse("failed", "Arm: no sensor frames from the simulator")
         self.armed = True
-        self.changed = True
+        self._changed = True
         self.armed_at = self.t
         self.landed = Landed.ON_GROUND if self._on_ground() else Landed.IN_AIR
         f = self.frame
-        self.target = [f[0], f[1], f[2]]
-        self.z_ref, self.z_rate_ref = f[2], 0.0
-        self.yaw_target = f[8]
+        self.target = [f.x, f.y, f.z]
+        self.z_ref, self.z_rate_ref = f.z, 0.0
+        self.yaw_target = f.yaw
         self.law.controller.reset()
-        self.messages.append((6, "Arming motors"))
+        self.notify(6, "Arming motors")
         return ACCEPTED
 
     def disarm(self, force: bool = False, why: str = "Disarming motors") -> Result:
@@ -254,9 +215,9 @@ class Autopilot:
         if self.landed != Landed.ON_GROUND and not force:
             return self._refuse("failed", "Disarm: flying (force with param2 = 21196)")
         self.armed = False
-        self.changed = True
+        self._changed = True
         self.landed = Landed.ON_GROUND if self._on_ground() else self.landed
-        self.messages.append((6, why))
+        self.notify(6, why)
         return ACCEPTED
 
     def set_mode(self, number: int) -> Result:
@@ -267,16 +228,16 @@ class Autopilot:
         if mode == self.mode:
             return ACCEPTED
         self.mode = mode
-        self.changed = True
+        self._changed = True
         f = self.frame
         if f is not None:
             if mode in (Mode.LOITER, Mode.GUIDED, Mode.LAND, Mode.STABILIZE, Mode.ALT_HOLD):
-                self.target = [f[0], f[1], max(f[2], 0.0)]
-                self.z_ref, self.z_rate_ref = f[2], f[5]
+                self.target = [f.x, f.y, max(f.z, 0.0)]
+                self.z_ref, self.z_rate_ref = f.z, f.vz
             if mode == Mode.RTL:
                 self.rtl_phase = "climb"
-                self.target = [f[0], f[1], max(self.settings.rtl_alt_m, f[2])]
-                self.z_ref, self.z_rate_ref = f[2], f[5]
+                self.target = [f.x, f.y, max(self.settings.rtl_alt_m, f.z)]
+                self.z_ref, self.z_rate_ref = f.z, f.vz
         self.still_since = None
         return ACCEPTED
 
@@ -294,12 +255,12 @@ class Autopilot:
         alt = max(alt_m, self.settings.takeoff_alt_m)
         f = self.frame
         self.takeoff_alt = alt_m
-        self.target = [f[0], f[1], alt]
-        self.z_ref, self.z_rate_ref = f[2], 0.0
+        self.target = [f.x, f.y, alt]
+        self.z_ref, self.z_rate_ref = f.z, 0.0
         self.landed = Landed.TAKEOFF
         self.vel_int = [0.0, 0.0]
         self.law.controller.reset()
-        self.messages.append((6, f"Takeoff to {alt:g} m"))
+        self.notify(6, f"Takeoff to {alt:g} m")
         return ACCEPTED
 
     def land(self) -> Result:
@@ -327,18 +288,24 @@ class Autopilot:
     def gcs_lost(self) -> None:
         """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): LAND if flying and FS_GCS_ENABLE."""
         if self.settings.gcs_fs_enable and self.flying() and self.mode not in (Mode.LAND, Mode.RTL):
-            self.messages.append((2, "Failsafe: GCS heartbeat lost, landing"))    # MAV_SEVERITY_CRITICAL
+            self.notify(2, "Failsafe: GCS heartbeat lost, landing")    # MAV_SEVERITY_CRITICAL
             self.gcs_failsafe = True
             self.set_mode(Mode.LAND)
 
-    def hardware_fault(self, text: str, active: bool) -> None:
-        """A fault the hardware reports (the simulator's ESCs): shown as MAV_STATE_CRITICAL while active."""
-        self.hardware_failsafe = text if active else ""
-        self.changed = True
+    def hardware_fault(self, severity: int, text: str) -> None:
+        """A fault the hardware reports (the simulator's ESCs), passed on to ground stations; while it is critical
+        or worse (MAV_SEVERITY <= 2) it is shown as MAV_STATE_CRITICAL."""
+        self.notify(severity, text)
+        self.hardware_failsafe = text if severity <= 2 else ""
+        self._changed = True
+
+    def simulator_reset(self) -> None:
+        self.disarm(force=True, why="Simulator reset: disarmed")
+        self.law.controller.reset()
 
     def gcs_back(self) -> None:
         self.gcs_failsafe = False
-        self.messages.append((5, "GCS heartbeat back"))
+        self.notify(5, "GCS heartbeat back")
 
     def sensor_gap(self, age_s: float) -> list[int] | None:
         """Realtime: no new sensor frame for ``age_s``. None while within HX_FS_SENS_S (the controller goes on
@@ -349,7 +316,7 @@ class Autopilot:
             return None
         if not self.sensor_failsafe:
             self.sensor_failsafe = True
-            self.messages.append((2, f"Failsafe: no sensor frames for {age_s:.2f} s, landing"))
+            self.notify(2, f"Failsafe: no sensor frames for {age_s:.2f} s, landing")
             if self.mode != Mode.LAND:
                 self.set_mode(Mode.LAND)
         if self.landed == Landed.ON_GROUND:
@@ -363,18 +330,18 @@ class Autopilot:
         return list(self.pwm)
 
     def _refuse(self, result: str, text: str) -> Result:
-        self.messages.append((4, text))        # MAV_SEVERITY_WARNING
+        self.notify(4, text)        # MAV_SEVERITY_WARNING
         return Result(result, text)
 
     # --- the tick ------------------------------------------------------------------------------------
     def _on_ground(self) -> bool:
         f = self.frame
-        return f is None or (f[2] < GROUND_Z_M and abs(f[5]) < STILL_MPS)
+        return f is None or (f.z < GROUND_Z_M and abs(f.vz) < STILL_MPS)
 
     def _idle_pwm(self) -> tuple[int, ...]:
         return (self.esc_min + int(round(self.settings.spin_armed * self.esc_span)),) * 6
 
-    def step(self, t_us: int, frame: tuple[float, ...], received_wall: float | None = None) -> list[int]:
+    def step(self, t_us: int, frame: SensorFrame, received_wall: float | None = None) -> list[int]:
         """One controller tick with the sensor frame of simulation time ``t_us`` (received at wall time
         ``received_wall``: in realtime a tick may reuse an old frame, which must not look like a live link)."""
         self.t = t_us / 1e6
@@ -382,11 +349,11 @@ class Autopilot:
         self.last_frame_wall = self.wall() if received_wall is None else received_wall
         if self.sensor_failsafe:
             self.sensor_failsafe = False
-            self.messages.append((5, "Sensor frames back"))
+            self.notify(5, "Sensor frames back")
         if not self.armed:
             if self.landed != Landed.ON_GROUND and self._on_ground():     # e.g. fell after a forced disarm
                 self.landed = Landed.ON_GROUND
-                self.changed = True
+                self._changed = True
             self.pwm = (self.esc_min,) * 6
             return list(self.pwm)
         if isinstance(self.law.controller, BlendedController) and self.law.controller.done:
@@ -414,15 +381,15 @@ class Autopilot:
         self.pwm = self._idle_pwm() if self.armed else (self.esc_min,) * 6
         return self.pwm
 
-    def _touchdown(self, f: tuple[float, ...]) -> bool:
-        if f[2] < GROUND_Z_M and abs(f[5]) < STILL_MPS:
+    def _touchdown(self, f: SensorFrame) -> bool:
+        if f.z < GROUND_Z_M and abs(f.vz) < STILL_MPS:
             if self.still_since is None:
                 self.still_since = self.t
             return self.t - self.still_since >= self.settings.land_detect_s
         self.still_since = None
         return False
 
-    def _setpoint(self, f: tuple[float, ...]) -> Setpoint:
+    def _setpoint(self, f: SensorFrame) -> Setpoint:
         s, dt = self.settings, self.period_s
         mode = self.mode
         hold_xy = mode in (Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND)
@@ -445,7 +412,7 @@ class Autopilot:
         self.z_rate_ref += dv
         self.z_ref += self.z_rate_ref * dt
         if landing:
-            self.z_ref = max(self.z_ref, f[2] - 1.0, -1.0)
+            self.z_ref = max(self.z_ref, f.z - 1.0, -1.0)
         elif abs(self.target[2] - self.z_ref) < 1e-3 and abs(self.z_rate_ref) <= 2 * a * dt:
             self.z_ref, self.z_rate_ref = self.target[2], 0.0
             if self.landed == Landed.TAKEOFF:
@@ -456,26 +423,26 @@ class Autopilot:
             roll_d, pitch_d = self._position_loop(f)
         return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=z_rate)
 
-    def _rtl_progress(self, f: tuple[float, ...]) -> None:
+    def _rtl_progress(self, f: SensorFrame) -> None:
         s = self.settings
-        if self.rtl_phase == "climb" and f[2] >= self.target[2] - AT_TARGET_M:
+        if self.rtl_phase == "climb" and f.z >= self.target[2] - AT_TARGET_M:
             self.rtl_phase = "return"
             self.target[0], self.target[1] = 0.0, 0.0
-            self.messages.append((6, "RTL: returning home"))
+            self.notify(6, "RTL: returning home")
         elif self.rtl_phase == "return":
-            if math.hypot(f[0], f[1]) < AT_TARGET_M and math.hypot(f[3], f[4]) < 0.5:
+            if math.hypot(f.x, f.y) < AT_TARGET_M and math.hypot(f.vx, f.vy) < 0.5:
                 self.rtl_phase = "land"
-                self.z_ref, self.z_rate_ref = f[2], f[5]
-                self.messages.append((6, "RTL: landing"))
+                self.z_ref, self.z_rate_ref = f.z, f.vz
+                self.notify(6, "RTL: landing")
         elif self.rtl_phase == "":
             self.rtl_phase = "climb"
-            self.target[2] = max(s.rtl_alt_m, f[2])
+            self.target[2] = max(s.rtl_alt_m, f.z)
 
-    def _position_loop(self, f: tuple[float, ...]) -> tuple[float, float]:
+    def _position_loop(self, f: SensorFrame) -> tuple[float, float]:
         s = self.settings
         g = self.model.body.gravity_mps2
-        vx = s.pos_p * (self.target[0] - f[0])
-        vy = s.pos_p * (self.target[1] - f[1])
+        vx = s.pos_p * (self.target[0] - f.x)
+        vy = s.pos_p * (self.target[1] - f.y)
         v = math.hypot(vx, vy)
         if v > s.horizontal_speed_mps:
             vx, vy = vx * s.horizontal_speed_mps / v, vy * s.horizontal_speed_mps / v
@@ -484,17 +451,17 @@ class Autopilot:
         # tilt, and integrating only near the target, so a move's own velocity error does not wind it up
         dt, lim = self.period_s, 0.5 * a_max
         ix, iy = self.vel_int
-        if math.hypot(self.target[0] - f[0], self.target[1] - f[1]) < INTEGRATE_WITHIN_M \
-                and math.hypot(f[3], f[4]) < INTEGRATE_BELOW_MPS:
-            ix = min(max(ix + s.vel_i * (vx - f[3]) * dt, -lim), lim)
-            iy = min(max(iy + s.vel_i * (vy - f[4]) * dt, -lim), lim)
+        if math.hypot(self.target[0] - f.x, self.target[1] - f.y) < INTEGRATE_WITHIN_M \
+                and math.hypot(f.vx, f.vy) < INTEGRATE_BELOW_MPS:
+            ix = min(max(ix + s.vel_i * (vx - f.vx) * dt, -lim), lim)
+            iy = min(max(iy + s.vel_i * (vy - f.vy) * dt, -lim), lim)
             self.vel_int = [ix, iy]
-        ax = s.vel_p * (vx - f[3]) + ix
-        ay = s.vel_p * (vy - f[4]) + iy
+        ax = s.vel_p * (vx - f.vx) + ix
+        ay = s.vel_p * (vy - f.vy) + iy
         a = math.hypot(ax, ay)
         if a > a_max:
             ax, ay = ax * a_max / a, ay * a_max / a
-        c, sn = math.cos(f[8]), math.sin(f[8])
+        c, sn = math.cos(f.yaw), math.sin(f.yaw)
         a_fwd = c * ax + sn * ay
         a_left = -sn * ax + c * ay
         return -math.atan(a_left / g), math.atan(a_fwd / g)
@@ -507,6 +474,17 @@ class Autopilot:
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
                       prearm_ok, self.kind, tuple(self.target), failsafe)
 
+    def notify(self, severity: int, text: str) -> None:
+        self._messages.append((severity, text))
+
     def drain_messages(self) -> list[tuple[int, str]]:
-        out, self.messages = self.messages, []
+        out, self._messages = self._messages, []
         return out
+
+    @property
+    def changed(self) -> bool:
+        return self._changed
+
+    def take_changed(self) -> bool:
+        changed, self._changed = self._changed, False
+        return changed

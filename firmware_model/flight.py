@@ -9,12 +9,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
-from firmware_model.autopilot import Landed, Mode, Result, Status
-from firmware_model.control_law import ControlLaw
-from firmware_model.controllers import Controller, make_controller
-from firmware_model.gains import load_preset
+from firmware_model.control.control_law import ControlLaw
+from firmware_model.control.controllers import Controller, make_controller
+from firmware_model.control.gains import load_preset
+from firmware_model.interface import Landed, Mode, Result, Status
 from firmware_model.reference import Reference
-from sim.params import VehicleParams
+from hexlink.link.airframe import Airframe
+from hexlink.link.state import SensorFrame
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class ControllerChoice:
             raise ValueError(f"unknown controller {self.kind!r}; expected 'smc' or 'pid'")
 
 
-def build_controller(choice: ControllerChoice, model: VehicleParams) -> Controller:
+def build_controller(choice: ControllerChoice, model: Airframe) -> Controller:
     preset = load_preset(choice.preset)
     pid = preset.pid
     if choice.feedforward is not None and choice.feedforward != pid.hover_feedforward:
@@ -37,7 +38,7 @@ def build_controller(choice: ControllerChoice, model: VehicleParams) -> Controll
     return make_controller(choice.kind, preset.smc, pid, model)
 
 
-def build_law(choice: ControllerChoice, model: VehicleParams) -> ControlLaw:
+def build_law(choice: ControllerChoice, model: Airframe) -> ControlLaw:
     return ControlLaw(build_controller(choice, model), model, ideal_actuator=choice.ideal_actuator)
 
 
@@ -59,7 +60,7 @@ class FlightCore:
     def armed(self) -> bool:
         return self.reference is not None
 
-    def step(self, t_us: int, frame: tuple[float, ...]) -> list[int]:
+    def step(self, t_us: int, frame: SensorFrame) -> list[int]:
         """One controller period with the sensor frame of simulation time ``t_us``."""
         self.ticks += 1
         if self.reference is None:
@@ -69,62 +70,93 @@ class FlightCore:
 
 
 class ScriptedFlight:
-    """A FlightCore seen by ground stations: telemetry and parameters work, commands are refused (the
-    scripted reference is flying, armed, in GUIDED, from start-up)."""
+    """A FlightCore seen by ground stations (``firmware_model.interface.FlightSoftware``): telemetry and
+    parameters work, commands are refused (the scripted reference is flying, armed, in GUIDED, from
+    start-up)."""
 
     REFUSAL = "Scripted reference flight: commands are off"
 
     def __init__(self, core: FlightCore, wall_clock=time.monotonic):
         self.core = core
         self.wall = wall_clock
-        self.frame: tuple[float, ...] | None = None
+        self.frame: SensorFrame | None = None
         self.t = 0.0
         self.pwm: tuple[int, ...] = tuple(core.law.motors_off(int(core.law.model.esc.pwm_min_us)))
         self.last_frame_wall: float | None = None
-        self.messages: list[tuple[int, str]] = []
-        self.changed = False
+        self._messages: list[tuple[int, str]] = []
+        self._changed = False
+        self.hardware_failsafe = ""
         self.sim_timeout_s = 0.5
 
-    def step(self, t_us: int, frame: tuple[float, ...], received_wall: float | None = None) -> list[int]:
+    def step(self, t_us: int, frame: SensorFrame, received_wall: float | None = None) -> list[int]:
         self.frame, self.t = frame, t_us / 1e6
         self.last_frame_wall = self.wall() if received_wall is None else received_wall
         pwm = self.core.step(t_us, frame)
         self.pwm = tuple(pwm)
         return pwm
 
-    def status(self):
+    def sensor_gap(self, age_s: float) -> list[int] | None:
+        return None                       # a scripted flight flies on whatever frame it has
+
+    def simulator_reset(self) -> None:
+        self.core.law.reset()
+        self.core.ticks = 0
+
+    def hardware_fault(self, severity: int, text: str) -> None:
+        self.notify(severity, text)
+        self.hardware_failsafe = text if severity <= 2 else ""
+        self._changed = True
+
+    def status(self) -> Status:
         ok = self.last_frame_wall is not None and self.wall() - self.last_frame_wall <= self.sim_timeout_s
         sp = self.core.reference.at(self.t) if self.core.reference else None
-        flying = self.frame is not None and self.frame[2] > 0.2
+        flying = self.frame is not None and self.frame.z > 0.2
         return Status(self.core.armed, Mode.GUIDED, Landed.IN_AIR if flying else Landed.ON_GROUND, self.frame,
                       self.t, self.pwm, ok, False, self.core.law.controller.name,
-                      (0.0, 0.0, sp.z if sp else 0.0))
+                      (0.0, 0.0, sp.z if sp else 0.0), "motors" if self.hardware_failsafe else "")
 
-    def _refuse(self):
-        self.messages.append((4, self.REFUSAL))
+    def _refuse(self) -> Result:
+        self.notify(4, self.REFUSAL)
         return Result("denied", self.REFUSAL)
 
-    def arm(self, force: bool = False):
+    def arm(self, force: bool = False) -> Result:
         return self._refuse()
 
-    def disarm(self, force: bool = False):
+    def disarm(self, force: bool = False) -> Result:
         return self._refuse()
 
-    def set_mode(self, number: int):
+    def set_mode(self, number: int) -> Result:
         return self._refuse()
 
-    def takeoff(self, alt_m: float):
+    def takeoff(self, alt_m: float) -> Result:
         return self._refuse()
 
-    def land(self):
+    def land(self) -> Result:
         return self._refuse()
 
-    def rtl(self):
+    def rtl(self) -> Result:
         return self._refuse()
 
-    def set_position_target(self, x, y, z):
+    def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result:
         return self._refuse()
+
+    def gcs_lost(self) -> None:
+        pass                              # nothing to fail safe to: the script flies on
+
+    def gcs_back(self) -> None:
+        pass
+
+    def notify(self, severity: int, text: str) -> None:
+        self._messages.append((severity, text))
 
     def drain_messages(self) -> list[tuple[int, str]]:
-        out, self.messages = self.messages, []
+        out, self._messages = self._messages, []
         return out
+
+    @property
+    def changed(self) -> bool:
+        return self._changed
+
+    def take_changed(self) -> bool:
+        changed, self._changed = self._changed, False
+        return changed

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from firmware_model.gains import PidAxis, PidGains, SmcAxis, SmcGains
+from firmware_model.control.gains import PidAxis, PidGains, SmcAxis, SmcGains
 from firmware_model.settings import FlightSettings
 
 AXIS_CODES = (("z", "Z"), ("roll", "RLL"), ("pitch", "PIT"), ("yaw", "YAW"))

@@ -14,75 +14,61 @@ docs/sitl.md has the whole contract.
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 import time
 from array import array
 from dataclasses import replace
 from pathlib import Path
 
+from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot
-from firmware_model.control_law import ControlLaw
-from firmware_model.controllers import make_controller
+from firmware_model.control.control_law import ControlLaw
+from firmware_model.control.controllers import make_controller
+from firmware_model.control.gains import load_preset
 from firmware_model.flight import ControllerChoice, FlightCore, ScriptedFlight
-from firmware_model.gains import load_preset
+from firmware_model.gcs.links import LinkSpec, parse_gcs_url
+from firmware_model.gcs.server import GcsServer
+from firmware_model.interface import FlightSoftware
+from firmware_model.options import FcOptions
 from firmware_model.params import ParamError, ParamStore, controller_kind, gains_from, parameter_table
 from firmware_model.reference import ReferenceError, parse_reference
 from firmware_model.settings import load_flight_settings
-from hexlink.clock import DeadlineLoop, StopFlag, Stopped
-from hexlink.config import ConfigError, apply_overrides
-from hexlink.endpoints import Instance, format_addr, parse_addr
-from hexlink.gcs import GcsServer, LinkSpec, parse_gcs_url
-from hexlink.linkstats import LinkStats
-from hexlink.logs import write_json
-from hexlink.looptiming import LoopTiming
-from hexlink.rates import load_rates
-from hexlink.stats import percentiles_ms
-from hexlink.udp import LinkError, UdpLink
-from hexlink.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
-from sim.params import load_vehicle
+from hexlink.link.clock import DeadlineLoop, StopFlag, Stopped
+from hexlink.link.config import ConfigError, apply_overrides
+from hexlink.link.console import NOTICE, process_logger
+from hexlink.link.endpoints import Instance, format_addr, parse_addr
+from hexlink.link.linkstats import LinkStats
+from hexlink.link.logs import write_json
+from hexlink.link.looptiming import LoopTiming
+from hexlink.link.options import add_options, parse_options
+from hexlink.link.rates import load_rates
+from hexlink.link.stats import percentiles_ms
+from hexlink.link.udp import LinkError, UdpLink
+from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
 
 RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
 IDLE_WAKE_S = 0.02            # lockstep: wake this often without frames (ground stations, stop signals)
 ALIGN_AFTER_FRAME_S = 0.0005  # realtime: ticks fall this long after the sensor frames arrive
+log = logging.getLogger("hexlink.fc")
+link_log = logging.getLogger("hexlink.fc.link")
 
 
 def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description="hexlink flight-controller process")
-    p.add_argument("--instance", type=int, default=0, help="shift ports by 10 x N, system id N + 1")
-    p.add_argument("--listen", metavar="HOST:PORT", help="sim-link address (default 127.0.0.1:9002+10N)")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--rate", type=float, default=None, help="controller rate [Hz] (default rates.toml: 400)")
-    p.add_argument("--controller", choices=("smc", "pid"), default="smc")
-    p.add_argument("--preset", default="default", help="gain preset in controllers.toml (default, paper)")
-    p.add_argument("--feedforward", choices=("on", "off"), help="PID hover feed-forward (default: the preset's)")
-    p.add_argument("--ideal-actuator", action="store_true", help="mix without clipping (a diagnostic)")
-    p.add_argument("--vehicle", metavar="FILE.toml", help="the controller's vehicle model (default: nominal)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a model parameter, e.g. body.mass_kg=2.5 (repeatable)")
-    p.add_argument("--reference", help="fly this scripted reference from start-up (see firmware_model.reference; "
-                                        "'paper' = 5 m and 5 deg steps); without it the motors stay stopped")
-    p.add_argument("--gcs", metavar="URL", action="append", default=[],
-                   help="another ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT "
-                        "(repeatable; defaults udpout:127.0.0.1:14550+10N and tcpin:127.0.0.1:5760+10N; "
-                        "'none' drops the defaults)")
-    p.add_argument("--params", metavar="FILE.parm",
-                   help="parameters: loaded at start if the file exists, saved (atomically) on every change")
-    p.add_argument("--log-dir", metavar="DIR", help="write gcs_*.tlog and fc_summary.json")
+    add_options(p, FcOptions)
     return p
 
 
 class FcProcess:
-    def __init__(self, args: argparse.Namespace, stop: StopFlag):
+    def __init__(self, args: FcOptions, stop: StopFlag):
         self.args = args
         self.stop = stop
         inst = Instance(args.instance)
         rate = args.rate if args.rate is not None else load_rates().controller_hz
-        if not (rate == rate and 1.0 <= rate <= 10000.0):
-            raise ValueError(f"--rate must be in [1, 10000] Hz, got {rate}")
         self.rate_hz = rate
         self.period_us = 1e6 / rate
-        self.model = apply_overrides(load_vehicle(args.vehicle), args.set, "vehicle model")
-        ff = None if args.feedforward is None else args.feedforward == "on"
+        self.model = apply_overrides(load_fc_airframe(args.airframe), list(args.airframe_set), "airframe")
+        ff = args.feedforward
         self.choice = ControllerChoice(args.controller, args.preset, ff, args.ideal_actuator)
         self.reference = parse_reference(args.reference) if args.reference else None
         self.preset = load_preset(args.preset)
@@ -95,7 +81,7 @@ class FcProcess:
         if args.params:
             self.params.path = Path(args.params)
             self.params.save(self.params.path)
-        self.brain = self._new_brain()
+        self.flight: FlightSoftware = self._new_flight()
         self.codec = Codec(inst.system_id, FC_COMPONENT_ID)
         listen = parse_addr(args.listen) if args.listen else inst.fc_sim_addr
         self.link = UdpLink(listen, what="sim link")
@@ -105,7 +91,7 @@ class FcProcess:
             specs = [LinkSpec("udpout", inst.gcs_udp_addr), LinkSpec("tcpin", inst.gcs_tcp_addr)] + specs
         esc = self.model.esc
         try:
-            self.gcs = GcsServer(specs, self.brain, self.params, self.model.home, inst.system_id,
+            self.gcs = GcsServer(specs, self.flight, self.params, self.model.home, inst.system_id,
                                  (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats, self._live_values)
         except LinkError:
             self.link.close()
@@ -128,7 +114,7 @@ class FcProcess:
         self.wall0 = time.monotonic()
         self.exit_reason = "running"
 
-    def _new_brain(self):
+    def _new_flight(self) -> FlightSoftware:
         """The scripted flight (--reference) or the autopilot, with the gains of the parameters."""
         smc, pid = gains_from(self.params, self.preset.smc, self.preset.pid)
         if self.reference is not None:
@@ -137,14 +123,6 @@ class FcProcess:
                              ideal_actuator=self.choice.ideal_actuator)
             return ScriptedFlight(FlightCore(law, self.rate_hz, self.reference))
         return Autopilot(self.model, self.preset.smc, self.preset.pid, self.params, self.rate_hz)
-
-    def _reset_brain(self) -> None:
-        if isinstance(self.brain, ScriptedFlight):
-            self.brain = self._new_brain()
-            self.gcs.brain = self.brain
-        else:
-            self.brain.disarm(force=True, why="Simulator reset: disarmed")
-            self.brain.law.controller.reset()
 
     def _live_values(self) -> dict[str, float]:
         """For the ground station, once a second: loop timing p99s [ms] and the sim-link loss [%]."""
@@ -173,9 +151,7 @@ class FcProcess:
                 text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
                 if text != self.hardware_text:           # repeated while it lasts: pass each change on once
                     self.hardware_text = text
-                    self.brain.messages.append((m.severity, text))
-                    if hasattr(self.brain, "hardware_fault"):
-                        self.brain.hardware_fault(text, m.severity <= 2)
+                    self.flight.hardware_fault(m.severity, text)
         for f in frames:
             if not frame_is_finite(f.frame):
                 c["rejected_frames"] += 1
@@ -185,7 +161,7 @@ class FcProcess:
             yield f
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:
-        pwm = self.brain.step(f.t_us, f.frame, received_wall)
+        pwm = self.flight.step(f.t_us, f.frame, received_wall)
         self.counts["ticks"] += 1
         return encode_servo_output(self.codec, f.t_us, pwm)
 
@@ -216,9 +192,9 @@ class FcProcess:
                             continue
                         if f.t_us < last:
                             c["resets"] += 1
-                            print(f"fc: simulation time went back from {last} to {f.t_us} us: controller reset",
-                                  file=sys.stderr, flush=True)
-                            self._reset_brain()
+                            link_log.warning("simulation time went back from %d to %d us: controller reset",
+                                             last, f.t_us)
+                            self.flight.simulator_reset()
                         elif f.t_us - last > 1.5 * self.period_us:
                             c["gaps"] += 1
                             c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
@@ -259,7 +235,9 @@ class FcProcess:
                     newest = None
                 else:
                     c["resets"] += 1
-                    self._reset_brain()
+                    link_log.warning("simulation time went back from %d to %d us: controller reset",
+                                     self.last_t_us, newest.t_us)
+                    self.flight.simulator_reset()
             now = start = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
                 # one-way age of the frame at use, above the best case seen: simulated time runs on the
@@ -274,8 +252,7 @@ class FcProcess:
             elif self.last_frame is not None:
                 c["stale_ticks"] += 1
             if self.last_frame is not None:
-                gap = getattr(self.brain, "sensor_gap", None)
-                pwm = gap(now - self.last_new_frame_wall) if gap else None
+                pwm = self.flight.sensor_gap(now - self.last_new_frame_wall)
                 if pwm is None:
                     link.send(self._tick(self.last_frame, self.last_new_frame_wall), self.sim_addr)
                 else:
@@ -317,27 +294,32 @@ class FcProcess:
 
 
 def main(argv: list[str] | None = None, prog: str = "python -m firmware_model") -> int:
-    args = build_parser(prog).parse_args(argv)
+    return run(parse_options(FcOptions, build_parser(prog), argv))
+
+
+def run(opts: FcOptions) -> int:
+    """The flight-controller process with these options; returns its exit code."""
+    process_logger("fc", opts.verbose, opts.quiet)
     stop = StopFlag()
     try:
-        proc = FcProcess(args, stop)
+        proc = FcProcess(opts, stop)
     except (ConfigError, ReferenceError, ParamError, ValueError, LinkError, OSError) as exc:
-        print(f"fc: error: {exc}", file=sys.stderr)
+        log.error("%s", exc)
         return 2
     for w in proc.param_warnings:
-        print(f"fc: warning: {w}", file=sys.stderr)
-    gcs = proc.gcs.describe()
-    print(f"fc ready: sim link {format_addr(proc.link.local)}, GCS {gcs}, {args.clock}, {proc.rate_hz:g} Hz, "
-          f"{proc.choice.kind} ({proc.choice.preset}), system {proc.codec.system_id}, "
-          f"reference {proc.reference.describe() if proc.reference else 'none (motors stopped)'}", flush=True)
+        log.warning("%s", w)
+    log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s (%s), system %d, reference %s",
+            format_addr(proc.link.local), proc.gcs.describe(), opts.clock, proc.rate_hz, proc.choice.kind,
+            proc.choice.preset, proc.codec.system_id,
+            proc.reference.describe() if proc.reference else "none (motors stopped)")
     try:
-        (proc.run_lockstep if args.clock == "lockstep" else proc.run_realtime)()
+        (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
         proc.exit_reason = f"signal {stop.signal}"
     except Stopped as exc:
         proc.exit_reason = f"stopped by {exc}"
     finally:
         proc.close()
     c = proc.counts
-    print(f"fc done: {c['ticks']} ticks, {c['duplicates']} duplicate frames, {c['gaps']} gaps, "
-          f"{c['resets']} resets ({proc.exit_reason})", flush=True)
+    log.log(NOTICE, "done: %d ticks, %d duplicate frames, %d gaps, %d resets (%s)", c["ticks"], c["duplicates"],
+            c["gaps"], c["resets"], proc.exit_reason)
     return 0

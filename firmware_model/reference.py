@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_model.controllers import Setpoint
+from firmware_model.control.controllers import Setpoint
 
 AXES = ("z", "roll", "pitch", "yaw")
 PAPER_STEP = Setpoint(z=5.0, roll=math.radians(5.0), pitch=math.radians(5.0), yaw=math.radians(5.0))

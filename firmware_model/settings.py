@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from hexlink.config import ConfigError, from_dict, load_toml
+from hexlink.link.config import ConfigError, from_dict, load_toml
 
 
 @dataclass(frozen=True)

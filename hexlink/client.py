@@ -13,7 +13,7 @@ from collections import deque
 
 from pymavlink import mavutil
 
-from hexlink.endpoints import GCS_UDP_PORT, Instance
+from hexlink.link.endpoints import GCS_UDP_PORT, Instance
 
 MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
 MODE_NAMES = {v: k for k, v in MODES.items()}

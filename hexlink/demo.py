@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from hexlink.client import ClientError, Vehicle, default_url
-from hexlink.endpoints import Instance
 from hexlink.launcher import LaunchError, Pair, PairOptions
-from hexlink.logs import write_json
+from hexlink.link.endpoints import Instance
+from hexlink.link.logs import write_json
 
 TAKEOFF_ALT_M = 5.0
 MOVE_NORTH_M = 5.0
@@ -32,7 +32,7 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
              timeout_scale: float = 1.0, plots: bool = True) -> int:
     out = Path(out_dir)
     log_dir = out / "logs"
-    opts = PairOptions(instance=instance, speedup=speedup, controller=controller, log_dir=str(log_dir))
+    opts = PairOptions.of(instance=instance, speedup=speedup, controller=controller, log_dir=str(log_dir))
     pair = Pair(opts)
     try:
         pair.start()

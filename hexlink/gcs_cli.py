@@ -11,11 +11,12 @@ from hexlink.client import MODES, RESULT_NAMES, ClientError, Vehicle, default_ur
 WATCH_PERIOD_S = 0.5
 
 
-def add_client_commands(sub, url_help: str) -> None:
+def add_client_commands(sub, url_help: str, func) -> None:
     def common(p):
         p.add_argument("--connect", metavar="URL", help=url_help)
         p.add_argument("--instance", type=int, default=0, help="the pair's --instance (default 0)")
         p.add_argument("--timeout", type=float, default=20.0, help="seconds to wait for the vehicle")
+        p.set_defaults(func=func)
 
     p = sub.add_parser("arm", help="arm the motors")
     p.add_argument("--force", action="store_true", help="skip the pre-arm checks (param2 = 2989)")

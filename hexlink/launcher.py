@@ -9,6 +9,7 @@ With a ``duration`` the simulator's normal end (exit 0 after the last tick) ends
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import os
 import signal
@@ -18,58 +19,92 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from hexlink.clock import StopFlag
-from hexlink.endpoints import Instance, format_addr
-from hexlink.faults import REORDER_EXTRA_S, parse_faults
-from hexlink.logs import load_states, write_json
-from hexlink.rates import load_rates
+from firmware_model.options import FcOptions
+from hexlink.link.clock import StopFlag
+from hexlink.link.endpoints import Instance, format_addr
+from hexlink.link.faults import REORDER_EXTRA_S, parse_faults
+from hexlink.link.logs import load_states, write_json
+from hexlink.link.options import ProcessOptions, fields_of, from_args, option, to_argv
+from hexlink.link.rates import load_rates
+from sim.options import SimOptions
 
 NAMES = {"sim": "simulator", "fc": "flight controller", "relay": "sim-link relay", "gcs_relay": "GCS-link relay"}
 SIM_RELAY_PORT = 9004          # + 10 N: the fault-injecting relay between the simulator and the controller
 GCS_RELAY_PORT = 14551         # + 10 N: the relay between the controller and ground stations on 14550
 START_TIMEOUT_S = 30.0
 STOP_GRACE_S = 5.0
+PAIR_MANAGED = ("fc", "bind", "listen")   # the launcher wires the two processes to each other itself
 
 
 class LaunchError(RuntimeError):
     """A process failed to start, died, or the pair never linked; the message says which and why."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class PairOptions:
-    instance: int = 0
-    clock: str = "lockstep"
-    speedup: float = 1.0
-    rate_hz: float | None = None
-    physics_substeps: int | None = None
-    controller: str = "smc"
-    preset: str = "default"
-    feedforward: bool | None = None
-    reference: str | None = None
-    duration_s: float | None = None
-    log_dir: str | None = None
-    plant: str = "rigid_body"
-    vehicle: str | None = None
-    vehicle_set: tuple[str, ...] = ()      # the simulated vehicle's parameter errors
-    model: str | None = None
-    model_set: tuple[str, ...] = ()        # the controller's model
-    disturbances: str | None = None
-    paper_disturbance: str | None = None
-    disturbance_time_s: float = 10.0
-    noise: bool = False
-    seed: int = 0
-    gcs: tuple[str, ...] = ()              # more ground-station links (URLs), or ("none",)
-    params: str | None = None              # .parm file: loaded at start, saved on every change
+    """A pair: the simulator's options, the controller's options, and the links' faults. The `hexlink sitl`
+    parser is derived from these three classes; ``PairOptions.of(...)`` sends each keyword to its owner (a
+    field both processes have, such as ``instance`` or ``rate``, to both)."""
+
+    sim: SimOptions = field(default_factory=SimOptions)
+    fc: FcOptions = field(default_factory=FcOptions)
+    faults: str | None = option(None, "inject faults on the sim <-> controller link through a relay, e.g. "
+                                      "'loss=0.1,delay=5ms,jitter=3ms,seed=1' (docs/faults.md)", metavar="SPEC")
+    gcs_faults: str | None = option(None, "inject faults on the UDP ground-station link (14550 + 10 N)",
+                                    metavar="SPEC")
+    python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
-    python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
-    faults: str | None = None              # sim <-> FC link faults (hexlink.faults SPEC): a relay in between
-    gcs_faults: str | None = None          # FC <-> ground station (UDP 14550) faults
+
+    def __post_init__(self) -> None:
+        for spec in (self.faults, self.gcs_faults):
+            if spec is not None:
+                parse_faults(spec)                  # a bad SPEC is refused before anything starts
+        shared = [f.name for f in dataclasses.fields(ProcessOptions)]
+        differ = [n for n in shared if getattr(self.sim, n) != getattr(self.fc, n)]
+        if differ:
+            raise ValueError(f"the simulator and the controller must agree on {', '.join(differ)}")
+
+    @classmethod
+    def of(cls, **kw: Any) -> PairOptions:
+        """Options from flat keywords: ``PairOptions.of(controller="pid", speedup=0, duration=5)``."""
+        sim_names, fc_names = fields_of(SimOptions), fields_of(FcOptions)
+        own = {k: kw.pop(k) for k in list(kw) if k in fields_of(cls) - {"sim", "fc"}}
+        unknown = set(kw) - sim_names - fc_names
+        if unknown:
+            raise TypeError(f"unknown pair option(s): {', '.join(sorted(unknown))}")
+        sim = SimOptions(**{k: v for k, v in kw.items() if k in sim_names})
+        fc = FcOptions(**{k: v for k, v in kw.items() if k in fc_names})
+        return cls(sim=sim, fc=fc, **own)
+
+    @classmethod
+    def from_args(cls, args) -> PairOptions:
+        """From a namespace parsed with ``add_options(parser, SimOptions, FcOptions, PairOptions)``."""
+        return from_args(cls, args, sim=from_args(SimOptions, args), fc=from_args(FcOptions, args))
+
+    def replace(self, **kw: Any) -> PairOptions:
+        """A copy with flat keywords changed, as ``of`` takes them."""
+        flat = {f.name: getattr(self.sim, f.name) for f in dataclasses.fields(SimOptions)}
+        flat.update({f.name: getattr(self.fc, f.name) for f in dataclasses.fields(FcOptions)})
+        flat.update({k: getattr(self, k) for k in fields_of(PairOptions) - {"sim", "fc"}})
+        flat.update(kw)
+        return PairOptions.of(**flat)
+
+    # --- shortcuts -------------------------------------------------------------------------------------
+    @property
+    def instance(self) -> int:
+        return self.sim.instance
+
+    @property
+    def log_dir(self) -> str | None:
+        return self.sim.log_dir
 
     def _inst(self) -> Instance:
         return Instance(self.instance)
 
+    # --- the processes' command lines ------------------------------------------------------------------
     def relay_argv(self, key: str) -> list[str]:
         inst = self._inst()
         if key == "relay":
@@ -84,62 +119,33 @@ class PairOptions:
             a += ["--summary", str(Path(self.log_dir) / f"{key}_summary.json")]
         return a
 
-    def common(self) -> list[str]:
-        out = ["--instance", str(self.instance), "--clock", self.clock]
-        if self.rate_hz is not None:
-            out += ["--rate", repr(float(self.rate_hz))]
-        return out
-
-    def sim_argv(self) -> list[str]:
-        a = [sys.executable, *self.python_prefix.get("sim", []), "-m", "sim", *self.common(),
-             "--speedup", repr(float(self.speedup)), "--plant", self.plant, "--seed", str(self.seed)]
-        if self.physics_substeps is not None:
-            a += ["--physics-substeps", str(self.physics_substeps)]
-        if self.duration_s is not None:
-            a += ["--duration", repr(float(self.duration_s))]
-        if self.log_dir:
-            a += ["--log-dir", str(self.log_dir)]
-        if self.vehicle:
-            a += ["--vehicle", self.vehicle]
-        for s in self.vehicle_set:
-            a += ["--set", s]
-        if self.disturbances:
-            a += ["--disturbances", self.disturbances]
-        if self.paper_disturbance and self.paper_disturbance != "none":
-            a += ["--paper-disturbance", self.paper_disturbance, "--disturbance-time", repr(self.disturbance_time_s)]
-        if self.noise:
-            a.append("--noise")
+    def sim_options(self) -> SimOptions:
+        """The simulator as the launcher starts it: through the relay when the sim link has faults."""
+        sim = self.sim
         if self.faults is not None:
-            a += ["--fc", f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}"]
             f = parse_faults(self.faults)
             # resend a lost frame soon after its answer is overdue: twice the worst injected one-way delay
             overdue = 2 * (f.delay_s + 2 * f.jitter_s + (REORDER_EXTRA_S if f.reorder else 0.0)) + 0.01
-            a += ["--answer-timeout", repr(round(max(0.02, overdue), 4))]
-        return a + list(self.extra_sim)
+            sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}",
+                                      answer_timeout=round(max(0.02, overdue), 4))
+        return sim
+
+    def fc_options(self) -> FcOptions:
+        """The controller as the launcher starts it: its UDP ground-station link through the relay if faulty."""
+        fc = self.fc
+        if self.gcs_faults is not None and "none" not in fc.gcs:
+            inst = self._inst()
+            fc = dataclasses.replace(fc, gcs=("none", f"udpout:127.0.0.1:{inst.port(GCS_RELAY_PORT)}",
+                                              f"tcpin:{format_addr(inst.gcs_tcp_addr)}") + fc.gcs)
+        return fc
+
+    def sim_argv(self) -> list[str]:
+        return [sys.executable, *self.python_prefix.get("sim", []), "-m", "sim", *to_argv(self.sim_options()),
+                *self.extra_sim]
 
     def fc_argv(self) -> list[str]:
-        a = [sys.executable, *self.python_prefix.get("fc", []), "-m", "firmware_model", *self.common(),
-             "--controller", self.controller, "--preset", self.preset]
-        if self.feedforward is not None:
-            a += ["--feedforward", "on" if self.feedforward else "off"]
-        if self.reference:
-            a += ["--reference", self.reference]
-        if self.log_dir:
-            a += ["--log-dir", str(self.log_dir)]
-        if self.model:
-            a += ["--vehicle", self.model]
-        for s in self.model_set:
-            a += ["--set", s]
-        gcs = list(self.gcs)
-        if self.gcs_faults is not None and "none" not in gcs:
-            inst = self._inst()
-            gcs = ["none", f"udpout:127.0.0.1:{inst.port(GCS_RELAY_PORT)}",
-                   f"tcpin:{format_addr(inst.gcs_tcp_addr)}"] + gcs
-        for url in gcs:
-            a += ["--gcs", url]
-        if self.params:
-            a += ["--params", self.params]
-        return a + list(self.extra_fc)
+        return [sys.executable, *self.python_prefix.get("fc", []), "-m", "firmware_model",
+                *to_argv(self.fc_options()), *self.extra_fc]
 
 
 class Child:
@@ -219,7 +225,7 @@ class Flight:
 
     summary: dict
     log_dir: Path | None
-    states: object = None                       # numpy (n, 13) array, hexlink.logs.STATE_COLUMNS
+    states: object = None                       # numpy (n, 13) array, hexlink.link.logs.STATE_COLUMNS
     iae: dict[str, float] = field(default_factory=dict)
 
 
@@ -229,6 +235,12 @@ class Pair:
         self.echo = echo
         self.children: dict[str, Child] = {}
         self.started_wall = time.monotonic()
+
+    def __enter__(self) -> Pair:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
 
     def start(self, timeout: float = START_TIMEOUT_S) -> None:
         if self.opts.log_dir:
@@ -257,18 +269,19 @@ class Pair:
 
     def ready_line(self) -> str:
         o, inst = self.opts, Instance(self.opts.instance)
+        sim, fc = o.sim, o.fc
         rates = load_rates()
-        rate = o.rate_hz or rates.controller_hz
-        sub = o.physics_substeps or rates.physics_substeps
-        gcs = ", ".join([] if "none" in o.gcs else [f"udp {format_addr(inst.gcs_udp_addr)}",
-                                                    f"tcp {format_addr(inst.gcs_tcp_addr)}"]
-                        + [u for u in o.gcs if u != "none"]) or "none"
-        clock = f"lockstep x{o.speedup:g}" if o.clock == "lockstep" else "realtime"
-        if o.clock == "lockstep" and o.speedup == 0:
+        rate = sim.rate or rates.controller_hz
+        sub = sim.physics_substeps or rates.physics_substeps
+        gcs = ", ".join([] if "none" in fc.gcs else [f"udp {format_addr(inst.gcs_udp_addr)}",
+                                                     f"tcp {format_addr(inst.gcs_tcp_addr)}"]
+                        + [u for u in fc.gcs if u != "none"]) or "none"
+        clock = f"lockstep x{sim.speedup:g}" if sim.clock == "lockstep" else "realtime"
+        if sim.clock == "lockstep" and sim.speedup == 0:
             clock = "lockstep, as fast as possible"
         return (f"hexlink sitl ready: instance {o.instance} (system {inst.system_id}); "
                 f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS {gcs}; "
-                f"{clock}; {o.controller} ({o.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz; "
+                f"{clock}; {fc.controller} ({fc.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz; "
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
 
@@ -289,8 +302,8 @@ class Pair:
         """Merge the processes' summaries (after they stopped) into flight.json; IAE if a reference was flown."""
         o = self.opts
         log_dir = Path(o.log_dir) if o.log_dir else None
-        summary: dict = {"instance": o.instance, "clock": o.clock, "speedup": o.speedup,
-                         "controller": o.controller, "preset": o.preset, "reference": o.reference,
+        summary: dict = {"instance": o.instance, "clock": o.sim.clock, "speedup": o.sim.speedup,
+                         "controller": o.fc.controller, "preset": o.fc.preset, "reference": o.fc.reference,
                          "launcher_wall_time_s": time.monotonic() - self.started_wall}
         flight = Flight(summary, log_dir)
         if log_dir is None:
@@ -306,18 +319,18 @@ class Pair:
         states_path = log_dir / "sim_states.f64"
         if states_path.exists():
             flight.states = load_states(states_path)
-            if o.reference:
+            if o.fc.reference:
                 from firmware_model.reference import parse_reference
                 from hexlink.experiments.metrics import iae_from_states
-                flight.iae = iae_from_states(flight.states, parse_reference(o.reference).at)
+                flight.iae = iae_from_states(flight.states, parse_reference(o.fc.reference).at)
                 summary["iae"] = flight.iae
         write_json(log_dir / "flight.json", summary)
         return flight
 
 
 def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False) -> Flight:
-    """A whole flight of ``opts.duration_s`` simulated seconds: start, wait for the simulator's end, stop."""
-    if opts.duration_s is None:
+    """A whole flight of ``opts.sim.duration`` simulated seconds: start, wait for the simulator's end, stop."""
+    if opts.sim.duration is None:
         raise ValueError("fly() needs a duration")
     pair = Pair(opts, echo)
     pair.start()
@@ -361,7 +374,7 @@ def run_sitl(opts: PairOptions, echo: bool = True) -> int:
         while not stopping.is_set():
             dead = pair.poll_dead()
             if dead is not None:
-                if dead.key == "sim" and dead.proc.returncode == 0 and opts.duration_s is not None:
+                if dead.key == "sim" and dead.proc.returncode == 0 and opts.sim.duration is not None:
                     print("hexlink sitl: flight finished (duration reached)", flush=True)
                 else:
                     print(f"hexlink sitl: {dead.describe_exit()}; stopping the other process", file=sys.stderr,

@@ -3,7 +3,7 @@
     A (e.g. the simulator) --> LISTEN  [relay]  --> TARGET (e.g. the flight controller)
     A <-- (to the address A last sent from)  [relay]  <-- (from TARGET)
 
-Each direction has its own seeded fault model (``hexlink.faults``). Packets are read from both sockets,
+Each direction has its own seeded fault model (``hexlink.link.faults``). Packets are read from both sockets,
 given their fate, and sent when due (a heap of deliveries). The relay counts what it did per direction,
 measures how late its own deliveries were (its added latency beyond the injected delay), and writes a
 JSON summary on exit (SIGTERM / Ctrl-C included). It parses MAVLink only to read the simulation time of
@@ -15,21 +15,24 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import logging
 import select
 import socket
 import sys
 import time
 from array import array
 
-from hexlink.clock import StopFlag
-from hexlink.endpoints import format_addr, parse_addr
-from hexlink.faults import FaultModel, FaultSpec, FaultSpecError, parse_faults
-from hexlink.logs import write_json
-from hexlink.stats import percentiles_ms
-from hexlink.udp import MAX_DATAGRAM, LinkError
-from hexlink.wire import Codec
+from hexlink.link.clock import StopFlag
+from hexlink.link.console import NOTICE, process_logger
+from hexlink.link.endpoints import format_addr, parse_addr
+from hexlink.link.faults import FaultModel, FaultSpec, FaultSpecError, parse_faults
+from hexlink.link.logs import write_json
+from hexlink.link.stats import percentiles_ms
+from hexlink.link.udp import MAX_DATAGRAM, LinkError
+from hexlink.link.wire import Codec
 
 FORWARD, BACKWARD = 0, 1            # A -> target, target -> A
+log = logging.getLogger("hexlink.relay")
 NAMES = ("forward", "backward")
 
 
@@ -143,30 +146,36 @@ class Relay:
         self.b.close()
 
 
-def build_parser(prog: str = "hexlink relay") -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+def add_relay_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--listen", required=True, metavar="HOST:PORT", help="where side A sends (bound here)")
     p.add_argument("--target", required=True, metavar="HOST:PORT", help="where packets from A go")
-    p.add_argument("--faults", default="", metavar="SPEC", help="faults in both directions (hexlink.faults)")
+    p.add_argument("--faults", default="", metavar="SPEC", help="faults in both directions (hexlink.link.faults)")
     p.add_argument("--back-faults", metavar="SPEC", help="faults target -> A, if different")
     p.add_argument("--wall-time", action="store_true", help="blackouts in wall time even for sim-link packets")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--summary", metavar="FILE.json", help="write the relay's counts here on exit")
-    return p
+    p.add_argument("-v", "--verbose", action="store_true", help="say more (debug messages)")
+    p.add_argument("--quiet", action="store_true", help="say less: warnings, errors and the ready / done lines only")
 
 
 def main(argv: list[str] | None = None, prog: str = "hexlink relay") -> int:
-    args = build_parser(prog).parse_args(argv)
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    add_relay_arguments(p)
+    return run(p.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    process_logger("relay", args.verbose, args.quiet)
     stop = StopFlag()
     try:
         fwd = parse_faults(args.faults)
         back = parse_faults(args.back_faults) if args.back_faults is not None else None
         relay = Relay(parse_addr(args.listen), parse_addr(args.target), fwd, back, sim_time=not args.wall_time)
     except (FaultSpecError, ValueError, LinkError) as exc:
-        print(f"relay: error: {exc}", file=sys.stderr)
+        log.error("%s", exc)
         return 2
-    print(f"relay ready: {format_addr(relay.listen)} -> {format_addr(relay.target)}; forward "
-          f"{relay.models[0].spec.describe()}; backward {relay.models[1].spec.describe()}", flush=True)
+    log.log(NOTICE, "ready: %s -> %s; forward %s; backward %s", format_addr(relay.listen), format_addr(relay.target),
+            relay.models[0].spec.describe(), relay.models[1].spec.describe())
     try:
         relay.run(stop, args.duration)
     finally:
@@ -175,8 +184,8 @@ def main(argv: list[str] | None = None, prog: str = "hexlink relay") -> int:
             write_json(args.summary, s)
         relay.close()
     f, b = s["forward"], s["backward"]
-    print(f"relay done: forward {f['packets']} in, {f['delivered']} out; backward {b['packets']} in, "
-          f"{b['delivered']} out; own lateness p99 {s['own_lateness_ms']['p99']:.2f} ms", flush=True)
+    log.log(NOTICE, "done: forward %d in, %d out; backward %d in, %d out; own lateness p99 %.2f ms", f["packets"],
+            f["delivered"], b["packets"], b["delivered"], s["own_lateness_ms"]["p99"])
     return 0
 
 

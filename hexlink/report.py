@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from hexlink.linkstats import LinkStats
-from hexlink.logs import load_states
-from hexlink.stats import percentiles_ms
-from hexlink.wire import SIM_COMPONENT_ID
+from hexlink.link.linkstats import LinkStats
+from hexlink.link.logs import load_states
+from hexlink.link.stats import percentiles_ms
+from hexlink.link.wire import SIM_COMPONENT_ID
 
 LOOP_COLUMNS = 4
 
@@ -213,6 +213,6 @@ def run_report(flight_dir: str, plots_dir: str | None = None, json_path: str | N
     text = format_report(rep)
     paths = write_plots(rep, Path(plots_dir) if plots_dir else Path(flight_dir) / "report")
     if json_path:
-        from hexlink.logs import write_json
+        from hexlink.link.logs import write_json
         write_json(json_path, public(rep))
     return text + "\n" + "\n".join(f"plot: {p}" for p in paths)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hexlink.config import ConfigError, from_dict
+from hexlink.link.config import ConfigError, from_dict
 
 INF = math.inf
 NO_DISTURBANCE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)

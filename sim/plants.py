@@ -1,6 +1,6 @@
 """Two plant fidelities behind one interface.
 
-- ``paper``: the paper's eqs (2)-(7) as corrected (CORRECTIONS.md section 2): Euler-rate model, thrust
+- ``paper``: the paper's eqs (2)-(7) as corrected (docs/paper.md): Euler-rate model, thrust
   >= 0 per rotor, no rotor-speed limit unless asked, no motor lag, the penalty ground.
 - ``rigid_body``: a 6-DOF rigid body with quaternion attitude and body rates, rotor speed limits,
   first-order motor lag, linear drag on the air-relative velocity, gyroscopic rotor torque, and ground
@@ -9,7 +9,7 @@
 Both take squared rotor speed commands (``command``), integrate with the same RK4, and report the same
 sensor frame (x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r): NWU position and velocity, ZYX Euler
 angles, FLU body rates. ``euler_state`` gives the paper's state s with Euler-angle rates.
-World z is up (as the paper); the MAVLink boundary converts to NED (hexlink.frames).
+World z is up (as the paper); the MAVLink boundary converts to NED (hexlink.link.frames).
 """
 
 from __future__ import annotations
@@ -17,15 +17,16 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from sim.geometry import allocation_matrix
-from sim.integrator import rk4_step
-from sim.kinematics import (
+from hexlink.link.airframe import allocation_matrix
+from hexlink.link.kinematics import (
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,
     euler_to_quat,
     quat_to_euler,
     wrap_pi,
 )
+from hexlink.link.state import EulerState, SensorFrame
+from sim.integrator import rk4_step
 from sim.params import VehicleParams
 
 State = list[float]
@@ -40,8 +41,8 @@ class Plant(Protocol):
     def derivative(self, x: State, u: tuple, dist: tuple) -> list[float]: ...
     def post_step(self, x: State) -> State: ...
     def step(self, x: State, u: tuple, t: float, h: float, dist_at) -> State: ...
-    def sensor_frame(self, x: State) -> tuple[float, ...]: ...
-    def euler_state(self, x: State) -> tuple[float, ...]: ...
+    def sensor_frame(self, x: State) -> SensorFrame: ...
+    def euler_state(self, x: State) -> EulerState: ...
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State: ...
 
 
@@ -86,7 +87,7 @@ class PaperPlant:
         ax = (cph * sth * cps + sph * sps) * u1 / m + fx / m                  # eq (2)
         ay = (cph * sth * sps - sph * cps) * u1 / m + fy / m                  # eq (3)
         az = -self.g + cph * cth * u1 / m + fz / m                            # eq (4)
-        if z < 0.0:  # penalty ground (CORRECTIONS section 2)
+        if z < 0.0:  # penalty ground (docs/paper.md)
             az += max(0.0, -(self.wg * self.wg * z + 2.0 * self.wg * vz))
         ddphi = (dtheta * dpsi * (iy - iz) / ix + (self.jr / ix) * dtheta * omega
                  + (self.l / ix) * u2 + tx / ix)                              # eq (5), corrections 1-2
@@ -102,12 +103,12 @@ class PaperPlant:
         deriv = self.derivative
         return rk4_step(lambda tt, xx: deriv(xx, u, dist_at(tt)), t, x, h)
 
-    def sensor_frame(self, x: State) -> tuple[float, ...]:
+    def sensor_frame(self, x: State) -> SensorFrame:
         p, q, r = euler_rates_to_body_rates(x[6], x[7], x[9], x[10], x[11])
-        return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], wrap_pi(x[8]), p, q, r)
+        return SensorFrame(x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], wrap_pi(x[8]), p, q, r)
 
-    def euler_state(self, x: State) -> tuple[float, ...]:
-        return tuple(x)
+    def euler_state(self, x: State) -> EulerState:
+        return EulerState._make(x)
 
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State:
         y = list(x)
@@ -129,7 +130,7 @@ class RigidBodyPlant:
         self.m, self.g = b.mass_kg, b.gravity_mps2
         self.ix, self.iy, self.iz = b.ixx_kgm2, b.iyy_kgm2, b.izz_kgm2
         self.b, self.l, self.jr = r.thrust_coeff, r.arm_length_m, r.rotor_inertia_kgm2
-        # Torques per squared rotor speed: l * (rows 2 and 3 of M) and row 4 of M (sim.geometry).
+        # Torques per squared rotor speed: l * (rows 2 and 3 of M) and row 4 of M (hexlink.link.airframe).
         _, row_u2, row_u3, row_u4 = allocation_matrix(r)
         self._row_roll = tuple(self.l * c for c in row_u2)
         self._row_pitch = tuple(self.l * c for c in row_u3)
@@ -294,14 +295,14 @@ class RigidBodyPlant:
                 x[5] = 0.0
         return x
 
-    def sensor_frame(self, x: State) -> tuple[float, ...]:
+    def sensor_frame(self, x: State) -> SensorFrame:
         roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
-        return (x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, x[10], x[11], x[12])
+        return SensorFrame(x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, x[10], x[11], x[12])
 
-    def euler_state(self, x: State) -> tuple[float, ...]:
+    def euler_state(self, x: State) -> EulerState:
         roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
         droll, dpitch, dyaw = body_rates_to_euler_rates(roll, pitch, x[10], x[11], x[12])
-        return (x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, droll, dpitch, dyaw)
+        return EulerState(x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, droll, dpitch, dyaw)
 
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State:
         y = list(x)

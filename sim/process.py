@@ -15,20 +15,22 @@ docs/sitl.md has the whole contract.
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 import time
 from array import array
 from pathlib import Path
 
-from hexlink.clock import DeadlineLoop, Pacer, StopFlag, Stopped
-from hexlink.config import ConfigError, apply_overrides, from_dict, load_toml
-from hexlink.endpoints import Instance, format_addr, parse_addr
-from hexlink.linkstats import LinkStats
-from hexlink.logs import StateLog, TlogWriter, write_json
-from hexlink.rates import Rates, load_rates
-from hexlink.stats import percentiles_ms
-from hexlink.udp import LinkError, UdpLink
-from hexlink.wire import (
+from hexlink.link.clock import DeadlineLoop, Pacer, StopFlag, Stopped
+from hexlink.link.config import ConfigError, apply_overrides, from_dict, load_toml
+from hexlink.link.console import NOTICE, process_logger
+from hexlink.link.endpoints import Instance, format_addr, parse_addr
+from hexlink.link.linkstats import LinkStats
+from hexlink.link.logs import StateLog, TlogWriter, write_json
+from hexlink.link.options import add_options, parse_options
+from hexlink.link.rates import Rates, load_rates
+from hexlink.link.stats import percentiles_ms
+from hexlink.link.udp import LinkError, UdpLink
+from hexlink.link.wire import (
     SIM_COMPONENT_ID,
     Codec,
     decode_motor_answer,
@@ -39,10 +41,13 @@ from hexlink.wire import (
 )
 from sim.disturbances import DisturbanceSpec, paper_disturbance
 from sim.noise import NoiseSpec
+from sim.options import SimOptions
 from sim.params import load_vehicle
 from sim.simulator import Simulator
 
 ANSWER_KINDS = ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS")
+log = logging.getLogger("hexlink.sim")
+link_log = logging.getLogger("hexlink.sim.link")
 
 
 class PeerSilent(RuntimeError):
@@ -52,41 +57,12 @@ class PeerSilent(RuntimeError):
 def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog,
                                 description="hexlink simulator process (the vehicle side of the sim link)")
-    p.add_argument("--instance", type=int, default=0, help="shift ports by 10 x N (default 0)")
-    p.add_argument("--fc", metavar="HOST:PORT",
-                   help="the flight controller's sim-link address (default 127.0.0.1:9002+10N)")
-    p.add_argument("--bind", metavar="HOST:PORT", help="this process's address (default 127.0.0.1:9003+10N)")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--speedup", type=float, default=1.0,
-                   help="lockstep pacing: F x wall clock, 0 = as fast as possible")
-    p.add_argument("--rate", type=float, default=None, help="controller tick rate [Hz] (default rates.toml: 400)")
-    p.add_argument("--physics-substeps", type=int, default=None, help="RK4 steps per tick (default rates.toml: 2)")
-    p.add_argument("--plant", choices=("rigid_body", "paper"), default="rigid_body", help="plant fidelity")
-    p.add_argument("--vehicle", metavar="FILE.toml", help="vehicle parameters (default: the shipped hexacopter)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a vehicle parameter, e.g. body.mass_kg=2.5 (repeatable): a parameter error")
-    p.add_argument("--disturbances", metavar="FILE.toml", help="disturbance schedule (sim.disturbances)")
-    p.add_argument("--paper-disturbance", choices=("none", "jump", "load", "loss"),
-                   help="one of the paper's disturbances at --disturbance-time")
-    p.add_argument("--disturbance-time", type=float, default=10.0)
-    p.add_argument("--noise", action="store_true", help="add the paper's sensor noise (seeded by --seed)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
-    p.add_argument("--log-dir", metavar="DIR", help="write sim_link.tlog, sim_states.f64 and sim_summary.json")
-    p.add_argument("--answer-timeout", type=float, default=0.1, help="lockstep: resend a frame after this [s]")
-    p.add_argument("--retries", type=int, default=3, help="lockstep: resends before a frame counts as dropped")
-    p.add_argument("--link-timeout", type=float, default=30.0,
-                   help="give up if the flight controller never answers within this [s]")
-    p.add_argument("--pwm-timeout", type=float, default=0.5,
-                   help="no motor answer for this long [s] (simulated time in lockstep): the ESCs stop the motors, "
-                        "until answers return")
-    p.add_argument("--peer-timeout", type=float, default=5.0,
-                   help="give up if the flight controller stops answering for this long [s]")
+    add_options(p, SimOptions)
     return p
 
 
 class SimProcess:
-    def __init__(self, args: argparse.Namespace, stop: StopFlag):
+    def __init__(self, args: SimOptions, stop: StopFlag):
         self.args = args
         self.stop = stop
         inst = Instance(args.instance)
@@ -94,7 +70,7 @@ class SimProcess:
         rates = Rates(args.rate if args.rate is not None else rates.controller_hz,
                       args.physics_substeps if args.physics_substeps is not None else rates.physics_substeps)
         self.rates = rates
-        vehicle = apply_overrides(load_vehicle(args.vehicle), args.set, "vehicle")
+        vehicle = apply_overrides(load_vehicle(args.vehicle), list(args.vehicle_set), "vehicle")
         if args.disturbances:
             dist = from_dict(DisturbanceSpec, load_toml(args.disturbances), args.disturbances)
         elif args.paper_disturbance:
@@ -107,13 +83,6 @@ class SimProcess:
         self.codec = Codec(inst.system_id, SIM_COMPONENT_ID)
         self.fc_addr = parse_addr(args.fc) if args.fc else inst.fc_sim_addr
         bind = parse_addr(args.bind) if args.bind else inst.sim_addr
-        if args.speedup < 0 or args.speedup != args.speedup:
-            raise ValueError(f"--speedup must be >= 0, got {args.speedup}")
-        for name in ("answer_timeout", "link_timeout", "peer_timeout", "pwm_timeout"):
-            if not getattr(args, name) > 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be positive")
-        if args.duration is not None and not args.duration > 0:
-            raise ValueError("--duration must be positive")
         self.link = UdpLink(bind, self.fc_addr, what="sim link")
         esc = vehicle.esc
         self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
@@ -181,8 +150,8 @@ class SimProcess:
         self.last_answer_wall = now
         if self.linked_at_wall is None:
             self.linked_at_wall = now
-            print(f"sim linked: flight controller answering at {format_addr(self.fc_addr)} "
-                  f"(system {self.codec.system_id}) after {now - self.wall0:.2f} s", flush=True)
+            log.log(NOTICE, "linked: flight controller answering at %s (system %d) after %.2f s",
+                    format_addr(self.fc_addr), self.codec.system_id, now - self.wall0)
 
     def _motor_signal(self, ans, silent_for_s: float) -> None:
         """Apply an answer; with none for --pwm-timeout, stop the motors as an ESC does on signal loss."""
@@ -194,15 +163,15 @@ class SimProcess:
             if self.motors_cut:
                 self.motors_cut = False
                 self._tell_fc(5, "ESC: motor signal back", repeats=20)
-                print(f"sim: motor answers back at t={self.sim.t:.3f} s", file=sys.stderr, flush=True)
+                link_log.info("motor answers back at t=%.3f s", self.sim.t)
             return
         if not self.motors_cut and self.linked_at_wall is not None and silent_for_s >= self.args.pwm_timeout:
             self.motors_cut = True
             self.counts["pwm_timeouts"] += 1
             self.sim.set_pwm([self.pwm_range[0]] * 6)
             self._tell_fc(2, "ESC: no motor signal, motors stopped", repeats=None)
-            print(f"sim: no motor answer for {silent_for_s:.2f} s at t={self.sim.t:.3f} s: motors stopped "
-                  f"(ESC signal loss)", file=sys.stderr, flush=True)
+            link_log.warning("no motor answer for %.2f s at t=%.3f s: motors stopped (ESC signal loss)",
+                             silent_for_s, self.sim.t)
 
     def _tell_fc(self, severity: int, text: str, repeats: int | None) -> None:
         """Report an ESC state to the flight controller as a STATUSTEXT in the frame datagrams (it passes it on
@@ -359,29 +328,33 @@ class SimProcess:
 
 
 def main(argv: list[str] | None = None, prog: str = "python -m sim") -> int:
-    args = build_parser(prog).parse_args(argv)
+    return run(parse_options(SimOptions, build_parser(prog), argv))
+
+
+def run(opts: SimOptions) -> int:
+    """The simulator process with these options; returns its exit code."""
+    process_logger("sim", opts.verbose, opts.quiet)
     stop = StopFlag()
     try:
-        proc = SimProcess(args, stop)
+        proc = SimProcess(opts, stop)
     except (ConfigError, ValueError, LinkError, OSError) as exc:
-        print(f"sim: error: {exc}", file=sys.stderr)
+        log.error("%s", exc)
         return 2
-    print(f"sim ready: {format_addr(proc.link.local)} -> flight controller {format_addr(proc.fc_addr)}, "
-          f"{args.clock}, {proc.rates.controller_hz:g} Hz x {proc.rates.physics_substeps}, plant {args.plant}",
-          flush=True)
+    log.log(NOTICE, "ready: %s -> flight controller %s, %s, %g Hz x %d, plant %s", format_addr(proc.link.local),
+            format_addr(proc.fc_addr), opts.clock, proc.rates.controller_hz, proc.rates.physics_substeps, opts.plant)
     rc = 0
     try:
-        (proc.run_lockstep if args.clock == "lockstep" else proc.run_realtime)()
+        (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
         proc.exit_reason = f"signal {stop.signal}" if stop.stop else "duration reached"
     except Stopped as exc:
         proc.exit_reason = f"stopped by {exc}"
     except PeerSilent as exc:
         proc.exit_reason = f"error: {exc}"
-        print(f"sim: error: {exc}", file=sys.stderr)
+        log.error("%s", exc)
         rc = 3
     finally:
         proc.close()
     s = proc.summary()
-    print(f"sim done: {s['ticks']} ticks, {s['sim_time_s']:.3f} s simulated in {s['wall_time_s']:.2f} s, "
-          f"{s['dropped_frames']} dropped, {s['resends']} resent ({proc.exit_reason})", flush=True)
+    log.log(NOTICE, "done: %d ticks, %.3f s simulated in %.2f s, %d dropped, %d resent (%s)", s["ticks"],
+            s["sim_time_s"], s["wall_time_s"], s["dropped_frames"], s["resends"], proc.exit_reason)
     return rc

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from hexlink.link.airframe import EscCurve
+from hexlink.link.state import EulerState, SensorFrame
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
-from sim.esc import EscCurve
 from sim.noise import NoiseSpec, SensorNoise
 from sim.params import VehicleParams
 from sim.plants import make_plant
@@ -39,21 +40,21 @@ class Simulator:
         self.u = self.plant.command(self.omega_sq_cmd)
 
     def set_pwm(self, pwm_us: Sequence[float]) -> None:
-        """Six ESC pulse widths [us]: 1000 stopped ... 2000 full speed (see sim.esc)."""
+        """Six ESC pulse widths [us]: 1000 stopped ... 2000 full speed (see hexlink.link.airframe)."""
         omega = self.esc.omega_from_pwm
         self.set_command([omega(p) ** 2 for p in pwm_us])
 
     # --- outputs -------------------------------------------------------------------------------
-    def true_frame(self) -> tuple[float, ...]:
+    def true_frame(self) -> SensorFrame:
         return self.plant.sensor_frame(self.x)
 
-    def sensor_frame(self) -> tuple[float, ...]:
+    def sensor_frame(self) -> SensorFrame:
         frame = self.plant.sensor_frame(self.x)
         if self.noise is None:
             return frame
-        return tuple(a + n for a, n in zip(frame, self.noise.draw()))
+        return SensorFrame._make([a + n for a, n in zip(frame, self.noise.draw())])
 
-    def euler_state(self) -> tuple[float, ...]:
+    def euler_state(self) -> EulerState:
         return self.plant.euler_state(self.x)
 
     # --- time ----------------------------------------------------------------------------------

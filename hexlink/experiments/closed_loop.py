@@ -20,12 +20,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.control_law import ControlLaw, measurement_from_frame
-from firmware_model.controllers import Setpoint
+from firmware_model.airframe import load_fc_airframe
+from firmware_model.control.control_law import ControlLaw, measurement_from_frame
+from firmware_model.control.controllers import Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
 from hexlink.experiments.metrics import IaeAccumulator, abs_errors
-from hexlink.wire import (
+from hexlink.link.airframe import Airframe
+from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
     Codec,
@@ -52,7 +54,7 @@ class RunSpec:
     ideal_actuator: bool = False            # apply U unclipped (the paper's ideal-actuator diagnostic)
     fidelity: str = "paper"                 # paper | rigid_body
     vehicle: VehicleParams | None = None    # the true plant (default: hexacopter.toml)
-    model: VehicleParams | None = None      # the controller's model (default: nominal)
+    model: Airframe | None = None           # the controller's airframe (default: its nominal configuration)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     noise: NoiseSpec | None = None
     reference: Setpoint | Reference = PAPER_STEP
@@ -95,12 +97,12 @@ def reference_of(spec: RunSpec) -> Reference:
 
 def _truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
     s = euler_state
-    return (s[2], s[6], s[7], s[8], s[0], s[1])
+    return (s.z, s.roll, s.pitch, s.yaw, s.x, s.y)
 
 
 def run(spec: RunSpec) -> RunResult:
     vehicle = spec.vehicle or load_vehicle()
-    model = spec.model or load_vehicle()
+    model = spec.model or load_fc_airframe()
     law = build_law(controller_choice(spec), model)
     if spec.rate_hz is None:
         return _run_continuous(spec, vehicle, law)

@@ -3,7 +3,7 @@
 Each cell flies the autopilot in-process (the same Autopilot, Simulator and fault model as the SITL, no
 sockets, so the grid runs in seconds and is exact): GUIDED takeoff to 5 m, a 10 s hold, LAND. The link is
 the realtime one, in simulated time: every sensor frame and every PWM answer goes through
-``hexlink.faults.FaultModel`` (random loss, a fixed delay with +-30% jitter), the controller ticks on the
+``hexlink.link.faults.FaultModel`` (random loss, a fixed delay with +-30% jitter), the controller ticks on the
 newest frame delivered by its tick and the simulator applies the newest answer delivered by its tick.
 The controller's sensor failsafe is off here (a lost frame is only stale data), so what shows is the
 control laws' own tolerance.
@@ -20,12 +20,14 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from firmware_model.autopilot import Autopilot, Mode
-from firmware_model.gains import load_preset
+from firmware_model.airframe import load_fc_airframe
+from firmware_model.autopilot import Autopilot
+from firmware_model.control.gains import load_preset
+from firmware_model.interface import Mode
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
-from hexlink.faults import FaultModel, parse_faults
-from hexlink.wire import frame_time_us
+from hexlink.link.faults import FaultModel, parse_faults
+from hexlink.link.wire import frame_time_us
 from sim.params import load_vehicle
 from sim.simulator import Simulator
 
@@ -36,11 +38,12 @@ HOLD_S = 10.0
 
 
 def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
-    vehicle, preset, settings = load_vehicle(), load_preset("default"), load_flight_settings()
+    vehicle, airframe = load_vehicle(), load_fc_airframe()
+    preset, settings = load_preset("default"), load_flight_settings()
     store = ParamStore(parameter_table(preset.smc, preset.pid, settings, controller, RATE_HZ, 1))
     store.set("HX_FS_SENS_S", 10.0)                      # keep the failsafe out of it: laws only
     clock = [0.0]
-    ap = Autopilot(vehicle, preset.smc, preset.pid, store, RATE_HZ, wall_clock=lambda: clock[0])
+    ap = Autopilot(airframe, preset.smc, preset.pid, store, RATE_HZ, wall_clock=lambda: clock[0])
     sim = Simulator(vehicle, "rigid_body", 1.0 / (RATE_HZ * SUBSTEPS))
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     down, up = FaultModel(spec, 0), FaultModel(spec, 1)

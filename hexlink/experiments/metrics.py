@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from sim.kinematics import wrap_pi
+from hexlink.link.kinematics import wrap_pi
+from hexlink.link.state import EulerState
 
 AXES = ("z", "roll", "pitch", "yaw")
 
@@ -73,23 +74,23 @@ def run_metrics(result, ref_values: dict[str, float], disturbance_time: float | 
     return out
 
 
-def abs_errors(sp, state: tuple[float, ...]) -> tuple[float, float, float, float]:
+def abs_errors(sp, state: EulerState) -> tuple[float, float, float, float]:
     """|r - y| for z and the three angles (yaw wrapped); ``state`` is a plant's euler_state."""
-    return (abs(sp.z - state[2]), abs(sp.roll - state[6]), abs(sp.pitch - state[7]),
-            abs(wrap_pi(sp.yaw - state[8])))
+    return (abs(sp.z - state.z), abs(sp.roll - state.roll), abs(sp.pitch - state.pitch),
+            abs(wrap_pi(sp.yaw - state.yaw)))
 
 
 class IaeAccumulator:
     """Eq (31) by the trapezoid rule over physics steps; the in-process loop and the SITL state log both
     feed it, state by state in time order, so the two give the same floats for the same trajectory."""
 
-    def __init__(self, ref_at, t0: float, state0: tuple[float, ...]):
+    def __init__(self, ref_at, t0: float, state0: EulerState):
         self.ref_at = ref_at
         self.t_prev = t0
         self.err_prev = abs_errors(ref_at(t0), state0)
         self.iae = [0.0, 0.0, 0.0, 0.0]
 
-    def add(self, t: float, state: tuple[float, ...]) -> None:
+    def add(self, t: float, state: EulerState) -> None:
         err = abs_errors(self.ref_at(t), state)
         h = t - self.t_prev
         iae, prev = self.iae, self.err_prev
@@ -103,11 +104,11 @@ class IaeAccumulator:
 
 
 def iae_from_states(rows, ref_at) -> dict[str, float]:
-    """IAE of a state log (rows of t + euler_state, as hexlink.logs.STATE_COLUMNS)."""
+    """IAE of a state log (rows of t + euler_state, as hexlink.link.logs.STATE_COLUMNS)."""
     rows = [tuple(float(v) for v in r) for r in rows]
     if not rows:
         return dict.fromkeys(AXES, math.nan)
-    acc = IaeAccumulator(ref_at, rows[0][0], rows[0][1:])
+    acc = IaeAccumulator(ref_at, rows[0][0], EulerState._make(rows[0][1:]))
     for r in rows[1:]:
-        acc.add(r[0], r[1:])
+        acc.add(r[0], EulerState._make(r[1:]))
     return acc.result()

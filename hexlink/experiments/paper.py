@@ -15,9 +15,10 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from firmware_model.airframe import load_fc_airframe
 from hexlink.experiments.closed_loop import AXES, PAPER_STEP, RunResult, RunSpec, run
 from hexlink.experiments.metrics import delta_percent, run_metrics
-from hexlink.logs import write_json
+from hexlink.link.logs import write_json
 from sim.disturbances import paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import load_vehicle
@@ -62,10 +63,10 @@ def controller_spec(name: str, base: RunSpec) -> RunSpec:
 def build_jobs(rate_hz: float | None = None, fidelity: str = "paper", duration_s: float = 20.0,
                preset: str = "paper", groups: tuple[str, ...] = ("tables", "mass", "inertia"),
                record_every: int = 10) -> list[Job]:
-    nominal = load_vehicle()
+    nominal, fc_nominal = load_vehicle(), load_fc_airframe()
     g = nominal.body.gravity_mps2
     base = RunSpec(preset=preset, fidelity=fidelity, rate_hz=rate_hz, duration_s=duration_s,
-                   vehicle=nominal, model=nominal, record_every=record_every)
+                   vehicle=nominal, model=fc_nominal, record_every=record_every)
     jobs: list[Job] = []
     if "tables" in groups:
         for dist in DISTURBANCES:
@@ -77,7 +78,7 @@ def build_jobs(rate_hz: float | None = None, fidelity: str = "paper", duration_s
         for m in MASSES_KG:
             plant = nominal.with_body(mass_kg=m)
             for c in MASS_CONTROLLERS:
-                spec = replace(base, vehicle=plant, model=plant if c == "smc_true_mass" else nominal)
+                spec = replace(base, vehicle=plant, model=plant.airframe() if c == "smc_true_mass" else fc_nominal)
                 jobs.append(Job("mass", repr(m), c, controller_spec(c, spec)))
     if "inertia" in groups:
         for s in INERTIA_SCALES:

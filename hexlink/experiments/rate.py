@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.gains import ControllerPreset, load_preset
+from firmware_model.airframe import load_fc_airframe
+from firmware_model.control.gains import ControllerPreset, load_preset
 from hexlink.experiments.closed_loop import AXES, RunSpec
 from hexlink.experiments.paper import REF_VALUES, run_jobs
 from sim.params import VehicleParams, load_vehicle
@@ -105,14 +106,14 @@ class RateJob:
 
 
 def build_rate_jobs(rates_hz, delays_s, presets, fidelity, duration_s) -> list[RateJob]:
-    nominal = load_vehicle()
+    nominal, fc_nominal = load_vehicle(), load_fc_airframe()
     jobs = []
     for preset in presets:
         for ctrl in ("smc", "pid"):
             for f in rates_hz:
                 for d in delays_s:
                     spec = RunSpec(controller=ctrl, preset=preset, fidelity=fidelity, rate_hz=f,
-                                   duration_s=duration_s, delay_s=d, vehicle=nominal, model=nominal,
+                                   duration_s=duration_s, delay_s=d, vehicle=nominal, model=fc_nominal,
                                    record_every=1)
                     jobs.append(RateJob("rate", f"{preset}|{f:g}|{d * 1e3:g}", ctrl, spec))
     return jobs

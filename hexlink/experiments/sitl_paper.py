@@ -21,16 +21,18 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+from firmware_model.airframe import load_fc_airframe
 from hexlink.experiments.closed_loop import AXES, RunSpec
 from hexlink.experiments.paper import DISTURBANCE_TIME_S, Job, build_jobs, run_jobs
 from hexlink.launcher import PairOptions, fly
-from hexlink.rates import load_rates
+from hexlink.link.airframe import Airframe
+from hexlink.link.rates import load_rates
 from sim.params import VehicleParams, load_vehicle
 
 FIRST_INSTANCE = 60          # experiments fly as instances 60, 61, ... (ports 9602 ...), away from the default 0
 
 
-def _body_overrides(vehicle: VehicleParams | None, nominal: VehicleParams) -> tuple[str, ...]:
+def _body_overrides(vehicle: Airframe | None, nominal: Airframe) -> tuple[str, ...]:
     if vehicle is None:
         return ()
     out = []
@@ -47,14 +49,14 @@ def pair_options(job: Job, instance: int, log_dir: Path) -> PairOptions:
     s: RunSpec = job.spec
     nominal = load_vehicle()
     dist = job.key if job.group == "tables" else "none"
-    return PairOptions(
-        instance=instance, clock="lockstep", speedup=0.0, rate_hz=s.rate_hz,
+    return PairOptions.of(
+        instance=instance, clock="lockstep", speedup=0.0, rate=s.rate_hz,
         physics_substeps=s.resolved_substeps(), controller=s.controller, preset=s.preset,
-        feedforward=s.feedforward, reference="paper", duration_s=s.duration_s, log_dir=str(log_dir),
+        feedforward=s.feedforward, reference="paper", duration=s.duration_s, log_dir=str(log_dir),
         plant=s.fidelity, vehicle_set=_body_overrides(s.vehicle, nominal),
-        model_set=_body_overrides(s.model, nominal),
+        airframe_set=_body_overrides(s.model.airframe() if s.model else None, load_fc_airframe()),
         paper_disturbance=dist if dist in ("jump", "load", "loss") else None,
-        disturbance_time_s=DISTURBANCE_TIME_S, noise=dist == "noise", seed=s.noise.seed if s.noise else 0)
+        disturbance_time=DISTURBANCE_TIME_S, noise=dist == "noise", seed=s.noise.seed if s.noise else 0)
 
 
 def run_paper_via_sitl(rate_hz: float | None = None, fidelity: str = "paper", duration_s: float = 20.0,

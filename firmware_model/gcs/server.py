@@ -1,0 +1,439 @@
+"""The flight controller towards ground stations: streams, commands, parameters, over the links of
+``firmware_model.gcs.links``.
+
+The vehicle presents as ArduCopter (docs/autopilot.md): HEARTBEAT, COMMAND_ACK to the sender for every command
+(the same answer for a retry, UNSUPPORTED at once for an unknown one), streams with SET_MESSAGE_INTERVAL /
+REQUEST_DATA_STREAM, the parameter protocol, MISSION_COUNT 0, TIMESYNC, and a FileNotFound NAK to MAVLink
+FTP so clients fall back to the parameter protocol. Streams run on the wall clock, so a ground station sees
+real time whatever the lockstep speed-up.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from firmware_model.gcs import telemetry as tm
+from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
+from firmware_model.interface import FlightSoftware
+from firmware_model.params import ParamError, ParamStore
+from hexlink.link.airframe import Home
+from hexlink.link.udp import LinkError
+from hexlink.link.wire import FC_COMPONENT_ID, statustext
+
+SERVICE_PERIOD_S = 0.005
+RETRY_WINDOW_S = 2.0
+
+M = mavlink
+DEFAULT_INTERVALS_S = {
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1, M.MAVLINK_MSG_ID_ATTITUDE: 0.1, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+}
+DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION),
+}
+RESULTS = {"accepted": M.MAV_RESULT_ACCEPTED, "failed": M.MAV_RESULT_FAILED, "denied": M.MAV_RESULT_DENIED,
+           "unsupported": M.MAV_RESULT_UNSUPPORTED, "temporarily_rejected": M.MAV_RESULT_TEMPORARILY_REJECTED}
+RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+FORCE_ARM = 2989
+FORCE_DISARM = 21196
+FTP_ACK, FTP_NAK = 128, 129
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 1, 2
+FTP_ERR_FILE_NOT_FOUND = 10
+
+
+class GcsServer:
+    """Answers ground stations on behalf of the flight software (``firmware_model.interface.FlightSoftware``:
+    the autopilot, or a scripted flight) and its parameters."""
+
+    def __init__(self, specs: list[LinkSpec], flight: FlightSoftware, params: ParamStore, home: Home, system_id: int,
+                 pwm_range: tuple[int, int], log_dir: Path | None = None,
+                 link_stats: Callable[[], tuple[float, int]] = lambda: (0.0, 0),
+                 live_values: Callable[[], dict[str, float]] = dict):
+        self.flight = flight
+        self.params = params
+        self.home = home
+        self.system_id = system_id
+        self.pwm_range = pwm_range
+        self.link_stats = link_stats
+        self.live_values = live_values
+        self._next_named = 0.0
+        self.links: list[GcsLink] = []
+        try:
+            for spec in specs:
+                log = log_dir / f"gcs_{spec.kind}_{spec.addr[1]}.tlog" if log_dir else None
+                self.links.append(GcsLink(spec, system_id, log, DEFAULT_INTERVALS_S))
+        except LinkError:
+            self.close()
+            raise
+        self._next_service = 0.0
+        self._next_heartbeat = 0.0
+        self._recent: dict[tuple, tuple[float, int]] = {}
+        self.counts = {"commands": 0, "unsupported": 0, "ignored": 0, "param_sets": 0, "param_refused": 0}
+        self.last_gcs_heartbeat: float | None = None
+        self.gcs_lost = False
+        self.handlers = self._handlers()
+
+    def service(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if now < self._next_service and not force and not self.flight.changed:
+            return
+        self._next_service = now + SERVICE_PERIOD_S
+        for link in self.links:
+            for peer, msg in link.receive():
+                self._handle(link, peer, msg)
+        self._check_gcs_heartbeat(now)
+        self._flush_messages()                       # the why (STATUSTEXT) before the what (HEARTBEAT)
+        st = self.flight.status()
+        if self.flight.changed or now >= self._next_heartbeat:
+            if self.flight.take_changed():            # armed, mode or landed state changed: say so at once
+                self._broadcast(tm.extended_sys_state(st))
+            self._next_heartbeat = now + 1.0
+            self._broadcast(tm.heartbeat(st))
+        if now >= self._next_named:                  # loop timing and link loss, 1 Hz, as NAMED_VALUE_FLOAT
+            self._next_named = now + 1.0
+            for name, value in self.live_values().items():
+                self._broadcast(M.MAVLink_named_value_float_message(int(st.t_s * 1000) & 0xFFFFFFFF,
+                                                                    name.encode()[:10], float(value)))
+        for link in self.links:
+            for peer in link.all_peers():
+                for msg_id, interval in peer.intervals.items():
+                    if interval is None or interval <= 0:
+                        continue
+                    if now >= peer.due.get(msg_id, 0.0):
+                        peer.due[msg_id] = now + interval
+                        link.send(peer, self._stream(msg_id, st))
+            if link.tlog:
+                link.tlog.maybe_flush()
+
+    def _check_gcs_heartbeat(self, now: float) -> None:
+        """GCS failsafe: once a ground station has sent heartbeats, their loss (FS_GCS_TIMEOUT) is reported
+        to the autopilot once; heartbeats coming back re-arm the check."""
+        last = self.last_gcs_heartbeat
+        if last is None:
+            return
+        lost = now - last > self.params.get("FS_GCS_TIMEOUT")
+        if lost and not self.gcs_lost:
+            self.gcs_lost = True
+            self.flight.gcs_lost()
+        elif not lost and self.gcs_lost:
+            self.gcs_lost = False
+            self.flight.gcs_back()
+
+    def _flush_messages(self) -> None:
+        """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""
+        for severity, text in self.flight.drain_messages():
+            self._broadcast(statustext(severity, text))
+
+    def _broadcast(self, msg) -> None:
+        for link in self.links:
+            for peer in link.all_peers():
+                link.send(peer, msg)
+
+    def _stream(self, msg_id: int, st):
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            drop, errors = self.link_stats()
+            return tm.sys_status(st, drop, errors)
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return tm.gps_raw_int(st, self.home)
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return tm.global_position_int(st, self.home)
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return tm.local_position_ned(st)
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            return tm.attitude(st)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            return tm.vfr_hud(st, self.home, *self.pwm_range)
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return tm.extended_sys_state(st)
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            return tm.home_position(self.home)
+        if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
+            return tm.battery_status()
+        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return tm.system_time(st)
+        if msg_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+            return tm.servo_output_raw(st)
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return tm.autopilot_version(self.system_id)
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return tm.heartbeat(st)
+        return None
+
+    # --- incoming ------------------------------------------------------------------------------------
+    def _for_us(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.system_id) and tc in (0, FC_COMPONENT_ID)
+
+    def _handle(self, link: GcsLink, peer: Peer, msg) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:
+                self.last_gcs_heartbeat = time.monotonic()
+            return
+        if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == FC_COMPONENT_ID:
+            return                                   # our own echo on a shared port
+        handler = self.handlers.get(kind)
+        if handler is None:
+            self.counts["ignored"] += 1
+            return
+        if not self._for_us(msg):
+            return
+        handler(link, peer, msg)
+
+    def _handlers(self) -> dict:
+        return {
+            "COMMAND_LONG": self._command_long, "COMMAND_INT": self._command_int, "SET_MODE": self._set_mode_msg,
+            "PARAM_REQUEST_LIST": self._param_list, "PARAM_REQUEST_READ": self._param_read,
+            "PARAM_SET": self._param_set, "MISSION_REQUEST_LIST": self._mission_list,
+            "MISSION_COUNT": self._mission_upload, "MISSION_CLEAR_ALL": self._mission_clear,
+            "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
+            "REQUEST_DATA_STREAM": self._data_stream, "SET_POSITION_TARGET_LOCAL_NED": self._target_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._target_global,
+        }
+
+    def _ack(self, link: GcsLink, peer: Peer, msg, command: int, result: int) -> None:
+        link.send(peer, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                      msg.get_srcComponent()))
+
+    def _command_long(self, link, peer, msg) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(link, peer, msg, msg.command, p, frame=None, retry=msg.confirmation > 0)
+
+    def _command_int(self, link, peer, msg) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        self._command(link, peer, msg, msg.command, p, frame=msg.frame, retry=False)
+
+    def _command(self, link, peer, msg, command: int, p: tuple, frame: int | None, retry: bool) -> None:
+        """Execute and ack. A retransmission (COMMAND_LONG confirmation > 0) of a command answered in the last
+        two seconds gets that answer again without acting twice."""
+        self.counts["commands"] += 1
+        now = time.monotonic()
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), command, tuple(0.0 if v != v else v for v in p), frame)
+        for k, (t, _) in list(self._recent.items()):
+            if now - t > RETRY_WINDOW_S:
+                del self._recent[k]
+        if retry and key in self._recent:
+            self._ack(link, peer, msg, command, self._recent[key][1])
+            return
+        result, follow_up = self._execute(command, p, frame)
+        self._recent[key] = (now, result)
+        self._flush_messages()
+        self._ack(link, peer, msg, command, result)
+        if follow_up is not None:
+            link.send(peer, follow_up)
+        if self.flight.changed:
+            self.service(force=True)
+
+    def _execute(self, command: int, p: tuple, frame: int | None):
+        fs = self.flight
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1:
+                return RESULTS[fs.arm(force=int(p[1]) == FORCE_ARM).result], None
+            if p[0] == 0:
+                return RESULTS[fs.disarm(force=int(p[1]) == FORCE_DISARM).result], None
+            return M.MAV_RESULT_DENIED, None
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            if frame is not None and frame not in RELATIVE_ALT_FRAMES:
+                return M.MAV_RESULT_DENIED, None          # COMMAND_INT takeoff: z is above home only
+            return RESULTS[fs.takeoff(p[6]).result], None
+        if command == M.MAV_CMD_NAV_LAND:
+            return RESULTS[fs.land().result], None
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return RESULTS[fs.rtl().result], None
+        if command == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return RESULTS[fs.set_mode(5).result], None
+        if command == M.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return M.MAV_RESULT_DENIED, None
+            if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return M.MAV_RESULT_UNSUPPORTED, None
+            return RESULTS[fs.set_mode(int(p[1])).result], None
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(p[0], p[1]), None
+        if command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                       M.MAV_CMD_GET_HOME_POSITION):
+            msg_id = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                      M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(command, p[0])
+            if not math.isfinite(msg_id):
+                return M.MAV_RESULT_DENIED, None
+            out = self._stream(int(msg_id), fs.status())
+            return (M.MAV_RESULT_ACCEPTED, out) if out is not None else (M.MAV_RESULT_DENIED, None)
+        self.counts["unsupported"] += 1
+        return M.MAV_RESULT_UNSUPPORTED, None
+
+    def _set_interval(self, msg_id: float, interval_us: float) -> int:
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)) or int(msg_id) not in DEFAULT_INTERVALS_S:
+            return M.MAV_RESULT_DENIED
+        mid = int(msg_id)
+        for link in self.links:
+            for peer in link.all_peers():
+                if interval_us == 0:
+                    peer.intervals[mid] = DEFAULT_INTERVALS_S[mid]
+                elif interval_us < 0:
+                    peer.intervals[mid] = None
+                else:
+                    peer.intervals[mid] = max(0.01, interval_us / 1e6)
+                peer.due[mid] = 0.0
+        return M.MAV_RESULT_ACCEPTED
+
+    def _data_stream(self, link, peer, msg) -> None:
+        ids = [i for s, group in DATA_STREAMS.items() if msg.req_stream_id in (s, M.MAV_DATA_STREAM_ALL)
+               for i in group]
+        for mid in ids:
+            if msg.start_stop == 0 or msg.req_message_rate == 0:
+                peer.intervals[mid] = None
+            else:
+                peer.intervals[mid] = 1.0 / min(50, msg.req_message_rate)
+
+    def _set_mode_msg(self, link, peer, msg) -> None:
+        if msg.target_system != self.system_id and msg.target_system != 0:
+            return
+        if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = M.MAV_RESULT_UNSUPPORTED
+        else:
+            result = RESULTS[self.flight.set_mode(msg.custom_mode).result]
+        self._flush_messages()
+        self._ack(link, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)   # ArduPilot acks SET_MODE as command 11
+        if self.flight.changed:
+            self.service(force=True)
+
+    # --- parameters ----------------------------------------------------------------------------------
+    def _param_msg(self, name: str):
+        store = self.params
+        return tm.param_value(name, store.get(name), store.defs[name].integer, len(store), store.index(name))
+
+    def _param_list(self, link, peer, msg) -> None:
+        for name in self.params.names:
+            link.send(peer, self._param_msg(name))
+
+    def _param_read(self, link, peer, msg) -> None:
+        names = self.params.names
+        if msg.param_index >= 0:
+            if msg.param_index < len(names):
+                link.send(peer, self._param_msg(names[msg.param_index]))
+            return
+        name = _param_name(msg.param_id)
+        if name in self.params.defs:
+            link.send(peer, self._param_msg(name))
+
+    def _param_set(self, link, peer, msg) -> None:
+        name = _param_name(msg.param_id)
+        if name not in self.params.defs:
+            self.flight.notify(4, f"Param: no parameter {name}")
+            return
+        try:
+            self.params.set(name, msg.param_value)
+            self.counts["param_sets"] += 1
+        except (ParamError, ValueError) as exc:
+            self.counts["param_refused"] += 1
+            self.flight.notify(4, f"Param refused: {exc}"[:50])
+        self._flush_messages()
+        self._broadcast(self._param_msg(name))      # the echo: the new value, or the old one kept
+
+    # --- missions, FTP, time -------------------------------------------------------------------------
+    def _mission_list(self, link, peer, msg) -> None:
+        link.send(peer, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                         msg.mission_type))
+
+    def _mission_upload(self, link, peer, msg) -> None:
+        result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+        link.send(peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                       msg.mission_type))
+
+    def _mission_clear(self, link, peer, msg) -> None:
+        link.send(peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                       M.MAV_MISSION_ACCEPTED, msg.mission_type))
+
+    def _ftp(self, link, peer, msg) -> None:
+        if msg.target_system not in (0, self.system_id):
+            return
+        req = bytes(msg.payload)
+        seq = req[0] | (req[1] << 8)
+        session, opcode = req[2], req[3]
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2] = session
+        reply[5] = opcode
+        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            reply[3] = FTP_ACK
+        else:
+            reply[3], reply[4], reply[12] = FTP_NAK, 1, FTP_ERR_FILE_NOT_FOUND
+        link.send(peer, M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                                  list(reply)))
+
+    def _timesync(self, link, peer, msg) -> None:
+        if msg.tc1 == 0:
+            link.send(peer, M.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
+
+    # --- GUIDED targets ------------------------------------------------------------------------------
+    def _target_local(self, link, peer, msg) -> None:
+        if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED):
+            self.flight.notify(4, "Guided: only LOCAL_NED position targets")
+            return
+        x, y, z = _masked(msg.type_mask, msg.x, msg.y, msg.z)
+        if x is None and y is None and z is None:
+            self.flight.notify(4, "Guided: only position targets are supported")
+            return
+        st = self.flight.status()
+        if msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED and st.frame is not None:
+            f = st.frame
+            x = None if x is None else f.x + x
+            y = None if y is None else -f.y + y
+            z = None if z is None else -f.z + z
+        self.flight.set_position_target(x, None if y is None else -y, None if z is None else -z)
+
+    def _target_global(self, link, peer, msg) -> None:
+        lat, lon, alt = _masked(msg.type_mask, msg.lat_int / 1e7, msg.lon_int / 1e7, msg.alt)
+        if msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL) and alt is not None:
+            alt = alt - self.home.altitude_amsl_m
+        elif msg.coordinate_frame not in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                          M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL):
+            self.flight.notify(4, "Guided: unsupported frame for a global target")
+            return
+        x = y = None
+        if lat is not None and lon is not None:
+            x, y = tm.global_to_local(self.home, lat, lon)
+        self.flight.set_position_target(x, y, alt)
+
+    def link_summary(self, seconds: float) -> dict:
+        """Per GCS link: what arrived from ground stations (sequence-gap loss per sender, rejected, rates) and
+        what the vehicle sent."""
+        out = {}
+        for link in self.links:
+            peers = link.all_peers()
+            link.stats.rejected = sum(p.codec.bad_data + p.codec.unknown for p in peers)
+            out[link.spec.label] = {"received": link.stats.summary(seconds), "peers": len(peers),
+                                    "sent_dropped": sum(p.dropped_out for p in peers)}
+        return out
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+    def describe(self) -> str:
+        return ", ".join(link.spec.label for link in self.links) or "none"
+
+
+def _masked(type_mask: int, a: float, b: float, c: float):
+    """Position fields not ignored by a SET_POSITION_TARGET type_mask (bits 0-2 ignore x, y, z)."""
+    return (None if type_mask & 1 else a, None if type_mask & 2 else b, None if type_mask & 4 else c)
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0].strip()

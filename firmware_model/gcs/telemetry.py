@@ -1,0 +1,161 @@
+"""The ground-station side of the MAVLink boundary: the autopilot's status as MAVLink messages, in
+MAVLink's units (degE7, mm, cm/s, centidegrees) and frames (NED), and positions between home-relative
+NWU metres and latitude/longitude (a flat earth around home: exact enough for a few kilometres).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from firmware_model.interface import Landed, Status
+from hexlink.link.airframe import Home
+from hexlink.link.frames import frame_to_ned
+from hexlink.link.state import ZERO_FRAME
+
+EARTH_RADIUS_M = 6378137.0
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+FLIGHT_SW_VERSION = 0x040507FF            # presents as ArduCopter 4.5.7 (official): QGC's APM metadata
+SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
+ALWAYS_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY   # no fence: never breached
+BATTERY_MV = 16800                        # the battery is not modelled: a full 4S pack
+
+
+# --- positions -----------------------------------------------------------------------------------------
+
+def local_to_global(home: Home, x_north: float, y_west: float, z_up: float) -> tuple[float, float, float]:
+    lat = home.latitude_deg + math.degrees(x_north / EARTH_RADIUS_M)
+    lon = home.longitude_deg + math.degrees(-y_west / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))))
+    return lat, lon, home.altitude_amsl_m + z_up
+
+
+def global_to_local(home: Home, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    """(x north, y west) metres from home."""
+    north = math.radians(lat_deg - home.latitude_deg) * EARTH_RADIUS_M
+    east = math.radians(lon_deg - home.longitude_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))
+    return north, -east
+
+
+# --- messages ------------------------------------------------------------------------------------------
+
+def heartbeat(st: Status):
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if st.armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    if int(st.mode) == 4:
+        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    if st.armed and (not st.sim_link_ok or st.failsafe):
+        status = mavlink.MAV_STATE_CRITICAL
+    else:
+        status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                             int(st.mode), status, 3)
+
+
+def _ms(st: Status) -> int:
+    return int(st.t_s * 1000) & 0xFFFFFFFF
+
+
+def sys_status(st: Status, drop_rate: float, errors: int):
+    health = ALWAYS_HEALTHY
+    if st.sim_link_ok:
+        health |= SENSORS
+    present = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    if st.prearm_ok or st.armed:
+        health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    return mavlink.MAVLink_sys_status_message(present, present, health, 0, BATTERY_MV, -1, 100,
+                                              min(10000, int(round(drop_rate * 10000))), min(65535, errors),
+                                              0, 0, 0, 0)
+
+
+def attitude(st: Status):
+    f = frame_to_ned(st.frame or ZERO_FRAME)
+    return mavlink.MAVLink_attitude_message(_ms(st), f.roll, f.pitch, f.yaw, f.p, f.q, f.r)
+
+
+def local_position_ned(st: Status):
+    f = frame_to_ned(st.frame or ZERO_FRAME)
+    return mavlink.MAVLink_local_position_ned_message(_ms(st), f.x, f.y, f.z, f.vx, f.vy, f.vz)
+
+
+def _hdg_cdeg(yaw_ned: float) -> int:
+    return int(round(math.degrees(yaw_ned) * 100)) % 36000
+
+
+def global_position_int(st: Status, home: Home):
+    f = st.frame or ZERO_FRAME
+    lat, lon, alt = local_to_global(home, f.x, f.y, f.z)
+    ned = frame_to_ned(f)
+    return mavlink.MAVLink_global_position_int_message(
+        _ms(st), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), int(round(f.z * 1000)),
+        _clip16(ned.vx * 100), _clip16(ned.vy * 100), _clip16(ned.vz * 100), _hdg_cdeg(ned.yaw))
+
+
+def gps_raw_int(st: Status, home: Home):
+    f = st.frame or ZERO_FRAME
+    lat, lon, alt = local_to_global(home, f.x, f.y, f.z)
+    ned = frame_to_ned(f)
+    vel = math.hypot(ned.vx, ned.vy)
+    cog = _hdg_cdeg(math.atan2(ned.vy, ned.vx)) if vel > 0.2 else 65535
+    fix = 3 if st.sim_link_ok else 0
+    return mavlink.MAVLink_gps_raw_int_message(int(st.t_s * 1e6), fix, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                               int(round(alt * 1000)), 80, 120, int(round(vel * 100)), cog, 14)
+
+
+def vfr_hud(st: Status, home: Home, pwm_min: int, pwm_max: int):
+    f = st.frame or ZERO_FRAME
+    ned = frame_to_ned(f)
+    speed = math.hypot(f.vx, f.vy)
+    throttle = 0
+    if st.pwm:
+        throttle = int(round(100 * (sum(st.pwm) / len(st.pwm) - pwm_min) / (pwm_max - pwm_min)))
+    return mavlink.MAVLink_vfr_hud_message(speed, speed, _hdg_cdeg(ned.yaw) // 100, max(0, min(100, throttle)),
+                                           home.altitude_amsl_m + f.z, f.vz)
+
+
+def extended_sys_state(st: Status):
+    landed = int(st.landed) if st.armed or st.landed != Landed.UNDEFINED else int(Landed.ON_GROUND)
+    return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
+def home_position(home: Home):
+    return mavlink.MAVLink_home_position_message(int(round(home.latitude_deg * 1e7)),
+                                                 int(round(home.longitude_deg * 1e7)),
+                                                 int(round(home.altitude_amsl_m * 1000)), 0.0, 0.0, 0.0,
+                                                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
+
+
+def battery_status():
+    return mavlink.MAVLink_battery_status_message(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
+                                                  32767, [4200, 4200, 4200, 4200] + [65535] * 6, -1, -1, -1, 100)
+
+
+def system_time(st: Status):
+    return mavlink.MAVLink_system_time_message(time.time_ns() // 1000, _ms(st))
+
+
+def servo_output_raw(st: Status):
+    p = list(st.pwm) + [0] * (8 - len(st.pwm))
+    return mavlink.MAVLink_servo_output_raw_message(int(st.t_s * 1e6) & 0xFFFFFFFF, 0, *p[:8])
+
+
+def autopilot_version(system_id: int):
+    return mavlink.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"hexlink\0"),
+                                                     [0] * 8, [0] * 8, 0, 0, 0x4858_0000 + system_id)
+
+
+def param_value(name: str, value: float, integer: bool, count: int, index: int):
+    ptype = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
+    return mavlink.MAVLink_param_value_message(name.encode("ascii"), float(value), ptype, count, index)
+
+
+def _clip16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))

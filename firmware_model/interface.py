@@ -1,0 +1,100 @@
+"""What the rest of the flight controller sees of its flight software: the modes, the landed states, the
+result of a command, the status record, and ``FlightSoftware``, the interface the controller process and
+the ground-station server drive.
+
+Two classes implement it: ``firmware_model.autopilot.Autopilot`` (the ArduCopter-compatible autopilot) and
+``firmware_model.flight.ScriptedFlight`` (a reference flown from start-up, refusing commands).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import NamedTuple, Protocol
+
+from hexlink.link.state import SensorFrame
+
+
+class Mode(IntEnum):             # ArduCopter's custom_mode numbers
+    STABILIZE = 0
+    ALT_HOLD = 2
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+
+
+class Landed(IntEnum):           # MAV_LANDED_STATE
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class Result(NamedTuple):
+    result: str                # accepted | failed | denied | unsupported | temporarily_rejected
+    text: str = ""
+
+
+ACCEPTED = Result("accepted")
+
+
+class Status(NamedTuple):
+    armed: bool
+    mode: Mode
+    landed: Landed
+    frame: SensorFrame | None           # NWU / FLU sensor frame last used
+    t_s: float                          # its simulation time
+    pwm: tuple[int, ...]
+    sim_link_ok: bool
+    prearm_ok: bool
+    controller: str
+    target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
+    failsafe: str = ""                  # the failsafe in force ("" none): ground stations see MAV_STATE_CRITICAL
+
+
+class FlightSoftware(Protocol):
+    """The flight software as the controller process and the GCS server use it. Commands return a Result and
+    never raise on a bad value; messages for ground stations (MAV_SEVERITY, text) queue until drained."""
+
+    # --- the sim link (the controller process) -------------------------------------------------------
+    def step(self, t_us: int, frame: SensorFrame, received_wall: float | None = None) -> list[int]:
+        """One controller tick with the sensor frame of simulation time ``t_us``: six PWMs [us]."""
+        ...
+
+    def sensor_gap(self, age_s: float) -> list[int] | None:
+        """Realtime, no new frame for ``age_s``: PWMs to send instead of a tick, or None to tick as usual."""
+        ...
+
+    def simulator_reset(self) -> None:
+        """Simulation time went backwards: start afresh (controller state cleared, disarmed)."""
+        ...
+
+    def hardware_fault(self, severity: int, text: str) -> None:
+        """The simulated hardware reported a fault (or its end): passed on to ground stations."""
+        ...
+
+    # --- ground stations (the GCS server) ------------------------------------------------------------
+    def status(self) -> Status: ...
+    def arm(self, force: bool = False) -> Result: ...
+    def disarm(self, force: bool = False) -> Result: ...
+    def set_mode(self, number: int) -> Result: ...
+    def takeoff(self, alt_m: float) -> Result: ...
+    def land(self) -> Result: ...
+    def rtl(self) -> Result: ...
+    def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result: ...
+    def gcs_lost(self) -> None: ...
+    def gcs_back(self) -> None: ...
+
+    def notify(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT for ground stations (e.g. a refused parameter write)."""
+        ...
+
+    def drain_messages(self) -> list[tuple[int, str]]: ...
+
+    @property
+    def changed(self) -> bool:
+        """Armed, mode or landed state changed since the last ``take_changed``: ground stations are told now."""
+        ...
+
+    def take_changed(self) -> bool: ...

@@ -1,0 +1,41 @@
+"""The flight-controller process's options, declared once (``hexlink.link.options``): its parser,
+``hexlink fc``, ``hexlink sitl`` and the launcher all derive from this class."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hexlink.link.options import ProcessOptions, option
+
+CONTROLLERS = ("smc", "pid")
+
+
+@dataclass(frozen=True)
+class FcOptions(ProcessOptions):
+    listen: str | None = option(None, "the sim-link address to listen on (default 127.0.0.1:9002+10N)",
+                                metavar="HOST:PORT")
+    controller: str = option("smc", "the attitude/altitude law: smc or pid (HX_CTRL switches it live)",
+                             choices=CONTROLLERS)
+    preset: str = option("default", "gain preset in controllers.toml: default (flies at 400 Hz) or paper "
+                                    "(Tables 2 and 3)")
+    feedforward: bool | None = option(None, "PID hover feed-forward on or off (default: the preset's)")
+    ideal_actuator: bool = option(False, "mix without clipping omega^2 at 0 (a diagnostic, not flyable)")
+    airframe: str | None = option(None, "the controller's airframe configuration (default: its nominal "
+                                        "data/airframe.toml; a simulator vehicle file works too)",
+                                  flags=("--airframe", "--vehicle"), metavar="FILE.toml")
+    airframe_set: tuple[str, ...] = option((), "change a parameter of the controller's airframe, e.g. "
+                                               "body.mass_kg=2.5 (repeatable)",
+                                           flags=("--airframe-set", "--set"), metavar="KEY=VALUE")
+    reference: str | None = option(None, "fly this scripted reference from start-up, e.g. 'paper', 'z=5' or "
+                                         "'0:z=2; 10:z=5,yaw=90deg'; without it the autopilot waits for a ground "
+                                         "station")
+    gcs: tuple[str, ...] = option((), "another ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or "
+                                      "tcpin:HOST:PORT (repeatable; defaults udpout:127.0.0.1:14550+10N and "
+                                      "tcpin:127.0.0.1:5760+10N; 'none' drops the defaults)", metavar="URL")
+    params: str | None = option(None, "parameter file: loaded at start if it exists, saved (atomically) on every "
+                                      "change", metavar="FILE.parm")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"--controller must be one of {CONTROLLERS}, got {self.controller!r}")

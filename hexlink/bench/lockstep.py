@@ -1,0 +1,167 @@
+"""`hexlink bench lockstep`: lockstep SITL ticks per second against the wire limit measured in the same run.
+
+- wire limit, raw: two processes bounce the same datagrams (ATTITUDE + LOCAL_POSITION_NED + SYSTEM_TIME
+  out, SERVO_OUTPUT_RAW back), pre-encoded: only system calls and process wake-ups.
+- wire limit, codec: the same ping-pong, each side packing and parsing its messages with the sim link's
+  own code (hexlink.link.wire), but no physics and no control. This is the limit a lockstep tick can reach.
+- lockstep: the real pair (``hexlink.launcher``) at speed-up 0, with and without logs.
+- ``--profile``: both processes under cProfile; a tick's time split into codec, system calls, physics,
+  control, logging and the rest.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import pstats
+import re
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+from hexlink.launcher import Pair, PairOptions
+from hexlink.link.endpoints import LOOPBACK
+from hexlink.link.rates import load_rates
+from hexlink.link.wire import (
+    FC_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+    Codec,
+    FrameAssembler,
+    decode_motor_answer,
+    encode_sensor_frame,
+    encode_servo_output,
+)
+
+FRAME = (1.0, 2.0, 5.0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, 0.001, 0.002, 0.003)
+PWM = [1500] * 6
+BENCH_INSTANCE = 70
+DONE = re.compile(r"sim done: (\d+) ticks, ([\d.]+) s simulated in ([\d.]+) s")
+
+
+def _echo(port_q, n: int, codec_on: bool) -> None:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((LOOPBACK, 0))
+    port_q.put(sock.getsockname()[1])
+    codec = Codec(1, FC_COMPONENT_ID)
+    asm = FrameAssembler()
+    answer = encode_servo_output(codec, 0, PWM)
+    for _ in range(n):
+        data, addr = sock.recvfrom(65535)
+        if codec_on:
+            frames, _ = asm.feed(codec.parse(data))
+            answer = encode_servo_output(codec, frames[0].t_us, PWM)
+        sock.sendto(answer, addr)
+    sock.close()
+
+
+def ping_pong(n: int, codec_on: bool) -> float:
+    """Exchanges per second between this process and an echo process over loopback UDP."""
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    warm = 200
+    p = ctx.Process(target=_echo, args=(q, n + warm, codec_on), daemon=True)
+    p.start()
+    port = q.get(timeout=10)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((LOOPBACK, 0))
+    sock.settimeout(5.0)
+    target = (LOOPBACK, port)
+    codec = Codec(1, SIM_COMPONENT_ID)
+    fixed = b"".join(encode_sensor_frame(codec, 0, FRAME))
+    t0 = 0.0
+    for i in range(n + warm):
+        if i == warm:
+            t0 = time.perf_counter()
+        if codec_on:
+            sock.sendto(b"".join(encode_sensor_frame(codec, i * 2500, FRAME)), target)
+            data = sock.recv(65535)
+            for m in codec.parse(data):
+                decode_motor_answer(m)
+        else:
+            sock.sendto(fixed, target)
+            sock.recv(65535)
+    rate = n / (time.perf_counter() - t0)
+    sock.close()
+    p.join(5)
+    return rate
+
+
+def lockstep_rate(seconds: float, log: bool, instance: int, prefix: dict[str, list[str]] | None = None,
+                  log_dir: str | None = None) -> float:
+    """Ticks per wall second of the real pair at speed-up 0 (measured by the simulator over its loop)."""
+    with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
+        opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds,
+                              log_dir=(log_dir or tmp) if log else None, python_prefix=prefix or {})
+        pair = Pair(opts)
+        pair.start()
+        sim = pair.children["sim"]
+        try:
+            sim.proc.wait(timeout=60 + 10 * seconds)
+        finally:
+            pair.stop()
+        for line in sim.lines:
+            m = DONE.search(line)
+            if m:
+                return int(m.group(1)) / float(m.group(3))
+        raise RuntimeError("the simulator did not report its loop: " + sim.last_error())
+
+
+CATEGORIES = (
+    ("socket calls, incl. waiting for the peer", ("method 'sendto'", "method 'recvfrom'", "method 'settimeout'",
+                                                  "method 'recv'", "method 'poll'", "select")),
+    ("codec (pymavlink)", ("pymavlink",)),
+    ("sim link layer (hexlink.link.wire)", ("hexlink/wire.py",)),
+    ("physics", ("sim/plants.py", "sim/simulator.py", "sim/integrator.py", "sim/disturbances.py",
+                 "sim/noise.py")),
+    ("ESC curve and kinematics", ("sim/esc.py", "sim/kinematics.py")),
+    ("control", ("firmware_model/",)),
+    ("logging", ("hexlink/logs.py",)),
+    ("sleep / pacing", ("time.sleep",)),
+)
+
+
+def profile_split(path: str, ticks: int) -> list[tuple[str, float]]:
+    """Own time (tottime) per category in microseconds per tick, from a cProfile dump."""
+    st = pstats.Stats(path)
+    totals: dict[str, float] = {}
+    for (filename, _line, func), (_cc, _nc, tottime, _ct, _callers) in st.stats.items():
+        key = f"{filename}:{func}"
+        cat = "other (loop, frames, Python)"
+        for name, needles in CATEGORIES:
+            if any(n in key for n in needles):
+                cat = name
+                break
+        if func == "<module>" or "importlib" in filename or "<frozen" in filename:
+            cat = "start-up (imports)"
+        totals[cat] = totals.get(cat, 0.0) + tottime
+    return sorted(((k, v / ticks * 1e6) for k, v in totals.items()), key=lambda kv: -kv[1])
+
+
+def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, profile: bool = False) -> str:
+    rates = load_rates()
+    raw = max(ping_pong(exchanges, codec_on=False) for _ in range(repeat))
+    wire = max(ping_pong(exchanges, codec_on=True) for _ in range(repeat))
+    plain = max(lockstep_rate(seconds, False, BENCH_INSTANCE) for _ in range(repeat))
+    logged = max(lockstep_rate(seconds, True, BENCH_INSTANCE) for _ in range(repeat))
+    hz = rates.controller_hz
+    lines = [f"Lockstep SITL at speed-up 0: controller {hz:g} Hz, physics {rates.physics_hz:g} Hz "
+             f"(rigid body, SMC), {seconds:g} simulated s per run, best of {repeat}; wire limits from "
+             f"{exchanges} exchanges in the same run",
+             f"{'':44}{'per s':>10}{'vs wire':>9}{'x real time':>13}",
+             f"{'wire limit, raw datagrams (no codec)':<44}{raw:>10.0f}{raw / wire:>9.2f}{raw / hz:>13.1f}",
+             f"{'wire limit, same frames packed and parsed':<44}{wire:>10.0f}{1.0:>9.2f}{wire / hz:>13.1f}",
+             f"{'lockstep pair, no logs':<44}{plain:>10.0f}{plain / wire:>9.2f}{plain / hz:>13.1f}",
+             f"{'lockstep pair, tlog + state log':<44}{logged:>10.0f}{logged / wire:>9.2f}{logged / hz:>13.1f}",
+             f"targets: >= 50% of the wire limit ({'met' if plain >= 0.5 * wire else 'NOT met'}), "
+             f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})"]
+    if profile:
+        with tempfile.TemporaryDirectory(prefix="hexlink-prof-") as tmp:
+            prefix = {k: ["-m", "cProfile", "-o", str(Path(tmp) / f"{k}.prof")] for k in ("sim", "fc")}
+            lockstep_rate(seconds, False, BENCH_INSTANCE, prefix=prefix)
+            ticks = int(round(seconds * hz))
+            lines.append("Where a tick's time goes (cProfile own time, us per tick; profiling slows everything "
+                         "about 2x, so read the split, not the sum):")
+            for key, name in (("sim", "simulator"), ("fc", "flight controller")):
+                split = profile_split(str(Path(tmp) / f"{key}.prof"), ticks)
+                lines.append(f"  {name}: " + ", ".join(f"{k} {v:.0f}" for k, v in split if v >= 0.5))
+    return "\n".join(lines)

@@ -1,0 +1,48 @@
+"""The state records that cross from the simulator, over the link, to the flight controller.
+
+Both are plain named tuples (unpack them, or read ``frame.z``): cheap to build and read on the per-tick
+path, and immutable, so a frame cannot change after it was sent.
+
+- ``SensorFrame``: what the sensors report each tick, and what one sim-link frame carries. Inside the code
+  it is world NWU (x north, y west, z up) and body FLU (x forward, y left, z up) with ZYX Euler angles and
+  body rates; ``hexlink.link.frames`` gives the same record in MAVLink's NED / FRD for the wire.
+- ``EulerState``: the paper's state vector s, with Euler-angle rates in place of body rates: what the
+  paper's controllers measure and what the simulator's state log records.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class SensorFrame(NamedTuple):
+    x: float        # position [m]
+    y: float
+    z: float
+    vx: float       # velocity [m/s]
+    vy: float
+    vz: float
+    roll: float     # ZYX Euler angles [rad]
+    pitch: float
+    yaw: float
+    p: float        # body rates [rad/s]
+    q: float
+    r: float
+
+
+class EulerState(NamedTuple):
+    x: float        # position [m]
+    y: float
+    z: float
+    vx: float       # velocity [m/s]
+    vy: float
+    vz: float
+    roll: float     # ZYX Euler angles [rad]
+    pitch: float
+    yaw: float
+    droll: float    # Euler-angle rates [rad/s]
+    dpitch: float
+    dyaw: float
+
+
+ZERO_FRAME = SensorFrame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -1,0 +1,208 @@
+"""The MAVLink boundary of the simulator <-> flight-controller link: messages, units, frame identity.
+
+Everything that knows a MAVLink field name for the sim link lives here (docs/sitl.md has the contract):
+
+- sim -> FC, one datagram per controller tick: ``SYSTEM_TIME``, ``ATTITUDE``, ``LOCAL_POSITION_NED``.
+  The frame's identity is its simulation time in whole microseconds, carried exactly by
+  ``SYSTEM_TIME.time_unix_usec`` (64 bits: on this link it is simulation time since the start, not Unix
+  time); ``time_boot_ms`` of all three is that time in ms (1 ms resolution, used only to tie the three
+  messages together).
+- FC -> sim: ``SERVO_OUTPUT_RAW`` with six PWMs [us] and ``time_usec`` = the answered frame's time modulo
+  2**32 (the field is 32 bits and wraps after 71.6 minutes; ``echo_age_us`` compares modulo 2**32), or
+  PX4-style ``HIL_ACTUATOR_CONTROLS`` (64-bit ``time_usec``, controls 0..1 mapped onto the PWM range).
+
+Frames are NED/FRD on the wire and NWU/FLU inside the code; ``hexlink.link.frames`` converts.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from hexlink.link.frames import frame_from_ned, frame_to_ned
+from hexlink.link.state import SensorFrame
+
+FC_COMPONENT_ID = 1                                  # MAV_COMP_ID_AUTOPILOT1
+SIM_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1         # 25: the simulator ("hardware") side
+ECHO_MODULUS = 1 << 32
+N_MOTORS = 6
+PWM_VALID_US = (800, 2200)                           # outside this (and not 0 = channel off): rejected
+
+
+def frame_time_us(tick: int, rate_hz: float) -> int:
+    """Simulation time of controller tick ``tick`` in whole microseconds: the frame's identity."""
+    return int(round(tick * 1_000_000 / rate_hz))
+
+
+class StampedFrame(NamedTuple):
+    t_us: int                    # simulation time [us]: the frame's identity
+    frame: SensorFrame           # NWU / FLU
+
+
+class MotorAnswer(NamedTuple):
+    echo_us: int                 # time of the frame answered: mod 2**32 (SERVO_OUTPUT_RAW) or exact (HIL_...)
+    pwm_us: tuple[int, ...]      # six pulse widths [us]
+    exact: bool                  # True when echo_us is the full 64-bit time
+
+
+class Codec:
+    """One MAVLink 2 endpoint identity: packs with its own sequence numbers, parses anything."""
+
+    def __init__(self, system_id: int, component_id: int):
+        if not (1 <= system_id <= 255 and 0 <= component_id <= 255):
+            raise ValueError(f"MAVLink ids out of range: system {system_id}, component {component_id}")
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.system_id = system_id
+        self.component_id = component_id
+        self.bad_data = 0
+        self.unknown = 0
+
+    def pack(self, msg) -> bytes:
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 255
+        return buf
+
+    def parse(self, data: bytes) -> list:
+        """Complete messages in ``data``; corrupt bytes (bad CRC, bad length) are counted in ``bad_data`` and
+        messages of an id this dialect does not know in ``unknown``, and both are skipped."""
+        msgs = self.mav.parse_buffer(data)
+        if not msgs:
+            return []
+        good = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                self.bad_data += 1
+            elif kind.startswith("UNKNOWN_"):
+                self.unknown += 1
+            else:
+                good.append(m)
+        return good
+
+
+# --- sim -> FC -----------------------------------------------------------------------------------------
+
+def encode_sensor_frame(codec: Codec, t_us: int, frame_nwu: SensorFrame | Sequence[float]) -> list[bytes]:
+    """The three messages of one sensor frame, each packed (a datagram is their concatenation)."""
+    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame_to_ned(frame_nwu)
+    ms = (t_us // 1000) & 0xFFFFFFFF
+    return [codec.pack(mavlink.MAVLink_system_time_message(t_us, ms)),
+            codec.pack(mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, p, q, r)),
+            codec.pack(mavlink.MAVLink_local_position_ned_message(ms, x, y, z, vx, vy, vz))]
+
+
+class FrameAssembler:
+    """Turns ATTITUDE + LOCAL_POSITION_NED (+ SYSTEM_TIME) messages into complete sensor frames.
+
+    A frame is complete when an ATTITUDE and a LOCAL_POSITION_NED with the same ``time_boot_ms`` have
+    arrived, in either order. Its time is the SYSTEM_TIME with that ``time_boot_ms`` if one came first
+    (exact microseconds), else ``time_boot_ms * 1000``. Messages from other ids are not frames: they are
+    returned to the caller as ``others``.
+    """
+
+    def __init__(self) -> None:
+        self._att = None
+        self._pos = None
+        self._time_ms = -1
+        self._time_us = 0
+        self.ignored = 0          # messages of a frame that never completed
+
+    def feed(self, msgs: Iterable) -> tuple[list[StampedFrame], list]:
+        frames: list[StampedFrame] = []
+        others = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "SYSTEM_TIME":
+                self._time_ms, self._time_us = m.time_boot_ms, m.time_unix_usec
+            elif kind == "ATTITUDE":
+                if self._att is not None:
+                    self.ignored += 1
+                self._att = m
+            elif kind == "LOCAL_POSITION_NED":
+                if self._pos is not None:
+                    self.ignored += 1
+                self._pos = m
+            else:
+                others.append(m)
+                continue
+            att, pos = self._att, self._pos
+            if att is None or pos is None:
+                continue
+            if att.time_boot_ms != pos.time_boot_ms:
+                # keep the newer of the two; the older one's partner was lost
+                if _ms_newer(att.time_boot_ms, pos.time_boot_ms):
+                    self._pos = None
+                else:
+                    self._att = None
+                self.ignored += 1
+                continue
+            ms = att.time_boot_ms
+            t_us = self._time_us if self._time_ms == ms else ms * 1000
+            frames.append(StampedFrame(t_us, frame_from_ned(
+                (pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz,
+                 att.roll, att.pitch, att.yaw, att.rollspeed, att.pitchspeed, att.yawspeed))))
+            self._att = self._pos = None
+        return frames, others
+
+
+def _ms_newer(a: int, b: int) -> bool:
+    return 0 < ((a - b) & 0xFFFFFFFF) < (1 << 31)
+
+
+def frame_is_finite(frame: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in frame)
+
+
+# --- FC -> sim -----------------------------------------------------------------------------------------
+
+def encode_servo_output(codec: Codec, t_us: int, pwm_us: Sequence[int]) -> bytes:
+    s = pwm_us
+    return codec.pack(mavlink.MAVLink_servo_output_raw_message(
+        t_us & 0xFFFFFFFF, 0, s[0], s[1], s[2], s[3], s[4], s[5], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+
+
+def decode_motor_answer(msg, pwm_min_us: int = 1000, pwm_max_us: int = 2000) -> MotorAnswer | None:
+    """A SERVO_OUTPUT_RAW (port 0) or HIL_ACTUATOR_CONTROLS as six PWMs; None if it is not a valid answer."""
+    kind = msg.get_type()
+    if kind == "SERVO_OUTPUT_RAW":
+        if msg.port != 0:
+            return None
+        pwm = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw, msg.servo5_raw, msg.servo6_raw)
+        lo, hi = PWM_VALID_US
+        if any(p != 0 and not lo <= p <= hi for p in pwm):
+            return None
+        return MotorAnswer(msg.time_usec, tuple(p if p else pwm_min_us for p in pwm), False)
+    if kind == "HIL_ACTUATOR_CONTROLS":
+        c = msg.controls[:N_MOTORS]
+        if not all(math.isfinite(v) and -0.01 <= v <= 1.01 for v in c):
+            return None
+        span = pwm_max_us - pwm_min_us
+        pwm = tuple(int(math.floor(pwm_min_us + span * min(1.0, max(0.0, v)) + 0.5)) for v in c)
+        return MotorAnswer(msg.time_usec, pwm, True)
+    return None
+
+
+def echo_age_us(sent_t_us: int, answer: MotorAnswer) -> int:
+    """How far behind the frame sent at ``sent_t_us`` the answered frame is [us]: 0 answers it, > 0 is an
+    older frame, < 0 a frame not yet sent. SERVO_OUTPUT_RAW's 32-bit echo is compared modulo 2**32."""
+    if answer.exact:
+        return sent_t_us - answer.echo_us
+    d = (sent_t_us - answer.echo_us) % ECHO_MODULUS
+    return d if d < ECHO_MODULUS // 2 else d - ECHO_MODULUS
+
+
+def statustext(severity: int, text: str):
+    """A STATUSTEXT (MAV_SEVERITY, at most 50 ASCII bytes): the simulator's hardware faults on the sim link and
+    the autopilot's messages to ground stations."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
+
+
+# --- ids -----------------------------------------------------------------------------------------------
+
+def sender(msg) -> tuple[int, int]:
+    return msg.get_srcSystem(), msg.get_srcComponent()

@@ -1,0 +1,58 @@
+"""The simulator process's options, declared once (``hexlink.link.options``): its parser, ``hexlink sim``,
+``hexlink sitl`` and the launcher all derive from this class."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hexlink.link.options import ProcessOptions, option, positive
+
+PLANTS = ("rigid_body", "paper")
+PAPER_DISTURBANCES = ("none", "jump", "load", "loss")
+
+
+@dataclass(frozen=True)
+class SimOptions(ProcessOptions):
+    fc: str | None = option(None, "the flight controller's sim-link address (default 127.0.0.1:9002+10N)",
+                            metavar="HOST:PORT")
+    bind: str | None = option(None, "this process's sim-link address (default 127.0.0.1:9003+10N)",
+                              metavar="HOST:PORT")
+    speedup: float = option(1.0, "lockstep pacing: F x wall clock; 0 = as fast as possible", metavar="F")
+    physics_substeps: int | None = option(None, "RK4 physics steps per controller tick (default 2, from rates.toml)",
+                                          metavar="N")
+    plant: str = option("rigid_body", "plant fidelity: rigid_body (6-DOF, motors, ground) or paper (eqs 2-7)",
+                        choices=PLANTS)
+    vehicle: str | None = option(None, "the simulated vehicle (default: the shipped hexacopter)",
+                                 metavar="FILE.toml")
+    vehicle_set: tuple[str, ...] = option((), "change a simulated-vehicle parameter, e.g. body.mass_kg=2.5 "
+                                              "(repeatable): a model error, the controller keeps its airframe",
+                                          flags=("--set",), metavar="KEY=VALUE")
+    disturbances: str | None = option(None, "a disturbance schedule (sim.disturbances)", metavar="FILE.toml")
+    paper_disturbance: str | None = option(None, "one of the paper's disturbances at --disturbance-time",
+                                           choices=PAPER_DISTURBANCES)
+    disturbance_time: float = option(10.0, "when the paper's disturbance starts [s]", metavar="S")
+    noise: bool = option(False, "add the paper's sensor noise (seeded by --seed)")
+    seed: int = option(0, "the random seed of the noise and the disturbances")
+    duration: float | None = option(None, "stop after this many simulated seconds", metavar="S")
+    answer_timeout: float = option(0.1, "lockstep: resend a frame after this long without its answer [s]",
+                                   metavar="S")
+    retries: int = option(3, "lockstep: resends before a frame counts as dropped")
+    link_timeout: float = option(30.0, "give up if the flight controller never answers within this [s]", metavar="S")
+    pwm_timeout: float = option(0.5, "no motor answer for this long [s] (simulated time in lockstep): the ESCs stop "
+                                     "the motors, until answers return", metavar="S")
+    peer_timeout: float = option(5.0, "give up if the flight controller stops answering for this long [s]",
+                                 metavar="S")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (math.isfinite(self.speedup) and self.speedup >= 0):
+            raise ValueError(f"--speedup: speed-up must be >= 0 (0 = as fast as possible), got {self.speedup}")
+        for name in ("answer_timeout", "link_timeout", "peer_timeout", "pwm_timeout", "duration"):
+            positive(name, getattr(self, name))
+        if self.retries < 0:
+            raise ValueError(f"--retries must be >= 0, got {self.retries}")
+        if self.physics_substeps is not None and not 1 <= self.physics_substeps <= 100:
+            raise ValueError(f"--physics-substeps must be in 1..100, got {self.physics_substeps}")
+        if self.plant not in PLANTS:
+            raise ValueError(f"--plant must be one of {PLANTS}, got {self.plant!r}")

@@ -1,0 +1,71 @@
+"""What the end-to-end tests share: starting the real pair (two OS processes on 127.0.0.1) and stopping it
+whatever happens, and connecting a ground station to it.
+
+Every test uses its own ``--instance`` (ports + 10 N), so tests run side by side (pytest -n) without
+sharing a port; the module docstrings say which instances each file takes. Every wait is bounded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from hexlink.client import Vehicle
+from hexlink.launcher import Flight, Pair, PairOptions, fly
+
+
+def gcs_udp(instance: int) -> str:
+    return f"udpin:127.0.0.1:{14550 + 10 * instance}"
+
+
+def gcs_tcp(instance: int) -> str:
+    return f"tcp:127.0.0.1:{5760 + 10 * instance}"
+
+
+@pytest.fixture
+def start_pair(tmp_path) -> Iterator[Callable[..., Pair]]:
+    """``start_pair(instance=40, controller="pid", ...)``: the pair started with ``PairOptions.of(...)`` (logs in
+    the test's tmp_path unless ``log_dir`` is given), running; every pair a test starts is stopped when it ends,
+    passed or failed."""
+    started: list[Pair] = []
+
+    def start(**options) -> Pair:
+        options.setdefault("log_dir", str(tmp_path / f"logs{options.get('instance', 0)}-{len(started)}"))
+        pair = Pair(PairOptions.of(**options))
+        started.append(pair)
+        pair.start()
+        return pair
+
+    yield start
+    for pair in started:
+        pair.stop()
+
+
+@pytest.fixture
+def fly_pair(tmp_path) -> Callable[..., Flight]:
+    """``fly_pair(instance=20, reference="z=5", duration=4)``: a whole lockstep flight (as fast as possible
+    unless ``speedup`` is given) of ``duration`` simulated seconds; returns what it left (summaries, states)."""
+
+    def run(timeout_s: float = 120.0, **options) -> Flight:
+        options.setdefault("speedup", 0.0)
+        options.setdefault("log_dir", str(tmp_path / f"i{options.get('instance', 0)}"))
+        return fly(PairOptions.of(**options), timeout_s=timeout_s)
+
+    return run
+
+
+@pytest.fixture
+def ground_station() -> Iterator[Callable[..., Vehicle]]:
+    """``ground_station(instance)``: a pymavlink ground station (``hexlink.client.Vehicle``) on the instance's
+    UDP port, sending its 1 Hz heartbeat; closed when the test ends."""
+    opened: list[Vehicle] = []
+
+    def connect(instance: int, url: str | None = None, **kw) -> Vehicle:
+        v = Vehicle(url or gcs_udp(instance), **kw)
+        opened.append(v)
+        return v
+
+    yield connect
+    for v in opened:
+        v.close()

@@ -1,0 +1,394 @@
+"""End-to-end with real ground-station clients: pymavlink (through hexlink.client), MAVProxy and MAVSDK
+against the real pair on 127.0.0.1. Instances 40-59; every wait is bounded."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from hexlink.client import Vehicle
+from hexlink.link.logs import load_states
+from tests.e2e.conftest import gcs_tcp, gcs_udp
+
+ROOT = Path(__file__).resolve().parents[2]
+FAILED, DENIED, UNSUPPORTED, ACCEPTED = 4, 2, 3, 0
+
+
+def _ready(v: Vehicle) -> None:
+    v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 15, "pre-arm ok and a position")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller, instance", [("smc", 40), ("pid", 41)])
+def test_pymavlink_arm_takeoff_hold_land(tmp_path, controller, instance, start_pair):
+    with start_pair(instance=instance, speedup=5.0, controller=controller) as run:
+        v = Vehicle(gcs_udp(run.opts.instance))
+        try:
+            _ready(v)
+            assert not v.armed and v.mode == "STABILIZE"
+            assert v.set_mode("GUIDED") == ACCEPTED
+            assert v.arm() == ACCEPTED
+            assert v.takeoff(5.0) == ACCEPTED
+            v.wait(lambda v: v.altitude_m > 4.85, 20, "5 m")
+            v.wait(lambda v: v.landed_state == 2, 5, "IN_AIR")
+            v.pump(2.0)                                           # about 10 s simulated
+            assert abs(v.altitude_m - 5.0) < 0.2
+            if controller == "smc":                               # switch to the PID in flight, by parameter
+                assert v.param_set("HX_CTRL", 1) == 1
+                v.pump(1.0)
+                assert abs(v.altitude_m - 5.0) < 0.3
+            v.goto_local(3.0, -2.0, 5.0)
+            v.wait(lambda v: abs(v.local_ned[0] - 3) < 0.15 and abs(v.local_ned[1] + 2) < 0.15, 20, "the target")
+            assert v.set_mode("LAND") == ACCEPTED
+            v.wait(lambda v: not v.armed, 30, "disarm on touchdown")
+            v.wait(lambda v: v.landed_state == 1, 5, "ON_GROUND")
+            assert v.altitude_m < 0.05
+            v.wait(lambda v: any("Land complete" in t for t in v.statustexts), 3, "the landing message")
+        finally:
+            v.close()
+    states = load_states(Path(run.opts.log_dir) / "sim_states.f64")
+    t, z = states[:, 0], states[:, 3]
+    assert z.max() < (5.3 if controller == "smc" else 5.6)
+    climb = np.diff(z) / np.diff(t)
+    assert climb.max() < 1.5 * 1.3                                # WPNAV_SPEED_UP 150 cm/s, with margin
+    airborne = np.nonzero(z > 0.3)[0]
+    descent = -climb[airborne[-1] - 400:airborne[-1]]              # the last 0.5 s above 0.3 m
+    assert 0.35 < descent.mean() < 0.65                           # LAND_SPEED 50 cm/s
+    if controller == "smc":
+        # the switch happened while hovering: no altitude excursion beyond 0.3 m in that stretch
+        hover = (t > t[airborne[0]] + 6) & (np.abs(states[:, 1]) < 0.05)
+        assert np.max(np.abs(z[hover] - 5.0)) < 0.3
+
+
+def test_bad_commands_are_refused_and_change_nothing(tmp_path, start_pair):
+    with start_pair(instance=42, speedup=1.0) as run:
+        v = Vehicle(gcs_udp(run.opts.instance))
+        try:
+            _ready(v)
+            assert v.takeoff(5.0) == FAILED and "not armed" in v.statustexts[-1]
+            assert v.arm() == ACCEPTED
+            assert v.takeoff(5.0) == FAILED and "GUIDED" in v.statustexts[-1]       # armed, but in STABILIZE
+            assert v.mode == "STABILIZE" and v.altitude_m < 0.05
+            assert v.set_mode("GUIDED") == ACCEPTED
+            for bad in (math.nan, math.inf, -5.0, 1e6):
+                assert v.takeoff(bad) == DENIED, bad
+            assert "altitude" in v.statustexts[-1]
+            assert v.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 99) == FAILED
+            assert v.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 5) == UNSUPPORTED     # no custom-mode flag
+            assert v.command(999, 1, 2, 3) == UNSUPPORTED
+            assert v.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7) == DENIED  # neither arm nor disarm
+            v.pump(0.5)
+            assert v.mode == "GUIDED" and v.armed and v.altitude_m < 0.05 and v.landed_state == 1
+            # a command addressed to another system gets no answer and does nothing
+            v.conn.mav.command_long_send(77, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+            assert v.pump(0.5, lambda v: v.latest.get("COMMAND_ACK")) is None and v.armed
+            # a retransmission (confirmation 1, same parameters) gets the same answer and acts once
+            acks = []
+            for confirmation in (0, 1):
+                v.conn.mav.command_long_send(v.target_system, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, confirmation,
+                                             0, 0, 0, 0, 0, 0, 4.0)
+                acks.append(v.pump(2.0, lambda v: v.latest.pop("COMMAND_ACK", None)))
+            assert [a.result for a in acks] == [ACCEPTED, ACCEPTED]
+            assert all(a.target_system == 250 and a.target_component == 190 for a in acks)
+            assert sum("Takeoff to 4 m" in t for t in v.statustexts) == 1
+            assert v.disarm() == FAILED and "flying" in v.statustexts[-1]     # in the air: refused
+            assert v.disarm(force=True) == ACCEPTED
+        finally:
+            v.close()
+
+
+def test_arm_is_refused_with_the_simulator_stopped():
+    fc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", "43"], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        v = Vehicle("udpin:127.0.0.1:14980")
+        try:
+            v.wait(lambda v: "SYS_STATUS" in v.latest, 5, "SYS_STATUS")
+            assert not v.prearm_ok
+            assert v.arm() == FAILED
+            assert "no sensor frames" in v.statustexts[-1]
+            v.pump(0.3)
+            assert not v.armed
+            hb = v.heartbeat
+            assert hb.type == 13 and hb.autopilot == 3 and hb.system_status == mavutil.mavlink.MAV_STATE_STANDBY
+        finally:
+            v.close()
+    finally:
+        fc.terminate()
+        fc.wait(20)
+
+
+def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair):
+    parm = tmp_path / "vehicle.parm"
+    with start_pair(instance=44, speedup=1.0, params=str(parm)) as run:
+        a = Vehicle(gcs_udp(run.opts.instance))
+        b = Vehicle(gcs_tcp(run.opts.instance))
+        try:
+            everything = b.param_list()
+            assert len(everything) > 40 and {"SMC_Z_LAMBDA", "PID_PIT_KD", "HX_CTRL", "LAND_SPEED"} <= set(everything)
+            assert a.param_set("SMC_Z_LAMBDA", 2.25) == 2.25
+            assert b.param_get("SMC_Z_LAMBDA") == 2.25
+            for bad in (math.nan, math.inf, 1e9, -1.0):
+                assert a.param_set("SMC_Z_LAMBDA", bad) == 2.25, bad          # refused: the old value echoed
+            assert "refused" in a.statustexts[-1].lower()
+            assert a.param_set("SYSID_THISMAV", 9) == 45                        # read-only
+            assert a.param_set("LAND_SPEED", 70) == 70
+        finally:
+            a.close()
+            b.close()
+    text = parm.read_text()
+    assert re.search(r"^SMC_Z_LAMBDA\s+2\.25$", text, re.M) and re.search(r"^LAND_SPEED\s+70$", text, re.M)
+    assert not (tmp_path / "vehicle.parm.tmp").exists()
+    with start_pair(instance=44, speedup=1.0, params=str(parm)) as run:
+        c = Vehicle(gcs_udp(run.opts.instance))
+        try:
+            assert c.param_get("SMC_Z_LAMBDA") == 2.25 and c.param_get("LAND_SPEED") == 70
+        finally:
+            c.close()
+
+
+class _Console:
+    """MAVProxy driven through its interactive console on a pipe; output collected by a thread."""
+
+    def __init__(self, url: str, cwd: Path):
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        exe = Path(sys.executable).with_name("mavproxy.py")
+        self.proc = subprocess.Popen([sys.executable, str(exe), f"--master={url}", "--no-state"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, cwd=cwd, env=env)
+        self.out: list[str] = []
+        self.lock = threading.Lock()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            with self.lock:
+                self.out.append(line)
+
+    def text(self) -> str:
+        with self.lock:
+            return "".join(self.out)
+
+    def send(self, line: str) -> None:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pattern: str, timeout: float, since: int = 0) -> re.Match:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = re.search(pattern, self.text()[since:])
+            if m:
+                return m
+            time.sleep(0.1)
+        raise AssertionError(f"MAVProxy never printed {pattern!r}; output:\n{self.text()[-3000:]}")
+
+    def close(self):
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(15)
+        except Exception:
+            self.proc.kill()
+
+
+@pytest.mark.slow
+def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
+    with start_pair(instance=45, speedup=2.0) as run:
+        con = _Console(gcs_udp(run.opts.instance), tmp_path)
+        try:
+            con.expect(r"online system 46", 20)
+            con.expect(r"Received \d+ parameters", 20)
+            n = len(con.text())
+            con.send("mode GUIDED")
+            con.expect(r"Mode GUIDED", 10, n)
+            con.send("arm throttle")
+            con.expect(r"ARMED", 10, n)
+            con.send("takeoff 5")
+            con.expect(r"NAV_TAKEOFF: ACCEPTED", 10, n)
+            end = time.monotonic() + 20
+            alt = 0
+            while time.monotonic() < end and alt < 4800:
+                mark = len(con.text())
+                con.send("status GLOBAL_POSITION_INT")
+                alt = int(con.expect(r"relative_alt : (-?\d+)", 5, mark).group(1))
+                time.sleep(0.3)
+            assert 4800 <= alt <= 5500
+            # a .parm file in our format, loaded by MAVProxy, reaches the vehicle
+            parm = tmp_path / "tuned.parm"
+            parm.write_text("SMC_Z_LAMBDA 1.75\nLAND_SPEED 60\n")
+            mark = len(con.text())
+            con.send(f"param load {parm}")
+            con.expect(r"Loaded \d+ parameters", 10, mark)
+            mark = len(con.text())
+            con.send("param show SMC_Z_LAMBDA")
+            con.expect(r"SMC_Z_LAMBDA\s+1\.75", 10, mark)
+            mark = len(con.text())
+            con.send("mode LAND")
+            con.expect(r"Mode LAND", 10, mark)
+            con.expect(r"DISARMED", 40, mark)
+        finally:
+            con.close()
+
+
+@pytest.mark.slow
+def test_mavsdk_arm_takeoff_land(tmp_path, start_pair):
+    mavsdk = pytest.importorskip("mavsdk.asyncio")
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+    async def until(get, check, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            v = await asyncio.wait_for(get(), 5)
+            if check(v):
+                return v
+            await asyncio.sleep(0.2)
+        raise AssertionError("MAVSDK never reported the expected state")
+
+    async def fly(port: int) -> dict:
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await sdk.first_autopilot(timeout_s=15)
+        assert system is not None
+        action, tel = ActionAsync(system), TelemetryAsync(system)
+        seen = {}
+        await until(tel.position, lambda p: not math.isnan(p.relative_altitude_m), 10)
+        await asyncio.wait_for(action.arm(), 10)
+        seen["armed"] = await until(tel.armed, bool, 5)
+        await asyncio.wait_for(action.set_takeoff_altitude(5.0), 10)
+        await asyncio.wait_for(action.takeoff(), 10)
+        seen["in_air"] = await until(tel.in_air, bool, 10)
+        seen["mode_flying"] = FlightMode(int(await tel.flight_mode()))
+        seen["alt"] = (await until(tel.position, lambda p: p.relative_altitude_m > 4.8, 20)).relative_altitude_m
+        await asyncio.wait_for(action.land(), 10)
+        await until(tel.armed, lambda a: not a, 40)
+        await until(tel.in_air, lambda a: not a, 10)
+        seen["landed_state"] = LandedState(int(await tel.landed_state()))
+        return seen
+
+    with start_pair(instance=46, speedup=2.0):
+        seen = asyncio.run(asyncio.wait_for(fly(14550 + 460), 120))
+    assert seen["armed"] and seen["in_air"] and 4.8 < seen["alt"] < 5.6
+    assert seen["mode_flying"] == FlightMode.OFFBOARD             # MAVSDK's name for ArduCopter's GUIDED
+    assert seen["landed_state"] == LandedState.ON_GROUND
+
+
+@pytest.mark.slow
+def test_demo_command_flies_and_reports(tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "hexlink", "demo", "--speedup", "8", "--instance", "47",
+                           "--out", str(out)], capture_output=True, text=True, timeout=180, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((out / "demo.json").read_text())
+    assert summary["result"] == "ok"
+    assert abs(summary["final_position_m"]["north"] - 5.0) < 0.3 and summary["final_position_m"]["up"] < 0.05
+    assert summary["touchdown_speed_mps"] < 0.8 and summary["link"]["sim_frames_lost"] == 0
+    assert (out / "demo_flight.png").stat().st_size > 10_000
+    assert "settle time" in proc.stdout and "touchdown speed" in proc.stdout
+
+
+@pytest.mark.slow
+def test_hexlink_client_commands(tmp_path, start_pair):
+    def hexlink(*args, timeout=60):
+        return subprocess.run([sys.executable, "-m", "hexlink", *args, "--instance", "48"], capture_output=True,
+                              text=True, timeout=timeout, cwd=ROOT)
+
+    with start_pair(instance=48, speedup=4.0):
+        time.sleep(1.0)                              # the pre-arm checks need a few frames
+        assert "ACCEPTED" in hexlink("mode", "guided").stdout
+        r = hexlink("arm")
+        assert r.returncode == 0 and "arm: ACCEPTED" in r.stdout
+        assert "ACCEPTED" in hexlink("takeoff", "3").stdout
+        r = hexlink("param", "get", "smc_z_lambda")
+        assert r.returncode == 0 and r.stdout.strip() == "SMC_Z_LAMBDA 1.5"
+        assert hexlink("param", "set", "LAND_SPEED", "80").stdout.strip() == "LAND_SPEED 80"
+        r = hexlink("param", "set", "LAND_SPEED", "5000")
+        assert r.returncode == 1 and "refused" in r.stdout
+        r = hexlink("param", "list", "SMC_")
+        assert r.returncode == 0 and len(r.stdout.splitlines()) == 12
+        r = hexlink("watch", "--seconds", "1.5")
+        assert r.returncode == 0 and "mode GUIDED" in r.stdout and "ARMED" in r.stdout
+        r = hexlink("mode", "NOSUCH")
+        assert r.returncode == 1 and "unknown mode" in r.stderr
+        assert "ACCEPTED" in hexlink("land").stdout
+    r = subprocess.run([sys.executable, "-m", "hexlink", "arm", "--instance", "49", "--timeout", "1"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 1 and "no vehicle heartbeat" in r.stderr
+
+
+@pytest.mark.slow
+def test_qgroundcontrol_connect_sequence_gets_prompt_answers(tmp_path, start_pair):
+    """QGroundControl cannot run here (no display): replay what it sends on connect (client-requirements.md
+    section 5) and check each answer it waits for."""
+    m = mavutil.mavlink
+    with start_pair(instance=50, speedup=2.0) as run:
+        v = Vehicle(gcs_udp(run.opts.instance))
+        try:
+            mav, sysid = v.conn.mav, v.target_system
+
+            def reply(kind, pred=lambda x: True, timeout=3.0):
+                v.latest.pop(kind, None)
+                return v.wait(lambda v: (x := v.latest.get(kind)) is not None and pred(x) and x, timeout, kind)
+
+            mav.command_long_send(sysid, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                  0, 0, 0, 0, 0, 0)
+            av = reply("AUTOPILOT_VERSION")
+            assert av.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and av.flight_sw_version >> 24 == 4
+            assert v.command(m.MAV_CMD_REQUEST_MESSAGE, 435) == DENIED          # AVAILABLE_MODES
+            assert v.command(m.MAV_CMD_REQUEST_MESSAGE, 397) == DENIED          # COMPONENT_METADATA
+            # MAVLink FTP: OpenFileRO @PARAM/param.pck -> NAK FileNotFound, so it falls back to PARAM_*
+            path = b"@PARAM/param.pck?withdefaults=1"
+            payload = bytearray(251)
+            payload[0:2] = (7).to_bytes(2, "little")
+            payload[3], payload[4] = 4, len(path)                                   # OpenFileRO, size
+            payload[12:12 + len(path)] = path
+            mav.file_transfer_protocol_send(0, sysid, 1, list(payload))
+            nak = bytes(reply("FILE_TRANSFER_PROTOCOL").payload)
+            assert nak[3] == 129 and nak[5] == 4 and nak[12] == 10 and int.from_bytes(nak[0:2], "little") == 8
+            for mission_type in (0, 1, 2):
+                mav.mission_request_list_send(sysid, 1, mission_type)
+                mc = reply("MISSION_COUNT", lambda x, t=mission_type: x.mission_type == t)
+                assert mc.count == 0 and mc.target_system == 250
+            assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_HOME_POSITION, 1e6) == ACCEPTED
+            assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 1e6) == DENIED
+            mav.request_data_stream_send(sysid, 1, m.MAV_DATA_STREAM_ALL, 4, 1)
+            mav.timesync_send(0, 123456789)
+            ts = reply("TIMESYNC")
+            assert ts.ts1 == 123456789 and ts.tc1 > 0
+            # SET_MODE (the legacy message) is acked as command 11, and the heartbeat shows the mode
+            mav.set_mode_send(sysid, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
+            ack = reply("COMMAND_ACK", lambda a: a.command == 11)
+            assert ack.result == ACCEPTED
+            v.wait(lambda v: v.mode == "GUIDED", 3, "GUIDED")
+            assert v.arm() == ACCEPTED
+            # QGC's APM takeoff: COMMAND_INT NAV_TAKEOFF in a relative-altitude frame; any other frame is denied
+            v.latest.pop("COMMAND_ACK", None)
+            mav.command_int_send(sysid, 1, m.MAV_FRAME_GLOBAL, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 4.0)
+            assert reply("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_NAV_TAKEOFF).result == DENIED
+            mav.command_int_send(sysid, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, m.MAV_CMD_NAV_TAKEOFF, 0, 0,
+                                 0, 0, 0, 0, 0, 0, 4.0)
+            assert reply("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_NAV_TAKEOFF).result == ACCEPTED
+            v.wait(lambda v: v.altitude_m > 3.8, 15, "4 m")
+            # a move by SET_POSITION_TARGET_GLOBAL_INT, 10 m north of home
+            home = reply("HOME_POSITION")
+            lat = home.latitude + int(round(10.0 / 6378137.0 * 180 / math.pi * 1e7))
+            position_only = 0b0000_1111_1111_1000
+            mav.set_position_target_global_int_send(0, sysid, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, position_only,
+                                                    lat, home.longitude, 4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            v.wait(lambda v: abs(v.local_ned[0] - 10.0) < 0.3, 20, "10 m north")
+            g = v.latest["GLOBAL_POSITION_INT"]
+            assert abs(g.lat - lat) < 30 and abs(g.relative_alt - 4000) < 300
+        finally:
+            v.close()
