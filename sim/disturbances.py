@@ -123,7 +123,7 @@ class DisturbanceSchedule:
 
 def paper_disturbance(kind: str, mass_kg: float, gravity_mps2: float, t_d: float = 10.0,
                       z_ref_m: float = 5.0) -> DisturbanceSpec:
-    """The three readings of the paper's "30 % for altitude and pi/180 for each angle" (CORRECTIONS s. 4)."""
+    """The three readings of the paper's "30 % for altitude and pi/180 for each angle" (docs/paper.md, section 4)."""
     deg = math.pi / 180.0
     if kind == "none" or kind == "noise":
         return DisturbanceSpec()

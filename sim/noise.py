@@ -12,7 +12,7 @@ PAPER_NOISE_SIGMAS = (0.02, 0.02, 0.02, 0.05, 0.05, 0.05, 1e-3, 1e-3, 1e-3, 1e-2
 
 @dataclass(frozen=True)
 class NoiseSpec:
-    """Standard deviations per sensor-frame element (CORRECTIONS.md section 4 for z and the angles)."""
+    """Standard deviations per sensor-frame element (docs/paper.md section 4 for z and the angles)."""
 
     sigmas: tuple[float, ...] = PAPER_NOISE_SIGMAS
     seed: int = 0

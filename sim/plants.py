@@ -25,7 +25,7 @@ from hexlink.link.kinematics import (
     quat_to_euler,
     wrap_pi,
 )
-from hexlink.link.state import EulerState, SensorFrame
+from hexlink.link.state import EulerState, SensorFrame, new_record
 from sim.integrator import rk4_step
 from sim.params import VehicleParams
 
@@ -105,7 +105,7 @@ class PaperPlant:
 
     def sensor_frame(self, x: State) -> SensorFrame:
         p, q, r = euler_rates_to_body_rates(x[6], x[7], x[9], x[10], x[11])
-        return SensorFrame(x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], wrap_pi(x[8]), p, q, r)
+        return new_record(SensorFrame, (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], wrap_pi(x[8]), p, q, r))
 
     def euler_state(self, x: State) -> EulerState:
         return EulerState._make(x)
@@ -297,12 +297,12 @@ class RigidBodyPlant:
 
     def sensor_frame(self, x: State) -> SensorFrame:
         roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
-        return SensorFrame(x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, x[10], x[11], x[12])
+        return new_record(SensorFrame, (x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, x[10], x[11], x[12]))
 
     def euler_state(self, x: State) -> EulerState:
         roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
         droll, dpitch, dyaw = body_rates_to_euler_rates(roll, pitch, x[10], x[11], x[12])
-        return EulerState(x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, droll, dpitch, dyaw)
+        return new_record(EulerState, (x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, droll, dpitch, dyaw))
 
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State:
         y = list(x)

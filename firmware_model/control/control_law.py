@@ -14,14 +14,14 @@ from firmware_model.control.controllers import Controller, Setpoint
 from firmware_model.control.mixer import Mixer
 from hexlink.link.airframe import Airframe, EscCurve
 from hexlink.link.kinematics import body_rates_to_euler_rates
-from hexlink.link.state import EulerState, SensorFrame
+from hexlink.link.state import EulerState, SensorFrame, new_record
 
 
 def measurement_from_frame(frame: SensorFrame | Sequence[float]) -> EulerState:
     """The paper's controller state: body rates become Euler-angle rates."""
     x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
     droll, dpitch, dyaw = body_rates_to_euler_rates(roll, pitch, p, q, r)
-    return EulerState(x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw)
+    return new_record(EulerState, (x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw))
 
 
 class ControlLaw:

@@ -96,14 +96,12 @@ def _profile(seconds: float, rates: Rates) -> str:
     return buf.getvalue()
 
 
-def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False) -> str:
+def measure(seconds: float = 20.0, repeat: int = 3) -> dict:
+    """The figures of the benchmark: the floor and each configuration in x real time (best and median)."""
     default = load_rates()
     one_khz = Rates(controller_hz=500.0, physics_substeps=2)
-    lines = ["hexlink bench sim: closed-loop flight (rigid_body, SMC default gains, climb to 5 m and hold), "
-             f"{seconds:g} simulated s per run, best and median of {repeat}"]
     floor = [numpy_floor(min(seconds, 5.0)) / min(seconds, 5.0) for _ in range(repeat)]
-    floor_x = 1.0 / min(floor)
-    lines.append(f"  floor: numpy RK4, paper model, 1 kHz: {floor_x:6.1f} x real time (best)")
+    out = {"seconds": seconds, "repeat": repeat, "floor_x": 1.0 / min(floor), "runs": []}
     for label, rates in ((f"default rates ({default.controller_hz:g} Hz control, {default.physics_hz:g} Hz physics)",
                           default),
                          (f"1 kHz physics ({one_khz.controller_hz:g} Hz control x {one_khz.physics_substeps})",
@@ -112,12 +110,24 @@ def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False) -> 
         for _ in range(repeat):
             wall, z_end = flight(seconds, rates)
             walls.append(wall)
-        best, med = seconds / min(walls), seconds / statistics.median(walls)
-        lines.append(f"  {label}: {best:6.1f} x real time best, {med:6.1f} x median, "
-                     f"{best / floor_x:4.1f} x the floor; {rates.controller_hz * best:,.0f} ticks/s; "
-                     f"final z {z_end:.3f} m")
+        out["runs"].append({"label": label, "controller_hz": rates.controller_hz, "best_x": seconds / min(walls),
+                            "median_x": seconds / statistics.median(walls), "final_z_m": z_end})
+    return out
+
+
+def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False) -> str:
+    m = measure(seconds, repeat)
+    floor_x = m["floor_x"]
+    lines = ["hexlink bench sim: closed-loop flight (rigid_body, SMC default gains, climb to 5 m and hold), "
+             f"{seconds:g} simulated s per run, best and median of {repeat}",
+             f"  floor: numpy RK4, paper model, 1 kHz: {floor_x:6.1f} x real time (best)"]
+    for r in m["runs"]:
+        best = r["best_x"]
+        lines.append(f"  {r['label']}: {best:6.1f} x real time best, {r['median_x']:6.1f} x median, "
+                     f"{best / floor_x:4.1f} x the floor; {r['controller_hz'] * best:,.0f} ticks/s; "
+                     f"final z {r['final_z_m']:.3f} m")
     if profile:
         lines.append("")
         lines.append("Where a tick's time goes (cProfile, default rates, 5 simulated s; profiling slows it down):")
-        lines.append(_profile(5.0, default))
+        lines.append(_profile(5.0, load_rates()))
     return "\n".join(lines)

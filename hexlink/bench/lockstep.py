@@ -110,12 +110,12 @@ CATEGORIES = (
     ("socket calls, incl. waiting for the peer", ("method 'sendto'", "method 'recvfrom'", "method 'settimeout'",
                                                   "method 'recv'", "method 'poll'", "select")),
     ("codec (pymavlink)", ("pymavlink",)),
-    ("sim link layer (hexlink.link.wire)", ("hexlink/wire.py",)),
+    ("sim link layer (hexlink.link.wire)", ("hexlink/link/wire.py", "hexlink/link/frames.py")),
     ("physics", ("sim/plants.py", "sim/simulator.py", "sim/integrator.py", "sim/disturbances.py",
                  "sim/noise.py")),
-    ("ESC curve and kinematics", ("sim/esc.py", "sim/kinematics.py")),
+    ("ESC curve and kinematics", ("hexlink/link/airframe.py", "hexlink/link/kinematics.py")),
     ("control", ("firmware_model/",)),
-    ("logging", ("hexlink/logs.py",)),
+    ("logging", ("hexlink/link/logs.py",)),
     ("sleep / pacing", ("time.sleep",)),
 )
 
@@ -137,12 +137,19 @@ def profile_split(path: str, ticks: int) -> list[tuple[str, float]]:
     return sorted(((k, v / ticks * 1e6) for k, v in totals.items()), key=lambda kv: -kv[1])
 
 
+def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE) -> dict:
+    """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second."""
+    return {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
+            "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
+            "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat)),
+            "plain": max(lockstep_rate(seconds, False, instance) for _ in range(repeat)),
+            "logged": max(lockstep_rate(seconds, True, instance) for _ in range(repeat))}
+
+
 def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, profile: bool = False) -> str:
     rates = load_rates()
-    raw = max(ping_pong(exchanges, codec_on=False) for _ in range(repeat))
-    wire = max(ping_pong(exchanges, codec_on=True) for _ in range(repeat))
-    plain = max(lockstep_rate(seconds, False, BENCH_INSTANCE) for _ in range(repeat))
-    logged = max(lockstep_rate(seconds, True, BENCH_INSTANCE) for _ in range(repeat))
+    m = measure(seconds, repeat, exchanges)
+    raw, wire, plain, logged = m["raw"], m["wire"], m["plain"], m["logged"]
     hz = rates.controller_hz
     lines = [f"Lockstep SITL at speed-up 0: controller {hz:g} Hz, physics {rates.physics_hz:g} Hz "
              f"(rigid body, SMC), {seconds:g} simulated s per run, best of {repeat}; wire limits from "

@@ -106,12 +106,12 @@ def floor(seconds: float, rate: float = 400.0) -> dict:
             "lateness_ms": percentiles_ms(array("d", lateness)), "round_trip_ms": percentiles_ms(rtt)}
 
 
-def pair(seconds: float) -> dict:
+def pair(seconds: float, instance: int = BENCH_INSTANCE) -> dict:
     from hexlink.client import Vehicle
     from hexlink.launcher import Pair, PairOptions
     from hexlink.report import load_loop, read_tlog, sim_link_report
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-rt-") as tmp:
-        opts = PairOptions.of(instance=BENCH_INSTANCE, clock="realtime", reference="z=5", duration=seconds,
+        opts = PairOptions.of(instance=instance, clock="realtime", reference="z=5", duration=seconds,
                            log_dir=tmp)
         p = Pair(opts)
         p.start()
@@ -119,7 +119,7 @@ def pair(seconds: float) -> dict:
         gcs = {"messages": 0}
 
         def ground_station():
-            v = Vehicle(f"udpin:127.0.0.1:{14550 + 10 * BENCH_INSTANCE}", timeout_s=20)
+            v = Vehicle(f"udpin:127.0.0.1:{14550 + 10 * instance}", timeout_s=20)
             v.command(512, 148)          # AUTOPILOT_VERSION, as clients do on connect
             while not stop.is_set():
                 v.pump(0.2)

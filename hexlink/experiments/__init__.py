@@ -1,1 +1,4 @@
-"""Headless experiments: the paper tables, the rate study, benchmarks."""
+"""The experiments (``hexlink experiment``): the paper's tables and robustness tests (``paper``, through the real
+processes in ``sitl_paper``), the sampled-controller study (``rate``), SMC against PID over a bad link
+(``link_sweep``), on one in-process closed loop (``closed_loop``) with the paper's figures of merit
+(``metrics``) and plots (``plots``)."""

@@ -1,7 +1,7 @@
 """The closed loop, in-process: a simulated vehicle and a controller, continuous or sampled.
 
 - continuous (``rate_hz=None``): the control law is evaluated in every RK4 stage and the controller
-  states are integrated with the plant, as the paper's Simulink model (CORRECTIONS.md section 4);
+  states are integrated with the plant, as the paper's Simulink model (docs/paper.md, section 4);
   IAE is integrated as extra ODE states.
 - sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs
   ``substeps`` RK4 steps per tick, exactly the scheme of the SITL pair; an optional loop delay holds

@@ -1,4 +1,4 @@
-"""`hexlink experiment paper`: the paper's comparison and robustness tests (CORRECTIONS.md section 4).
+"""`hexlink experiment paper`: the paper's comparison and robustness tests (docs/paper.md, section 4).
 
 Runs, each T = 20 s from rest with the 5 m / 5 degree steps at t = 0:
 - tables: disturbances none, jump, load, loss (at 10 s), noise x controllers smc, pid, pid_ff and the

@@ -1,5 +1,5 @@
 """`hexlink experiment rate`: what sampling the paper's continuous-time controllers changes
-(CORRECTIONS.md section 5).
+(docs/paper.md, section 5).
 
 Inside the SMC boundary layer each channel behaves like s' = -(a / delta) s with a the channel's
 authority. Sampled at period h with a zero-order hold and a loop delay D = (m + alpha) h, the
@@ -32,7 +32,7 @@ CHATTER_THRESHOLD = 1.0    # full +-k_D swings per second of the settled control
 
 
 def channel_authority(axis: str, vehicle: VehicleParams) -> float:
-    """a of CORRECTIONS.md section 5 per unit k_D (hover, level): 1/m, l/Ix, l/Iy, 1/Iz."""
+    """a of docs/paper.md section 5 per unit k_D (hover, level): 1/m, l/Ix, l/Iy, 1/Iz."""
     b, l = vehicle.body, vehicle.rotors.arm_length_m
     return {"z": 1.0 / b.mass_kg, "roll": l / b.ixx_kgm2, "pitch": l / b.iyy_kgm2, "yaw": 1.0 / b.izz_kgm2}[axis]
 

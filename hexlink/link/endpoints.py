@@ -1,4 +1,4 @@
-"""Ports and addresses: the defaults of DESIGN section 3/4, shifted by 10 per instance."""
+"""Ports and addresses of the pair and its ground-station links (docs/sitl.md), shifted by 10 per instance."""
 
 from __future__ import annotations
 

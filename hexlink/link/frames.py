@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from hexlink.link.kinematics import wrap_pi
-from hexlink.link.state import SensorFrame
+from hexlink.link.state import SensorFrame, new_record
 
 Vec3 = tuple[float, float, float]
 
@@ -43,7 +43,7 @@ euler_ned_to_zup = euler_zup_to_ned
 def frame_to_ned(frame: SensorFrame | Sequence[float]) -> SensorFrame:
     """A sensor frame from NWU/FLU into NED/FRD: the same record, its fields in MAVLink's frames."""
     x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
-    return SensorFrame(x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r)
+    return new_record(SensorFrame, (x, -y, -z, vx, -vy, -vz, roll, -pitch, wrap_pi(-yaw), p, -q, -r))
 
 
 frame_from_ned = frame_to_ned  # the inverse, since the flip is its own inverse

@@ -1,6 +1,6 @@
 """Attitude kinematics shared by the simulator and the flight controller.
 
-Frames (CORRECTIONS.md section 1): world x north, y west, z up (NWU); body x forward, y left, z up (FLU);
+Frames (docs/paper.md, section 1): world x north, y west, z up (NWU); body x forward, y left, z up (FLU);
 Euler angles ZYX, R = Rz(psi) Ry(theta) Rx(phi), rotating body vectors into the world frame.
 Quaternions are (w, x, y, z), body -> world. Plain floats: these run in the per-tick path.
 """

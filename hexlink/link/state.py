@@ -46,3 +46,7 @@ class EulerState(NamedTuple):
 
 
 ZERO_FRAME = SensorFrame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+# On the per-tick path the records are built with ``new_record(SensorFrame, (x, y, ...))``: tuple.__new__ skips
+# the NamedTuple's Python-level __new__, which costs twice as much as the tuple itself.
+new_record = tuple.__new__

@@ -3,14 +3,11 @@ against the real pair on 127.0.0.1. Instances 40-59; every wait is bounded."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
-import os
 import re
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -159,130 +156,48 @@ def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair)
             c.close()
 
 
-class _Console:
-    """MAVProxy driven through its interactive console on a pipe; output collected by a thread."""
-
-    def __init__(self, url: str, cwd: Path):
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        exe = Path(sys.executable).with_name("mavproxy.py")
-        self.proc = subprocess.Popen([sys.executable, str(exe), f"--master={url}", "--no-state"],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, cwd=cwd, env=env)
-        self.out: list[str] = []
-        self.lock = threading.Lock()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            with self.lock:
-                self.out.append(line)
-
-    def text(self) -> str:
-        with self.lock:
-            return "".join(self.out)
-
-    def send(self, line: str) -> None:
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pattern: str, timeout: float, since: int = 0) -> re.Match:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            m = re.search(pattern, self.text()[since:])
-            if m:
-                return m
-            time.sleep(0.1)
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; output:\n{self.text()[-3000:]}")
-
-    def close(self):
-        try:
-            self.proc.stdin.close()
-            self.proc.wait(15)
-        except Exception:
-            self.proc.kill()
+def _tool(name: str, *args: str, timeout: float = 150.0) -> dict:
+    """Run one of the tools/ flights; its last output line is its JSON report."""
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / name), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0 and report["ok"], (report, proc.stderr[-2000:])
+    return report
 
 
 @pytest.mark.slow
 def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
-    with start_pair(instance=45, speedup=2.0) as run:
-        con = _Console(gcs_udp(run.opts.instance), tmp_path)
-        try:
-            con.expect(r"online system 46", 20)
-            con.expect(r"Received \d+ parameters", 20)
-            n = len(con.text())
-            con.send("mode GUIDED")
-            con.expect(r"Mode GUIDED", 10, n)
-            con.send("arm throttle")
-            con.expect(r"ARMED", 10, n)
-            con.send("takeoff 5")
-            con.expect(r"NAV_TAKEOFF: ACCEPTED", 10, n)
-            end = time.monotonic() + 20
-            alt = 0
-            while time.monotonic() < end and alt < 4800:
-                mark = len(con.text())
-                con.send("status GLOBAL_POSITION_INT")
-                alt = int(con.expect(r"relative_alt : (-?\d+)", 5, mark).group(1))
-                time.sleep(0.3)
-            assert 4800 <= alt <= 5500
-            # a .parm file in our format, loaded by MAVProxy, reaches the vehicle
-            parm = tmp_path / "tuned.parm"
-            parm.write_text("SMC_Z_LAMBDA 1.75\nLAND_SPEED 60\n")
-            mark = len(con.text())
-            con.send(f"param load {parm}")
-            con.expect(r"Loaded \d+ parameters", 10, mark)
-            mark = len(con.text())
-            con.send("param show SMC_Z_LAMBDA")
-            con.expect(r"SMC_Z_LAMBDA\s+1\.75", 10, mark)
-            mark = len(con.text())
-            con.send("mode LAND")
-            con.expect(r"Mode LAND", 10, mark)
-            con.expect(r"DISARMED", 40, mark)
-        finally:
-            con.close()
+    """MAVProxy typed at through its console (tools/fly_mavproxy.py): online, the parameter list, GUIDED, arm,
+    takeoff to 5 m, a .parm file in our format loaded by MAVProxy reaching the vehicle, LAND, disarmed."""
+    parm = tmp_path / "tuned.parm"
+    parm.write_text("SMC_Z_LAMBDA 1.75\nLAND_SPEED 60\n")
+    with start_pair(instance=45, speedup=2.0):
+        seen = _tool("fly_mavproxy.py", "--master", gcs_udp(45), "--param-file", str(parm))
+    assert seen["online_system"] == 46 and seen["parameters"] > 50
+    assert 4800 <= seen["relative_alt_mm"] <= 5500
+    assert seen["params_shown"] == {"SMC_Z_LAMBDA": 1.75, "LAND_SPEED": 60.0}
+    assert seen["disarmed"]
 
 
 @pytest.mark.slow
-def test_mavsdk_arm_takeoff_land(tmp_path, start_pair):
-    mavsdk = pytest.importorskip("mavsdk.asyncio")
-    from mavsdk.asyncio.plugins.action import ActionAsync
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-    from mavsdk.plugins.telemetry import FlightMode, LandedState
-
-    async def until(get, check, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            v = await asyncio.wait_for(get(), 5)
-            if check(v):
-                return v
-            await asyncio.sleep(0.2)
-        raise AssertionError("MAVSDK never reported the expected state")
-
-    async def fly(port: int) -> dict:
-        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=15)
-        assert system is not None
-        action, tel = ActionAsync(system), TelemetryAsync(system)
-        seen = {}
-        await until(tel.position, lambda p: not math.isnan(p.relative_altitude_m), 10)
-        await asyncio.wait_for(action.arm(), 10)
-        seen["armed"] = await until(tel.armed, bool, 5)
-        await asyncio.wait_for(action.set_takeoff_altitude(5.0), 10)
-        await asyncio.wait_for(action.takeoff(), 10)
-        seen["in_air"] = await until(tel.in_air, bool, 10)
-        seen["mode_flying"] = FlightMode(int(await tel.flight_mode()))
-        seen["alt"] = (await until(tel.position, lambda p: p.relative_altitude_m > 4.8, 20)).relative_altitude_m
-        await asyncio.wait_for(action.land(), 10)
-        await until(tel.armed, lambda a: not a, 40)
-        await until(tel.in_air, lambda a: not a, 10)
-        seen["landed_state"] = LandedState(int(await tel.landed_state()))
-        return seen
-
+def test_mavsdk_arm_takeoff_land(start_pair):
+    """MAVSDK-Python (tools/fly_mavsdk.py): arm, takeoff to 5 m, land, on the ground and disarmed."""
+    pytest.importorskip("mavsdk.asyncio")
     with start_pair(instance=46, speedup=2.0):
-        seen = asyncio.run(asyncio.wait_for(fly(14550 + 460), 120))
-    assert seen["armed"] and seen["in_air"] and 4.8 < seen["alt"] < 5.6
-    assert seen["mode_flying"] == FlightMode.OFFBOARD             # MAVSDK's name for ArduCopter's GUIDED
-    assert seen["landed_state"] == LandedState.ON_GROUND
+        seen = _tool("fly_mavsdk.py", "--connect", "udpin://127.0.0.1:15010")
+    assert seen["armed"] and seen["in_air"] and 4.8 < seen["altitude_m"] < 5.6
+    assert seen["mode_flying"] == "OFFBOARD"                    # MAVSDK's name for ArduCopter's GUIDED
+    assert seen["landed_state"] == "ON_GROUND"
+
+
+@pytest.mark.slow
+def test_plain_pymavlink_script_flies_it(start_pair):
+    """The raw pymavlink script (tools/fly_pymavlink.py), written as a user would, with no hexlink imports."""
+    with start_pair(instance=51, speedup=4.0):
+        seen = _tool("fly_pymavlink.py", "--connect", gcs_udp(51), "--hold", "1")
+    assert seen["system"] == 52 and abs(seen["hold_altitude_m"] - 5.0) < 0.2 and seen["max_altitude_m"] < 5.5
+    assert seen["modes_seen"][-2:] == [4, 9] and seen["final_altitude_m"] < 0.1
+    assert "Land complete: disarming" in seen["messages"]
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""The mixer: M of CORRECTIONS.md section 2, its pseudoinverse, clipping and eq (12)."""
+"""The mixer: M of docs/paper.md section 2, its pseudoinverse, clipping and eq (12)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from sim.params import load_vehicle
 from sim.plants import PaperPlant, RigidBodyPlant
 
 B = 2.98e-6
-D = B  # CORRECTIONS #7: d = b by default
+D = B  # docs/paper.md, correction 7: d = b by default
 R3 = math.sqrt(3.0) / 2.0
 
 EXPECTED_M = np.array([
@@ -140,7 +140,7 @@ def test_plants_use_the_same_omega():
     u = PaperPlant(v).command(w2)
     assert u[4] == pytest.approx(omega, rel=1e-12)
     np.testing.assert_allclose(u[:4], EXPECTED_M @ np.array(w2), rtol=1e-12, atol=1e-12)
-    # rigid body: net rotor angular momentum along z_b is -Jr * omega (CORRECTIONS section 1)
+    # rigid body: net rotor angular momentum along z_b is -Jr * omega (docs/paper.md, section 1)
     rb = RigidBodyPlant(v)
     h_z = rb.rotor_wrench(w)[4]
     assert h_z == pytest.approx(-v.rotors.rotor_inertia_kgm2 * omega, rel=1e-12)

@@ -220,7 +220,7 @@ def test_rigid_body_command_limits():
 # --- the equations themselves ------------------------------------------------------------------------
 
 def _paper_eqs(x, u, dist, v):
-    """CORRECTIONS.md section 2, written out independently of sim.plants (z > 0: no ground)."""
+    """docs/paper.md section 2, written out independently of sim.plants (z > 0: no ground)."""
     _, _, _, vx, vy, vz, phi, th, psi, dphi, dth, dpsi = x
     u1, u2, u3, u4, w = u
     fx, fy, fz, tx, ty, tz, scale = dist[:7]
@@ -253,7 +253,7 @@ def test_paper_derivative_is_corrected_eqs_2_to_7(seed):
     u = plant.command(w2)
     dist = (*rng.uniform(-2.0, 2.0, 6), 0.7, 0.0, 0.0, 0.0)
     np.testing.assert_allclose(plant.derivative(x, u, dist), _paper_eqs(x, u, dist, v), rtol=1e-12, atol=1e-12)
-    # the gyroscopic terms are present with their signs (CORRECTIONS #2): omega alone changes roll/pitch
+    # the gyroscopic terms are present with their signs (docs/paper.md, correction 2): omega alone changes roll/pitch
     u_no_w = (*u[:4], 0.0)
     d1, d0 = plant.derivative(x, u, dist), plant.derivative(x, u_no_w, dist)
     jr = v.rotors.rotor_inertia_kgm2

@@ -28,9 +28,9 @@ def test_shipped_toml_is_table_1():
     assert v.rotors.thrust_coeff == pytest.approx(2.98e-6, rel=1e-12)
     assert v.rotors.arm_length_m == pytest.approx(0.30, rel=1e-12)
     assert v.rotors.rotor_inertia_kgm2 == pytest.approx(3.357e-5, rel=1e-12)
-    # CORRECTIONS #7: d = b numerically keeps the paper's M.
+    # docs/paper.md, correction 7: d = b numerically keeps the paper's M.
     assert v.rotors.yaw_drag_coeff == pytest.approx(v.rotors.thrust_coeff, rel=1e-12)
-    # The geometry and spin pattern implied by M (CORRECTIONS section 1).
+    # The geometry and spin pattern implied by M (docs/paper.md, section 1).
     assert v.rotors.azimuth_deg == (180.0, 120.0, 60.0, 0.0, -60.0, -120.0)
     assert v.rotors.spin == (1, -1, 1, -1, 1, -1)
 

@@ -1,0 +1,77 @@
+"""Every script in tools/ says what it is, answers --help, and does its job in a short real run (the three
+ground-station flights run in tests/e2e/test_gcs.py, against the real pair). Instances 91-93."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TOOLS = sorted((ROOT / "tools").glob("*.py"))
+
+
+def _run(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "tools" / name), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_there_are_tools():
+    assert {t.name for t in TOOLS} >= {"fly_pymavlink.py", "fly_mavsdk.py", "fly_mavproxy.py", "soak.py",
+                                      "profile_tick.py", "readme_tables.py"}
+
+
+@pytest.mark.parametrize("tool", TOOLS, ids=lambda p: p.name)
+def test_each_tool_has_a_docstring_and_answers_help(tool):
+    doc = ast.get_docstring(ast.parse(tool.read_text()))
+    assert doc and len(doc) > 80, f"{tool.name} does not say what it does"
+    r = _run(tool.name, "--help", timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert doc.split("\n\n")[0].split()[0] in r.stdout and "usage:" in r.stdout
+
+
+def test_readme_parameter_table_is_current():
+    r = _run("readme_tables.py", "params", "--check", "README.md")
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_readme_tables_notices_a_stale_table(tmp_path):
+    stale = tmp_path / "README.md"
+    text = (ROOT / "README.md").read_text()
+    stale.write_text(text.replace("| `LAND_SPEED` | 50 |", "| `LAND_SPEED` | 55 |"))
+    r = _run("readme_tables.py", "params", "--check", str(stale))
+    assert r.returncode == 1 and "out of date" in r.stdout
+    assert _run("readme_tables.py", "params", "--write", str(stale)).returncode == 0
+    assert stale.read_text() == text
+
+
+def test_profile_tick_splits_a_tick():
+    r = _run("profile_tick.py", "--seconds", "0.5", "--top", "5")
+    assert r.returncode == 0, r.stderr
+    assert "us per tick without the profiler" in r.stdout and "pymavlink" in r.stdout and "sim/plants.py" in r.stdout
+    assert len(r.stdout.strip().splitlines()) == 7
+
+
+@pytest.mark.slow
+def test_soak_reports_memory_and_the_flight():
+    r = _run("soak.py", "--minutes", "0.15", "--gcs", "2", "--sample", "2", "--warmup", "2", "--instance", "91")
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["ok"] and out["samples"] >= 3 and out["sim_time_s"] > 5
+    for key in ("sim", "fc"):
+        assert 10_000 < out[key]["rss_start_kib"] <= out[key]["rss_max_kib"] < 1_000_000
+    assert out["gcs0_param_lists"] >= 1 and out["gcs1_param_lists"] >= 1 and out["fc_rejected"] == 0
+
+
+@pytest.mark.slow
+def test_readme_tables_bench_prints_the_three_tables():
+    r = _run("readme_tables.py", "bench", "--seconds", "0.3", "--repeat", "1", "--exchanges", "200",
+             "--realtime-seconds", "2", "--instance", "92", timeout=240)
+    assert r.returncode == 0, r.stderr
+    for text in ("| configuration | simulated s per wall s", "| lockstep pair, no logs |",
+                 "| controller period error p99 [ms] |"):
+        assert text in r.stdout, r.stdout

@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Take off, hold and land with MAVSDK-Python (4.x): arm, set_takeoff_altitude, takeoff, land, as a MAVSDK app does.
+
+It connects as a ground station, waits for a position, arms (retrying while the autopilot's pre-arm checks
+refuse), takes off, waits for the altitude, holds, lands and waits until the vehicle reports it is on the ground
+and disarmed. It prints one JSON line with what MAVSDK reported at each step (armed, in air, the flight mode while
+flying, the altitude reached, the landed state) and exits 0 only if every step succeeded. Nothing from hexlink
+is imported.
+
+    hexlink sitl --speedup 2 &
+    python tools/fly_mavsdk.py --connect udpin://127.0.0.1:14550
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import sys
+import time
+
+import mavsdk.asyncio as mavsdk_async
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+
+async def until(get, check, timeout: float, what: str):
+    """Poll ``get()`` until ``check`` holds (bounded by ``timeout`` seconds)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = await asyncio.wait_for(get(), 5)
+        if check(v):
+            return v
+        await asyncio.sleep(0.2)
+    raise RuntimeError(f"MAVSDK never reported {what} within {timeout:g} s")
+
+
+async def fly(url: str, alt: float, hold: float, timeout: float) -> dict:
+    sdk = mavsdk_async.Mavsdk(mavsdk_async.Configuration.create_with_component_type(
+        mavsdk_async.ComponentType.GROUND_STATION))
+    await sdk.add_any_connection(url)
+    system = await sdk.first_autopilot(timeout_s=timeout)
+    if system is None:
+        raise RuntimeError(f"no autopilot on {url} within {timeout:g} s")
+    action, tel = ActionAsync(system), TelemetryAsync(system)
+    seen: dict = {}
+    await until(tel.position, lambda p: not math.isnan(p.relative_altitude_m), timeout, "a position")
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            await asyncio.wait_for(action.arm(), 10)
+            break
+        except Exception as exc:            # ActionError while the pre-arm checks fail (an EKF settling)
+            if time.monotonic() > end:
+                raise RuntimeError(f"arming refused: {exc}") from None
+            await asyncio.sleep(1.0)
+    seen["armed"] = await until(tel.armed, bool, 10, "armed")
+    await asyncio.wait_for(action.set_takeoff_altitude(alt), 10)
+    await asyncio.wait_for(action.takeoff(), 10)
+    seen["in_air"] = await until(tel.in_air, bool, timeout, "in air")
+    seen["mode_flying"] = FlightMode(int(await tel.flight_mode())).name
+    pos = await until(tel.position, lambda p: p.relative_altitude_m > alt - 0.2, timeout, f"{alt:g} m")
+    seen["altitude_m"] = pos.relative_altitude_m
+    await asyncio.sleep(hold)
+    await asyncio.wait_for(action.land(), 10)
+    await until(tel.armed, lambda a: not a, timeout, "disarmed after the landing")
+    await until(tel.in_air, lambda a: not a, 10, "on the ground")
+    seen["landed_state"] = LandedState(int(await tel.landed_state())).name
+    seen["ok"] = True
+    return seen
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--connect", default="udpin://127.0.0.1:14550", help="MAVSDK connection URL")
+    p.add_argument("--alt", type=float, default=5.0, help="takeoff altitude above home [m]")
+    p.add_argument("--hold", type=float, default=2.0, help="seconds of wall clock to hold before landing")
+    p.add_argument("--timeout", type=float, default=60.0, help="the most any one step may take [s of wall clock]")
+    args = p.parse_args(argv)
+    try:
+        out = asyncio.run(asyncio.wait_for(fly(args.connect, args.alt, args.hold, args.timeout),
+                                           6 * args.timeout + args.hold))
+    except (RuntimeError, TimeoutError, OSError) as exc:
+        print(json.dumps({"ok": False, "error": str(exc) or type(exc).__name__}))
+        return 1
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

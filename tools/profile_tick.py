@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""Where a tick's time goes: the per-tick path under cProfile, in-process, no sockets.
+
+Flies the default vehicle and controller (rigid body, SMC, 400 Hz control, 800 Hz physics) to 5 m for --seconds
+of simulated time, through the sim link's MAVLink messages and whole-microsecond PWMs as the SITL pair does
+(--no-wire: the bare control law, as `hexlink bench sim`), and prints the functions that take the most own
+time, in microseconds per tick, next to the tick's total without the profiler. Profiling slows every call by
+about the same factor, so read the split, not the sum.
+
+    python tools/profile_tick.py --seconds 10 --top 15
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+import time
+
+from firmware_model.reference import parse_reference
+from hexlink.experiments.closed_loop import RunSpec, run
+
+
+def spec(seconds: float, wire: bool) -> RunSpec:
+    return RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
+                   duration_s=seconds, wire=wire, reference=parse_reference("z=5"), record_every=1000)
+
+
+def profile(seconds: float, wire: bool, top: int) -> str:
+    ticks = int(round(seconds * 400.0))
+    t0 = time.perf_counter()
+    run(spec(seconds, wire))
+    plain_us = (time.perf_counter() - t0) / ticks * 1e6
+    prof = cProfile.Profile()
+    prof.enable()
+    run(spec(seconds, wire))
+    prof.disable()
+    stats = pstats.Stats(prof)
+    rows = []
+    total = 0.0
+    for (filename, line, func), (_cc, ncalls, tottime, cumtime, _callers) in stats.stats.items():
+        total += tottime
+        rows.append((tottime / ticks * 1e6, cumtime / ticks * 1e6, ncalls / ticks, f"{_short(filename)}:{line} {func}"))
+    rows.sort(reverse=True)
+    lines = [f"{ticks} ticks ({seconds:g} simulated s, {'through the sim link codec' if wire else 'bare control law'}):"
+             f" {plain_us:.1f} us per tick without the profiler, {total / ticks * 1e6:.1f} us with it",
+             f"{'own us/tick':>12}{'cum us/tick':>13}{'calls/tick':>12}  function"]
+    for own, cum, calls, name in rows[:top]:
+        lines.append(f"{own:>12.2f}{cum:>13.2f}{calls:>12.1f}  {name}")
+    return "\n".join(lines)
+
+
+def _short(path: str) -> str:
+    for root in ("/hexlink/", "/sim/", "/firmware_model/", "/pymavlink/"):
+        i = path.rfind(root)
+        if i >= 0:
+            return path[i + 1:]
+    return path.rsplit("/", 1)[-1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds to fly")
+    p.add_argument("--no-wire", action="store_true", help="the bare control law, without the sim link's codec")
+    p.add_argument("--top", type=int, default=20, help="how many functions to list")
+    args = p.parse_args(argv)
+    if not args.seconds > 0:
+        p.error("--seconds must be positive")
+    print(profile(args.seconds, not args.no_wire, args.top))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

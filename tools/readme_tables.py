@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""Regenerate the README's tables from their sources: the parameter table from the flight controller's own
+parameter definitions, and the benchmark tables from fresh runs of the benchmarks.
+
+    python tools/readme_tables.py params                   # print the parameter table (Markdown)
+    python tools/readme_tables.py params --check README.md # exit 1 if the README's copy is out of date
+    python tools/readme_tables.py params --write README.md # replace the README's copy
+    python tools/readme_tables.py bench --seconds 20       # run the benchmarks, print their tables
+
+The parameter table sits in the README between `<!-- params:begin -->` and `<!-- params:end -->`. Benchmark
+figures depend on the machine and the moment, so they are printed to paste, never written automatically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+BEGIN, END = "<!-- params:begin -->", "<!-- params:end -->"
+
+
+def _num(v: float) -> str:
+    return str(int(v)) if float(v).is_integer() else f"{v:g}"
+
+
+def param_table() -> str:
+    from firmware_model.control.gains import load_preset
+    from firmware_model.params import parameter_table
+    from firmware_model.settings import load_flight_settings
+    preset = load_preset("default")
+    rows = ["| name | default | units | range | what |", "|---|---|---|---|---|"]
+    for d in parameter_table(preset.smc, preset.pid, load_flight_settings(), "smc", 400.0, 1):
+        what = d.description + (" (read-only)" if d.read_only else "")
+        rows.append(f"| `{d.name}` | {_num(d.default)} | {d.units or '-'} | {_num(d.lo)} .. {_num(d.hi)} | {what} |")
+    return "\n".join(rows)
+
+
+def readme_block(text: str) -> str:
+    m = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
+    if not m:
+        raise SystemExit(f"no {BEGIN} ... {END} block in the README")
+    return m.group(1)
+
+
+def params(args) -> int:
+    table = param_table()
+    if args.check or args.write:
+        path = Path(args.check or args.write)
+        text = path.read_text()
+        current = readme_block(text)
+        if args.check:
+            if current != table:
+                print(f"{path}: the parameter table is out of date; run tools/readme_tables.py params --write {path}")
+                return 1
+            print(f"{path}: the parameter table is up to date ({table.count(chr(10)) - 1} parameters)")
+            return 0
+        path.write_text(text.replace(current, table))
+        print(f"{path}: parameter table written")
+        return 0
+    print(table)
+    return 0
+
+
+def bench(args) -> int:
+    from hexlink.bench import headless, lockstep, realtime
+    s = headless.measure(args.seconds, args.repeat)
+    f = s["floor_x"]
+    out = ["| configuration | simulated s per wall s | vs the numpy floor |", "|---|---|---|"]
+    out += [f"| {r['label']} | {r['best_x']:.1f}x | {r['best_x'] / f:.1f}x |" for r in s["runs"]]
+    out += [f"| numpy RK4 floor, paper model, 1 kHz | {f:.1f}x | 1 |", ""]
+    m = lockstep.measure(args.seconds, args.repeat, args.exchanges, args.instance)
+    hz, wire = m["rate_hz"], m["wire"]
+    out += ["| | exchanges or ticks per s | vs the wire limit | x real time at 400 Hz |", "|---|---|---|---|"]
+    for label, key in (("wire limit, raw datagrams", "raw"), ("wire limit, the same frames packed and parsed", "wire"),
+                       ("lockstep pair, no logs", "plain"), ("lockstep pair, .tlog + state log", "logged")):
+        out.append(f"| {label} | {m[key]:,.0f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
+    out.append("")
+    fl, pr = realtime.floor(args.realtime_seconds), realtime.pair(args.realtime_seconds, args.instance + 1)
+    out += ["| | floor | pair | pair - floor |", "|---|---|---|---|"]
+    for label, key, sub in (("controller period error p50 [ms]", "period_error_ms", "p50"),
+                            ("controller period error p99 [ms]", "period_error_ms", "p99"),
+                            ("controller period error max [ms]", "period_error_ms", "max"),
+                            ("ticks late by a whole period [%]", "late_by_a_period_pct", None),
+                            ("sensor-to-PWM round trip p50 [ms]", "round_trip_ms", "p50"),
+                            ("sensor-to-PWM round trip p99 [ms]", "round_trip_ms", "p99")):
+        a, b = (fl[key][sub], pr[key][sub]) if sub else (fl[key], pr[key])
+        out.append(f"| {label} | {a:.3f} | {b:.3f} | {b - a:+.3f} |")
+    print("\n".join(out))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="table", required=True)
+    pp = sub.add_parser("params", help="the parameter table, from the controller's parameter definitions")
+    g = pp.add_mutually_exclusive_group()
+    g.add_argument("--check", metavar="README.md", help="exit 1 if this file's table differs")
+    g.add_argument("--write", metavar="README.md", help="replace this file's table")
+    pp.set_defaults(func=params)
+    pb = sub.add_parser("bench", help="run the benchmarks and print their tables")
+    pb.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per headless and lockstep run")
+    pb.add_argument("--repeat", type=int, default=3, help="runs per configuration (the best is shown)")
+    pb.add_argument("--exchanges", type=int, default=20000, help="ping-pong exchanges per wire-limit run")
+    pb.add_argument("--realtime-seconds", type=float, default=60.0, help="length of each realtime run")
+    pb.add_argument("--instance", type=int, default=70, help="the pairs' instance (the realtime one takes the next)")
+    pb.set_defaults(func=bench)
+    args = p.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
