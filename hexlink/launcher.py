@@ -54,6 +54,10 @@ class PairOptions:
                                       "'loss=0.1,delay=5ms,jitter=3ms,seed=1' (docs/faults.md)", metavar="SPEC")
     gcs_faults: str | None = option(None, "inject faults on the UDP ground-station link (14550 + 10 N)",
                                     metavar="SPEC")
+    firmware: str = option("hexlink", "the flight controller: hexlink (firmware_model) or ardupilot (a real "
+                                      "ArduCopter SITL on hexlink's physics, docs/ardupilot.md)",
+                           choices=("hexlink", "ardupilot"))
+    ardupilot_bin: str | None = option(None, "--firmware ardupilot: the arducopter SITL binary", metavar="PATH")
     python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
@@ -332,7 +336,7 @@ def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False) -> Flig
     """A whole flight of ``opts.sim.duration`` simulated seconds: start, wait for the simulator's end, stop."""
     if opts.sim.duration is None:
         raise ValueError("fly() needs a duration")
-    pair = Pair(opts, echo)
+    pair = make_pair(opts, echo)
     pair.start()
     try:
         end = time.monotonic() + timeout_s
@@ -353,6 +357,14 @@ def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False) -> Flig
     return pair.flight()
 
 
+def make_pair(opts: PairOptions, echo: bool = False) -> Pair:
+    """The pair the options ask for: hexlink's simulator with hexlink's flight controller, or with ArduCopter."""
+    if opts.firmware == "ardupilot":
+        from hexlink.ardupilot import ArduPilotPair
+        return ArduPilotPair(opts, echo)
+    return Pair(opts, echo)
+
+
 def run_sitl(opts: PairOptions, echo: bool = True) -> int:
     """The `hexlink sitl` command: returns the exit code."""
     stopping = threading.Event()
@@ -362,7 +374,7 @@ def run_sitl(opts: PairOptions, echo: bool = True) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    pair = Pair(opts, echo)
+    pair = make_pair(opts, echo)
     try:
         pair.start()
     except LaunchError as exc:

@@ -334,6 +334,9 @@ def main(argv: list[str] | None = None, prog: str = "python -m sim") -> int:
 def run(opts: SimOptions) -> int:
     """The simulator process with these options; returns its exit code."""
     process_logger("sim", opts.verbose, opts.quiet)
+    if opts.protocol == "ardupilot-json":
+        from sim.ardupilot_json import run_json
+        return run_json(opts)
     stop = StopFlag()
     try:
         proc = SimProcess(opts, stop)
