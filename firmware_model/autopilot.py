@@ -42,6 +42,7 @@ from hexlink.link.state import EulerState, SensorFrame
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
 ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
 MAX_TAKEOFF_ALT_M = 1000.0
+MAX_TARGET_DISTANCE_M = 100_000.0   # a GUIDED target within 100 km of home (NaN fails the comparison too)
 GROUND_Z_M = 0.2               # below this (and still) is on the ground
 STILL_MPS = 0.15
 AT_TARGET_M = 0.5
@@ -271,11 +272,11 @@ class Autopilot:
 
     def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result:
         """A GUIDED target in NWU metres from home (None keeps that coordinate)."""
-        vals = [v for v in (x, y, z) if v is not None]
-        if not all(math.isfinite(v) for v in vals) or (z is not None and not 0 <= z <= MAX_TAKEOFF_ALT_M):
+        far = [v for v in (x, y) if v is not None and not -MAX_TARGET_DISTANCE_M <= v <= MAX_TARGET_DISTANCE_M]
+        if far or (z is not None and not 0 <= z <= MAX_TAKEOFF_ALT_M):
             return self._refuse("denied", "Guided: target out of range")
         if self.mode != Mode.GUIDED or not self.armed or self.landed in (Landed.ON_GROUND, Landed.LANDING):
-            return Result("temporarily_rejected", "Guided: take off in GUIDED first")
+            return self._refuse("temporarily_rejected", "Guided: take off in GUIDED first")
         for i, v in enumerate((x, y, z)):
             if v is not None:
                 self.target[i] = v

@@ -34,8 +34,17 @@ class FcOptions(ProcessOptions):
                                       "tcpin:127.0.0.1:5760+10N; 'none' drops the defaults)", metavar="URL")
     params: str | None = option(None, "parameter file: loaded at start if it exists, saved (atomically) on every "
                                       "change", metavar="FILE.parm")
+    signing_passphrase: str | None = option(None, "MAVLink 2 signing: the key is SHA-256 of TEXT (as MAVProxy's "
+                                                  "`signing setup TEXT`); commands are then obeyed only when signed "
+                                                  "(docs/security.md)", metavar="TEXT")
+    signing_key_file: str | None = option(None, "MAVLink 2 signing with the 32-byte key in FILE (raw or 64 hex "
+                                                "digits; keeps the secret out of process listings)", metavar="FILE")
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.controller not in CONTROLLERS:
             raise ValueError(f"--controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.signing_passphrase is not None and self.signing_key_file is not None:
+            raise ValueError("give --signing-passphrase or --signing-key-file, not both")
+        if self.signing_passphrase == "":
+            raise ValueError("--signing-passphrase must not be empty")

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import logging
 import time
-from array import array
 from dataclasses import replace
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from firmware_model.control.gains import load_preset
 from firmware_model.flight import ControllerChoice, FlightCore, ScriptedFlight
 from firmware_model.gcs.links import LinkSpec, parse_gcs_url
 from firmware_model.gcs.server import GcsServer
+from firmware_model.gcs.signing import SigningKey
 from firmware_model.interface import FlightSoftware
 from firmware_model.options import FcOptions
 from firmware_model.params import ParamError, ParamStore, controller_kind, gains_from, parameter_table
@@ -42,13 +42,14 @@ from hexlink.link.logs import write_json
 from hexlink.link.looptiming import LoopTiming
 from hexlink.link.options import add_options, parse_options
 from hexlink.link.rates import load_rates
-from hexlink.link.stats import percentiles_ms
-from hexlink.link.udp import LinkError, UdpLink
-from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_finite
+from hexlink.link.stats import Histogram, percentiles_ms
+from hexlink.link.udp import LinkError, PeerLock, UdpLink
+from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_believable
 
 RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
 IDLE_WAKE_S = 0.02            # lockstep: wake this often without frames (ground stations, stop signals)
 ALIGN_AFTER_FRAME_S = 0.0005  # realtime: ticks fall this long after the sensor frames arrive
+PEER_RELEASE_S = 2.0          # the simulator silent this long: the next sender of a valid frame is the simulator
 log = logging.getLogger("hexlink.fc")
 link_log = logging.getLogger("hexlink.fc.link")
 
@@ -57,6 +58,14 @@ def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentPar
     p = argparse.ArgumentParser(prog=prog, description="hexlink flight-controller process")
     add_options(p, FcOptions)
     return p
+
+
+def signing_key(opts: FcOptions) -> SigningKey | None:
+    if opts.signing_passphrase is not None:
+        return SigningKey.from_passphrase(opts.signing_passphrase)
+    if opts.signing_key_file is not None:
+        return SigningKey.from_file(opts.signing_key_file)
+    return None
 
 
 class FcProcess:
@@ -82,34 +91,43 @@ class FcProcess:
             self.params.path = Path(args.params)
             self.params.save(self.params.path)
         self.flight: FlightSoftware = self._new_flight()
-        self.codec = Codec(inst.system_id, FC_COMPONENT_ID)
+        self.codec = Codec(inst.system_id, FC_COMPONENT_ID, mavlink2_only=True)
         listen = parse_addr(args.listen) if args.listen else inst.fc_sim_addr
         self.link = UdpLink(listen, what="sim link")
+        self.peer = PeerLock(PEER_RELEASE_S)
         self.log_dir = Path(args.log_dir) if args.log_dir else None
         specs = [parse_gcs_url(u) for u in args.gcs if u.lower() != "none"]
         if not any(u.lower() == "none" for u in args.gcs):
             specs = [LinkSpec("udpout", inst.gcs_udp_addr), LinkSpec("tcpin", inst.gcs_tcp_addr)] + specs
         esc = self.model.esc
+        self.signing = signing_key(args)
+        self.open_warnings = [f"GCS link {s.label} is open beyond this machine without signing: anyone there can "
+                              f"command the vehicle (--signing-passphrase)" for s in specs
+                              if not s.addr[0].startswith("127.") and self.signing is None]
+        if not listen[0].startswith("127."):
+            self.open_warnings.append(f"the sim link listens on {format_addr(listen)}: any program that reaches it "
+                                      "before the simulator can feed it frames")
         try:
             self.gcs = GcsServer(specs, self.flight, self.params, self.model.home, inst.system_id,
-                                 (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats, self._live_values)
+                                 (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats, self._live_values,
+                                 signing=self.signing)
         except LinkError:
             self.link.close()
             raise
         self.assembler = FrameAssembler()
         self.rx_stats = LinkStats("sim->fc")
         self.hardware_text = ""
-        self.frame_latency = array("d")
+        self.frame_latency = Histogram()
         self.best_skew = float("inf")
         self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
-                           rejected_frames=0, foreign_messages=0, stale_ticks=0,
+                           rejected_frames=0, foreign_messages=0, foreign_datagrams=0, stale_ticks=0,
                            failsafe_ticks=0, late_frames=0)
         self.last_new_frame_wall = time.monotonic()
+        self.sim_silent = False
         self.last_t_us: int | None = None
         self.last_frame = None
         self.last_answer: bytes | None = None
-        self.sim_addr = None
         self.loop: DeadlineLoop | None = None
         self.wall0 = time.monotonic()
         self.exit_reason = "running"
@@ -131,11 +149,18 @@ class FcProcess:
 
     def _link_stats(self) -> tuple[float, int]:
         """SYS_STATUS drop rate and error count: sim-link messages lost (sequence gaps) and rejected."""
-        c = self.counts
-        return (self.rx_stats.loss_fraction(), c["rejected_frames"] + self.codec.bad_data + self.assembler.ignored)
+        return (self.rx_stats.loss_fraction(), self._rejected())
 
-    def _frames(self, data: bytes):
+    def _rejected(self) -> int:
         c = self.counts
+        return c["rejected_frames"] + c["foreign_datagrams"] + self.codec.rejected + self.assembler.ignored
+
+    def _frames(self, data: bytes, sender: tuple[str, int], now: float) -> list:
+        """The valid sensor frames in one datagram; anything else, and anyone but the peer, counted and dropped."""
+        c = self.counts
+        if not self.peer.admits(sender, now):
+            c["foreign_datagrams"] += 1
+            return []
         msgs = self.codec.parse(data)
         self.rx_stats.observe(msgs, len(data))
         sysid = self.codec.system_id
@@ -146,19 +171,24 @@ class FcProcess:
             else:
                 own.append(m)
         frames, others = self.assembler.feed(own)
+        good = []
+        for f in frames:
+            if not frame_is_believable(f.frame):
+                c["rejected_frames"] += 1
+                continue
+            c["frames"] += 1
+            self.rx_stats.arrival("frame")
+            good.append(f)
+        if not good:
+            return good
+        self.peer.heard(sender, now)                     # a valid frame: this is the simulator
         for m in others:
             if m.get_type() == "STATUSTEXT":             # the simulator's hardware reporting (an ESC fault)
                 text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
                 if text != self.hardware_text:           # repeated while it lasts: pass each change on once
                     self.hardware_text = text
                     self.flight.hardware_fault(m.severity, text)
-        for f in frames:
-            if not frame_is_finite(f.frame):
-                c["rejected_frames"] += 1
-                continue
-            c["frames"] += 1
-            self.rx_stats.arrival("frame")
-            yield f
+        return good
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:
         pwm = self.flight.step(f.t_us, f.frame, received_wall)
@@ -167,7 +197,27 @@ class FcProcess:
 
     def _service_gcs(self) -> None:
         self.stop.check_parent()
+        self._watch_sim_link(time.monotonic())
         self.gcs.service()
+
+    def _watch_sim_link(self, now: float) -> None:
+        """A simulator silent for HX_SIM_TIMEOUT (dead, frozen, cut off) is reported to ground stations once, and
+        so is its return. In lockstep, where no tick runs without a frame, the sensor failsafe is applied from
+        here; in realtime the loop applies it itself."""
+        if self.last_frame is None:
+            return
+        age = now - self.last_new_frame_wall
+        lost = age > self.params.get("HX_SIM_TIMEOUT")
+        if lost and not self.sim_silent:
+            self.sim_silent = True
+            self.flight.notify(2, f"Sim link: no sensor frames for {age:.1f} s")
+            link_log.warning("no sensor frames for %.1f s", age)
+        elif not lost and self.sim_silent:
+            self.sim_silent = False
+            self.flight.notify(5, "Sim link: sensor frames back")
+            link_log.info("sensor frames back")
+        if lost and self.args.clock == "lockstep":
+            self.flight.sensor_gap(age)
 
     # --- lockstep ------------------------------------------------------------------------------------
     def run_lockstep(self) -> None:
@@ -180,12 +230,12 @@ class FcProcess:
                 self.stop.blocking = False
             if data is not None:
                 arrived = time.monotonic()
-                for f in self._frames(data):
+                for f in self._frames(data, link.last_sender, arrived):
                     last = self.last_t_us
                     if last is not None:
                         if f.t_us == last:
                             c["duplicates"] += 1
-                            link.send(self.last_answer, link.last_sender)
+                            link.send(self.last_answer, self.peer.peer)
                             continue
                         if last - RESET_BACK_US < f.t_us < last:
                             c["late_frames"] += 1          # a delayed copy of an answered frame: ignore it
@@ -198,10 +248,10 @@ class FcProcess:
                         elif f.t_us - last > 1.5 * self.period_us:
                             c["gaps"] += 1
                             c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
-                    start = time.monotonic()
+                    start = self.last_new_frame_wall = time.monotonic()
                     self.last_answer = self._tick(f)
                     self.last_t_us, self.last_frame = f.t_us, f
-                    link.send(self.last_answer, link.last_sender)
+                    link.send(self.last_answer, self.peer.peer)
                     self.timing.tick(start, time.monotonic(), arrived)
             self._service_gcs()
 
@@ -213,8 +263,9 @@ class FcProcess:
         while not self.stop.stop:
             loop.wait()
             newest = None
-            for data in link.drain():
-                for f in self._frames(data):
+            drained = time.monotonic()
+            for data, sender in link.drain():
+                for f in self._frames(data, sender, drained):
                     if newest is None or f.t_us > newest.t_us:
                         newest = f
             if newest is not None and not aligned:
@@ -226,7 +277,7 @@ class FcProcess:
                 if data is not None:
                     arrival = time.monotonic()
                     loop.align(arrival, ALIGN_AFTER_FRAME_S)
-                    for f in self._frames(data):
+                    for f in self._frames(data, link.last_sender, arrival):
                         if f.t_us > newest.t_us:
                             newest = f
             if newest is not None and self.last_t_us is not None and newest.t_us < self.last_t_us:
@@ -245,19 +296,18 @@ class FcProcess:
                 # the link and the loop added beyond the fastest frame (queueing, jitter, the wait for a tick)
                 skew = now - newest.t_us / 1e6
                 self.best_skew = min(self.best_skew, skew)
-                self.frame_latency.append(skew - self.best_skew)
+                self.frame_latency.add(skew - self.best_skew)
                 self.last_t_us, self.last_frame = newest.t_us, newest
-                self.sim_addr = link.last_sender
                 self.last_new_frame_wall = now           # drained at this tick's start: its age at use is 0..1 tick
             elif self.last_frame is not None:
                 c["stale_ticks"] += 1
             if self.last_frame is not None:
                 pwm = self.flight.sensor_gap(now - self.last_new_frame_wall)
                 if pwm is None:
-                    link.send(self._tick(self.last_frame, self.last_new_frame_wall), self.sim_addr)
+                    link.send(self._tick(self.last_frame, self.last_new_frame_wall), self.peer.peer)
                 else:
                     c["failsafe_ticks"] += 1
-                    link.send(encode_servo_output(self.codec, self.last_t_us, pwm), self.sim_addr)
+                    link.send(encode_servo_output(self.codec, self.last_t_us, pwm), self.peer.peer)
                 self.timing.tick(start, time.monotonic(), self.last_new_frame_wall)
             self._service_gcs()
 
@@ -270,11 +320,13 @@ class FcProcess:
                "system_id": self.codec.system_id, "listen": format_addr(self.link.local),
                "wall_time_s": wall, "last_frame_time_s": (self.last_t_us or 0) / 1e6,
                **self.counts, "bad_data": self.codec.bad_data, "unknown_ids": self.codec.unknown,
-               "incomplete_frames": self.assembler.ignored,
+               "mavlink1_rejected": self.codec.mavlink1, "incomplete_frames": self.assembler.ignored,
+               "sim_peer": format_addr(self.peer.peer) if self.peer.peer else None,
+               "sim_peer_changes": self.peer.changes,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
                "gcs_links": self.gcs.link_summary(wall),
                "exit": self.exit_reason}
-        self.rx_stats.rejected = self.codec.bad_data + self.codec.unknown + self.counts["rejected_frames"]
+        self.rx_stats.rejected = self._rejected()
         out["link_in"] = self.rx_stats.summary(wall)
         out["loop"] = self.timing.summary()
         if self.frame_latency:
@@ -306,12 +358,13 @@ def run(opts: FcOptions) -> int:
     except (ConfigError, ReferenceError, ParamError, ValueError, LinkError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    for w in proc.param_warnings:
+    for w in proc.param_warnings + proc.open_warnings:
         log.warning("%s", w)
-    log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s (%s), system %d, reference %s",
+    log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s (%s), system %d, reference %s, signing %s",
             format_addr(proc.link.local), proc.gcs.describe(), opts.clock, proc.rate_hz, proc.choice.kind,
             proc.choice.preset, proc.codec.system_id,
-            proc.reference.describe() if proc.reference else "none (motors stopped)")
+            proc.reference.describe() if proc.reference else "none (motors stopped)",
+            "on" if proc.signing else "off")
     try:
         (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
         proc.exit_reason = f"signal {stop.signal}"

@@ -7,6 +7,7 @@ Every wait here is bounded by a timeout.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections import deque
@@ -32,11 +33,19 @@ def default_url(instance: int = 0) -> str:
 
 
 class Vehicle:
-    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0, send_heartbeats: bool = True):
+    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0, send_heartbeats: bool = True,
+                 signing_passphrase: str | None = None, signing_link_id: int = 0):
         self.conn = mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID,
                                                source_component=CLIENT_COMPONENT_ID, autoreconnect=True)
+        if signing_passphrase:
+            # MAVLink 2 signing with SHA-256 of the passphrase, as MAVProxy's `signing setup` derives the key; an
+            # unsigned frame from the vehicle is then refused too (RADIO_STATUS excepted, as MAVProxy does)
+            self.conn.setup_signing(hashlib.sha256(signing_passphrase.encode("utf-8")).digest(), sign_outgoing=True,
+                                    link_id=signing_link_id,
+                                    allow_unsigned_callback=lambda mav, msg_id: msg_id == 109)
         self.url = url
         self.latest: dict[str, object] = {}
+        self.counts: dict[str, int] = {}                 # messages received, by type
         self.statustexts: deque[str] = deque(maxlen=50)
         self.received = 0
         self.first_rx: float | None = None
@@ -65,6 +74,7 @@ class Vehicle:
             return
         kind = m.get_type()
         self.latest[kind] = m
+        self.counts[kind] = self.counts.get(kind, 0) + 1
         self.received += 1
         if self.first_rx is None:
             self.first_rx = time.monotonic()

@@ -16,6 +16,8 @@ def add_client_commands(sub, url_help: str, func) -> None:
         p.add_argument("--connect", metavar="URL", help=url_help)
         p.add_argument("--instance", type=int, default=0, help="the pair's --instance (default 0)")
         p.add_argument("--timeout", type=float, default=20.0, help="seconds to wait for the vehicle")
+        p.add_argument("--signing-passphrase", metavar="TEXT", help="sign (MAVLink 2) with SHA-256 of TEXT, for a "
+                                                                    "vehicle started with --signing-passphrase")
         p.set_defaults(func=func)
 
     p = sub.add_parser("arm", help="arm the motors")
@@ -44,7 +46,7 @@ def add_client_commands(sub, url_help: str, func) -> None:
 def _connect(args) -> Vehicle:
     # only `watch` stays connected: the others would trip the GCS failsafe when they exit
     return Vehicle(args.connect or default_url(args.instance), timeout_s=args.timeout,
-                   send_heartbeats=args.command == "watch")
+                   send_heartbeats=args.command == "watch", signing_passphrase=args.signing_passphrase)
 
 
 def _result(name: str, code: int, v: Vehicle) -> int:

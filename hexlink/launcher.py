@@ -128,10 +128,12 @@ class PairOptions:
         sim = self.sim
         if self.faults is not None:
             f = parse_faults(self.faults)
-            # resend a lost frame soon after its answer is overdue: twice the worst injected one-way delay
+            # resend a lost frame soon after its answer is overdue: twice the worst injected one-way delay (unless
+            # the user chose the timeout)
             overdue = 2 * (f.delay_s + 2 * f.jitter_s + (REORDER_EXTRA_S if f.reorder else 0.0)) + 0.01
-            sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}",
-                                      answer_timeout=round(max(0.02, overdue), 4))
+            timeout = sim.answer_timeout if sim.answer_timeout != SimOptions.answer_timeout else \
+                round(max(0.02, overdue), 4)
+            sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}", answer_timeout=timeout)
         return sim
 
     def fc_options(self) -> FcOptions:

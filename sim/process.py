@@ -17,19 +17,18 @@ from __future__ import annotations
 import argparse
 import logging
 import time
-from array import array
 from pathlib import Path
 
 from hexlink.link.clock import DeadlineLoop, Pacer, StopFlag, Stopped
 from hexlink.link.config import ConfigError, apply_overrides, from_dict, load_toml
 from hexlink.link.console import NOTICE, process_logger
-from hexlink.link.endpoints import Instance, format_addr, parse_addr
+from hexlink.link.endpoints import Instance, format_addr, parse_addr, resolve_addr
 from hexlink.link.linkstats import LinkStats
 from hexlink.link.logs import StateLog, TlogWriter, write_json
 from hexlink.link.options import add_options, parse_options
 from hexlink.link.rates import Rates, load_rates
-from hexlink.link.stats import percentiles_ms
-from hexlink.link.udp import LinkError, UdpLink
+from hexlink.link.stats import Histogram, percentiles_ms
+from hexlink.link.udp import LinkError, PeerLock, UdpLink
 from hexlink.link.wire import (
     SIM_COMPONENT_ID,
     Codec,
@@ -46,6 +45,7 @@ from sim.params import load_vehicle
 from sim.simulator import Simulator
 
 ANSWER_KINDS = ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS")
+MAX_CATCHUP_S = 5.0           # realtime: physics catches up a stall up to this long; beyond, simulated time pauses
 log = logging.getLogger("hexlink.sim")
 link_log = logging.getLogger("hexlink.sim.link")
 
@@ -80,10 +80,14 @@ class SimProcess:
             dist = DisturbanceSpec()
         noise = NoiseSpec(seed=args.seed) if args.noise else None
         self.sim = Simulator(vehicle, args.plant, rates.physics_dt, dist, noise)
-        self.codec = Codec(inst.system_id, SIM_COMPONENT_ID)
-        self.fc_addr = parse_addr(args.fc) if args.fc else inst.fc_sim_addr
+        self.codec = Codec(inst.system_id, SIM_COMPONENT_ID, mavlink2_only=True)
+        self.fc_addr = resolve_addr(parse_addr(args.fc) if args.fc else inst.fc_sim_addr)
         bind = parse_addr(args.bind) if args.bind else inst.sim_addr
         self.link = UdpLink(bind, self.fc_addr, what="sim link")
+        self.peer = PeerLock(0.0, fixed=self.fc_addr)     # only the controller it sends to is ever read
+        self.open_warning = None if bind[0].startswith("127.") else (
+            f"the sim link listens on {format_addr(bind)}: only {format_addr(self.fc_addr)} is read, but the link "
+            "is not authenticated")
         esc = vehicle.esc
         self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
         self.log_dir = Path(args.log_dir) if args.log_dir else None
@@ -92,16 +96,18 @@ class SimProcess:
         if self.states:
             self.states.append(self.sim.t, self.sim.euler_state())
         self.counts = dict(frames_sent=0, answers=0, resends=0, dropped_frames=0, late_answers=0,
-                           future_answers=0, rejected_answers=0, foreign_messages=0, other_messages=0,
-                           pwm_timeouts=0)
+                           future_answers=0, rejected_answers=0, foreign_messages=0, foreign_datagrams=0,
+                           other_messages=0, pwm_timeouts=0, stalls=0)
+        self.ticks_paused = 0                 # realtime: ticks not simulated because the process was frozen
         self.last_answer_t = 0.0              # simulation time of the last applied answer
         self.esc_report = None                # (STATUSTEXT, frames left or None) for the flight controller
         self.motors_cut = False
         self.rx_stats = LinkStats("fc->sim")
         self.sent_wall: dict[int, float] = {}
-        self.round_trip = array("d")
+        self.round_trip = Histogram()
         self.linked_at_wall: float | None = None
         self.last_answer_wall = 0.0
+        self.peer_lost = False                # lockstep: the controller stopped answering; frames go out unwaited
         self.tick = 0
         self.wall0 = time.monotonic()
         self.loop: DeadlineLoop | None = None
@@ -123,8 +129,11 @@ class SimProcess:
         self.counts["frames_sent"] += 1
         return b"".join(bufs)
 
-    def _answers(self, data: bytes):
-        """Valid motor answers in a datagram, counting everything else."""
+    def _answers(self, data: bytes, sender: tuple[str, int] | None):
+        """Valid motor answers in a datagram, counting everything else (and anything not from the controller)."""
+        if not self.peer.admits(sender, 0.0):
+            self.counts["foreign_datagrams"] += 1
+            return
         msgs = self.codec.parse(data)
         self.rx_stats.observe(msgs, len(data))
         if self.tlog:
@@ -159,7 +168,7 @@ class SimProcess:
             self.sim.set_pwm(ans.pwm_us)
             sent = self.sent_wall.get(ans.echo_us & 0xFFFFFFFF)
             if sent is not None:                 # sensor frame out -> the PWMs answering it in force
-                self.round_trip.append(time.monotonic() - sent)
+                self.round_trip.add(time.monotonic() - sent)
             if self.motors_cut:
                 self.motors_cut = False
                 self._tell_fc(5, "ESC: motor signal back", repeats=20)
@@ -215,7 +224,17 @@ class SimProcess:
         link, args, c = self.link, self.args, self.counts
         link.send(datagram)
         attempts = 0
-        deadline = time.monotonic() + args.answer_timeout
+        # The controller silent for --pwm-timeout of wall clock (dead or frozen): stop waiting for it. Each frame
+        # then goes out once and waits a single period, so simulated time runs on about the wall clock, the ESC
+        # timeout stops the motors and the vehicle falls as physics says, until answers return.
+        lost = self.linked_at_wall is not None and time.monotonic() - self.last_answer_wall > args.pwm_timeout
+        if lost and not self.peer_lost:
+            self.peer_lost = True
+            link_log.warning("the flight controller has not answered for %.2f s: frames go out without waiting "
+                             "(t=%.3f s)", time.monotonic() - self.last_answer_wall, self.sim.t)
+        wait_s = 1.0 / self.rates.controller_hz if lost else args.answer_timeout
+        retries = 0 if lost else args.retries
+        deadline = time.monotonic() + wait_s
         while True:
             self.stop.blocking = True
             try:
@@ -223,11 +242,14 @@ class SimProcess:
             finally:
                 self.stop.blocking = False
             if data is not None:
-                for ans in self._answers(data):
+                for ans in self._answers(data, link.last_sender):
                     age = echo_age_us(t_us, ans)
                     if age == 0:
                         c["answers"] += 1
                         self._linked()
+                        if self.peer_lost:
+                            self.peer_lost = False
+                            link_log.info("the flight controller answers again at t=%.3f s", self.sim.t)
                         return ans
                     c["late_answers" if age > 0 else "future_answers"] += 1
                 if time.monotonic() < deadline:
@@ -236,12 +258,12 @@ class SimProcess:
                 return None
             self._check_peer()
             attempts += 1
-            if self.linked_at_wall is not None and attempts > args.retries:
+            if self.linked_at_wall is not None and attempts > retries:
                 c["dropped_frames"] += 1
                 return None
             c["resends"] += 1
             link.send(datagram)
-            deadline = time.monotonic() + args.answer_timeout
+            deadline = time.monotonic() + wait_s
 
     def run_lockstep(self) -> None:
         total = self._total_ticks()
@@ -270,12 +292,19 @@ class SimProcess:
         link, c = self.link, self.counts
         loop = self.loop = DeadlineLoop(1.0 / rate)
         newest = applied = None
+        max_catchup = int(MAX_CATCHUP_S * rate)
         while not self.stop.stop and (total is None or self.tick < total):
-            k = loop.wait()
+            k = loop.wait() - self.ticks_paused
+            if k - self.tick > max_catchup:           # frozen longer than the world may run unobserved: pause
+                self.ticks_paused += k - self.tick
+                self.counts["stalls"] += 1
+                link_log.warning("the simulator was held up for %.1f s: simulated time paused with it",
+                                 (k - self.tick) / rate)
+                k = self.tick
             while self.tick < k and (total is None or self.tick < total):   # missed ticks: physics catches up
                 self._advance_tick()
-            for data in link.drain():
-                for ans in self._answers(data):
+            for data, sender in link.drain():
+                for ans in self._answers(data, sender):
                     if newest is None or echo_age_us(newest.echo_us, ans) <= 0:
                         newest = ans
                     else:
@@ -306,7 +335,8 @@ class SimProcess:
             "send_errors": self.link.send_errors, "pace_resyncs": getattr(self, "pace_resyncs", 0),
             "exit": self.exit_reason,
         }
-        self.rx_stats.rejected = self.codec.bad_data + self.codec.unknown + self.counts["rejected_answers"]
+        self.rx_stats.rejected = (self.codec.rejected + self.counts["rejected_answers"]
+                                  + self.counts["foreign_datagrams"])
         out["link_in"] = self.rx_stats.summary(wall)
         out["frame_to_pwm_ms"] = percentiles_ms(self.round_trip)
         if self.loop is not None:
@@ -343,6 +373,8 @@ def run(opts: SimOptions) -> int:
     except (ConfigError, ValueError, LinkError, OSError) as exc:
         log.error("%s", exc)
         return 2
+    if proc.open_warning:
+        log.warning("%s", proc.open_warning)
     log.log(NOTICE, "ready: %s -> flight controller %s, %s, %g Hz x %d, plant %s", format_addr(proc.link.local),
             format_addr(proc.fc_addr), opts.clock, proc.rates.controller_hz, proc.rates.physics_substeps, opts.plant)
     rc = 0

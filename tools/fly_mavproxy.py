@@ -65,6 +65,17 @@ class Console:
             time.sleep(0.1)
         raise RuntimeError(f"MAVProxy never printed {pattern!r}; its last output: {self.text()[-600:]!r}")
 
+    def retry(self, command: str, pattern: str, timeout: float, each_s: float = 4.0) -> re.Match:
+        """Type ``command`` until MAVProxy prints ``pattern`` (a lossy link loses commands and acks)."""
+        end = time.monotonic() + timeout
+        while True:
+            mark = self.send(command)
+            try:
+                return self.expect(pattern, min(each_s, max(0.1, end - time.monotonic())), mark)
+            except RuntimeError:
+                if time.monotonic() >= end or self.proc.poll() is not None:
+                    raise
+
     def close(self) -> None:
         try:
             self.proc.stdin.close()
@@ -80,18 +91,12 @@ def fly(args) -> dict:
         con = Console(args.master, cwd)
         try:
             seen["online_system"] = int(con.expect(r"online system (\d+)", args.timeout).group(1))
+            if args.signing_passphrase:                  # MAVProxy's own command: SETUP_SIGNING, then sign
+                con.expect(r"Setup signing key", 10, con.send(f"signing setup {args.signing_passphrase}"))
             seen["parameters"] = int(con.expect(r"Received (\d+) parameters", args.timeout).group(1))
-            con.expect(r"Mode GUIDED", 10, con.send("mode GUIDED"))
-            end = time.monotonic() + args.timeout            # pre-arm checks may refuse for a while
-            while True:
-                mark = con.send("arm throttle")
-                try:
-                    con.expect(r"\bARMED\b", 5, mark)
-                    break
-                except RuntimeError:
-                    if time.monotonic() > end:
-                        raise
-            con.expect(r"NAV_TAKEOFF: ACCEPTED", 10, con.send(f"takeoff {args.alt:g}"))
+            con.retry("mode GUIDED", r"Mode GUIDED", args.timeout)
+            con.retry("arm throttle", r"\bARMED\b", args.timeout, each_s=5.0)   # pre-arm checks may refuse a while
+            con.retry(f"takeoff {args.alt:g}", r"NAV_TAKEOFF: ACCEPTED", args.timeout)
             alt_mm, end = 0, time.monotonic() + args.timeout
             while time.monotonic() < end and alt_mm < 1000 * (args.alt - 0.2):
                 alt_mm = int(con.expect(r"relative_alt : (-?\d+)", 5, con.send("status GLOBAL_POSITION_INT")).group(1))
@@ -109,8 +114,8 @@ def fly(args) -> dict:
                         shown[parts[0]] = float(m.group(1))
                 seen["params_shown"] = shown
             time.sleep(args.hold)
-            mark = con.send("mode LAND")
-            con.expect(r"Mode LAND", 10, mark)
+            mark = len(con.text())
+            con.retry("mode LAND", r"Mode LAND", args.timeout)
             con.expect(r"DISARMED", args.timeout, mark)
             seen["disarmed"] = True
             seen["ok"] = True
@@ -126,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hold", type=float, default=1.0, help="seconds of wall clock to hold before landing")
     p.add_argument("--param-file", metavar="FILE.parm", help="load this file with `param load` while flying and "
                                                              "read each of its parameters back")
+    p.add_argument("--signing-passphrase", metavar="TEXT", help="`signing setup TEXT` first: MAVLink 2 signing")
     p.add_argument("--timeout", type=float, default=40.0, help="the most any one step may take [s of wall clock]")
     args = p.parse_args(argv)
     try:

@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
-"""Regenerate the README's tables from their sources: the parameter table from the flight controller's own
-parameter definitions, and the benchmark tables from fresh runs of the benchmarks.
+"""Regenerate the documentation's tables from their sources: the parameter table from the flight controller's
+own parameter definitions, the command and message table from the rules the vehicle checks commands against,
+and the benchmark tables from fresh runs of the benchmarks.
 
     python tools/readme_tables.py params                   # print the parameter table (Markdown)
     python tools/readme_tables.py params --check README.md # exit 1 if the README's copy is out of date
     python tools/readme_tables.py params --write README.md # replace the README's copy
+    python tools/readme_tables.py commands --check docs/security.md
     python tools/readme_tables.py bench --seconds 20       # run the benchmarks, print their tables
 
-The parameter table sits in the README between `<!-- params:begin -->` and `<!-- params:end -->`. Benchmark
-figures depend on the machine and the moment, so they are printed to paste, never written automatically.
+A table sits in its file between `<!-- NAME:begin -->` and `<!-- NAME:end -->` (NAME: params, commands).
+Benchmark figures depend on the machine and the moment, so they are printed to paste, never written
+automatically.
 """
 
 from __future__ import annotations
@@ -17,8 +20,6 @@ import argparse
 import re
 import sys
 from pathlib import Path
-
-BEGIN, END = "<!-- params:begin -->", "<!-- params:end -->"
 
 
 def _num(v: float) -> str:
@@ -37,29 +38,57 @@ def param_table() -> str:
     return "\n".join(rows)
 
 
-def readme_block(text: str) -> str:
-    m = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
+def command_table() -> str:
+    """Every command (COMMAND_LONG / COMMAND_INT) with its parameter rules, then every message acted on."""
+    from firmware_model.gcs.commands import COMMANDS, MESSAGES
+    rows = ["| command (id) | does | parameters checked | a value against the rules gets |", "|---|---|---|---|"]
+    names = {v: k.removeprefix("MAV_RESULT_") for k, v in vars(_mavlink()).items() if k.startswith("MAV_RESULT_")}
+    for c in COMMANDS.values():
+        rules = "; ".join(p.describe() for p in c.params) or "-"
+        refusals = sorted({names[p.refusal] for p in c.params} | ({"DENIED"} if c.params or c.frames else set()))
+        got = (" or ".join(refusals) + ", with a STATUSTEXT naming the parameter") if refusals else "-"
+        rows.append(f"| `{c.name}` ({c.id}) | {c.what} | {rules} | {got} |")
+    rows += ["", "| message | accepted | a refusal gets | signed only |", "|---|---|---|---|"]
+    for r in MESSAGES:
+        rows.append(f"| `{r.name}` | {r.accepts} | {r.refusal} | {'yes' if r.guarded else 'no'} |")
+    return "\n".join(rows)
+
+
+def _mavlink():
+    from pymavlink.dialects.v20 import ardupilotmega
+    return ardupilotmega
+
+
+TABLES = {"params": param_table, "commands": command_table}
+
+
+def file_block(text: str, name: str) -> re.Match:
+    """The table's block in a file: group 1 is the table (empty in a new block)."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    m = re.search(re.escape(begin) + r"\n(.*?)\n?" + re.escape(end), text, re.S)
     if not m:
-        raise SystemExit(f"no {BEGIN} ... {END} block in the README")
-    return m.group(1)
+        raise SystemExit(f"no {begin} ... {end} block in the file")
+    return m
 
 
-def params(args) -> int:
-    table = param_table()
+def table(args) -> int:
+    made = TABLES[args.table]()
     if args.check or args.write:
         path = Path(args.check or args.write)
         text = path.read_text()
-        current = readme_block(text)
+        block = file_block(text, args.table)
         if args.check:
-            if current != table:
-                print(f"{path}: the parameter table is out of date; run tools/readme_tables.py params --write {path}")
+            if block.group(1) != made:
+                print(f"{path}: the {args.table} table is out of date; run tools/readme_tables.py {args.table} "
+                      f"--write {path}")
                 return 1
-            print(f"{path}: the parameter table is up to date ({table.count(chr(10)) - 1} parameters)")
+            print(f"{path}: the {args.table} table is up to date ({made.count(chr(10)) - 1} rows)")
             return 0
-        path.write_text(text.replace(current, table))
-        print(f"{path}: parameter table written")
+        end_marker = block.end(0) - len(f"<!-- {args.table}:end -->")
+        path.write_text(text[:block.start(1)] + made + "\n" + text[end_marker:])
+        print(f"{path}: {args.table} table written")
         return 0
-    print(table)
+    print(made)
     return 0
 
 
@@ -94,11 +123,13 @@ def bench(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="table", required=True)
-    pp = sub.add_parser("params", help="the parameter table, from the controller's parameter definitions")
-    g = pp.add_mutually_exclusive_group()
-    g.add_argument("--check", metavar="README.md", help="exit 1 if this file's table differs")
-    g.add_argument("--write", metavar="README.md", help="replace this file's table")
-    pp.set_defaults(func=params)
+    for name, what in (("params", "the parameter table, from the controller's parameter definitions"),
+                       ("commands", "the command and message table, from the rules commands are checked against")):
+        pp = sub.add_parser(name, help=what)
+        g = pp.add_mutually_exclusive_group()
+        g.add_argument("--check", metavar="FILE", help="exit 1 if this file's table differs")
+        g.add_argument("--write", metavar="FILE", help="replace this file's table")
+        pp.set_defaults(func=table)
     pb = sub.add_parser("bench", help="run the benchmarks and print their tables")
     pb.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per headless and lockstep run")
     pb.add_argument("--repeat", type=int, default=3, help="runs per configuration (the best is shown)")

@@ -19,19 +19,12 @@ import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 from hexlink.client import Vehicle
 from hexlink.launcher import LaunchError, Pair, PairOptions
+from hexlink.testing.resources import rss_kib
 
 CYCLE = "0:z=5; 10:z=2; 20:z=5; 30:z=3,yaw=90deg; 40:z=5,yaw=0deg"   # 50 s, then it holds 5 m
-
-
-def rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
 def ground_station(url: str, stop: threading.Event, counts: dict, key: int, param_every_s: float) -> None:
@@ -85,18 +78,24 @@ def soak(minutes: float, gcs: int, speedup: float, instance: int, sample_s: floa
                 t.join(30)
             pair.stop()
         flight = pair.flight()
-    first, last = samples[0], samples[-1]
-    hours = (last[0] - first[0]) / 3600.0
+    first, mid, last = samples[0], samples[len(samples) // 2], samples[-1]
     out = {"minutes": minutes, "ground_stations": gcs, "speedup": speedup, "samples": len(samples),
            "sim_time_s": flight.summary.get("duration_s"), "ticks": flight.summary.get("ticks"), **counts}
     for key in ("sim", "fc"):
-        a, b = first[1][key], last[1][key]
-        out[key] = {"rss_start_kib": a, "rss_end_kib": b, "rss_max_kib": max(s[1][key] for s in samples),
-                    "growth_kib_per_hour": (b - a) / hours if hours > 0 else None}
+        a, m, b = first[1][key], mid[1][key], last[1][key]
+        # the second half's rate too: allocator warm-up shows in the first half, a leak in both
+        out[key] = {"rss_start_kib": a, "rss_mid_kib": m, "rss_end_kib": b,
+                    "rss_max_kib": max(s[1][key] for s in samples),
+                    "growth_kib_per_hour": _per_hour(a, b, first[0], last[0]),
+                    "second_half_growth_kib_per_hour": _per_hour(m, b, mid[0], last[0])}
     fc = flight.summary.get("fc", {})
     out["fc_frames"], out["fc_rejected"] = fc.get("frames"), fc.get("rejected_frames")
     out["sim_dropped_frames"] = flight.summary.get("frames_lost")
     return out
+
+
+def _per_hour(a_kib: int, b_kib: int, t_a: float, t_b: float) -> float | None:
+    return (b_kib - a_kib) * 3600.0 / (t_b - t_a) if t_b > t_a else None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,7 +10,6 @@ real time whatever the lockstep speed-up.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,7 +17,9 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.gcs import telemetry as tm
+from firmware_model.gcs.commands import COMMANDS, DEFAULT_STREAMS_S, FORCE_ARM, FORCE_DISARM, MESSAGES
 from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
+from firmware_model.gcs.signing import SigningKey, Verifier
 from firmware_model.interface import FlightSoftware
 from firmware_model.params import ParamError, ParamStore
 from hexlink.link.airframe import Home
@@ -29,12 +30,6 @@ SERVICE_PERIOD_S = 0.005
 RETRY_WINDOW_S = 2.0
 
 M = mavlink
-DEFAULT_INTERVALS_S = {
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1, M.MAVLINK_MSG_ID_ATTITUDE: 0.1, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
-}
 DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
     M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT),
     M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
@@ -46,9 +41,9 @@ DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
 }
 RESULTS = {"accepted": M.MAV_RESULT_ACCEPTED, "failed": M.MAV_RESULT_FAILED, "denied": M.MAV_RESULT_DENIED,
            "unsupported": M.MAV_RESULT_UNSUPPORTED, "temporarily_rejected": M.MAV_RESULT_TEMPORARILY_REJECTED}
-RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-FORCE_ARM = 2989
-FORCE_DISARM = 21196
+# What changes the vehicle needs a valid signature once signing is on; reading (parameters, streams, time,
+# mission count) does not, and telemetry goes to everyone.
+GUARDED = frozenset(rule.name for rule in MESSAGES if rule.guarded)
 FTP_ACK, FTP_NAK = 128, 129
 FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 1, 2
 FTP_ERR_FILE_NOT_FOUND = 10
@@ -61,8 +56,10 @@ class GcsServer:
     def __init__(self, specs: list[LinkSpec], flight: FlightSoftware, params: ParamStore, home: Home, system_id: int,
                  pwm_range: tuple[int, int], log_dir: Path | None = None,
                  link_stats: Callable[[], tuple[float, int]] = lambda: (0.0, 0),
-                 live_values: Callable[[], dict[str, float]] = dict):
+                 live_values: Callable[[], dict[str, float]] = dict, signing: SigningKey | None = None):
         self.flight = flight
+        self.signing = signing
+        self.verifier = Verifier(signing) if signing else None
         self.params = params
         self.home = home
         self.system_id = system_id
@@ -72,16 +69,18 @@ class GcsServer:
         self._next_named = 0.0
         self.links: list[GcsLink] = []
         try:
-            for spec in specs:
+            signer = (signing.secret, self.verifier.now) if signing else None
+            for i, spec in enumerate(specs):
                 log = log_dir / f"gcs_{spec.kind}_{spec.addr[1]}.tlog" if log_dir else None
-                self.links.append(GcsLink(spec, system_id, log, DEFAULT_INTERVALS_S))
+                self.links.append(GcsLink(spec, system_id, log, DEFAULT_STREAMS_S, link_id=i, signer=signer))
         except LinkError:
             self.close()
             raise
         self._next_service = 0.0
         self._next_heartbeat = 0.0
         self._recent: dict[tuple, tuple[float, int]] = {}
-        self.counts = {"commands": 0, "unsupported": 0, "ignored": 0, "param_sets": 0, "param_refused": 0}
+        self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
+                       "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0}
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
         self.handlers = self._handlers()
@@ -114,7 +113,9 @@ class GcsServer:
                         continue
                     if now >= peer.due.get(msg_id, 0.0):
                         peer.due[msg_id] = now + interval
-                        link.send(peer, self._stream(msg_id, st))
+                        msg = self._stream(msg_id, st)
+                        if msg is not None:
+                            link.send(peer, msg)
             if link.tlog:
                 link.tlog.maybe_flush()
 
@@ -180,19 +181,41 @@ class GcsServer:
 
     def _handle(self, link: GcsLink, peer: Peer, msg) -> None:
         kind = msg.get_type()
-        if kind == "HEARTBEAT":
-            if msg.type == M.MAV_TYPE_GCS:
-                self.last_gcs_heartbeat = time.monotonic()
-            return
         if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == FC_COMPONENT_ID:
             return                                   # our own echo on a shared port
+        if kind == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS and (self.verifier is None or self._signed(msg)):
+                self.last_gcs_heartbeat = time.monotonic()     # with signing, only a signed GCS counts
+            return
         handler = self.handlers.get(kind)
         if handler is None:
             self.counts["ignored"] += 1
             return
         if not self._for_us(msg):
+            self.counts["not_for_us"] += 1
             return
+        if self.verifier is not None and kind in GUARDED:
+            verdict = self.verifier.check(msg.get_msgbuf())
+            if verdict != "ok":
+                self._refuse_unsigned(link, peer, msg, verdict)
+                return
         handler(link, peer, msg)
+
+    def _signed(self, msg) -> bool:
+        return self.verifier.check(msg.get_msgbuf()) == "ok"
+
+    def _refuse_unsigned(self, link: GcsLink, peer: Peer, msg, verdict: str) -> None:
+        """A state-changing message without a valid signature: refused; a command is acked DENIED; the sender
+        is told why at most once a second (it is not broadcast: a stranger must not spam the real GCS)."""
+        self.counts["unsigned_refused"] += 1
+        now = time.monotonic()
+        if now >= peer.next_refusal_text:
+            peer.next_refusal_text = now + 1.0
+            link.send(peer, statustext(4, f"Signing: {verdict} {msg.get_type()} refused"[:50]))
+        if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+            self._ack(link, peer, msg, msg.command, M.MAV_RESULT_DENIED)
+        elif msg.get_type() == "PARAM_SET" and _param_name(msg.param_id) in self.params.defs:
+            link.send(peer, self._param_msg(_param_name(msg.param_id)))     # the value stands, as for any refusal
 
     def _handlers(self) -> dict:
         return {
@@ -202,7 +225,7 @@ class GcsServer:
             "MISSION_COUNT": self._mission_upload, "MISSION_CLEAR_ALL": self._mission_clear,
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
             "REQUEST_DATA_STREAM": self._data_stream, "SET_POSITION_TARGET_LOCAL_NED": self._target_local,
-            "SET_POSITION_TARGET_GLOBAL_INT": self._target_global,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._target_global, "SETUP_SIGNING": self._setup_signing,
         }
 
     def _ack(self, link: GcsLink, peer: Peer, msg, command: int, result: int) -> None:
@@ -214,12 +237,12 @@ class GcsServer:
         self._command(link, peer, msg, msg.command, p, frame=None, retry=msg.confirmation > 0)
 
     def _command_int(self, link, peer, msg) -> None:
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         self._command(link, peer, msg, msg.command, p, frame=msg.frame, retry=False)
 
     def _command(self, link, peer, msg, command: int, p: tuple, frame: int | None, retry: bool) -> None:
-        """Execute and ack. A retransmission (COMMAND_LONG confirmation > 0) of a command answered in the last
-        two seconds gets that answer again without acting twice."""
+        """Check, execute and ack. A retransmission (COMMAND_LONG confirmation > 0) of a command answered in the
+        last two seconds gets that answer again without acting twice."""
         self.counts["commands"] += 1
         now = time.monotonic()
         key = (msg.get_srcSystem(), msg.get_srcComponent(), command, tuple(0.0 if v != v else v for v in p), frame)
@@ -229,7 +252,7 @@ class GcsServer:
         if retry and key in self._recent:
             self._ack(link, peer, msg, command, self._recent[key][1])
             return
-        result, follow_up = self._execute(command, p, frame)
+        result, follow_up = self.decide(command, p, frame, peer)
         self._recent[key] = (now, result)
         self._flush_messages()
         self._ack(link, peer, msg, command, result)
@@ -238,17 +261,29 @@ class GcsServer:
         if self.flight.changed:
             self.service(force=True)
 
-    def _execute(self, command: int, p: tuple, frame: int | None):
+    def decide(self, command: int, p: tuple, frame: int | None, peer: Peer | None = None):
+        """(MAV_RESULT, a message to send after the ack or None) for a command: refused if a value breaks its
+        rule (``firmware_model.gcs.commands``, with a STATUSTEXT saying which), else the flight software's
+        answer."""
+        rule = COMMANDS.get(command)
+        if rule is None:
+            self.counts["unsupported"] += 1
+            return M.MAV_RESULT_UNSUPPORTED, None
+        refusal = rule.check(p, frame)
+        if refusal is not None:
+            result, why = refusal
+            self.counts["refused"] += 1
+            self.flight.notify(4, why[:50])
+            return result, None
+        return self._execute(peer, command, p)
+
+    def _execute(self, peer: Peer | None, command: int, p: tuple):
         fs = self.flight
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1:
-                return RESULTS[fs.arm(force=int(p[1]) == FORCE_ARM).result], None
-            if p[0] == 0:
-                return RESULTS[fs.disarm(force=int(p[1]) == FORCE_DISARM).result], None
-            return M.MAV_RESULT_DENIED, None
+                return RESULTS[fs.arm(force=p[1] == FORCE_ARM).result], None
+            return RESULTS[fs.disarm(force=p[1] == FORCE_DISARM).result], None
         if command == M.MAV_CMD_NAV_TAKEOFF:
-            if frame is not None and frame not in RELATIVE_ALT_FRAMES:
-                return M.MAV_RESULT_DENIED, None          # COMMAND_INT takeoff: z is above home only
             return RESULTS[fs.takeoff(p[6]).result], None
         if command == M.MAV_CMD_NAV_LAND:
             return RESULTS[fs.land().result], None
@@ -257,38 +292,27 @@ class GcsServer:
         if command == M.MAV_CMD_NAV_LOITER_UNLIM:
             return RESULTS[fs.set_mode(5).result], None
         if command == M.MAV_CMD_DO_SET_MODE:
-            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
-                return M.MAV_RESULT_DENIED, None
             if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                fs.notify(4, "DO_SET_MODE: only custom modes (p1 bit 0)")
                 return M.MAV_RESULT_UNSUPPORTED, None
             return RESULTS[fs.set_mode(int(p[1])).result], None
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(p[0], p[1]), None
-        if command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                       M.MAV_CMD_GET_HOME_POSITION):
-            msg_id = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                      M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(command, p[0])
-            if not math.isfinite(msg_id):
-                return M.MAV_RESULT_DENIED, None
-            out = self._stream(int(msg_id), fs.status())
-            return (M.MAV_RESULT_ACCEPTED, out) if out is not None else (M.MAV_RESULT_DENIED, None)
-        self.counts["unsupported"] += 1
-        return M.MAV_RESULT_UNSUPPORTED, None
+            for target in [peer] if peer is not None else [q for link in self.links for q in link.all_peers()]:
+                self._set_interval(target, int(p[0]), p[1])
+            return M.MAV_RESULT_ACCEPTED, None
+        msg_id = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                  M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(command, p[0])
+        return M.MAV_RESULT_ACCEPTED, self._stream(int(msg_id), fs.status())      # the request commands
 
-    def _set_interval(self, msg_id: float, interval_us: float) -> int:
-        if not (math.isfinite(msg_id) and math.isfinite(interval_us)) or int(msg_id) not in DEFAULT_INTERVALS_S:
-            return M.MAV_RESULT_DENIED
-        mid = int(msg_id)
-        for link in self.links:
-            for peer in link.all_peers():
-                if interval_us == 0:
-                    peer.intervals[mid] = DEFAULT_INTERVALS_S[mid]
-                elif interval_us < 0:
-                    peer.intervals[mid] = None
-                else:
-                    peer.intervals[mid] = max(0.01, interval_us / 1e6)
-                peer.due[mid] = 0.0
-        return M.MAV_RESULT_ACCEPTED
+    def _set_interval(self, peer: Peer, msg_id: int, interval_us: float) -> None:
+        """For the ground station that asked (MAVLink's SET_MESSAGE_INTERVAL is per link)."""
+        if interval_us == 0:
+            peer.intervals[msg_id] = DEFAULT_STREAMS_S[msg_id]
+        elif interval_us < 0:
+            peer.intervals[msg_id] = None
+        else:
+            peer.intervals[msg_id] = max(0.01, interval_us / 1e6)
+        peer.due[msg_id] = 0.0
 
     def _data_stream(self, link, peer, msg) -> None:
         ids = [i for s, group in DATA_STREAMS.items() if msg.req_stream_id in (s, M.MAV_DATA_STREAM_ALL)
@@ -300,9 +324,8 @@ class GcsServer:
                 peer.intervals[mid] = 1.0 / min(50, msg.req_message_rate)
 
     def _set_mode_msg(self, link, peer, msg) -> None:
-        if msg.target_system != self.system_id and msg.target_system != 0:
-            return
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.flight.notify(4, "SET_MODE: only custom modes (base_mode bit 0)")
             result = M.MAV_RESULT_UNSUPPORTED
         else:
             result = RESULTS[self.flight.set_mode(msg.custom_mode).result]
@@ -379,22 +402,40 @@ class GcsServer:
         if msg.tc1 == 0:
             link.send(peer, M.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
 
+    def _setup_signing(self, link, peer, msg) -> None:
+        """MAVProxy's `signing setup` sends the key it will use. The key is this vehicle's start-up setting and
+        is never changed over MAVLink (whoever could change it could lock the real ground station out)."""
+        offered = bytes(msg.secret_key)
+        if self.signing is not None and offered == self.signing.secret:
+            self.flight.notify(6, "Signing: key confirmed")
+        elif self.signing is None:
+            self.flight.notify(4, "Signing: off here; start with --signing-passphrase")
+        else:
+            self.flight.notify(4, "Signing: key is set at start-up, not over MAVLink")
+
     # --- GUIDED targets ------------------------------------------------------------------------------
+    def _refuse_target(self, why: str) -> None:
+        self.counts["targets_refused"] += 1
+        self.flight.notify(4, why)
+
     def _target_local(self, link, peer, msg) -> None:
         if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED):
-            self.flight.notify(4, "Guided: only LOCAL_NED position targets")
+            self._refuse_target("Guided: only LOCAL_NED position targets")
             return
         x, y, z = _masked(msg.type_mask, msg.x, msg.y, msg.z)
         if x is None and y is None and z is None:
-            self.flight.notify(4, "Guided: only position targets are supported")
+            self._refuse_target("Guided: only position targets are supported")
             return
         st = self.flight.status()
-        if msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED and st.frame is not None:
+        if msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+            if st.frame is None:
+                self._refuse_target("Guided: no position yet for an offset target")
+                return
             f = st.frame
             x = None if x is None else f.x + x
             y = None if y is None else -f.y + y
             z = None if z is None else -f.z + z
-        self.flight.set_position_target(x, None if y is None else -y, None if z is None else -z)
+        self._target(x, None if y is None else -y, None if z is None else -z)
 
     def _target_global(self, link, peer, msg) -> None:
         lat, lon, alt = _masked(msg.type_mask, msg.lat_int / 1e7, msg.lon_int / 1e7, msg.alt)
@@ -402,12 +443,21 @@ class GcsServer:
             alt = alt - self.home.altitude_amsl_m
         elif msg.coordinate_frame not in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                           M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL):
-            self.flight.notify(4, "Guided: unsupported frame for a global target")
+            self._refuse_target("Guided: unsupported frame for a global target")
+            return
+        if (lat is not None and not -90 <= lat <= 90) or (lon is not None and not -180 <= lon <= 180):
+            self._refuse_target("Guided: latitude or longitude out of range")
             return
         x = y = None
         if lat is not None and lon is not None:
             x, y = tm.global_to_local(self.home, lat, lon)
-        self.flight.set_position_target(x, y, alt)
+        self._target(x, y, alt)
+
+    def _target(self, x: float | None, y: float | None, z: float | None) -> None:
+        """A position target has no acknowledgement in MAVLink: a refusal is a STATUSTEXT (the flight software
+        says why) and the count."""
+        if self.flight.set_position_target(x, y, z).result != "accepted":
+            self.counts["targets_refused"] += 1
 
     def link_summary(self, seconds: float) -> dict:
         """Per GCS link: what arrived from ground stations (sequence-gap loss per sender, rejected, rates) and
@@ -415,9 +465,10 @@ class GcsServer:
         out = {}
         for link in self.links:
             peers = link.all_peers()
-            link.stats.rejected = sum(p.codec.bad_data + p.codec.unknown for p in peers)
-            out[link.spec.label] = {"received": link.stats.summary(seconds), "peers": len(peers),
-                                    "sent_dropped": sum(p.dropped_out for p in peers)}
+            link.stats.rejected = link.rejected()
+            out[link.spec.label] = {"received": link.stats.summary(seconds), "peers": len(peers), **link.counts}
+        if self.verifier is not None:
+            out["signing"] = dict(self.verifier.counts)
         return out
 
     def close(self) -> None:

@@ -61,7 +61,7 @@ def heartbeat(st: Status):
 
 
 def _ms(st: Status) -> int:
-    return int(st.t_s * 1000) & 0xFFFFFFFF
+    return _u64(st.t_s * 1000) & 0xFFFFFFFF
 
 
 def sys_status(st: Status, drop_rate: float, errors: int):
@@ -95,7 +95,7 @@ def global_position_int(st: Status, home: Home):
     lat, lon, alt = local_to_global(home, f.x, f.y, f.z)
     ned = frame_to_ned(f)
     return mavlink.MAVLink_global_position_int_message(
-        _ms(st), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), int(round(f.z * 1000)),
+        _ms(st), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(f.z * 1000),
         _clip16(ned.vx * 100), _clip16(ned.vy * 100), _clip16(ned.vz * 100), _hdg_cdeg(ned.yaw))
 
 
@@ -106,8 +106,8 @@ def gps_raw_int(st: Status, home: Home):
     vel = math.hypot(ned.vx, ned.vy)
     cog = _hdg_cdeg(math.atan2(ned.vy, ned.vx)) if vel > 0.2 else 65535
     fix = 3 if st.sim_link_ok else 0
-    return mavlink.MAVLink_gps_raw_int_message(int(st.t_s * 1e6), fix, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                               int(round(alt * 1000)), 80, 120, int(round(vel * 100)), cog, 14)
+    return mavlink.MAVLink_gps_raw_int_message(_u64(st.t_s * 1e6), fix, _i32(lat * 1e7), _i32(lon * 1e7),
+                                               _i32(alt * 1000), 80, 120, _u16(vel * 100), cog, 14)
 
 
 def vfr_hud(st: Status, home: Home, pwm_min: int, pwm_max: int):
@@ -127,9 +127,8 @@ def extended_sys_state(st: Status):
 
 
 def home_position(home: Home):
-    return mavlink.MAVLink_home_position_message(int(round(home.latitude_deg * 1e7)),
-                                                 int(round(home.longitude_deg * 1e7)),
-                                                 int(round(home.altitude_amsl_m * 1000)), 0.0, 0.0, 0.0,
+    return mavlink.MAVLink_home_position_message(_i32(home.latitude_deg * 1e7), _i32(home.longitude_deg * 1e7),
+                                                 _i32(home.altitude_amsl_m * 1000), 0.0, 0.0, 0.0,
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
 
 
@@ -144,7 +143,7 @@ def system_time(st: Status):
 
 def servo_output_raw(st: Status):
     p = list(st.pwm) + [0] * (8 - len(st.pwm))
-    return mavlink.MAVLink_servo_output_raw_message(int(st.t_s * 1e6) & 0xFFFFFFFF, 0, *p[:8])
+    return mavlink.MAVLink_servo_output_raw_message(_u64(st.t_s * 1e6) & 0xFFFFFFFF, 0, *(_u16(v) for v in p[:8]))
 
 
 def autopilot_version(system_id: int):
@@ -159,3 +158,22 @@ def param_value(name: str, value: float, integer: bool, count: int, index: int):
 
 def _clip16(v: float) -> int:
     return max(-32768, min(32767, int(round(v))))
+
+
+# Integer fields clamped to their MAVLink width: no value, however far out, can make a message fail to pack.
+def _clamped(v: float, lo: int, hi: int) -> int:
+    if not v == v:
+        return 0
+    return lo if v <= lo else hi if v >= hi else int(round(v))
+
+
+def _i32(v: float) -> int:
+    return _clamped(v, -(1 << 31), (1 << 31) - 1)
+
+
+def _u16(v: float) -> int:
+    return _clamped(v, 0, 65535)
+
+
+def _u64(v: float) -> int:
+    return _clamped(v, 0, (1 << 64) - 1)

@@ -64,7 +64,7 @@ def _answerer(port_q, result_q, seconds: float, rate: float) -> None:
             t = int.from_bytes(newest[:8], "little")
             sock.sendto(t.to_bytes(8, "little") + encode_servo_output(codec, t, [1500] * 6), addr)
     sock.close()
-    result_q.put((list(loop.lateness_s), loop.overruns, loop.skipped, list(starts)))
+    result_q.put((percentiles_ms(loop.lateness_s), loop.overruns, loop.skipped, list(starts)))
 
 
 def floor(seconds: float, rate: float = 400.0) -> dict:
@@ -103,7 +103,7 @@ def floor(seconds: float, rate: float = 400.0) -> dict:
     d = np.diff(np.array(starts))
     return {"period_error_ms": percentiles_ms(array("d", d - 1.0 / rate)), "ticks": len(starts),
             "late_by_a_period_pct": 100.0 * float(np.mean(d - 1.0 / rate > 1.0 / rate)) if len(d) else 0.0,
-            "lateness_ms": percentiles_ms(array("d", lateness)), "round_trip_ms": percentiles_ms(rtt)}
+            "lateness_ms": lateness, "round_trip_ms": percentiles_ms(rtt)}
 
 
 def pair(seconds: float, instance: int = BENCH_INSTANCE) -> dict:

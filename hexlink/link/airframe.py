@@ -183,7 +183,7 @@ class EscCurve:
     def pwm_from_omega_sq(self, omega_sq: float) -> float:
         """Exact inverse of ``omega_from_pwm`` (before rounding to whole microseconds)."""
         t = omega_sq / (self.omega_max_radps * self.omega_max_radps)
-        if t <= 0.0:
+        if not t > 0.0:                     # NaN too: a command that is not a number stops the motor
             return self.pwm_min_us
         if t >= 1.0:
             return self.pwm_max_us

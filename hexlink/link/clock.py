@@ -5,7 +5,8 @@ from __future__ import annotations
 import os
 import signal
 import time
-from array import array
+
+from hexlink.link.stats import Histogram
 
 RESYNC_BEHIND_S = 0.5     # pacing: further behind than this (a stall), restart the schedule from now
 
@@ -85,7 +86,8 @@ class DeadlineLoop:
     """Ticks k at t0 + k * period on the monotonic clock: absolute deadlines, no cumulative drift.
 
     A tick later than a whole period is an overrun; the ticks it missed are skipped (counted), so the loop
-    never bursts to catch up. ``lateness_s`` keeps how late each tick started.
+    never bursts to catch up. ``lateness_s`` counts how late each tick started (a histogram: its size does not
+    grow with the length of a run).
     """
 
     def __init__(self, period_s: float):
@@ -94,7 +96,7 @@ class DeadlineLoop:
         self.k = 0
         self.overruns = 0
         self.skipped = 0
-        self.lateness_s = array("d")
+        self.lateness_s = Histogram()
 
     def wait(self) -> int:
         """Sleep to the next deadline; returns the tick number."""
@@ -110,7 +112,7 @@ class DeadlineLoop:
             self.skipped += missed
             self.k += missed
             late -= missed * self.period
-        self.lateness_s.append(late)
+        self.lateness_s.add(late)
         k = self.k
         self.k += 1
         return k

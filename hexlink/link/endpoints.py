@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 
 LOOPBACK = "127.0.0.1"
@@ -57,6 +58,14 @@ def parse_addr(text: str, default_host: str = LOOPBACK) -> tuple[str, int]:
     if not 0 < port < 65536:
         raise ValueError(f"port out of range in {text!r}")
     return host, port
+
+
+def resolve_addr(addr: tuple[str, int]) -> tuple[str, int]:
+    """The numeric form of an address ('localhost' -> '127.0.0.1'), as received datagrams name their sender."""
+    try:
+        return socket.gethostbyname(addr[0]), addr[1]
+    except OSError:
+        raise ValueError(f"cannot resolve the host of {addr[0]}:{addr[1]}") from None
 
 
 def format_addr(addr: tuple[str, int]) -> str:

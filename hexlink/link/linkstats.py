@@ -14,10 +14,12 @@ than that on any link worth testing.
 from __future__ import annotations
 
 import time
-from array import array
 from dataclasses import dataclass, field
 
-from hexlink.link.stats import percentiles_ms
+from hexlink.link.stats import Histogram, percentiles_ms
+
+MAX_SENDERS = 64
+OTHER_SENDERS = (-1, -1)       # every sender beyond MAX_SENDERS, counted together
 
 
 @dataclass
@@ -59,7 +61,7 @@ class LinkStats:
     per_type: dict[str, int] = field(default_factory=dict)
     bytes_in: int = 0
     rejected: int = 0
-    arrivals: dict[str, array] = field(default_factory=dict)
+    arrivals: dict[str, Histogram] = field(default_factory=dict)
     _last_arrival: dict[str, float] = field(default_factory=dict)
 
     def observe(self, msgs, nbytes: int = 0) -> None:
@@ -68,7 +70,11 @@ class LinkStats:
             key = (m.get_srcSystem(), m.get_srcComponent())
             s = self.senders.get(key)
             if s is None:
-                s = self.senders[key] = SenderSeq()
+                if len(self.senders) >= MAX_SENDERS:
+                    key = OTHER_SENDERS              # forged ids cannot grow the table without bound
+                    s = self.senders.get(key)
+                if s is None:
+                    s = self.senders[key] = SenderSeq()
             s.observe(m.get_seq())
             kind = m.get_type()
             self.per_type[kind] = self.per_type.get(kind, 0) + 1
@@ -78,7 +84,10 @@ class LinkStats:
         now = time.monotonic() if now is None else now
         last = self._last_arrival.get(what)
         if last is not None:
-            self.arrivals.setdefault(what, array("d")).append(now - last)
+            h = self.arrivals.get(what)
+            if h is None:
+                h = self.arrivals[what] = Histogram()
+            h.add(now - last)
         self._last_arrival[what] = now
 
     @property

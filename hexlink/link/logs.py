@@ -6,7 +6,8 @@
 - ``sim_states.f64``: one row per physics step of little-endian float64, the columns of ``STATE_COLUMNS``
   (true state, NWU / ZYX Euler as ``sim.plants`` reports it). Exact, so two runs compare bit for bit.
 
-Writers buffer and flush at least once a second and on close, so a SIGTERM loses nothing.
+Writers keep records in memory and write whole records at least once a second (``FLUSH_EVERY_S``) and on
+close: a SIGTERM or SIGINT loses nothing, a SIGKILL at most the last second.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import os
 import struct
 import sys
 import time
+from abc import ABC, abstractmethod
 from array import array
 from pathlib import Path
 
@@ -24,77 +26,113 @@ import numpy as np
 
 STATE_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "droll", "dpitch", "dyaw")
 FLUSH_EVERY_S = 1.0
+MAX_BUFFER_BYTES = 1 << 20
 _STAMP = struct.Struct(">Q")
 
 
-class TlogWriter:
+class RecordLog(ABC):
+    """An append-only file of whole records: kept in memory and written with one system call at least every
+    ``FLUSH_EVERY_S`` (or when a MiB is waiting) and on close. Nothing reaches the file half-built, so after a
+    SIGKILL it holds every record up to the last flush; at worst the final record is cut short if the kill
+    lands inside that write (readers skip a short tail: ``load_states``, ``mavlogdump.py``)."""
+
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "wb", buffering=1 << 16)
+        self._fh = open(self.path, "wb", buffering=0)
         self._last_flush = time.monotonic()
+
+    @abstractmethod
+    def _take(self) -> bytes:
+        """What is waiting, handed over (and forgotten here)."""
+
+    @abstractmethod
+    def _waiting(self) -> int:
+        """Bytes waiting to be written."""
+
+    def maybe_flush(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        if now - self._last_flush >= FLUSH_EVERY_S or self._waiting() >= MAX_BUFFER_BYTES:
+            self.flush()
+            self._last_flush = now
+
+    def flush(self) -> None:
+        data = self._take()
+        if data:
+            view = memoryview(data)
+            while view:
+                view = view[self._fh.write(view):]
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.flush()
+            self._fh.close()
+
+
+class TlogWriter(RecordLog):
+    """A MAVLink telemetry log (.tlog): each message after its time, big-endian uint64 Unix microseconds."""
+
+    def __init__(self, path: str | Path):
+        super().__init__(path)
+        self._buf = bytearray()
         self.messages = 0
 
     def write(self, msgbuf: bytes, t_unix_us: int | None = None) -> None:
         if t_unix_us is None:
             t_unix_us = time.time_ns() // 1000
-        self._fh.write(_STAMP.pack(t_unix_us))
-        self._fh.write(msgbuf)
+        self._buf += _STAMP.pack(t_unix_us)
+        self._buf += msgbuf
         self.messages += 1
 
     def write_many(self, msgbufs: list[bytes]) -> None:
-        t = time.time_ns() // 1000
-        stamp = _STAMP.pack(t)
-        fh = self._fh
+        stamp = _STAMP.pack(time.time_ns() // 1000)
+        buf = self._buf
         for b in msgbufs:
-            fh.write(stamp)
-            fh.write(b)
+            buf += stamp
+            buf += b
         self.messages += len(msgbufs)
 
-    def maybe_flush(self) -> None:
-        now = time.monotonic()
-        if now - self._last_flush >= FLUSH_EVERY_S:
-            self._fh.flush()
-            self._last_flush = now
+    def _waiting(self) -> int:
+        return len(self._buf)
 
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.flush()
-            self._fh.close()
+    def _take(self) -> bytes:
+        data, self._buf = self._buf, bytearray()
+        return data
 
 
-class StateLog:
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "wb")
+class Float64Log(RecordLog):
+    """Rows of little-endian float64 (``width`` columns each)."""
+
+    def __init__(self, path: str | Path, width: int):
+        super().__init__(path)
+        self.width = width
         self._buf = array("d")
-        self._last_flush = time.monotonic()
         self.rows = 0
+
+    def append_row(self, values) -> None:
+        self._buf.extend(values)
+        self.rows += 1
+
+    def _waiting(self) -> int:
+        return 8 * len(self._buf)
+
+    def _take(self) -> bytes:
+        buf, self._buf = self._buf, array("d")
+        if sys.byteorder != "little":
+            buf.byteswap()
+        return buf.tobytes()
+
+
+class StateLog(Float64Log):
+    """The simulator's true state per physics step: the columns of ``STATE_COLUMNS``."""
+
+    def __init__(self, path: str | Path):
+        super().__init__(path, len(STATE_COLUMNS))
 
     def append(self, t: float, euler_state: tuple[float, ...]) -> None:
         self._buf.append(t)
         self._buf.extend(euler_state)
         self.rows += 1
-
-    def maybe_flush(self) -> None:
-        now = time.monotonic()
-        if now - self._last_flush >= FLUSH_EVERY_S:
-            self.flush()
-            self._last_flush = now
-
-    def flush(self) -> None:
-        if self._buf:
-            if sys.byteorder != "little":
-                self._buf.byteswap()
-            self._fh.write(self._buf.tobytes())
-            self._buf = array("d")
-        self._fh.flush()
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self.flush()
-            self._fh.close()
 
 
 def load_states(path: str | Path) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The flight controller's loop timing: per tick, the period error (start-to-start interval minus the
-period), the compute time (frame in to answer out) and the sensor age (frame arrival to its use), kept for
-percentiles, a recent window for live display, and optionally written to ``fc_loop.f64`` (float64 rows of
-tick start [s since start], period error [s], compute [s], sensor age [s]) so `hexlink report` can redo it.
+period), the compute time (frame in to answer out) and the sensor age (frame arrival to its use), counted in
+histograms for percentiles (bounded memory, however long the flight), a recent window for live display, and
+optionally written to ``fc_loop.f64`` (float64 rows of tick start [s since start], period error [s], compute
+[s], sensor age [s]) so `hexlink report` can redo it.
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ from array import array
 from collections import deque
 from pathlib import Path
 
-from hexlink.link.stats import percentiles_ms
+from hexlink.link.logs import Float64Log
+from hexlink.link.stats import Histogram, percentiles_ms
 
 COLUMNS = ("t_s", "period_error_s", "compute_s", "sensor_age_s")
 RECENT = 400
@@ -22,33 +24,27 @@ class LoopTiming:
         self.period = period_s
         self.t0 = time.monotonic()
         self.last_start: float | None = None
-        self.period_error = array("d")
-        self.compute = array("d")
-        self.sensor_age = array("d")
+        self.period_error = Histogram()
+        self.compute = Histogram()
+        self.sensor_age = Histogram()
         self.recent = deque(maxlen=RECENT)
         self.overruns = 0
-        if log_path:
-            Path(log_path).parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(log_path, "wb") if log_path else None
-        self._buf = array("d")
-        self._last_flush = self.t0
+        self.log = Float64Log(log_path, len(COLUMNS)) if log_path else None
 
     def tick(self, start: float, end: float, frame_arrival: float | None) -> None:
         err = 0.0 if self.last_start is None else (start - self.last_start) - self.period
         self.last_start = start
         comp = end - start
         age = start - frame_arrival if frame_arrival is not None else 0.0
-        self.period_error.append(err)
-        self.compute.append(comp)
-        self.sensor_age.append(age)
+        self.period_error.add(err)
+        self.compute.add(comp)
+        self.sensor_age.add(age)
         if err > self.period:
             self.overruns += 1
         self.recent.append((err, comp, age))
-        if self._fh:
-            self._buf.extend((start - self.t0, err, comp, age))
-            if end - self._last_flush > 1.0:
-                self.flush()
-                self._last_flush = end
+        if self.log is not None:
+            self.log.append_row((start - self.t0, err, comp, age))
+            self.log.maybe_flush(end)
 
     def live(self) -> dict[str, float]:
         """p99 of the recent window, in ms: for the ground station's NAMED_VALUE stream."""
@@ -65,13 +61,9 @@ class LoopTiming:
                 "late_by_a_period": self.overruns, "late_by_a_period_pct": 100.0 * self.overruns / n if n else 0.0}
 
     def flush(self) -> None:
-        if self._fh and self._buf:
-            self._fh.write(self._buf.tobytes())
-            self._fh.flush()
-            self._buf = array("d")
+        if self.log is not None:
+            self.log.flush()
 
     def close(self) -> None:
-        if self._fh:
-            self.flush()
-            self._fh.close()
-            self._fh = None
+        if self.log is not None:
+            self.log.close()

@@ -1,4 +1,5 @@
-"""A UDP endpoint: one bound socket, blocking receive with a timeout, or a non-blocking drain."""
+"""A UDP endpoint: one bound socket, blocking receive with a timeout, or a non-blocking drain; and the peer
+lock that keeps a link talking to the one program it is linked with."""
 
 from __future__ import annotations
 
@@ -59,14 +60,49 @@ class UdpLink:
         self.bytes_in += len(data)
         return data
 
-    def drain(self) -> list[bytes]:
-        """Every datagram already waiting, oldest first, without blocking."""
+    def drain(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """Every datagram already waiting, with its sender, oldest first, without blocking."""
         out = []
         while True:
             data = self.recv(0.0)
             if data is None:
                 return out
-            out.append(data)
+            out.append((data, self.last_sender))
 
     def close(self) -> None:
         self.sock.close()
+
+
+class PeerLock:
+    """The one address a sim link listens and answers to.
+
+    With ``fixed`` (the simulator, which knows its controller's address) only that address is ever read.
+    Otherwise (the controller) the first sender of a valid frame becomes the peer; while it is heard from,
+    datagrams from anyone else are dropped unread, however well formed; once it has been silent for
+    ``release_s`` (it died, or was restarted elsewhere), the next sender of a valid frame takes its place.
+    """
+
+    def __init__(self, release_s: float, fixed: tuple[str, int] | None = None):
+        self.release_s = release_s
+        self.fixed = fixed
+        self.peer: tuple[str, int] | None = fixed
+        self.last_heard = -float("inf")
+        self.changes = 0                     # how often a new peer took over
+
+    def admits(self, addr: tuple[str, int] | None, now: float) -> bool:
+        """Whether a datagram from ``addr`` is worth reading at all."""
+        if self.fixed is not None:
+            return addr == self.fixed
+        if self.peer is None or addr == self.peer:
+            return True
+        return now - self.last_heard > self.release_s
+
+    def heard(self, addr: tuple[str, int], now: float) -> None:
+        """``addr`` sent something valid: it is the peer (a new one if the old one was released)."""
+        if addr != self.peer:
+            if self.fixed is not None:
+                return
+            if self.peer is not None:
+                self.changes += 1
+            self.peer = addr
+        self.last_heard = now

@@ -49,28 +49,74 @@ class MotorAnswer(NamedTuple):
 
 
 class Codec:
-    """One MAVLink 2 endpoint identity: packs with its own sequence numbers, parses anything."""
+    """One MAVLink 2 endpoint identity: packs with its own sequence numbers, parses what arrives.
 
-    def __init__(self, system_id: int, component_id: int):
+    ``parse`` takes one datagram and parses it on its own: nothing carries over from one datagram (or one
+    sender) to the next, so half a message in one datagram can never complete with bytes of another.
+    ``parse_stream`` keeps the parser's state between calls, for a byte stream (a TCP connection) that has
+    a codec of its own. Whatever the bytes, parsing never raises: what is not a message is counted.
+    """
+
+    def __init__(self, system_id: int, component_id: int, mavlink2_only: bool = False):
         if not (1 <= system_id <= 255 and 0 <= component_id <= 255):
             raise ValueError(f"MAVLink ids out of range: system {system_id}, component {component_id}")
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.system_id = system_id
         self.component_id = component_id
+        self.mavlink2_only = mavlink2_only       # the sim link is MAVLink 2: a MAVLink 1 frame is rejected
+        self.tx = self.mav                        # packs (a separate, signing object once signing is on)
+        self._signing_clock = None
         self.bad_data = 0
         self.unknown = 0
+        self.mavlink1 = 0
+
+    def sign_outgoing(self, secret_key: bytes, link_id: int, clock) -> None:
+        """Sign every frame packed from now on with ``secret_key`` (MAVLink 2 signing), its timestamp never
+        behind ``clock()`` (signing units). Parsing is unaffected: checking incoming signatures is the caller's
+        (pymavlink's own check moves a stream's clock before it verifies the signature)."""
+        tx = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        tx.signing.secret_key = bytes(secret_key)
+        tx.signing.link_id = link_id & 0xFF
+        tx.signing.sign_outgoing = True
+        tx.signing.timestamp = clock()
+        tx.seq = self.mav.seq
+        self.tx, self._signing_clock = tx, clock
 
     def pack(self, msg) -> bytes:
-        mav = self.mav
-        buf = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 255
+        tx = self.tx
+        if self._signing_clock is not None:
+            now = self._signing_clock()
+            if now > tx.signing.timestamp:
+                tx.signing.timestamp = now
+        buf = msg.pack(tx)
+        tx.seq = (tx.seq + 1) & 255
         return buf
 
     def parse(self, data: bytes) -> list:
-        """Complete messages in ``data``; corrupt bytes (bad CRC, bad length) are counted in ``bad_data`` and
-        messages of an id this dialect does not know in ``unknown``, and both are skipped."""
-        msgs = self.mav.parse_buffer(data)
+        """Complete messages in one datagram; corrupt bytes (bad CRC, bad length, half a message) are counted in
+        ``bad_data``, messages of an id this dialect does not know in ``unknown``, and both are skipped."""
+        self._reset_parser()
+        msgs = self.parse_stream(data)
+        if self.mav.buf_len() > 0:
+            self.bad_data += 1                     # a message cut short by the end of the datagram
+        return msgs
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def parse_stream(self, data: bytes) -> list:
+        """Complete messages in the next bytes of a stream (the parser keeps a partial message for later)."""
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception:                          # pymavlink's parser on bytes it did not expect: junk, counted
+            self.bad_data += 1
+            self._reset_parser()
+            return []
         if not msgs:
             return []
         good = []
@@ -80,9 +126,16 @@ class Codec:
                 self.bad_data += 1
             elif kind.startswith("UNKNOWN_"):
                 self.unknown += 1
+            elif self.mavlink2_only and m.get_msgbuf()[0] != mavlink.PROTOCOL_MARKER_V2:
+                self.mavlink1 += 1
             else:
                 good.append(m)
         return good
+
+    @property
+    def rejected(self) -> int:
+        """Everything parsing threw away."""
+        return self.bad_data + self.unknown + self.mavlink1
 
 
 # --- sim -> FC -----------------------------------------------------------------------------------------
@@ -97,12 +150,13 @@ def encode_sensor_frame(codec: Codec, t_us: int, frame_nwu: SensorFrame | Sequen
 
 
 class FrameAssembler:
-    """Turns ATTITUDE + LOCAL_POSITION_NED (+ SYSTEM_TIME) messages into complete sensor frames.
+    """Turns the ATTITUDE + LOCAL_POSITION_NED (+ SYSTEM_TIME) messages of one datagram into sensor frames.
 
-    A frame is complete when an ATTITUDE and a LOCAL_POSITION_NED with the same ``time_boot_ms`` have
-    arrived, in either order. Its time is the SYSTEM_TIME with that ``time_boot_ms`` if one came first
-    (exact microseconds), else ``time_boot_ms * 1000``. Messages from other ids are not frames: they are
-    returned to the caller as ``others``.
+    A frame is whole within one datagram: it is complete when an ATTITUDE and a LOCAL_POSITION_NED with the
+    same ``time_boot_ms`` are in it, in either order. Its time is the SYSTEM_TIME with that ``time_boot_ms``
+    if one came before them (exact microseconds), else ``time_boot_ms * 1000``. A part of a frame left over
+    at the end of a datagram is dropped and counted (``ignored``): no datagram can complete another's frame.
+    Messages of other kinds are not frames: they are returned to the caller as ``others``.
     """
 
     def __init__(self) -> None:
@@ -113,6 +167,15 @@ class FrameAssembler:
         self.ignored = 0          # messages of a frame that never completed
 
     def feed(self, msgs: Iterable) -> tuple[list[StampedFrame], list]:
+        """The frames and the other messages of one datagram's messages."""
+        self._att = self._pos = None
+        self._time_ms = -1
+        frames, others = self._assemble(msgs)
+        self.ignored += (self._att is not None) + (self._pos is not None)
+        self._att = self._pos = None
+        return frames, others
+
+    def _assemble(self, msgs: Iterable) -> tuple[list[StampedFrame], list]:
         frames: list[StampedFrame] = []
         others = []
         for m in msgs:
@@ -156,6 +219,17 @@ def _ms_newer(a: int, b: int) -> bool:
 
 def frame_is_finite(frame: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in frame)
+
+
+# The envelope of a believable sensor frame: a frame outside it (finite, but no vehicle flies there) is refused
+# like a NaN, so no absurd value reaches the controller's arithmetic or the ground-station messages.
+FRAME_LIMITS = (1e6,) * 3 + (1e4,) * 3 + (4.0,) * 3 + (1e4,) * 3   # m, m/s, rad, rad/s
+
+
+def frame_is_believable(frame: Sequence[float]) -> bool:
+    """Finite and inside ``FRAME_LIMITS`` (positions within 1000 km, speeds 10 km/s, angles 4 rad, rates
+    10^4 rad/s)."""
+    return all(-lim <= v <= lim for v, lim in zip(frame, FRAME_LIMITS))
 
 
 # --- FC -> sim -----------------------------------------------------------------------------------------

@@ -7,12 +7,41 @@ sharing a port; the module docstrings say which instances each file takes. Every
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import threading
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
 from hexlink.client import Vehicle
 from hexlink.launcher import Flight, Pair, PairOptions, fly
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_cli(args: list[str], **kw) -> subprocess.Popen:
+    """``python -m hexlink ARGS`` from the repository, its stdout and stderr piped as text."""
+    return subprocess.Popen([sys.executable, "-m", "hexlink", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, **kw)
+
+
+def read_until(proc: subprocess.Popen, text: str, timeout: float) -> str:
+    """Lines of proc's stdout until one contains ``text`` (bounded by ``timeout``)."""
+    got: list[str] = []
+    done = threading.Event()
+
+    def reader():
+        for line in proc.stdout:
+            got.append(line)
+            if text in line:
+                done.set()
+                return
+
+    threading.Thread(target=reader, daemon=True).start()
+    done.wait(timeout)
+    return "".join(got)
 
 
 def gcs_udp(instance: int) -> str:
@@ -69,3 +98,24 @@ def ground_station() -> Iterator[Callable[..., Vehicle]]:
     yield connect
     for v in opened:
         v.close()
+
+
+@pytest.fixture
+def process():
+    """``process("fc", "--instance", "160", ...)``: one process of the pair started alone (``python -m sim`` or
+    ``python -m firmware_model``) as a ``hexlink.launcher.Child``; every one started is stopped at the end."""
+    import sys
+
+    from hexlink.launcher import Child
+    started: list[Child] = []
+
+    def start(key: str, *args: str) -> Child:
+        module = {"sim": "sim", "fc": "firmware_model"}[key]
+        child = Child(key, [sys.executable, "-m", module, *args], echo=False)
+        started.append(child)
+        return child
+
+    yield start
+    for child in started:
+        child.stop()
+        child.join(10)

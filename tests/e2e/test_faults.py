@@ -23,8 +23,10 @@ def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_p
     """With resends a lost frame is only late, so the flight is the loss-free one; without them (--retries 0)
     each loss is a dropped frame with the PWMs held, and the same seed still gives the same flight."""
     def run(instance: int, seed: int, sub: str, retries: int):
+        # Without resends an answer later than the answer timeout (a machine stalled by the other workers) is a
+        # drop too, and the flight differs: a generous timeout, and few enough relay drops to wait it out.
         return fly_pair(instance=instance, reference="z=5", duration=1.5, log_dir=str(tmp_path / sub),
-                        faults=f"loss=0.05,jitter=1ms,seed={seed}", retries=retries)
+                        faults=f"loss=0.02,jitter=1ms,seed={seed}", retries=retries, answer_timeout=0.3)
 
     blob = lambda f: (f.log_dir / "sim_states.f64").read_bytes()  # noqa: E731
     a, b, c = run(60, 3, "a", 0), run(61, 3, "b", 0), run(60, 4, "c", 0)

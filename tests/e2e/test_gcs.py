@@ -81,7 +81,7 @@ def test_bad_commands_are_refused_and_change_nothing(tmp_path, start_pair):
             assert v.set_mode("GUIDED") == ACCEPTED
             for bad in (math.nan, math.inf, -5.0, 1e6):
                 assert v.takeoff(bad) == DENIED, bad
-            assert "altitude" in v.statustexts[-1]
+            assert "NAV_TAKEOFF p7" in v.statustexts[-1]
             assert v.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 99) == FAILED
             assert v.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 5) == UNSUPPORTED     # no custom-mode flag
             assert v.command(999, 1, 2, 3) == UNSUPPORTED

@@ -1,6 +1,6 @@
 """End-to-end: the real simulator and flight-controller processes on real UDP sockets on 127.0.0.1.
 
-Every wait is bounded. Instances 20-39 keep these flights off the default ports (instance 0).
+Every wait is bounded. Instances 20-39 and 172 keep these flights off the default ports (instance 0).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from hexlink.experiments.closed_loop import RunSpec, run
 from hexlink.launcher import LaunchError, PairOptions, fly
 from hexlink.link.logs import load_states
 from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_sensor_frame, encode_servo_output
+from tests.e2e.conftest import read_until, run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 HOVER_FRAME = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -31,28 +32,6 @@ HOVER_FRAME = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 def _inprocess(controller: str, reference: str, seconds: float, **kw):
     return run(RunSpec(controller=controller, preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
                        duration_s=seconds, wire=True, reference=parse_reference(reference), record_every=1, **kw))
-
-
-def _run_cli(args: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "hexlink", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT, **kw)
-
-
-def _read_until(proc: subprocess.Popen, text: str, timeout: float) -> str:
-    """Lines of proc's stdout until one contains ``text`` (bounded by ``timeout``)."""
-    got: list[str] = []
-    done = threading.Event()
-
-    def reader():
-        for line in proc.stdout:
-            got.append(line)
-            if text in line:
-                done.set()
-                return
-
-    threading.Thread(target=reader, daemon=True).start()
-    done.wait(timeout)
-    return "".join(got)
 
 
 # --- the pair flies, and flies exactly as the in-process loop -------------------------------------------
@@ -110,9 +89,9 @@ def test_realtime_flight_reaches_the_reference(fly_pair):
 @pytest.mark.parametrize("victim", ["sim", "fc"])
 def test_killing_either_process_makes_the_launcher_exit_nonzero_naming_it(tmp_path, victim):
     instance = 25 if victim == "sim" else 26
-    proc = _run_cli(["sitl", "--reference", "z=5", "--instance", str(instance), "--quiet"], start_new_session=True)
+    proc = run_cli(["sitl", "--reference", "z=5", "--instance", str(instance), "--quiet"], start_new_session=True)
     try:
-        out = _read_until(proc, "ready", 60)
+        out = read_until(proc, "ready", 60)
         assert "ready" in out, out + proc.stderr.read()
         pids = out.split("pids sim ")[1].split(";")[0].split(" fc ")
         os.kill(int(pids[0] if victim == "sim" else pids[1]), signal.SIGKILL)
@@ -129,22 +108,27 @@ def test_killing_either_process_makes_the_launcher_exit_nonzero_naming_it(tmp_pa
         os.kill(other, 0)
 
 
-def test_sigterm_stops_the_pair_cleanly_and_flushes_the_logs(tmp_path):
+@pytest.mark.parametrize("signum, instance", [(signal.SIGTERM, 27), (signal.SIGINT, 172)], ids=["SIGTERM", "SIGINT"])
+def test_a_stop_signal_stops_the_pair_cleanly_with_every_log_and_summary_complete(tmp_path, signum, instance):
     log_dir = tmp_path / "logs"
-    proc = _run_cli(["sitl", "--reference", "z=5", "--instance", "27", "--quiet", "--log-dir", str(log_dir)])
+    proc = run_cli(["sitl", "--reference", "z=5", "--instance", str(instance), "--quiet", "--log-dir", str(log_dir)])
     try:
-        assert "ready" in _read_until(proc, "ready", 60)
+        assert "ready" in read_until(proc, "ready", 60)
         time.sleep(1.0)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         rc = proc.wait(30)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert rc == 0
     summary = json.loads((log_dir / "flight.json").read_text())
+    sim = json.loads((log_dir / "sim_summary.json").read_text())
+    fc = json.loads((log_dir / "fc_summary.json").read_text())
     ticks = summary["ticks"]
     assert ticks > 100                      # about 400 per wall second at speed-up 1
+    assert sim["ticks"] == ticks and fc["ticks"] >= ticks - 1
     assert load_states(log_dir / "sim_states.f64").shape[0] == ticks * 2 + 1
+    assert (log_dir / "fc_loop.f64").stat().st_size == fc["ticks"] * 4 * 8
     dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "SERVO_OUTPUT_RAW",
                            str(log_dir / "sim_link.tlog")], capture_output=True, text=True, timeout=60)
     assert dump.returncode == 0
@@ -180,7 +164,7 @@ def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_ti
                           stderr=subprocess.PIPE, text=True, cwd=ROOT)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        assert "fc ready" in _read_until(fc, "fc ready", 60)
+        assert "fc ready" in read_until(fc, "fc ready", 60)
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(5.0)
         sim = Codec(32, 25)               # instance 31 = system 32

@@ -14,6 +14,7 @@ from firmware_model.control.gains import load_preset
 from firmware_model.gcs import telemetry as tm
 from firmware_model.gcs.links import LinkSpec, parse_gcs_url
 from firmware_model.gcs.server import GcsServer, _masked, _param_name
+from firmware_model.interface import ACCEPTED
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.link.airframe import Home
@@ -106,6 +107,7 @@ class FakeFlight:
 
     def set_position_target(self, x, y, z):
         self.targets.append((x, y, z))
+        return ACCEPTED
 
     def notify(self, severity, text):
         self.messages.append((severity, text))
@@ -135,31 +137,34 @@ def autopilot_server():
 def test_server_commands(autopilot_server):
     server, ap, _ = autopilot_server
     p = (0.0,) * 7
-    assert server._execute(m.MAV_CMD_DO_SET_MODE, (1.0, 4.0) + p[2:], None)[0] == m.MAV_RESULT_ACCEPTED
+    assert server.decide(m.MAV_CMD_DO_SET_MODE, (1.0, 4.0) + p[2:], None)[0] == m.MAV_RESULT_ACCEPTED
     assert ap.mode == Mode.GUIDED
-    assert server._execute(m.MAV_CMD_DO_SET_MODE, (0.0, 5.0) + p[2:], None)[0] == m.MAV_RESULT_UNSUPPORTED
-    assert server._execute(m.MAV_CMD_DO_SET_MODE, (1.0, math.nan) + p[2:], None)[0] == m.MAV_RESULT_DENIED
-    assert server._execute(m.MAV_CMD_DO_SET_MODE, (1.0, 3.0) + p[2:], None)[0] == m.MAV_RESULT_FAILED
+    assert server.decide(m.MAV_CMD_DO_SET_MODE, (0.0, 5.0) + p[2:], None)[0] == m.MAV_RESULT_UNSUPPORTED
+    assert server.decide(m.MAV_CMD_DO_SET_MODE, (1.0, math.nan) + p[2:], None)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_DO_SET_MODE, (1.0, 3.0) + p[2:], None)[0] == m.MAV_RESULT_FAILED
     assert ap.mode == Mode.GUIDED
-    assert server._execute(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,) + p[1:], None)[0] == m.MAV_RESULT_ACCEPTED
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,) + p[1:], None)[0] == m.MAV_RESULT_ACCEPTED
     assert ap.armed
     takeoff = p[:6] + (5.0,)
-    assert server._execute(m.MAV_CMD_NAV_TAKEOFF, takeoff, m.MAV_FRAME_GLOBAL)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_NAV_TAKEOFF, takeoff, m.MAV_FRAME_GLOBAL)[0] == m.MAV_RESULT_DENIED
     assert ap.landed == Landed.ON_GROUND
-    assert server._execute(m.MAV_CMD_NAV_TAKEOFF, takeoff, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)[0] == \
+    assert server.decide(m.MAV_CMD_NAV_TAKEOFF, takeoff, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)[0] == \
         m.MAV_RESULT_ACCEPTED
     assert ap.landed == Landed.TAKEOFF
-    assert server._execute(m.MAV_CMD_COMPONENT_ARM_DISARM, p, None)[0] == m.MAV_RESULT_FAILED
-    assert server._execute(m.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0) + p[2:], None)[0] == \
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, p, None)[0] == m.MAV_RESULT_FAILED
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0) + p[2:], None)[0] == \
         m.MAV_RESULT_ACCEPTED
     assert not ap.armed
-    assert server._execute(m.MAV_CMD_COMPONENT_ARM_DISARM, (0.5,) + p[1:], None)[0] == m.MAV_RESULT_DENIED
-    assert server._execute(m.MAV_CMD_DO_FLIGHTTERMINATION, p, None)[0] == m.MAV_RESULT_UNSUPPORTED
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (0.5,) + p[1:], None)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_DO_FLIGHTTERMINATION, p, None)[0] == m.MAV_RESULT_UNSUPPORTED
     assert server.counts["unsupported"] == 1
-    result, follow = server._execute(m.MAV_CMD_REQUEST_MESSAGE, (float(m.MAVLINK_MSG_ID_AUTOPILOT_VERSION),) + p[1:],
+    result, follow = server.decide(m.MAV_CMD_REQUEST_MESSAGE, (float(m.MAVLINK_MSG_ID_AUTOPILOT_VERSION),) + p[1:],
                                      None)
     assert result == m.MAV_RESULT_ACCEPTED and follow.get_type() == "AUTOPILOT_VERSION"
-    assert server._execute(m.MAV_CMD_REQUEST_MESSAGE, (99999.0,) + p[1:], None)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_REQUEST_MESSAGE, (99999.0,) + p[1:], None)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, math.nan) + p[2:], None)[0] == m.MAV_RESULT_DENIED
+    assert server.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, math.inf) + p[2:], None)[0] == m.MAV_RESULT_DENIED
+    assert not ap.armed                                  # a NaN or infinite force code changes nothing
 
 
 def test_server_param_set_refusal_keeps_the_value(autopilot_server):

@@ -305,3 +305,28 @@ def test_every_builder_packs(builder, st_name):
     buf = msg.pack(mav)
     assert isinstance(buf, (bytes, bytearray)) and len(buf) > 10
     roundtrip(msg)
+
+
+def _within(lim):
+    return st.floats(-lim, lim, allow_nan=False)
+
+
+believable_frames = st.builds(SensorFrame, *([_within(1e6)] * 3 + [_within(1e4)] * 3 + [_within(4.0)] * 3
+                                             + [_within(1e4)] * 3))
+homes = st.builds(Home, st.floats(-90, 90), st.floats(-180, 180), st.floats(-1e6, 1e7))
+
+
+@settings(max_examples=300, deadline=None)
+@given(f=believable_frames, t_s=st.floats(0, 2.0 ** 40), home=homes,
+       pwm=st.lists(st.integers(0, 65535), min_size=6, max_size=6), armed=st.booleans(),
+       drop=st.floats(0, 1), errors=st.integers(0, 10 ** 9))
+def test_no_believable_frame_and_no_home_makes_a_message_fail_to_pack(f, t_s, home, pwm, armed, drop, errors):
+    """The frames the controller accepts (``hexlink.link.wire.FRAME_LIMITS``) and any home give messages that
+    pack: the integer fields are clamped to their widths (this is the crash of a hostile sim-link frame)."""
+    s = status(frame=f, t_s=t_s, pwm=tuple(pwm), armed=armed, mode=Mode.GUIDED)
+    mav = m.MAVLink(None, 1, 1)
+    for build in (tm.heartbeat, tm.attitude, tm.local_position_ned, tm.extended_sys_state, tm.system_time,
+                  tm.servo_output_raw, lambda s: tm.sys_status(s, drop, errors),
+                  lambda s: tm.vfr_hud(s, home, 1000, 2000), lambda s: tm.global_position_int(s, home),
+                  lambda s: tm.gps_raw_int(s, home), lambda s: tm.home_position(home)):
+        assert len(build(s).pack(mav)) > 10

@@ -95,7 +95,7 @@ def test_deadline_loop_overrun_skips_fake_clock(monkeypatch):
     fake.now += 3.5 * period                  # work 3.5 periods long after tick 1
     assert loop.wait() == 4                   # ticks 2 and 3 are skipped, tick 4 started half a period late
     assert (loop.overruns, loop.skipped) == (1, 2)
-    assert loop.lateness_s[-1] == pytest.approx(0.5 * period)
+    assert loop.lateness_s.max == pytest.approx(0.5 * period)
     n = len(fake.sleeps)
     assert loop.wait() == 5                   # no burst: tick 5 waits for its own deadline
     assert len(fake.sleeps) == n + 1 and fake.now == pytest.approx(loop.now_tick_time(5))
@@ -103,7 +103,7 @@ def test_deadline_loop_overrun_skips_fake_clock(monkeypatch):
     fake.now += 1.5 * period                  # tick 6 half a period late, less than a period: not an overrun
     assert loop.wait() == 6
     assert (loop.overruns, loop.skipped) == (1, 2)
-    assert loop.lateness_s[-1] == pytest.approx(0.5 * period)
+    assert loop.lateness_s.max == pytest.approx(0.5 * period)
 
 
 def test_deadline_loop_overrun_real_clock():
@@ -119,8 +119,8 @@ def test_deadline_loop_overrun_real_clock():
     assert loop.skipped >= before[1] + 4
     assert k >= k_before + 5                 # missed ticks skipped, not run in a burst
     assert loop.now_tick_time(k) <= time.monotonic()
-    assert -1e-9 <= loop.lateness_s[-1] <= period + 1e-9
+    assert -1e-9 <= loop.lateness_s.min and loop.lateness_s.max <= period + 1e-9   # late by less than a period
     k2 = loop.wait()
     assert k2 > k
     assert len(loop.lateness_s) == len(ticks) + 2
-    assert all(late >= -1e-3 for late in loop.lateness_s)
+    assert loop.lateness_s.min >= -1e-3

@@ -146,10 +146,11 @@ def test_time_boot_ms_is_time_in_ms_modulo_2_32():
     assert msgs[0].time_unix_usec == t_us
 
 
-def test_split_across_feed_calls_and_byte_chunks():
+def test_a_frame_is_whole_within_one_datagram():
+    """A frame's messages split over datagrams never assemble (no datagram completes another's frame), and
+    a datagram cut at arbitrary byte boundaries gives no message at all: nothing carries over between them."""
     frames, asm = round_trip(7_777_777, FRAME, split=True)
-    assert [f.t_us for f in frames] == [7_777_777]
-    # the datagram cut at arbitrary byte boundaries: the parser keeps partial messages
+    assert frames == [] and asm.ignored == 2                 # ATTITUDE and LOCAL_POSITION_NED, each alone
     tx, rx = sim_codec(), fc_codec()
     data = b"".join(encode_sensor_frame(tx, 7_777_777, FRAME))
     asm = FrameAssembler()
@@ -158,20 +159,19 @@ def test_split_across_feed_calls_and_byte_chunks():
         got, others = asm.feed(rx.parse(data[i:i + 7]))
         assert others == []
         out += got
-    assert len(out) == 1 and out[0].t_us == 7_777_777
-    assert_frame_close(out[0].frame, FRAME)
+    assert out == [] and rx.bad_data > 0
+    whole, _ = asm.feed(rx.parse(data))                     # the same bytes in one datagram: one frame
+    assert len(whole) == 1 and whole[0].t_us == 7_777_777
+    assert_frame_close(whole[0].frame, FRAME)
 
 
 @pytest.mark.parametrize("order", [(0, 2, 1), (2, 0, 1), (2, 1, 0), (1, 2, 0), (0, 1, 2)])
 def test_assembles_in_any_message_order_with_system_time_first_or_not(order):
     tx, rx = sim_codec(), fc_codec()
     t_us = 3_000_001
-    msgs = rx.parse(b"".join(encode_sensor_frame(tx, t_us, FRAME)))
+    bufs = encode_sensor_frame(tx, t_us, FRAME)
     asm = FrameAssembler()
-    frames = []
-    for i in order:
-        got, _ = asm.feed([msgs[i]])
-        frames += got
+    frames, _ = asm.feed(rx.parse(b"".join(bufs[i] for i in order)))        # one datagram, any order
     assert len(frames) == 1
     assert_frame_close(frames[0].frame, FRAME)
     system_time_before_frame = order.index(0) < max(order.index(1), order.index(2))
@@ -182,36 +182,30 @@ def test_assembles_in_any_message_order_with_system_time_first_or_not(order):
 def test_local_position_before_attitude_assembles():
     tx, rx = sim_codec(), fc_codec()
     st_b, att_b, pos_b = encode_sensor_frame(tx, 42_500, FRAME)
-    asm = FrameAssembler()
-    assert asm.feed(rx.parse(st_b)) == ([], [])
-    assert asm.feed(rx.parse(pos_b)) == ([], [])
-    frames, others = asm.feed(rx.parse(att_b))
+    frames, others = FrameAssembler().feed(rx.parse(st_b + pos_b + att_b))
     assert others == [] and len(frames) == 1 and frames[0].t_us == 42_500
 
 
 def test_mismatched_time_boot_ms_does_not_assemble():
     rx = fc_codec()
     tx = sim_codec()
-    att = rx.parse(tx.pack(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)))
-    pos = rx.parse(tx.pack(mavlink.MAVLink_local_position_ned_message(11, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)))
+    att = tx.pack(mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    pos = tx.pack(mavlink.MAVLink_local_position_ned_message(11, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0))
+    att11 = tx.pack(mavlink.MAVLink_attitude_message(11, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
     asm = FrameAssembler()
-    frames, _ = asm.feed(att + pos)
-    assert frames == []
-    assert asm.ignored == 1
-    # the newer (pos, 11) is kept: its own ATTITUDE completes frame 11
-    att11 = rx.parse(tx.pack(mavlink.MAVLink_attitude_message(11, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)))
-    frames, _ = asm.feed(att11)
+    frames, _ = asm.feed(rx.parse(att + pos))
+    assert frames == [] and asm.ignored == 2       # the older one dropped, the newer one left alone at the end
+    # within one datagram the newer (pos, 11) is kept: its own ATTITUDE completes frame 11
+    frames, _ = asm.feed(rx.parse(att + pos + att11))
     assert [f.t_us for f in frames] == [11_000]
 
 
 def test_mismatch_keeps_newer_across_ms_wrap():
     rx, tx = fc_codec(), sim_codec()
-    pos_old = rx.parse(tx.pack(mavlink.MAVLink_local_position_ned_message(0xFFFFFFFF, 1, 2, 3, 0, 0, 0)))
-    att_new = rx.parse(tx.pack(mavlink.MAVLink_attitude_message(0, 0.1, 0.2, 0.3, 0, 0, 0)))
-    pos_new = rx.parse(tx.pack(mavlink.MAVLink_local_position_ned_message(0, 1, 2, 3, 0, 0, 0)))
-    asm = FrameAssembler()
-    assert asm.feed(pos_old + att_new)[0] == []
-    frames, _ = asm.feed(pos_new)
+    pos_old = tx.pack(mavlink.MAVLink_local_position_ned_message(0xFFFFFFFF, 1, 2, 3, 0, 0, 0))
+    att_new = tx.pack(mavlink.MAVLink_attitude_message(0, 0.1, 0.2, 0.3, 0, 0, 0))
+    pos_new = tx.pack(mavlink.MAVLink_local_position_ned_message(0, 1, 2, 3, 0, 0, 0))
+    frames, _ = FrameAssembler().feed(rx.parse(pos_old + att_new + pos_new))
     assert [f.t_us for f in frames] == [0]
 
 

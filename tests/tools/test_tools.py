@@ -1,5 +1,5 @@
 """Every script in tools/ says what it is, answers --help, and does its job in a short real run (the three
-ground-station flights run in tests/e2e/test_gcs.py, against the real pair). Instances 91-93."""
+ground-station flights run in tests/e2e/test_gcs.py, against the real pair). Instances 91-94."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _run(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedP
 
 def test_there_are_tools():
     assert {t.name for t in TOOLS} >= {"fly_pymavlink.py", "fly_mavsdk.py", "fly_mavproxy.py", "soak.py",
-                                      "profile_tick.py", "readme_tables.py"}
+                                      "profile_tick.py", "readme_tables.py", "fuzz_link.py"}
 
 
 @pytest.mark.parametrize("tool", TOOLS, ids=lambda p: p.name)
@@ -39,6 +39,22 @@ def test_readme_parameter_table_is_current():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def test_the_security_docs_command_table_is_current():
+    r = _run("readme_tables.py", "commands", "--check", "docs/security.md")
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_short_fuzz_campaign_finds_nothing_and_counts_the_junk(tmp_path):
+    out = tmp_path / "fuzz.json"
+    r = _run("fuzz_link.py", "--examples", "300", "--seed", "3", "--instance", "94", "--json", str(out), timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert report["findings"] == [] and set(report["targets"]) == {"fc", "sim", "gcs"}
+    assert all(t["datagrams"] >= 300 for t in report["targets"].values())
+    assert report["fc_ticks"] > 0 and report["sim_answers"] > 0 and report["gcs_messages"] > 0   # inner paths ran
+    assert all(n > 100 for n in report["rejected"].values())
+
+
 def test_readme_tables_notices_a_stale_table(tmp_path):
     stale = tmp_path / "README.md"
     text = (ROOT / "README.md").read_text()
@@ -50,10 +66,10 @@ def test_readme_tables_notices_a_stale_table(tmp_path):
 
 
 def test_profile_tick_splits_a_tick():
-    r = _run("profile_tick.py", "--seconds", "0.5", "--top", "5")
+    r = _run("profile_tick.py", "--seconds", "0.5", "--top", "12")
     assert r.returncode == 0, r.stderr
     assert "us per tick without the profiler" in r.stdout and "pymavlink" in r.stdout and "sim/plants.py" in r.stdout
-    assert len(r.stdout.strip().splitlines()) == 7
+    assert len(r.stdout.strip().splitlines()) == 14
 
 
 @pytest.mark.slow

@@ -1,0 +1,188 @@
+"""What a ground station may ask of the vehicle, and what each parameter may be: the rules every command is
+checked against before it changes anything.
+
+Two tables (``COMMANDS`` for COMMAND_LONG/COMMAND_INT, ``MESSAGES`` for every message the vehicle acts on) serve
+three purposes: the server refuses a command whose parameters break a rule (with the
+rule's MAV_RESULT and a STATUSTEXT naming the parameter and the rule), ``docs/security.md`` lists the table
+(``tools/readme_tables.py commands`` prints it), and a test sends every refusal in it over real MAVLink.
+Rules check the values only; whether the vehicle can do it now (armed, the mode, on the ground) is the
+flight software's answer (FAILED or TEMPORARILY_REJECTED, with its own STATUSTEXT).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+M = mavlink
+DENIED = M.MAV_RESULT_DENIED
+FAILED = M.MAV_RESULT_FAILED
+UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
+FORCE_ARM = 2989
+FORCE_DISARM = 21196
+MAX_TAKEOFF_ALT_M = 1000.0
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a command (index 1..7, as COMMAND_LONG numbers them): finite and within [lo, hi];
+    ``choices`` when only some values mean something; ``integer`` when it must be a whole number. A value that
+    is not a finite number is DENIED; one outside the rule gets ``refusal``."""
+
+    index: int
+    name: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    choices: tuple[float, ...] = ()
+    integer: bool = False
+    refusal: int = DENIED
+    choice_names: tuple[str, ...] = ()     # what each choice means, for the table
+
+    def _choices(self) -> str:
+        if self.choice_names:
+            return ", ".join(f"{c:g} {n}" for c, n in zip(self.choices, self.choice_names))
+        return ", ".join(f"{c:g}" for c in self.choices)
+
+    def why_not(self, value: float) -> str | None:
+        if not math.isfinite(value):
+            return "not finite"
+        if self.integer and value != int(value):
+            return "not whole"
+        if self.choices and value not in self.choices:
+            return "not accepted"
+        if not self.lo <= value <= self.hi:
+            return f"outside {self.lo:g}..{self.hi:g}"
+        return None
+
+    def describe(self) -> str:
+        if self.choices:
+            rule = "one of " + self._choices()
+        elif math.isinf(self.lo) and math.isinf(self.hi):
+            rule = "finite"
+        else:
+            rule = f"{self.lo:g} .. {self.hi:g}"
+        return f"p{self.index} {self.name}: {rule}" + (", whole" if self.integer and not self.choices else "")
+
+
+@dataclass(frozen=True)
+class Command:
+    id: int
+    name: str
+    params: tuple[Param, ...]
+    what: str
+    frames: tuple[int, ...] = ()        # COMMAND_INT: the frames it accepts (none: any)
+
+    def check(self, p: tuple[float, ...], frame: int | None) -> tuple[int, str] | None:
+        """(MAV_RESULT, why) when a parameter breaks its rule; None when the values are acceptable. The why fits
+        one STATUSTEXT (50 characters): the command, the parameter's index, the rule broken."""
+        for rule in self.params:
+            value = p[rule.index - 1]
+            why = rule.why_not(value)
+            if why:
+                result = rule.refusal if math.isfinite(value) else DENIED
+                return result, f"{self.name} p{rule.index} {why}"
+        if frame is not None and self.frames and frame not in self.frames:
+            return DENIED, f"{self.name} frame {frame} not accepted"
+        return None
+
+
+MODE_NAMES = {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND"}   # ArduCopter numbers
+MODES = tuple(float(m) for m in MODE_NAMES)
+REQUESTABLE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_HEARTBEAT,
+               M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+               M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_VFR_HUD,
+               M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+               M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
+# The streams every ground station gets, and their intervals [s]; each can be changed with SET_MESSAGE_INTERVAL.
+DEFAULT_STREAMS_S = {
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1, M.MAVLINK_MSG_ID_ATTITUDE: 0.1, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+}
+STREAMABLE = tuple(DEFAULT_STREAMS_S)
+
+
+def _message_ids(ids: tuple[int, ...]) -> dict:
+    return {"choices": tuple(float(i) for i in ids), "choice_names": tuple(M.mavlink_map[i].msgname for i in ids)}
+
+
+RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+COMMANDS: dict[int, Command] = {c.id: c for c in (
+    Command(M.MAV_CMD_COMPONENT_ARM_DISARM, "ARM_DISARM",
+            (Param(1, "arm", choices=(0.0, 1.0), choice_names=("disarm", "arm")),
+             Param(2, "force", choices=(0.0, float(FORCE_ARM), float(FORCE_DISARM)),
+                   choice_names=("checked", "force arm", "force disarm"))),
+            "arm (p1 1) or disarm (p1 0); p2 2989 forces an arm past the pre-arm checks, 21196 a disarm in flight"),
+    Command(M.MAV_CMD_NAV_TAKEOFF, "NAV_TAKEOFF", (Param(7, "altitude [m]", lo=1e-3, hi=MAX_TAKEOFF_ALT_M),),
+            "climb to p7 metres above home (armed, in GUIDED, on the ground); COMMAND_INT only in a "
+            "relative-altitude frame", frames=RELATIVE_ALT_FRAMES),
+    Command(M.MAV_CMD_NAV_LAND, "NAV_LAND", (), "mode LAND"),
+    Command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH, "NAV_RETURN_TO_LAUNCH", (), "mode RTL"),
+    Command(M.MAV_CMD_NAV_LOITER_UNLIM, "NAV_LOITER_UNLIM", (), "mode LOITER"),
+    Command(M.MAV_CMD_DO_SET_MODE, "DO_SET_MODE",
+            (Param(1, "base mode", lo=0, hi=255, integer=True),
+             Param(2, "custom mode", choices=MODES, refusal=FAILED, choice_names=tuple(MODE_NAMES.values()))),
+            "change mode (p1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, else UNSUPPORTED)"),
+    Command(M.MAV_CMD_SET_MESSAGE_INTERVAL, "SET_MESSAGE_INTERVAL",
+            (Param(1, "message id", **_message_ids(STREAMABLE)),
+             Param(2, "interval [us]", lo=-1, hi=60e6)),
+            "stream a message to the sender every p2 us (0: the default interval, -1: stop; at most 100 Hz)"),
+    Command(M.MAV_CMD_REQUEST_MESSAGE, "REQUEST_MESSAGE",
+            (Param(1, "message id", **_message_ids(REQUESTABLE)),),
+            "send that message once, after the ack"),
+    Command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, "REQUEST_AUTOPILOT_CAPABILITIES", (),
+            "send AUTOPILOT_VERSION once"),
+    Command(M.MAV_CMD_GET_HOME_POSITION, "GET_HOME_POSITION", (), "send HOME_POSITION once"),
+)}
+
+
+@dataclass(frozen=True)
+class MessageRule:
+    """A message the vehicle acts on: what it accepts and what a refusal returns (for the docs' table; the
+    server's handlers implement it and a test sends each refusal)."""
+
+    name: str
+    accepts: str
+    refusal: str
+    guarded: bool = True            # with signing on, only a validly signed one is obeyed
+
+
+MESSAGES: tuple[MessageRule, ...] = (
+    MessageRule("COMMAND_LONG", "the commands of the table above",
+                "COMMAND_ACK with the rule's result and a STATUSTEXT naming the parameter; an unknown command: "
+                "UNSUPPORTED"),
+    MessageRule("COMMAND_INT", "the same commands; x, y as p5, p6 and z as p7; NAV_TAKEOFF only in frame 3 or 6",
+                "as COMMAND_LONG; a frame the command does not take: DENIED"),
+    MessageRule("SET_MODE", f"base_mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; custom_mode one of "
+                f"{', '.join(f'{n} {m}' for m, n in MODE_NAMES.items())}",
+                "COMMAND_ACK (command 11): UNSUPPORTED without the custom-mode flag, FAILED for an unknown mode; "
+                "a STATUSTEXT either way"),
+    MessageRule("SET_POSITION_TARGET_LOCAL_NED", "frame 1 (LOCAL_NED) or 7 (LOCAL_OFFSET_NED); position fields "
+                "(type_mask bits 0-2 clear); north and east within 100 km of home, 0 to 1000 m up; in GUIDED, "
+                "armed, flying", "no acknowledgement exists: a STATUSTEXT saying why; the target is unchanged"),
+    MessageRule("SET_POSITION_TARGET_GLOBAL_INT", "frame 0 or 5 (altitude above mean sea level), 3 or 6 (above "
+                "home); latitude -90..90, longitude -180..180 deg; the same distance, height and mode limits",
+                "a STATUSTEXT saying why; the target is unchanged"),
+    MessageRule("PARAM_SET", "a parameter of the vehicle's list (docs/autopilot.md), a finite value within its "
+                "range (whole-number parameters are rounded); read-only ones keep their value",
+                "PARAM_VALUE with the value kept and a STATUSTEXT saying why; an unknown name: a STATUSTEXT only"),
+    MessageRule("PARAM_REQUEST_LIST", "every parameter as PARAM_VALUE", "-", guarded=False),
+    MessageRule("PARAM_REQUEST_READ", "one parameter by index or name",
+                "an index or name the vehicle does not have: no answer", guarded=False),
+    MessageRule("REQUEST_DATA_STREAM", "a stream group at a rate (capped at 50 Hz; 0 stops it)", "-",
+                guarded=False),
+    MessageRule("MISSION_REQUEST_LIST", "MISSION_COUNT 0 (no mission is stored)", "-", guarded=False),
+    MessageRule("MISSION_COUNT", "an empty mission (count 0)", "MISSION_ACK UNSUPPORTED for a mission with items"),
+    MessageRule("MISSION_CLEAR_ALL", "MISSION_ACK ACCEPTED", "-"),
+    MessageRule("FILE_TRANSFER_PROTOCOL", "TerminateSession and ResetSessions are acked",
+                "any other opcode: NAK FileNotFound, so clients use the parameter protocol"),
+    MessageRule("TIMESYNC", "a request (tc1 0) is answered with the vehicle's clock", "-", guarded=False),
+    MessageRule("HEARTBEAT", "from a ground station (type GCS): feeds the GCS failsafe (FS_GCS_*); with signing "
+                "on, only a signed one counts", "-", guarded=False),
+    MessageRule("SETUP_SIGNING", "a key equal to the vehicle's is confirmed with a STATUSTEXT",
+                "any other key: a STATUSTEXT; the key is set at start-up and never over MAVLink", guarded=False),
+)

@@ -1,0 +1,140 @@
+"""MAVLink 2 signing against the real pair: only signed commands are obeyed, telemetry reaches everyone, replays
+and stale timestamps are refused, MAVLink 1 cannot go around it, and the timestamps stay valid in lockstep at
+any speed-up. Instances 150-159; every wait bounded."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as m
+
+from firmware_model.gcs.signing import signing_timestamp
+from hexlink.client import Vehicle
+from tests.e2e.conftest import gcs_tcp, gcs_udp
+
+ROOT = Path(__file__).resolve().parents[2]
+PASS = "correct-horse-battery-staple"        # one word: MAVProxy's `signing setup` takes the first word only
+KEY = hashlib.sha256(PASS.encode()).digest()
+ARM = m.MAV_CMD_COMPONENT_ARM_DISARM
+
+
+def _ready(v: Vehicle) -> Vehicle:
+    v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok and a position")
+    return v
+
+
+def _signed_packet(msg, timestamp: int, link_id: int, system: int = 251) -> bytes:
+    mav = m.MAVLink(None, system, 190)
+    mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
+    mav.signing.link_id, mav.signing.timestamp = link_id, timestamp
+    return msg.pack(mav)
+
+
+@pytest.mark.slow
+def test_unsigned_commands_are_refused_while_signed_ones_fly(start_pair):
+    """Two ground stations on one vehicle: the unsigned one gets telemetry and a DENIED for arming, with a
+    STATUSTEXT saying why; the signed one (pymavlink's setup_signing) arms, takes off and lands it."""
+    start_pair(instance=150, speedup=4.0, signing_passphrase=PASS)
+    stranger = _ready(Vehicle(gcs_tcp(150)))
+    owner = _ready(Vehicle(gcs_udp(150), signing_passphrase=PASS))
+    try:
+        assert stranger.heartbeat is not None and "ATTITUDE" in stranger.latest       # telemetry for everyone
+        assert stranger.command(ARM, 1) == m.MAV_RESULT_DENIED
+        stranger.pump(0.5)
+        assert any("Signing: unsigned COMMAND_LONG refused" in t for t in stranger.statustexts)
+        assert stranger.set_mode("GUIDED") == m.MAV_RESULT_DENIED and not stranger.armed
+        assert stranger.param_set("LAND_SPEED", 111) == 50                             # a write refused ...
+        assert stranger.param_get("LAND_SPEED") == 50                                  # ... reading still works
+        assert owner.set_mode("GUIDED") == 0 and owner.arm() == 0 and owner.takeoff(3.0) == 0
+        owner.wait(lambda v: v.altitude_m > 2.8, 20, "3 m")
+        assert stranger.set_mode("LAND") == m.MAV_RESULT_DENIED and owner.mode == "GUIDED"
+        assert owner.set_mode("LAND") == 0
+        owner.wait(lambda v: not v.armed, 30, "landed and disarmed")
+        assert owner.conn.mav.signing.goodsig_count > 100 and owner.conn.mav.signing.badsig_count == 0
+    finally:
+        stranger.close()
+        owner.close()
+
+
+@pytest.mark.slow
+def test_replays_stale_timestamps_forgeries_and_mavlink1_are_refused(start_pair, tmp_path):
+    """Forged or replayed frames never arm the vehicle: the arm command sent again with the same signed bytes,
+    a new stream with a timestamp two minutes old, a wrong key, and an unsigned MAVLink 1 frame."""
+    pair = start_pair(instance=151, speedup=2.0, signing_passphrase=PASS, log_dir=str(tmp_path / "logs"))
+    watcher = _ready(Vehicle(gcs_udp(151)))
+    tcp = socket.create_connection(("127.0.0.1", 5760 + 1510), timeout=5)
+    try:
+        now = signing_timestamp()
+        disarm = m.MAVLink_command_long_message(152, 1, ARM, 0, 0, 0, 0, 0, 0, 0, 0)
+        arm = m.MAVLink_command_long_message(152, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        fresh = _signed_packet(disarm, now, link_id=7)
+        tcp.sendall(fresh)                                       # valid: a disarm (already disarmed) is accepted
+        tcp.sendall(fresh)                                       # the same bytes again: a replay
+        tcp.sendall(_signed_packet(arm, now - 120 * 100_000, link_id=8))       # a new stream, two minutes old
+        bad = bytearray(_signed_packet(arm, now + 5, link_id=9))
+        bad[-1] ^= 0xFF                                          # a signature that does not verify
+        tcp.sendall(bytes(bad))
+        tcp.sendall(arm.pack(m.MAVLink(None, 253, 190), force_mavlink1=True))   # MAVLink 1 cannot be signed
+        watcher.pump(2.0)
+        assert not watcher.armed
+    finally:
+        tcp.close()
+        watcher.close()
+    pair.stop()
+    signing = pair.flight().summary["fc"]["gcs_links"]["signing"]
+    assert signing["good"] >= 1 and signing["replayed"] >= 1 and signing["stale"] >= 1
+    assert signing["bad_signature"] >= 1 and signing["unsigned"] >= 1
+
+
+@pytest.mark.slow
+def test_signed_timestamps_stay_valid_in_lockstep_as_fast_as_possible(start_pair):
+    """Simulated time runs several times the wall clock; the signing timestamps follow the wall clock, so a
+    signed ground station keeps accepting the vehicle's frames and the vehicle keeps obeying it a simulated
+    minute later."""
+    start_pair(instance=152, speedup=0.0, signing_passphrase=PASS)
+    owner = _ready(Vehicle(gcs_udp(152), signing_passphrase=PASS))
+    try:
+        first = owner.latest["GLOBAL_POSITION_INT"].time_boot_ms
+        owner.wait(lambda v: v.latest["GLOBAL_POSITION_INT"].time_boot_ms - first > 60_000, 40,
+                   "a simulated minute")                       # as fast as possible: many times the wall clock
+        got = owner.conn.mav.signing.goodsig_count
+        owner.pump(1.0)
+        assert owner.conn.mav.signing.goodsig_count > got and owner.conn.mav.signing.badsig_count == 0
+        assert owner.set_mode("GUIDED") == 0 and owner.arm() == 0 and owner.disarm() == 0
+    finally:
+        owner.close()
+
+
+@pytest.mark.slow
+def test_mavproxy_signing_setup_drives_a_flight(start_pair):
+    """MAVProxy's own `signing setup PASSPHRASE`, typed at its console, then a whole flight (tools/fly_mavproxy.py)."""
+    start_pair(instance=153, speedup=2.0, signing_passphrase=PASS)
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fly_mavproxy.py"), "--master", gcs_udp(153),
+                           "--signing-passphrase", PASS, "--alt", "3"], capture_output=True, text=True, timeout=150,
+                          cwd=ROOT)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0 and seen["ok"], seen
+    assert seen["relative_alt_mm"] >= 2800 and seen["disarmed"]
+
+
+def test_an_open_ground_station_link_without_signing_is_warned_about():
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", "154", "--gcs",
+                             "udpin:0.0.0.0:17554"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    try:
+        end = time.monotonic() + 30
+        line = ""
+        while time.monotonic() < end and "fc ready" not in line:
+            line = proc.stdout.readline()
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=15)
+    assert "fc ready" in line and "signing off" in line
+    assert "udpin:0.0.0.0:17554 is open beyond this machine without signing" in err

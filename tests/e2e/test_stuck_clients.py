@@ -1,0 +1,79 @@
+"""Resource bounds: a ground station that stops reading (a TCP client with a full receive window) or that
+vanished (a UDP peer whose socket is gone) never blocks or slows the realtime control loop; the vehicle's
+outgoing backlog to it stays bounded and is counted as dropped. Instances 173-174; every wait bounded."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from hexlink.link.wire import Codec
+from tests.e2e.conftest import gcs_tcp
+
+FLIGHT = dict(reference="z=3", duration=8.0, clock="realtime", speedup=1.0, quiet=True)
+
+
+def _heartbeat_and_streams(codec: Codec, target: int) -> bytes:
+    from pymavlink.dialects.v20 import ardupilotmega as m
+    hb = codec.pack(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    streams = codec.pack(m.MAVLink_request_data_stream_message(target, 1, m.MAV_DATA_STREAM_ALL, 50, 1))
+    return hb + streams
+
+
+def _parameter_lists(codec: Codec, target: int, n: int) -> bytes:
+    """A buggy ground station asking for the whole parameter list again and again: a few hundred kB to send."""
+    from pymavlink.dialects.v20 import ardupilotmega as m
+    return b"".join(codec.pack(m.MAVLink_param_request_list_message(target, 1)) for _ in range(n))
+
+
+def _loop(flight) -> dict:
+    return flight.summary["fc"]["loop"]
+
+
+@pytest.mark.slow
+def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start_pair):
+    baseline = start_pair(instance=173, **FLIGHT)
+    baseline.children["sim"].proc.wait(timeout=60)
+    baseline.stop()
+    calm = _loop(baseline.flight())
+
+    udp_port = 16000 + 10 * 174
+    tcp_addr = gcs_tcp(174).removeprefix("tcp:").split(":")
+    pair = start_pair(instance=174, gcs=(f"udpin:127.0.0.1:{udp_port}",),
+                      **FLIGHT)
+    codec = Codec(255, 190)
+    stuck = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)      # a receive window that fills at once
+    gone = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                stuck.connect((tcp_addr[0], int(tcp_addr[1])))
+                break
+            except ConnectionRefusedError:
+                assert time.monotonic() < deadline, "the TCP ground-station port never opened"
+                time.sleep(0.1)
+        stuck.sendall(_heartbeat_and_streams(codec, 175) + _parameter_lists(codec, 175, 100))
+        gone.sendto(_heartbeat_and_streams(codec, 175), ("127.0.0.1", udp_port))
+        gone.close()                                                 # it vanished: sends to it are refused
+        pair.children["sim"].proc.wait(timeout=60)                   # never read from `stuck`
+    finally:
+        pair.stop()
+        stuck.close()
+    flight = pair.flight()
+    fc = flight.summary["fc"]
+    loop = _loop(flight)
+    tcp = fc["gcs_links"][f"tcpin:{tcp_addr[0]}:{tcp_addr[1]}"]
+    assert tcp["peers_seen"] == 1 and tcp["sent_dropped"] > 100, tcp       # it filled, and the excess was dropped
+    assert fc["gcs_links"][f"udpin:127.0.0.1:{udp_port}"]["peers_seen"] == 1
+    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.95 * calm["ticks"]
+    print(f"stuck client: {tcp['sent_dropped']} messages dropped; loop p99 period error "
+          f"{loop['period_error_ms']['p99']:.3f} ms (alone {calm['period_error_ms']['p99']:.3f} ms), late by a period "
+          f"{loop['late_by_a_period_pct']:.2f}% (alone {calm['late_by_a_period_pct']:.2f}%)")
+    # Generous bounds (a noisy 2-core machine): a loop that blocked on the client would be late by seconds.
+    assert loop["period_error_ms"]["p99"] < 3 * calm["period_error_ms"]["p99"] + 2.0, (loop, calm)
+    assert loop["late_by_a_period_pct"] < calm["late_by_a_period_pct"] + 2.0, (loop, calm)
+    assert abs(flight.states[-1, 3] - 3.0) < 0.3
