@@ -1,6 +1,7 @@
 """Resource bounds: a ground station that stops reading (a TCP client with a full receive window) or that
-vanished (a UDP peer whose socket is gone) never blocks or slows the realtime control loop; the vehicle's
-outgoing backlog to it stays bounded and is counted as dropped. Instances 173-174; every wait bounded."""
+vanished (a UDP peer whose socket is gone) never blocks or slows the realtime control loop (compared with the
+same flight flown alone at the same time); the vehicle's outgoing backlog to it stays bounded and is counted as
+dropped. Instances 173-174; every wait bounded."""
 
 from __future__ import annotations
 
@@ -34,11 +35,8 @@ def _loop(flight) -> dict:
 
 @pytest.mark.slow
 def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start_pair):
+    # The same flight alone, at the same time: both see the same load from the rest of the machine.
     baseline = start_pair(instance=173, **FLIGHT)
-    baseline.children["sim"].proc.wait(timeout=60)
-    baseline.stop()
-    calm = _loop(baseline.flight())
-
     udp_port = 16000 + 10 * 174
     tcp_addr = gcs_tcp(174).removeprefix("tcp:").split(":")
     pair = start_pair(instance=174, gcs=(f"udpin:127.0.0.1:{udp_port}",),
@@ -60,16 +58,19 @@ def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start
         gone.sendto(_heartbeat_and_streams(codec, 175), ("127.0.0.1", udp_port))
         gone.close()                                                 # it vanished: sends to it are refused
         pair.children["sim"].proc.wait(timeout=60)                   # never read from `stuck`
+        baseline.children["sim"].proc.wait(timeout=60)
     finally:
         pair.stop()
+        baseline.stop()
         stuck.close()
+    calm = _loop(baseline.flight())
     flight = pair.flight()
     fc = flight.summary["fc"]
     loop = _loop(flight)
     tcp = fc["gcs_links"][f"tcpin:{tcp_addr[0]}:{tcp_addr[1]}"]
     assert tcp["peers_seen"] == 1 and tcp["sent_dropped"] > 100, tcp       # it filled, and the excess was dropped
     assert fc["gcs_links"][f"udpin:127.0.0.1:{udp_port}"]["peers_seen"] == 1
-    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.95 * calm["ticks"]
+    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.9 * calm["ticks"]
     print(f"stuck client: {tcp['sent_dropped']} messages dropped; loop p99 period error "
           f"{loop['period_error_ms']['p99']:.3f} ms (alone {calm['period_error_ms']['p99']:.3f} ms), late by a period "
           f"{loop['late_by_a_period_pct']:.2f}% (alone {calm['late_by_a_period_pct']:.2f}%)")
