@@ -33,7 +33,7 @@ from firmware_model.options import FcOptions
 from firmware_model.params import ParamError, ParamStore, controller_kind, gains_from, parameter_table
 from firmware_model.reference import ReferenceError, parse_reference
 from firmware_model.settings import load_flight_settings
-from hexlink.link.clock import DeadlineLoop, StopFlag, Stopped
+from hexlink.link.clock import DeadlineLoop, StopFlag, Stopped, freeze_startup_objects, loop_profile
 from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
@@ -49,6 +49,7 @@ from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_ser
 RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
 IDLE_WAKE_S = 0.02            # lockstep: wake this often without frames (ground stations, stop signals)
 ALIGN_AFTER_FRAME_S = 0.0005  # realtime: ticks fall this long after the sensor frames arrive
+GCS_MARGIN_S = 0.0005        # realtime: ground-station work stops this long before the next tick is due
 PEER_RELEASE_S = 2.0          # the simulator silent this long: the next sender of a valid frame is the simulator
 log = logging.getLogger("hexlink.fc")
 link_log = logging.getLogger("hexlink.fc.link")
@@ -195,10 +196,12 @@ class FcProcess:
         self.counts["ticks"] += 1
         return encode_servo_output(self.codec, f.t_us, pwm)
 
-    def _service_gcs(self) -> None:
+    def _service_gcs(self, until: float | None = None) -> None:
+        """Between ticks: the launcher and simulator watchdogs, then ground-station work (in realtime only until
+        ``until``, shortly before the next tick)."""
         self.stop.check_parent()
         self._watch_sim_link(time.monotonic())
-        self.gcs.service()
+        self.gcs.service(until=until)
 
     def _watch_sim_link(self, now: float) -> None:
         """A simulator silent for HX_SIM_TIMEOUT (dead, frozen, cut off) is reported to ground stations once, and
@@ -309,7 +312,7 @@ class FcProcess:
                     c["failsafe_ticks"] += 1
                     link.send(encode_servo_output(self.codec, self.last_t_us, pwm), self.peer.peer)
                 self.timing.tick(start, time.monotonic(), self.last_new_frame_wall)
-            self._service_gcs()
+            self._service_gcs(until=loop.next_deadline() - GCS_MARGIN_S)
 
     # --- end -----------------------------------------------------------------------------------------
     def summary(self) -> dict:
@@ -365,8 +368,10 @@ def run(opts: FcOptions) -> int:
             proc.choice.preset, proc.codec.system_id,
             proc.reference.describe() if proc.reference else "none (motors stopped)",
             "on" if proc.signing else "off")
+    freeze_startup_objects()
     try:
-        (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
+        with loop_profile("fc"):
+            (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
         proc.exit_reason = f"signal {stop.signal}"
     except Stopped as exc:
         proc.exit_reason = f"stopped by {exc}"

@@ -178,6 +178,42 @@ def _run_rate(args) -> int:
     return 0
 
 
+def _names(text: str, known: tuple[str, ...], what: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise SystemExit(f"hexlink: {what}: expected some of {', '.join(known)}, got {text!r}")
+    return names
+
+
+def _run_vs_ardupilot(args) -> int:
+    import os
+
+    from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
+    scenarios = _names(args.scenarios, SCENARIOS, "--scenarios")
+    controllers = _names(args.controllers, CONTROLLERS, "--controllers")
+    binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
+    if "arducopter" in controllers and not binary:
+        print("hexlink experiment vs-ardupilot: the arducopter runs need --ardupilot-bin PATH or HEXLINK_ARDUCOPTER "
+              "(build one with `python tools/build_arducopter.py`), or leave arducopter out of --controllers",
+              file=sys.stderr)
+        return 2
+
+    def progress(res: dict) -> None:
+        if not args.no_progress:
+            print(f"  {res['scenario']:<10} {res['controller']:<10} {res['wall_s']:6.1f} s"
+                  + (f"  FAILED: {res['error']}" if res.get("error") else ""), file=sys.stderr, flush=True)
+
+    out = run_vs_ardupilot(binary, scenarios, controllers, instance=args.instance, out_dir=args.out,
+                           preset=args.preset, progress=progress)
+    print(format_vs_ardupilot(out))
+    _write_json(args.json, out)
+    for p in out.get("plots", []):
+        print(f"plot: {p}")
+    failed = [r for row in out["scenarios"].values() for r in row.values() if r.get("error")]
+    return 1 if failed else 0
+
+
 def _add_experiment(sub) -> None:
     exp = sub.add_parser("experiment", help="headless experiments (the paper's tables and beyond)")
     esub = exp.add_subparsers(dest="experiment", required=True)
@@ -223,6 +259,19 @@ def _add_experiment(sub) -> None:
     rate.add_argument("--no-progress", action="store_true")
     rate.set_defaults(func=_run_rate)
 
+    vs = esub.add_parser("vs-ardupilot", help="ArduCopter vs the paper's SMC and PID on identical physics: step, gust, "
+                                              "loss of lift, GCS blackout, GCS link faults")
+    vs.add_argument("--ardupilot-bin", metavar="PATH", help="the arducopter SITL binary (default $HEXLINK_ARDUCOPTER)")
+    vs.add_argument("--scenarios", default="step,gust,loss,blackout,gcs-faults",
+                    help="which scenarios (comma-separated)")
+    vs.add_argument("--controllers", default="arducopter,smc,pid", help="which flight controllers (comma-separated)")
+    vs.add_argument("--preset", default="default", help="the gain preset of hexlink's SMC and PID (default: default)")
+    vs.add_argument("--instance", type=int, default=0, help="the first instance; each controller takes the next")
+    vs.add_argument("--out", default="out/vs_ardupilot", help="where the logs and the plot go")
+    vs.add_argument("--json", metavar="FILE")
+    vs.add_argument("--no-progress", action="store_true")
+    vs.set_defaults(func=_run_vs_ardupilot)
+
 
 # --- benchmarks --------------------------------------------------------------------------------------------
 
@@ -240,7 +289,20 @@ def _run_bench_lockstep(args) -> int:
 
 def _run_bench_realtime(args) -> int:
     from hexlink.bench.realtime import bench_realtime
-    print(bench_realtime(seconds=args.seconds))
+    print(bench_realtime(seconds=args.seconds, profile=args.profile))
+    return 0
+
+
+def _run_bench_ardupilot(args) -> int:
+    import os
+
+    from hexlink.bench.ardupilot import bench_ardupilot
+    binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
+    if not binary:
+        print("hexlink bench ardupilot: needs --ardupilot-bin PATH or HEXLINK_ARDUCOPTER (build one with "
+              "`python tools/build_arducopter.py`)", file=sys.stderr)
+        return 2
+    print(bench_ardupilot(binary, seconds=args.seconds, instance=args.instance))
     return 0
 
 
@@ -260,7 +322,14 @@ def _add_bench(sub) -> None:
     block.set_defaults(func=_run_bench_lockstep)
     brt = bsub.add_parser("realtime", help="realtime loop timing and latency next to the machine's floor")
     brt.add_argument("--seconds", type=float, default=60.0, help="length of each run (floor, then the pair)")
+    brt.add_argument("--profile", action="store_true", help="then profile both processes in a run of their own")
     brt.set_defaults(func=_run_bench_realtime)
+    bap = bsub.add_parser("ardupilot", help="ArduCopter on hexlink's physics in lockstep next to ArduCopter on its own "
+                                            "physics and hexlink's own pair")
+    bap.add_argument("--ardupilot-bin", metavar="PATH", help="the arducopter SITL binary (default $HEXLINK_ARDUCOPTER)")
+    bap.add_argument("--seconds", type=float, default=5.0, help="wall seconds measured per configuration")
+    bap.add_argument("--instance", type=int, default=75, help="the instance every run uses in turn")
+    bap.set_defaults(func=_run_bench_ardupilot)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -58,7 +58,7 @@ class PairOptions:
                                       "ArduCopter SITL on hexlink's physics, docs/ardupilot.md)",
                            choices=("hexlink", "ardupilot"))
     ardupilot_bin: str | None = option(None, "--firmware ardupilot: the arducopter SITL binary", metavar="PATH")
-    python_prefix: dict[str, list[str]] = field(default_factory=dict)   # e.g. {"sim": ["-m", "cProfile", ...]}
+    env: dict[str, str] = field(default_factory=dict)   # added to every process's environment
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
 
@@ -146,11 +146,11 @@ class PairOptions:
         return fc
 
     def sim_argv(self) -> list[str]:
-        return [sys.executable, *self.python_prefix.get("sim", []), "-m", "sim", *to_argv(self.sim_options()),
+        return [sys.executable, "-m", "sim", *to_argv(self.sim_options()),
                 *self.extra_sim]
 
     def fc_argv(self) -> list[str]:
-        return [sys.executable, *self.python_prefix.get("fc", []), "-m", "firmware_model",
+        return [sys.executable, "-m", "firmware_model",
                 *to_argv(self.fc_options()), *self.extra_fc]
 
 
@@ -158,10 +158,10 @@ class Child:
     """One process, its output read by threads: lines are kept (the last error line names a failure)
     and optionally echoed with a prefix."""
 
-    def __init__(self, key: str, argv: list[str], echo: bool):
+    def __init__(self, key: str, argv: list[str], echo: bool, env: dict[str, str] | None = None):
         self.key = key
         self.name = NAMES[key]
-        env = dict(os.environ, **{StopFlag.PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"})
+        env = dict(os.environ, **(env or {}), **{StopFlag.PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"})
         # Own session: a terminal's Ctrl-C reaches only the launcher, which then stops the pair in order.
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      start_new_session=True, env=env)
@@ -235,43 +235,92 @@ class Flight:
     iae: dict[str, float] = field(default_factory=dict)
 
 
-class Pair:
+class Processes:
+    """Child processes started, watched and stopped together (``Pair``; ``hexlink.ardupilot.ArduPilotPair``):
+    a context manager that stops them, ``poll_dead``, and the flight's summaries merged from the log directory."""
+
+    STOP_ORDER: tuple[str, ...] = ()
+    SUMMARIES: tuple[str, ...] = ()
+
     def __init__(self, opts: PairOptions, echo: bool = False):
         self.opts = opts
         self.echo = echo
         self.children: dict[str, Child] = {}
         self.started_wall = time.monotonic()
 
-    def __enter__(self) -> Pair:
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def _failure(self, child: Child, what: str) -> str:
+        if child.proc.poll() is not None:
+            return child.describe_exit()
+        return f"the {child.name} {what} within the time allowed: {child.last_error()}"
+
+    def poll_dead(self) -> Child | None:
+        for c in self.children.values():
+            if c.proc.poll() is not None:
+                return c
+        return None
+
+    def stop(self) -> None:
+        for key in self.STOP_ORDER:
+            if key in self.children:
+                self.children[key].stop()
+                self.children[key].join(STOP_GRACE_S)
+
+    def _summary(self, **fields: Any) -> dict:
+        o = self.opts
+        return {"instance": o.instance, **fields, "launcher_wall_time_s": time.monotonic() - self.started_wall}
+
+    def _collect(self, summary: dict) -> Flight:
+        """The processes' summaries (``SUMMARIES``) and the state log read into ``summary`` and a ``Flight``."""
+        log_dir = Path(self.opts.log_dir) if self.opts.log_dir else None
+        flight = Flight(summary, log_dir)
+        if log_dir is None:
+            return flight
+        for key in self.SUMMARIES:
+            p = log_dir / f"{key}_summary.json"
+            if p.exists():
+                summary[key] = json.loads(p.read_text())
+        sim = summary.get("sim", {})
+        summary["duration_s"] = sim.get("sim_time_s")
+        summary["ticks"] = sim.get("ticks")
+        summary["frames_lost"] = sim.get("dropped_frames")
+        states_path = log_dir / "sim_states.f64"
+        if states_path.exists():
+            flight.states = load_states(states_path)
+        return flight
+
+
+class Pair(Processes):
+    """hexlink's simulator and hexlink's flight controller (and the relays a fault spec asks for)."""
+
+    # The simulator first: it owns the clock, so the controller's last answer is in the sim's log.
+    STOP_ORDER = ("sim", "relay", "fc", "gcs_relay")
+    SUMMARIES = ("sim", "fc", "relay", "gcs_relay")
+
     def start(self, timeout: float = START_TIMEOUT_S) -> None:
         if self.opts.log_dir:
             Path(self.opts.log_dir).mkdir(parents=True, exist_ok=True)
         try:
-            fc = self.children["fc"] = Child("fc", self.opts.fc_argv(), self.echo)
+            fc = self.children["fc"] = Child("fc", self.opts.fc_argv(), self.echo, self.opts.env)
             if not fc.wait_for("fc ready", timeout):
                 raise LaunchError(self._failure(fc, "did not start"))
             for key, spec in (("relay", self.opts.faults), ("gcs_relay", self.opts.gcs_faults)):
                 if spec is not None:
-                    relay = self.children[key] = Child(key, self.opts.relay_argv(key), self.echo)
+                    relay = self.children[key] = Child(key, self.opts.relay_argv(key), self.echo, self.opts.env)
                     if not relay.wait_for("relay ready", timeout):
                         raise LaunchError(self._failure(relay, "did not start"))
-            sim = self.children["sim"] = Child("sim", self.opts.sim_argv(), self.echo)
+            sim = self.children["sim"] = Child("sim", self.opts.sim_argv(), self.echo, self.opts.env)
             if not sim.wait_for("sim linked", timeout):
                 dead = next((c for c in self.children.values() if c.proc.poll() is not None), sim)
                 raise LaunchError(self._failure(dead, "did not link"))
         except BaseException:
             self.stop()
             raise
-
-    def _failure(self, child: Child, what: str) -> str:
-        if child.proc.poll() is not None:
-            return child.describe_exit()
-        return f"the {child.name} {what} within the time allowed: {child.last_error()}"
 
     def ready_line(self) -> str:
         o, inst = self.opts, Instance(self.opts.instance)
@@ -291,46 +340,20 @@ class Pair:
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
 
-    def poll_dead(self) -> Child | None:
-        for c in self.children.values():
-            if c.proc.poll() is not None:
-                return c
-        return None
-
-    def stop(self) -> None:
-        # The simulator first: it owns the clock, so the controller's last answer is in the sim's log.
-        for key in ("sim", "relay", "fc", "gcs_relay"):
-            if key in self.children:
-                self.children[key].stop()
-                self.children[key].join(STOP_GRACE_S)
-
     def flight(self) -> Flight:
         """Merge the processes' summaries (after they stopped) into flight.json; IAE if a reference was flown."""
         o = self.opts
-        log_dir = Path(o.log_dir) if o.log_dir else None
-        summary: dict = {"instance": o.instance, "clock": o.sim.clock, "speedup": o.sim.speedup,
-                         "controller": o.fc.controller, "preset": o.fc.preset, "reference": o.fc.reference,
-                         "launcher_wall_time_s": time.monotonic() - self.started_wall}
-        flight = Flight(summary, log_dir)
-        if log_dir is None:
+        summary = self._summary(clock=o.sim.clock, speedup=o.sim.speedup, controller=o.fc.controller,
+                                preset=o.fc.preset, reference=o.fc.reference)
+        flight = self._collect(summary)
+        if flight.log_dir is None:
             return flight
-        for key in ("sim", "fc", "relay", "gcs_relay"):
-            p = log_dir / f"{key}_summary.json"
-            if p.exists():
-                summary[key] = json.loads(p.read_text())
-        sim = summary.get("sim", {})
-        summary["duration_s"] = sim.get("sim_time_s")
-        summary["ticks"] = sim.get("ticks")
-        summary["frames_lost"] = sim.get("dropped_frames")
-        states_path = log_dir / "sim_states.f64"
-        if states_path.exists():
-            flight.states = load_states(states_path)
-            if o.fc.reference:
-                from firmware_model.reference import parse_reference
-                from hexlink.experiments.metrics import iae_from_states
-                flight.iae = iae_from_states(flight.states, parse_reference(o.fc.reference).at)
-                summary["iae"] = flight.iae
-        write_json(log_dir / "flight.json", summary)
+        if flight.states is not None and o.fc.reference:
+            from firmware_model.reference import parse_reference
+            from hexlink.experiments.metrics import iae_from_states
+            flight.iae = iae_from_states(flight.states, parse_reference(o.fc.reference).at)
+            summary["iae"] = flight.iae
+        write_json(flight.log_dir / "flight.json", summary)
         return flight
 
 

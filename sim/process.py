@@ -19,7 +19,7 @@ import logging
 import time
 from pathlib import Path
 
-from hexlink.link.clock import DeadlineLoop, Pacer, StopFlag, Stopped
+from hexlink.link.clock import DeadlineLoop, Pacer, StopFlag, Stopped, freeze_startup_objects, loop_profile
 from hexlink.link.config import ConfigError, apply_overrides, from_dict, load_toml
 from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import Instance, format_addr, parse_addr, resolve_addr
@@ -378,8 +378,10 @@ def run(opts: SimOptions) -> int:
     log.log(NOTICE, "ready: %s -> flight controller %s, %s, %g Hz x %d, plant %s", format_addr(proc.link.local),
             format_addr(proc.fc_addr), opts.clock, proc.rates.controller_hz, proc.rates.physics_substeps, opts.plant)
     rc = 0
+    freeze_startup_objects()
     try:
-        (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
+        with loop_profile("sim"):
+            (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
         proc.exit_reason = f"signal {stop.signal}" if stop.stop else "duration reached"
     except Stopped as exc:
         proc.exit_reason = f"stopped by {exc}"

@@ -19,6 +19,7 @@ import sys
 import time
 
 from firmware_model.reference import parse_reference
+from hexlink.bench.profiling import report
 from hexlink.experiments.closed_loop import RunSpec, run
 
 
@@ -37,26 +38,10 @@ def profile(seconds: float, wire: bool, top: int) -> str:
     run(spec(seconds, wire))
     prof.disable()
     stats = pstats.Stats(prof)
-    rows = []
-    total = 0.0
-    for (filename, line, func), (_cc, ncalls, tottime, cumtime, _callers) in stats.stats.items():
-        total += tottime
-        rows.append((tottime / ticks * 1e6, cumtime / ticks * 1e6, ncalls / ticks, f"{_short(filename)}:{line} {func}"))
-    rows.sort(reverse=True)
+    total = sum(tottime for (_cc, _nc, tottime, _ct, _callers) in stats.stats.values())
     lines = [f"{ticks} ticks ({seconds:g} simulated s, {'through the sim link codec' if wire else 'bare control law'}):"
-             f" {plain_us:.1f} us per tick without the profiler, {total / ticks * 1e6:.1f} us with it",
-             f"{'own us/tick':>12}{'cum us/tick':>13}{'calls/tick':>12}  function"]
-    for own, cum, calls, name in rows[:top]:
-        lines.append(f"{own:>12.2f}{cum:>13.2f}{calls:>12.1f}  {name}")
-    return "\n".join(lines)
-
-
-def _short(path: str) -> str:
-    for root in ("/hexlink/", "/sim/", "/firmware_model/", "/pymavlink/"):
-        i = path.rfind(root)
-        if i >= 0:
-            return path[i + 1:]
-    return path.rsplit("/", 1)[-1]
+             f" {plain_us:.1f} us per tick without the profiler, {total / ticks * 1e6:.1f} us with it"]
+    return "\n".join(lines + report(stats, ticks, top=top, indent=""))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ real time whatever the lockstep speed-up.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from hexlink.link.udp import LinkError
 from hexlink.link.wire import FC_COMPONENT_ID, statustext
 
 SERVICE_PERIOD_S = 0.005
+MAX_OUTBOX = 4096                 # messages waiting to be packed and sent, over all links
 RETRY_WINDOW_S = 2.0
 
 M = mavlink
@@ -79,15 +81,24 @@ class GcsServer:
         self._next_service = 0.0
         self._next_heartbeat = 0.0
         self._recent: dict[tuple, tuple[float, int]] = {}
+        self._outbox: deque[tuple[GcsLink, Peer, object]] = deque()
         self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
-                       "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0}
+                       "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0,
+                       "outbox_dropped": 0}
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
         self.handlers = self._handlers()
 
-    def service(self, force: bool = False) -> None:
+    def service(self, force: bool = False, until: float | None = None) -> None:
+        """Ground-station work: every ``SERVICE_PERIOD_S`` (or at once when ``force``d or the flight changed)
+        read the links, answer, and queue heartbeats and streams; on every call send what is queued. With
+        ``until`` (a ``time.monotonic()`` instant: the realtime loop passes its next tick's deadline less a
+        margin) nothing is read or sent after it, and the rest waits for the next call: ground-station work
+        never delays a tick."""
         now = time.monotonic()
-        if now < self._next_service and not force and not self.flight.changed:
+        if (now < self._next_service and not force and not self.flight.changed) or (
+                until is not None and now >= until):
+            self._drain_outbox(until)
             return
         self._next_service = now + SERVICE_PERIOD_S
         for link in self.links:
@@ -106,6 +117,7 @@ class GcsServer:
             for name, value in self.live_values().items():
                 self._broadcast(M.MAVLink_named_value_float_message(int(st.t_s * 1000) & 0xFFFFFFFF,
                                                                     name.encode()[:10], float(value)))
+        behind = len(self._outbox) > MAX_OUTBOX // 2      # the budget cannot keep up: skip a round of streams
         for link in self.links:
             for peer in link.all_peers():
                 for msg_id, interval in peer.intervals.items():
@@ -113,11 +125,12 @@ class GcsServer:
                         continue
                     if now >= peer.due.get(msg_id, 0.0):
                         peer.due[msg_id] = now + interval
-                        msg = self._stream(msg_id, st)
+                        msg = None if behind else self._stream(msg_id, st)
                         if msg is not None:
-                            link.send(peer, msg)
+                            self._send(link, peer, msg)
             if link.tlog:
                 link.tlog.maybe_flush()
+        self._drain_outbox(until)
 
     def _check_gcs_heartbeat(self, now: float) -> None:
         """GCS failsafe: once a ground station has sent heartbeats, their loss (FS_GCS_TIMEOUT) is reported
@@ -141,7 +154,23 @@ class GcsServer:
     def _broadcast(self, msg) -> None:
         for link in self.links:
             for peer in link.all_peers():
-                link.send(peer, msg)
+                self._send(link, peer, msg)
+
+    def _send(self, link: GcsLink, peer: Peer, msg) -> None:
+        """Queue a message; ``service`` packs and sends the queue within its time budget. Beyond
+        ``MAX_OUTBOX`` waiting (a ground station asking faster than the budget allows) the message is
+        dropped and counted."""
+        if len(self._outbox) >= MAX_OUTBOX:
+            self.counts["outbox_dropped"] += 1
+            return
+        self._outbox.append((link, peer, msg))
+
+    def _drain_outbox(self, until: float | None) -> None:
+        box = self._outbox
+        clock = time.monotonic
+        while box and (until is None or clock() < until):
+            link, peer, msg = box.popleft()
+            link.send(peer, msg)
 
     def _stream(self, msg_id: int, st):
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
@@ -211,11 +240,11 @@ class GcsServer:
         now = time.monotonic()
         if now >= peer.next_refusal_text:
             peer.next_refusal_text = now + 1.0
-            link.send(peer, statustext(4, f"Signing: {verdict} {msg.get_type()} refused"[:50]))
+            self._send(link, peer, statustext(4, f"Signing: {verdict} {msg.get_type()} refused"[:50]))
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self._ack(link, peer, msg, msg.command, M.MAV_RESULT_DENIED)
         elif msg.get_type() == "PARAM_SET" and _param_name(msg.param_id) in self.params.defs:
-            link.send(peer, self._param_msg(_param_name(msg.param_id)))     # the value stands, as for any refusal
+            self._send(link, peer, self._param_msg(_param_name(msg.param_id)))      # the value stands, as ever
 
     def _handlers(self) -> dict:
         return {
@@ -229,7 +258,7 @@ class GcsServer:
         }
 
     def _ack(self, link: GcsLink, peer: Peer, msg, command: int, result: int) -> None:
-        link.send(peer, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+        self._send(link, peer, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                       msg.get_srcComponent()))
 
     def _command_long(self, link, peer, msg) -> None:
@@ -257,9 +286,7 @@ class GcsServer:
         self._flush_messages()
         self._ack(link, peer, msg, command, result)
         if follow_up is not None:
-            link.send(peer, follow_up)
-        if self.flight.changed:
-            self.service(force=True)
+            self._send(link, peer, follow_up)
 
     def decide(self, command: int, p: tuple, frame: int | None, peer: Peer | None = None):
         """(MAV_RESULT, a message to send after the ack or None) for a command: refused if a value breaks its
@@ -331,8 +358,6 @@ class GcsServer:
             result = RESULTS[self.flight.set_mode(msg.custom_mode).result]
         self._flush_messages()
         self._ack(link, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)   # ArduPilot acks SET_MODE as command 11
-        if self.flight.changed:
-            self.service(force=True)
 
     # --- parameters ----------------------------------------------------------------------------------
     def _param_msg(self, name: str):
@@ -341,17 +366,17 @@ class GcsServer:
 
     def _param_list(self, link, peer, msg) -> None:
         for name in self.params.names:
-            link.send(peer, self._param_msg(name))
+            self._send(link, peer, self._param_msg(name))
 
     def _param_read(self, link, peer, msg) -> None:
         names = self.params.names
         if msg.param_index >= 0:
             if msg.param_index < len(names):
-                link.send(peer, self._param_msg(names[msg.param_index]))
+                self._send(link, peer, self._param_msg(names[msg.param_index]))
             return
         name = _param_name(msg.param_id)
         if name in self.params.defs:
-            link.send(peer, self._param_msg(name))
+            self._send(link, peer, self._param_msg(name))
 
     def _param_set(self, link, peer, msg) -> None:
         name = _param_name(msg.param_id)
@@ -369,16 +394,16 @@ class GcsServer:
 
     # --- missions, FTP, time -------------------------------------------------------------------------
     def _mission_list(self, link, peer, msg) -> None:
-        link.send(peer, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+        self._send(link, peer, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                                          msg.mission_type))
 
     def _mission_upload(self, link, peer, msg) -> None:
         result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-        link.send(peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result,
+        self._send(link, peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result,
                                                        msg.mission_type))
 
     def _mission_clear(self, link, peer, msg) -> None:
-        link.send(peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+        self._send(link, peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                        M.MAV_MISSION_ACCEPTED, msg.mission_type))
 
     def _ftp(self, link, peer, msg) -> None:
@@ -395,12 +420,12 @@ class GcsServer:
             reply[3] = FTP_ACK
         else:
             reply[3], reply[4], reply[12] = FTP_NAK, 1, FTP_ERR_FILE_NOT_FOUND
-        link.send(peer, M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+        self._send(link, peer, M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
                                                                   list(reply)))
 
     def _timesync(self, link, peer, msg) -> None:
         if msg.tc1 == 0:
-            link.send(peer, M.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
+            self._send(link, peer, M.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
 
     def _setup_signing(self, link, peer, msg) -> None:
         """MAVProxy's `signing setup` sends the key it will use. The key is this vehicle's start-up setting and
@@ -472,6 +497,7 @@ class GcsServer:
         return out
 
     def close(self) -> None:
+        self._drain_outbox(None)                     # the last answers and the final heartbeat go out
         for link in self.links:
             link.close()
 

@@ -9,7 +9,6 @@ numpy RK4 of the paper's 12-state model at 1 kHz with the same controller (the u
 from __future__ import annotations
 
 import cProfile
-import io
 import math
 import pstats
 import statistics
@@ -21,6 +20,7 @@ from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import Setpoint, SlidingModeController
 from firmware_model.control.gains import load_preset
+from hexlink.bench import profiling
 from hexlink.link.rates import Rates, load_rates
 from sim.params import load_vehicle
 from sim.simulator import Simulator
@@ -91,9 +91,7 @@ def _profile(seconds: float, rates: Rates) -> str:
     prof.enable()
     flight(seconds, rates)
     prof.disable()
-    buf = io.StringIO()
-    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(12)
-    return buf.getvalue()
+    return "\n".join(profiling.report(pstats.Stats(prof), int(round(seconds * rates.controller_hz))))
 
 
 def measure(seconds: float = 20.0, repeat: int = 3) -> dict:

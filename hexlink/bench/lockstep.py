@@ -19,7 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from hexlink.bench import codec, profiling
 from hexlink.launcher import Pair, PairOptions
+from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.rates import load_rates
 from hexlink.link.wire import (
@@ -86,12 +88,12 @@ def ping_pong(n: int, codec_on: bool) -> float:
     return rate
 
 
-def lockstep_rate(seconds: float, log: bool, instance: int, prefix: dict[str, list[str]] | None = None,
+def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] | None = None,
                   log_dir: str | None = None) -> float:
     """Ticks per wall second of the real pair at speed-up 0 (measured by the simulator over its loop)."""
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
         opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds,
-                              log_dir=(log_dir or tmp) if log else None, python_prefix=prefix or {})
+                              log_dir=(log_dir or tmp) if log else None, env=env or {})
         pair = Pair(opts)
         pair.start()
         sim = pair.children["sim"]
@@ -106,40 +108,10 @@ def lockstep_rate(seconds: float, log: bool, instance: int, prefix: dict[str, li
         raise RuntimeError("the simulator did not report its loop: " + sim.last_error())
 
 
-CATEGORIES = (
-    ("socket calls, incl. waiting for the peer", ("method 'sendto'", "method 'recvfrom'", "method 'settimeout'",
-                                                  "method 'recv'", "method 'poll'", "select")),
-    ("codec (pymavlink)", ("pymavlink",)),
-    ("sim link layer (hexlink.link.wire)", ("hexlink/link/wire.py", "hexlink/link/frames.py")),
-    ("physics", ("sim/plants.py", "sim/simulator.py", "sim/integrator.py", "sim/disturbances.py",
-                 "sim/noise.py")),
-    ("ESC curve and kinematics", ("hexlink/link/airframe.py", "hexlink/link/kinematics.py")),
-    ("control", ("firmware_model/",)),
-    ("logging", ("hexlink/link/logs.py",)),
-    ("sleep / pacing", ("time.sleep",)),
-)
-
-
-def profile_split(path: str, ticks: int) -> list[tuple[str, float]]:
-    """Own time (tottime) per category in microseconds per tick, from a cProfile dump."""
-    st = pstats.Stats(path)
-    totals: dict[str, float] = {}
-    for (filename, _line, func), (_cc, _nc, tottime, _ct, _callers) in st.stats.items():
-        key = f"{filename}:{func}"
-        cat = "other (loop, frames, Python)"
-        for name, needles in CATEGORIES:
-            if any(n in key for n in needles):
-                cat = name
-                break
-        if func == "<module>" or "importlib" in filename or "<frozen" in filename:
-            cat = "start-up (imports)"
-        totals[cat] = totals.get(cat, 0.0) + tottime
-    return sorted(((k, v / ticks * 1e6) for k, v in totals.items()), key=lambda kv: -kv[1])
-
-
 def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE) -> dict:
     """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second."""
     return {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
+            "codec": codec.measure(),
             "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
             "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat)),
             "plain": max(lockstep_rate(seconds, False, instance) for _ in range(repeat)),
@@ -159,16 +131,17 @@ def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 2000
              f"{'wire limit, same frames packed and parsed':<44}{wire:>10.0f}{1.0:>9.2f}{wire / hz:>13.1f}",
              f"{'lockstep pair, no logs':<44}{plain:>10.0f}{plain / wire:>9.2f}{plain / hz:>13.1f}",
              f"{'lockstep pair, tlog + state log':<44}{logged:>10.0f}{logged / wire:>9.2f}{logged / hz:>13.1f}",
-             f"targets: >= 50% of the wire limit ({'met' if plain >= 0.5 * wire else 'NOT met'}), "
-             f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})"]
+             f"targets: >= 0.20 of the raw-datagram rate with logs off and on ("
+             f"{'met' if min(plain, logged) >= 0.2 * raw else 'NOT met'}: {plain / raw:.2f}, {logged / raw:.2f}), "
+             f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})",
+             "", codec.table(m["codec"])]
     if profile:
         with tempfile.TemporaryDirectory(prefix="hexlink-prof-") as tmp:
-            prefix = {k: ["-m", "cProfile", "-o", str(Path(tmp) / f"{k}.prof")] for k in ("sim", "fc")}
-            lockstep_rate(seconds, False, BENCH_INSTANCE, prefix=prefix)
+            lockstep_rate(seconds, False, BENCH_INSTANCE, env={PROFILE_DIR_ENV: tmp})
             ticks = int(round(seconds * hz))
-            lines.append("Where a tick's time goes (cProfile own time, us per tick; profiling slows everything "
-                         "about 2x, so read the split, not the sum):")
+            lines += ["", "Where a tick's time goes (cProfile own time, us per tick; profiling slows everything "
+                      "about 2x, so read the split, not the sum):"]
             for key, name in (("sim", "simulator"), ("fc", "flight controller")):
-                split = profile_split(str(Path(tmp) / f"{key}.prof"), ticks)
-                lines.append(f"  {name}: " + ", ".join(f"{k} {v:.0f}" for k, v in split if v >= 0.5))
+                lines.append(f" {name}:")
+                lines += profiling.report(pstats.Stats(str(Path(tmp) / f"{key}.prof")), ticks, top=8)
     return "\n".join(lines)

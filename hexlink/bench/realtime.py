@@ -14,6 +14,7 @@ Figures are printed with the targets of the issue, never asserted.
 from __future__ import annotations
 
 import multiprocessing as mp
+import pstats
 import socket
 import tempfile
 import threading
@@ -23,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hexlink.link.clock import DeadlineLoop
+from hexlink.bench import profiling
+from hexlink.link.clock import PROFILE_DIR_ENV, DeadlineLoop
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.wire import SIM_COMPONENT_ID, Codec, encode_sensor_frame, encode_servo_output
@@ -106,24 +108,30 @@ def floor(seconds: float, rate: float = 400.0) -> dict:
             "lateness_ms": lateness, "round_trip_ms": percentiles_ms(rtt)}
 
 
-def pair(seconds: float, instance: int = BENCH_INSTANCE) -> dict:
+def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False) -> dict:
+    """The pair's figures; with ``profile``, both processes run under cProfile and ``profile`` holds their reports."""
     from hexlink.client import Vehicle
     from hexlink.launcher import Pair, PairOptions
     from hexlink.report import load_loop, read_tlog, sim_link_report
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-rt-") as tmp:
         opts = PairOptions.of(instance=instance, clock="realtime", reference="z=5", duration=seconds,
-                           log_dir=tmp)
+                              log_dir=tmp, env={PROFILE_DIR_ENV: tmp} if profile else {})
         p = Pair(opts)
         p.start()
         stop = threading.Event()
-        gcs = {"messages": 0}
+        gcs = {"messages": 0, "param_lists": 0}
 
         def ground_station():
+            """Every stream at 50 Hz, and the whole parameter list downloaded every 2 s."""
             v = Vehicle(f"udpin:127.0.0.1:{14550 + 10 * instance}", timeout_s=20)
             v.command(512, 148)          # AUTOPILOT_VERSION, as clients do on connect
+            v.conn.mav.request_data_stream_send(v.target_system, 1, 0, 50, 1)       # MAV_DATA_STREAM_ALL
+            lists = 0
             while not stop.is_set():
-                v.pump(0.2)
-            gcs["messages"] = v.received
+                v.conn.mav.param_request_list_send(v.target_system, 1)
+                lists += 1
+                v.pump(2.0, until=lambda v: stop.is_set())
+            gcs["messages"], gcs["param_lists"] = v.received, lists
             v.close()
 
         t = threading.Thread(target=ground_station, daemon=True)
@@ -138,22 +146,27 @@ def pair(seconds: float, instance: int = BENCH_INSTANCE) -> dict:
         rt = sim_link_report(read_tlog(Path(tmp) / "sim_link.tlog"))
         period = 1.0 / 400.0
         err = a[1:, 1]
-        return {"period_error_ms": percentiles_ms(array("d", err)), "ticks": len(a),
-                "late_by_a_period_pct": 100.0 * float(np.mean(err > period)) if len(err) else 0.0,
-                "compute_ms": percentiles_ms(array("d", a[:, 2])), "round_trip_ms": rt["round_trip_ms"],
-                "gcs_messages": gcs["messages"]}
+        out = {"period_error_ms": percentiles_ms(array("d", err)), "ticks": len(a),
+               "late_by_a_period_pct": 100.0 * float(np.mean(err > period)) if len(err) else 0.0,
+               "compute_ms": percentiles_ms(array("d", a[:, 2])), "round_trip_ms": rt["round_trip_ms"],
+               "gcs_messages": gcs["messages"], "gcs_param_lists": gcs["param_lists"]}
+        if profile:
+            out["profile"] = {k: profiling.report(pstats.Stats(str(Path(tmp) / f"{k}.prof")), len(a), top=8)
+                              for k in ("sim", "fc")}
+        return out
 
 
-def bench_realtime(seconds: float = 60.0) -> str:
+def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int = BENCH_INSTANCE) -> str:
     fl = floor(seconds)
-    pr = pair(seconds)
+    pr = pair(seconds, instance)
 
     def row(name, key, sub):
         f, p = fl[key][sub] if sub else fl[key], pr[key][sub] if sub else pr[key]
         return f"{name:<40}{f:>12.3f}{p:>12.3f}{p - f:>+12.3f}"
 
-    lines = [f"Realtime at 400 Hz for {seconds:g} s: the pair (SMC step to 5 m, a ground station streaming: "
-             f"{pr['gcs_messages']} messages) next to the machine's floor (bare 400 Hz deadline loops, no work), "
+    lines = [f"Realtime at 400 Hz for {seconds:g} s: the pair (SMC step to 5 m, a ground station streaming everything "
+             f"at 50 Hz and downloading the parameter list every 2 s: {pr['gcs_messages']} messages, "
+             f"{pr['gcs_param_lists']} lists) next to the machine's floor (bare 400 Hz deadline loops, no work), "
              "measured in the same run",
              f"{'':40}{'floor':>12}{'pair':>12}{'pair-floor':>12}"]
     for sub in ("p50", "p99", "max"):
@@ -166,7 +179,18 @@ def bench_realtime(seconds: float = 60.0) -> str:
     dlat = pr["round_trip_ms"]["p99"] - fl["round_trip_ms"]["p99"]
     lines.append(f"controller compute per tick p50 {pr['compute_ms']['p50']:.3f} ms, "
                  f"p99 {pr['compute_ms']['p99']:.3f} ms")
-    lines.append(f"targets: p99 period error <= floor + 0.5 ms ({'met' if d99 <= 0.5 else 'NOT met'}: {d99:+.2f}), "
+    c99 = pr["compute_ms"]["p99"]
+    lines.append(f"targets: p99 period error <= floor + 0.2 ms ({'met' if d99 <= 0.2 else 'NOT met'}: {d99:+.2f}), "
                  f"late ticks <= floor + 0.1 points ({'met' if dov <= 0.1 else 'NOT met'}: {dov:+.2f}), "
-                 f"round trip p99 <= floor + 1 ms ({'met' if dlat <= 1.0 else 'NOT met'}: {dlat:+.2f})")
+                 f"round trip p99 <= floor + 0.5 ms ({'met' if dlat <= 0.5 else 'NOT met'}: {dlat:+.2f}), "
+                 f"compute p99 <= 0.25 ms ({'met' if c99 <= 0.25 else 'NOT met'}: {c99:.3f})")
+    if profile:
+        # A run of its own: the profiler slows every call, so its timing is not the pair's.
+        prof = pair(seconds, instance, profile=True)["profile"]
+        lines += ["", "Where a tick's time goes, a second run under cProfile (own time, us per tick; the profiler "
+                  "slows every call, so read the split, not the sum; waiting for the next tick is in the socket "
+                  "calls and sleeps):"]
+        for key, name in (("sim", "simulator"), ("fc", "flight controller")):
+            lines.append(f" {name}:")
+            lines += prof[key]
     return "\n".join(lines)

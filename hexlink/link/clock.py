@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import cProfile
+import gc
 import os
 import signal
 import time
+from collections.abc import Iterator
 
 from hexlink.link.stats import Histogram
 
@@ -82,6 +86,34 @@ class Pacer:
             self.start(sim_t)
 
 
+PROFILE_DIR_ENV = "HEXLINK_PROFILE_DIR"
+
+
+@contextlib.contextmanager
+def loop_profile(name: str) -> Iterator[None]:
+    """The process's loop under cProfile when ``$HEXLINK_PROFILE_DIR`` is set (the benches' ``--profile``): the
+    figures land in ``<dir>/<name>.prof`` when the loop ends, start-up left out, so they split a tick alone."""
+    out = os.environ.get(PROFILE_DIR_ENV)
+    if not out:
+        yield
+        return
+    prof = cProfile.Profile()
+    prof.enable()
+    try:
+        yield
+    finally:
+        prof.disable()
+        prof.dump_stats(os.path.join(out, f"{name}.prof"))
+
+
+def freeze_startup_objects() -> None:
+    """Before a process enters its loop: everything built at start-up (modules, configuration, tables) is moved
+    out of the cyclic garbage collector's sight (``gc.freeze``), so a collection during the loop walks only
+    what the loop itself allocates, in microseconds instead of milliseconds."""
+    gc.collect()
+    gc.freeze()
+
+
 class DeadlineLoop:
     """Ticks k at t0 + k * period on the monotonic clock: absolute deadlines, no cumulative drift.
 
@@ -116,6 +148,10 @@ class DeadlineLoop:
         k = self.k
         self.k += 1
         return k
+
+    def next_deadline(self) -> float:
+        """When the next tick is due (``time.monotonic()`` time)."""
+        return self.t0 + self.k * self.period
 
     def now_tick_time(self, k: int) -> float:
         return self.t0 + k * self.period

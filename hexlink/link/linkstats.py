@@ -66,18 +66,24 @@ class LinkStats:
 
     def observe(self, msgs, nbytes: int = 0) -> None:
         self.bytes_in += nbytes
+        senders, per_type = self.senders, self.per_type
         for m in msgs:
             key = (m.get_srcSystem(), m.get_srcComponent())
-            s = self.senders.get(key)
+            s = senders.get(key)
             if s is None:
-                if len(self.senders) >= MAX_SENDERS:
-                    key = OTHER_SENDERS              # forged ids cannot grow the table without bound
-                    s = self.senders.get(key)
-                if s is None:
-                    s = self.senders[key] = SenderSeq()
+                s = self._new_sender(key)
             s.observe(m.get_seq())
             kind = m.get_type()
-            self.per_type[kind] = self.per_type.get(kind, 0) + 1
+            per_type[kind] = per_type.get(kind, 0) + 1
+
+    def _new_sender(self, key: tuple[int, int]) -> SenderSeq:
+        if len(self.senders) >= MAX_SENDERS:
+            key = OTHER_SENDERS                      # forged ids cannot grow the table without bound
+            s = self.senders.get(key)
+            if s is not None:
+                return s
+        s = self.senders[key] = SenderSeq()
+        return s
 
     def arrival(self, what: str, now: float | None = None) -> None:
         """Note the arrival time of one ``what`` (e.g. a sensor frame) for its inter-arrival percentiles."""

@@ -26,61 +26,87 @@ def percentiles_ms(samples_s: Sequence[float] | Histogram) -> dict[str, float]:
 class Histogram:
     """Durations (seconds, of either sign) counted in log-spaced bins 1% wide from 0.1 us to 1000 s, plus the
     exact count, maximum and minimum: percentiles to 1% in a fixed 33 KiB, whatever the number of samples.
-    Magnitudes below 0.1 us count as zero; above 1000 s in the top bin (the maximum stays exact)."""
+    Magnitudes below 0.1 us count as zero; above 1000 s in the top bin (the maximum stays exact).
+
+    ``add`` is on the hot path (several per controller tick): it only stores the sample in a fixed buffer,
+    and the buffer is counted into the bins with numpy when it is full or when a figure is asked for."""
 
     LOW_S = 1e-7
     RATIO = 1.01
     BINS = int(math.ceil(math.log(1e3 / LOW_S) / math.log(RATIO))) + 1
+    PENDING = 1024
 
     def __init__(self) -> None:
-        self._pos = array("Q", bytes(8 * self.BINS))
-        self._neg = array("Q", bytes(8 * self.BINS))
+        self._pos = np.zeros(self.BINS, dtype=np.int64)
+        self._neg = np.zeros(self.BINS, dtype=np.int64)
         self._zero = 0
-        self.n = 0
-        self.max = -math.inf
-        self.min = math.inf
-        self._scale = 1.0 / math.log(self.RATIO)
+        self._n = 0
+        self._max = -math.inf
+        self._min = math.inf
+        self._pending = array("d", bytes(8 * self.PENDING))
+        self._k = 0
 
     def add(self, v: float) -> None:
         if v != v:                                   # NaN is not a duration
             return
-        self.n += 1
-        if v > self.max:
-            self.max = v
-        if v < self.min:
-            self.min = v
-        m = v if v >= 0.0 else -v
-        if m < self.LOW_S:
-            self._zero += 1
+        k = self._k
+        self._pending[k] = v
+        self._k = k + 1
+        if k + 1 == self.PENDING:
+            self._fold()
+
+    def _fold(self) -> None:
+        k = self._k
+        if not k:
             return
-        i = int(math.log(m / self.LOW_S) * self._scale)
-        if i >= self.BINS:
-            i = self.BINS - 1
-        (self._pos if v > 0.0 else self._neg)[i] += 1
+        v = np.frombuffer(self._pending, dtype=np.float64, count=k)
+        self._k = 0
+        self._n += k
+        self._max = max(self._max, float(v.max()))
+        self._min = min(self._min, float(v.min()))
+        m = np.abs(v)
+        small = m < self.LOW_S
+        self._zero += int(small.sum())
+        with np.errstate(divide="ignore"):
+            i = np.minimum((np.log(np.where(small, self.LOW_S, m) / self.LOW_S) / math.log(self.RATIO)).astype(
+                np.int64), self.BINS - 1)
+        big = ~small
+        self._pos += np.bincount(i[big & (v > 0.0)], minlength=self.BINS)
+        self._neg += np.bincount(i[big & (v < 0.0)], minlength=self.BINS)
+
+    @property
+    def n(self) -> int:
+        return self._n + self._k
+
+    @property
+    def max(self) -> float:
+        self._fold()
+        return self._max
+
+    @property
+    def min(self) -> float:
+        self._fold()
+        return self._min
 
     def _value(self, i: int, sign: float) -> float:
         return sign * self.LOW_S * self.RATIO ** (i + 0.5)    # the middle of bin i
 
     def quantile(self, q: float) -> float:
         """The q-quantile (0..1) to within the bins' 1% (NaN without samples)."""
+        self._fold()
         if self.n == 0:
             return math.nan
         rank = q * (self.n - 1)
-        seen = 0
-        for i in range(self.BINS - 1, -1, -1):          # most negative first
-            c = self._neg[i]
-            if c and seen + c > rank:
-                return max(self.min, self._value(i, -1.0))
-            seen += c
-        if seen + self._zero > rank:
+        # the bins in value order: most negative first, then zero, then the positive ones
+        counts = np.concatenate((self._neg[::-1], [self._zero], self._pos))
+        j = int(np.searchsorted(np.cumsum(counts), rank, side="right"))
+        if j < self.BINS:
+            return max(self._min, self._value(self.BINS - 1 - j, -1.0))
+        if j == self.BINS:
             return 0.0
-        seen += self._zero
-        for i in range(self.BINS):
-            c = self._pos[i]
-            if c and seen + c > rank:
-                return min(self.max, self._value(i, 1.0))
-            seen += c
-        return self.max
+        if j > 2 * self.BINS:
+            return self._max
+        return min(self._max, self._value(j - self.BINS - 1, 1.0))
 
     def summary_ms(self) -> dict[str, float]:
         if self.n == 0:

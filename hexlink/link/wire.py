@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from hexlink.link import fastcodec
 from hexlink.link.frames import frame_from_ned, frame_to_ned
 from hexlink.link.state import SensorFrame
 
@@ -83,6 +84,16 @@ class Codec:
         tx.seq = self.mav.seq
         self.tx, self._signing_clock = tx, clock
 
+    def pack_fields(self, layout: fastcodec.Layout, *fields) -> bytes:
+        """A sim-link message packed by the precompiled codec (``hexlink.link.fastcodec``), with this codec's ids
+        and sequence numbers: the bytes ``pack(layout.cls(*fields))`` gives, at a fraction of the cost."""
+        if self._signing_clock is not None:
+            return self.pack(layout.cls(*fields))
+        tx = self.tx
+        buf = layout.pack(tx.seq, self.system_id, self.component_id, *fields)
+        tx.seq = (tx.seq + 1) & 255
+        return buf
+
     def pack(self, msg) -> bytes:
         tx = self.tx
         if self._signing_clock is not None:
@@ -95,7 +106,12 @@ class Codec:
 
     def parse(self, data: bytes) -> list:
         """Complete messages in one datagram; corrupt bytes (bad CRC, bad length, half a message) are counted in
-        ``bad_data``, messages of an id this dialect does not know in ``unknown``, and both are skipped."""
+        ``bad_data``, messages of an id this dialect does not know in ``unknown``, and both are skipped. A
+        datagram of nothing but whole sim-link messages takes the precompiled path; any other goes through
+        pymavlink's parser."""
+        fast = fastcodec.parse(data)
+        if fast is not None:
+            return fast
         self._reset_parser()
         msgs = self.parse_stream(data)
         if self.mav.buf_len() > 0:
@@ -144,9 +160,9 @@ def encode_sensor_frame(codec: Codec, t_us: int, frame_nwu: SensorFrame | Sequen
     """The three messages of one sensor frame, each packed (a datagram is their concatenation)."""
     x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame_to_ned(frame_nwu)
     ms = (t_us // 1000) & 0xFFFFFFFF
-    return [codec.pack(mavlink.MAVLink_system_time_message(t_us, ms)),
-            codec.pack(mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, p, q, r)),
-            codec.pack(mavlink.MAVLink_local_position_ned_message(ms, x, y, z, vx, vy, vz))]
+    pack = codec.pack_fields
+    return [pack(fastcodec.SYSTEM_TIME, t_us, ms), pack(fastcodec.ATTITUDE, ms, roll, pitch, yaw, p, q, r),
+            pack(fastcodec.LOCAL_POSITION_NED, ms, x, y, z, vx, vy, vz)]
 
 
 class FrameAssembler:
@@ -224,20 +240,25 @@ def frame_is_finite(frame: Sequence[float]) -> bool:
 # The envelope of a believable sensor frame: a frame outside it (finite, but no vehicle flies there) is refused
 # like a NaN, so no absurd value reaches the controller's arithmetic or the ground-station messages.
 FRAME_LIMITS = (1e6,) * 3 + (1e4,) * 3 + (4.0,) * 3 + (1e4,) * 3   # m, m/s, rad, rad/s
+_POS_LIMIT, _VEL_LIMIT, _ANGLE_LIMIT, _RATE_LIMIT = FRAME_LIMITS[::3]
 
 
 def frame_is_believable(frame: Sequence[float]) -> bool:
     """Finite and inside ``FRAME_LIMITS`` (positions within 1000 km, speeds 10 km/s, angles 4 rad, rates
-    10^4 rad/s)."""
-    return all(-lim <= v <= lim for v, lim in zip(frame, FRAME_LIMITS))
+    10^4 rad/s). NaN fails every comparison, infinities the bounds. Spelled out: once per tick."""
+    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
+    P, V, A, W = _POS_LIMIT, _VEL_LIMIT, _ANGLE_LIMIT, _RATE_LIMIT
+    return (-P <= x <= P and -P <= y <= P and -P <= z <= P and -V <= vx <= V and -V <= vy <= V and -V <= vz <= V
+            and -A <= roll <= A and -A <= pitch <= A and -A <= yaw <= A and -W <= p <= W and -W <= q <= W
+            and -W <= r <= W)
 
 
 # --- FC -> sim -----------------------------------------------------------------------------------------
 
 def encode_servo_output(codec: Codec, t_us: int, pwm_us: Sequence[int]) -> bytes:
     s = pwm_us
-    return codec.pack(mavlink.MAVLink_servo_output_raw_message(
-        t_us & 0xFFFFFFFF, 0, s[0], s[1], s[2], s[3], s[4], s[5], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    return codec.pack_fields(fastcodec.SERVO_OUTPUT_RAW, t_us & 0xFFFFFFFF, 0, s[0], s[1], s[2], s[3], s[4], s[5],
+                             0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def decode_motor_answer(msg, pwm_min_us: int = 1000, pwm_max_us: int = 2000) -> MotorAnswer | None:
@@ -248,9 +269,15 @@ def decode_motor_answer(msg, pwm_min_us: int = 1000, pwm_max_us: int = 2000) -> 
             return None
         pwm = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw, msg.servo5_raw, msg.servo6_raw)
         lo, hi = PWM_VALID_US
-        if any(p != 0 and not lo <= p <= hi for p in pwm):
-            return None
-        return MotorAnswer(msg.time_usec, tuple(p if p else pwm_min_us for p in pwm), False)
+        off = False
+        for p in pwm:
+            if not lo <= p <= hi:
+                if p:
+                    return None
+                off = True
+        if off:
+            pwm = tuple(p if p else pwm_min_us for p in pwm)          # 0 = channel off: stopped
+        return MotorAnswer(msg.time_usec, pwm, False)
     if kind == "HIL_ACTUATOR_CONTROLS":
         c = msg.controls[:N_MOTORS]
         if not all(math.isfinite(v) and -0.01 <= v <= 1.01 for v in c):

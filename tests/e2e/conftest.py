@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from hexlink.client import Vehicle
-from hexlink.launcher import Flight, Pair, PairOptions, fly
+from hexlink.launcher import Flight, Pair, PairOptions, fly, make_pair
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -61,7 +61,7 @@ def start_pair(tmp_path) -> Iterator[Callable[..., Pair]]:
 
     def start(**options) -> Pair:
         options.setdefault("log_dir", str(tmp_path / f"logs{options.get('instance', 0)}-{len(started)}"))
-        pair = Pair(PairOptions.of(**options))
+        pair = make_pair(PairOptions.of(**options))
         started.append(pair)
         pair.start()
         return pair

@@ -326,5 +326,15 @@ def test_bench_lockstep_runs_and_reports_ratios():
     from hexlink.bench.lockstep import bench_lockstep
     out = bench_lockstep(seconds=0.5, repeat=1, exchanges=300, profile=True)
     for text in ("wire limit, raw", "wire limit, same frames", "lockstep pair, no logs", "vs wire", "targets:",
-                 "simulator: ", "flight controller: ", "physics", "control"):
+                 " simulator:", " flight controller:", "by part (us per tick)", "physics", "control",
+                 "sim link codec, per exchange", "one exchange (all four)", "precompiled <= 1/5 of pymavlink"):
+        assert text in out, out
+
+
+def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own():
+    """A smoke run (figures printed, never asserted): the table, then the loop-only profile of each process."""
+    from hexlink.bench.realtime import bench_realtime
+    out = bench_realtime(seconds=2.0, profile=True, instance=68)
+    for text in ("controller period error p99 [ms]", "targets:", " simulator:", " flight controller:",
+                 "by part (us per tick)", "ground-station side", "physics"):
         assert text in out, out

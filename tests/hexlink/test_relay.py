@@ -45,8 +45,8 @@ def test_relay_counts_agree_with_the_receivers_measurement(tmp_path):
         for i in range(2500):
             for codec in senders:
                 tx.sendto(b"".join(encode_sensor_frame(codec, i * 2500, FRAME)), ("127.0.0.1", relay_port))
-            if i % 10 == 0:
-                time.sleep(0.001)               # stay inside the socket buffers: only the relay may lose
+            if i % 3 == 0:
+                time.sleep(0.001)               # inside the socket buffers even when loaded: only the relay may lose
         time.sleep(0.3)
         # a last frame from each sender straight to the receiver: a drop among the last frames is a gap too
         for codec in senders:

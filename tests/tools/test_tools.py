@@ -22,7 +22,7 @@ def _run(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedP
 
 def test_there_are_tools():
     assert {t.name for t in TOOLS} >= {"fly_pymavlink.py", "fly_mavsdk.py", "fly_mavproxy.py", "soak.py",
-                                      "profile_tick.py", "readme_tables.py", "fuzz_link.py"}
+                                      "profile_tick.py", "readme_tables.py", "fuzz_link.py", "build_arducopter.py"}
 
 
 @pytest.mark.parametrize("tool", TOOLS, ids=lambda p: p.name)
@@ -68,8 +68,10 @@ def test_readme_tables_notices_a_stale_table(tmp_path):
 def test_profile_tick_splits_a_tick():
     r = _run("profile_tick.py", "--seconds", "0.5", "--top", "12")
     assert r.returncode == 0, r.stderr
-    assert "us per tick without the profiler" in r.stdout and "pymavlink" in r.stdout and "sim/plants.py" in r.stdout
-    assert len(r.stdout.strip().splitlines()) == 14
+    out = r.stdout
+    assert "us per tick without the profiler" in out and "codec (precompiled)" in out and "sim/plants.py" in out
+    assert "by part (us per tick): physics" in out, "physics is the largest part of an in-process tick"
+    assert len(out.strip().splitlines()) == 15
 
 
 @pytest.mark.slow
@@ -91,3 +93,15 @@ def test_readme_tables_bench_prints_the_three_tables():
     for text in ("| configuration | simulated s per wall s", "| lockstep pair, no logs |",
                  "| controller period error p99 [ms] |"):
         assert text in r.stdout, r.stdout
+
+
+def test_build_arducopter_dry_run_prints_arducopters_own_steps(tmp_path):
+    dest = tmp_path / "ardupilot"
+    r = _run("build_arducopter.py", "--dest", str(dest), "--ref", "Copter-4.6.0", "--jobs", "2", "--dry-run")
+    assert r.returncode == 0, r.stderr
+    steps = [line for line in r.stdout.splitlines() if line.startswith("$ ")]
+    assert [s.split("&& ", 1)[1].split()[:3] for s in steps] == [
+        ["git", "clone", "--branch"], ["git", "-C", str(dest)], ["git", "-C", str(dest)],
+        [sys.executable, "waf", "configure"], [sys.executable, "waf", "copter"]]
+    assert "checkout Copter-4.6.0" in steps[1] and "-j 2" in steps[4] and "submodule update --init" in steps[2]
+    assert f"{dest}/build/sitl/bin/arducopter" in r.stdout and not dest.exists()
