@@ -42,3 +42,28 @@ class SensorNoise:
         row = self._rows[self._next]
         self._next += 1
         return row
+
+
+class NoiseStream:
+    """Seeded Gaussian draws for any sensor of ``len(sigmas)`` channels, drawn in chunks like ``SensorNoise``
+    (draw k is the same for a given seed whatever the chunking). ``stream`` keeps sensors apart: the IMU's
+    accelerometer (``sim.imu``) draws from stream 1 of the same seed, so it is independent of the sensor frame's
+    noise (stream 0 is ``SensorNoise``'s own generator, ``default_rng(seed)``)."""
+
+    CHUNK = 4096
+
+    def __init__(self, sigmas: tuple[float, ...], seed: int = 0, stream: int = 1):
+        if not sigmas or any(not (s >= 0) for s in sigmas):
+            raise ValueError("noise needs non-negative standard deviations")
+        self._rng = np.random.default_rng([seed, stream])
+        self._sig = np.asarray(sigmas, dtype=float)
+        self._rows: list[list[float]] = []
+        self._next = 0
+
+    def draw(self) -> list[float]:
+        if self._next >= len(self._rows):
+            self._rows = (self._rng.standard_normal((self.CHUNK, len(self._sig))) * self._sig).tolist()
+            self._next = 0
+        row = self._rows[self._next]
+        self._next += 1
+        return row

@@ -44,6 +44,7 @@ class Plant(Protocol):
     def sensor_frame(self, x: State) -> SensorFrame: ...
     def euler_state(self, x: State) -> EulerState: ...
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State: ...
+    def quaternion(self, x: State) -> tuple[float, float, float, float]: ...
 
 
 class PaperPlant:
@@ -116,6 +117,10 @@ class PaperPlant:
             y[i] += position_m[i]
             y[6 + i] += euler_rad[i]
         return y
+
+    def quaternion(self, x: State) -> tuple[float, float, float, float]:
+        """The attitude as a quaternion (w, x, y, z), body FLU -> world NWU (for an IMU, sim.imu)."""
+        return euler_to_quat(x[6], x[7], x[8])
 
 
 class RigidBodyPlant:
@@ -314,6 +319,10 @@ class RigidBodyPlant:
 
     def rotor_speeds(self, x: State) -> list[float]:
         return list(x[13:19])
+
+    def quaternion(self, x: State) -> tuple[float, float, float, float]:
+        """The attitude as a quaternion (w, x, y, z), body FLU -> world NWU (for an IMU, sim.imu)."""
+        return x[6], x[7], x[8], x[9]
 
 
 FIDELITIES = ("paper", "rigid_body")

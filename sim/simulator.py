@@ -57,6 +57,15 @@ class Simulator:
     def euler_state(self) -> EulerState:
         return self.plant.euler_state(self.x)
 
+    def velocity(self) -> tuple[float, float, float]:
+        """The true velocity [m/s, world NWU] (both plants keep it in states 3-5)."""
+        x = self.x
+        return x[3], x[4], x[5]
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """The true attitude, body FLU -> world NWU, as (w, x, y, z)."""
+        return self.plant.quaternion(self.x)
+
     # --- time ----------------------------------------------------------------------------------
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` RK4 steps with the held command, applying any state jumps that are due."""
@@ -68,3 +77,17 @@ class Simulator:
             self.x = step(self.x, u, self.t, h, dist_at)
             self.steps += 1
             self.t = self.steps * h
+
+    def advance_by(self, dt: float, n_steps: int = 1) -> None:
+        """``n_steps`` RK4 steps of ``dt`` each from the current time, whatever ``self.dt`` is: for a link whose step
+        may change from one frame to the next (ArduPilot's JSON frame rate). Time accumulates, ``t += dt``."""
+        if not dt > 0:
+            raise ValueError("a physics step must be positive")
+        plant, u, dist_at = self.plant, self.u, self.disturbances.at
+        step = plant.step
+        for _ in range(n_steps):
+            for jump in self.disturbances.jumps_due(self.t):
+                self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)
+            self.x = step(self.x, u, self.t, dt, dist_at)
+            self.steps += 1
+            self.t += dt

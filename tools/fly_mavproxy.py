@@ -18,6 +18,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -33,7 +34,8 @@ class Console:
         exe = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
         self.proc = subprocess.Popen([sys.executable, exe, f"--master={master}", "--no-state"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, cwd=cwd, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                                     text=True, cwd=cwd, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                     start_new_session=True)        # its own group: close() ends its helpers too
         self.out: list[str] = []
         self.lock = threading.Lock()
         threading.Thread(target=self._read, daemon=True).start()
@@ -77,12 +79,23 @@ class Console:
                     raise
 
     def close(self) -> None:
+        """Ask MAVProxy to exit, then end its whole process group: MAVProxy forks helper processes that outlive it
+        (orphans that would go on talking to the vehicle's port), and it does not exit when its stdin closes."""
         try:
+            self.proc.stdin.write("set requireexit True\nexit\n")
+            self.proc.stdin.flush()
             self.proc.stdin.close()
-            self.proc.wait(15)
-        except (OSError, subprocess.TimeoutExpired):
-            self.proc.kill()
-            self.proc.wait(5)
+        except OSError:
+            pass
+        try:
+            self.proc.wait(3)
+        except subprocess.TimeoutExpired:
+            pass
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait(5)
 
 
 def fly(args) -> dict:

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """Take off, hold and land with MAVSDK-Python (4.x): arm, set_takeoff_altitude, takeoff, land, as a MAVSDK app does.
 
-It connects as a ground station, waits for a position, arms (retrying while the autopilot's pre-arm checks
-refuse), takes off, waits for the altitude, holds, lands and waits until the vehicle reports it is on the ground
-and disarmed. It prints one JSON line with what MAVSDK reported at each step (armed, in air, the flight mode while
-flying, the altitude reached, the landed state) and exits 0 only if every step succeeded. Nothing from hexlink
-is imported.
+It connects as a ground station, asks for the telemetry it reads (ArduPilot streams only on request), waits for a
+position, arms and takes off (retrying both while the autopilot's pre-arm checks or its position estimate refuse),
+waits for the altitude, holds, lands and waits until the vehicle reports it is on the ground and disarmed. It
+prints one JSON line with what MAVSDK reported at each step (armed, in air, the flight mode while flying, the
+altitude reached, the landed state) and exits 0 only if every step succeeded. Nothing from hexlink is imported.
 
     hexlink sitl --speedup 2 &
     python tools/fly_mavsdk.py --connect udpin://127.0.0.1:14550
@@ -46,19 +46,28 @@ async def fly(url: str, alt: float, hold: float, timeout: float) -> dict:
         raise RuntimeError(f"no autopilot on {url} within {timeout:g} s")
     action, tel = ActionAsync(system), TelemetryAsync(system)
     seen: dict = {}
+    # ArduPilot streams only what it is asked for (its SRx_* rates are 0 in SITL): ask, as a MAVSDK app must. An
+    # autopilot that streams anyway (hexlink) may refuse a rate; the telemetry comes all the same.
+    for set_rate in (tel.set_rate_position, tel.set_rate_in_air, tel.set_rate_landed_state):
+        try:
+            await asyncio.wait_for(set_rate(10.0), 5)
+        except Exception:                   # TelemetryError, or no answer: the default streams have to do
+            pass
     await until(tel.position, lambda p: not math.isnan(p.relative_altitude_m), timeout, "a position")
     end = time.monotonic() + timeout
     while True:
+        # Arm and take off, again until both are accepted: an ArduCopter may arm before its EKF has a position
+        # (in STABILIZE) and then refuse the GUIDED takeoff ("requires position"), so one success is not enough.
         try:
             await asyncio.wait_for(action.arm(), 10)
+            seen["armed"] = await until(tel.armed, bool, 10, "armed")
+            await asyncio.wait_for(action.set_takeoff_altitude(alt), 10)
+            await asyncio.wait_for(action.takeoff(), 10)
             break
         except Exception as exc:            # ActionError while the pre-arm checks fail (an EKF settling)
             if time.monotonic() > end:
-                raise RuntimeError(f"arming refused: {exc}") from None
+                raise RuntimeError(f"arming or takeoff refused: {exc}") from None
             await asyncio.sleep(1.0)
-    seen["armed"] = await until(tel.armed, bool, 10, "armed")
-    await asyncio.wait_for(action.set_takeoff_altitude(alt), 10)
-    await asyncio.wait_for(action.takeoff(), 10)
     seen["in_air"] = await until(tel.in_air, bool, timeout, "in air")
     seen["mode_flying"] = FlightMode(int(await tel.flight_mode())).name
     pos = await until(tel.position, lambda p: p.relative_altitude_m > alt - 0.2, timeout, f"{alt:g} m")

@@ -97,11 +97,19 @@ def fly(args) -> dict:
     f.wait(lambda: f.alt_m == f.alt_m, 30, "a position")
     f.set_mode(GUIDED)
     end = time.monotonic() + args.timeout                       # pre-arm checks (an EKF settling) may take a while
-    while f.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:
+    while True:
+        if f.mode != GUIDED:        # an ArduCopter told early in its boot can fall back to its initial mode
+            f.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
+            f.pump(0.5)
+        elif f.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0:
+            break
+        else:
+            f.pump(1.0)
         if time.monotonic() > end:
-            raise RuntimeError("arming refused: " + (f.texts[-1] if f.texts else "no reason given"))
-        f.pump(1.0)
+            raise RuntimeError("GUIDED and armed refused: " + (f.texts[-1] if f.texts else "no reason given"))
     f.wait(lambda: f.armed, 10, "armed")
+    if f.mode != GUIDED:
+        raise RuntimeError(f"armed in mode {f.mode}, not GUIDED")
     if f.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, args.alt) != 0:
         raise RuntimeError("takeoff refused: " + (f.texts[-1] if f.texts else "no reason given"))
     t0 = time.monotonic()
