@@ -31,10 +31,11 @@ import time
 from collections.abc import Callable
 
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
-from firmware_model.control.controllers import Controller, PidController, Setpoint, SlidingModeController
+from firmware_model.control.controllers import Controller, PidController, SlidingModeController
 from firmware_model.control.gains import PidGains, SmcGains
+from firmware_model.control.plugin import WRENCH, AttitudeController, Setpoint, Wrench
 from firmware_model.interface import ACCEPTED, Landed, Mode, Result, Status
-from firmware_model.params import FLIGHT_PARAMS, ParamStore, controller_kind, gains_from, settings_from
+from firmware_model.params import FLIGHT_PARAMS, ParamError, ParamStore, controller_kind, gains_from, settings_from
 from firmware_model.settings import FlightSettings
 from hexlink.link.airframe import Airframe
 from hexlink.link.state import EulerState, SensorFrame
@@ -51,8 +52,11 @@ INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
 
 
 class BlendedController:
-    """Cross-fade from one controller to another over ``steps`` ticks: bumpless by construction (the first
-    tick's output is the old controller's, the wrench then moves linearly to the new one's)."""
+    """Cross-fade from one built-in controller to another over ``steps`` ticks: bumpless by construction (the
+    first tick's output is the old controller's, the wrench then moves linearly to the new one's)."""
+
+    commands = WRENCH
+    rotor_feedback = True             # passed on to both laws' ``update``
 
     def __init__(self, old: Controller, new: Controller, steps: int):
         self.old, self.new = old, new
@@ -60,14 +64,15 @@ class BlendedController:
         self.k = 0
         self.name = new.name
         self.n_states = new.n_states
+        self.rotor_omega = 0.0
 
     @property
     def done(self) -> bool:
         return self.k >= self.steps
 
-    def update(self, meas: tuple, sp: Setpoint, dt: float, rotor_omega: float = 0.0):
-        a = self.old.update(meas, sp, dt, rotor_omega)
-        b = self.new.update(meas, sp, dt, rotor_omega)
+    def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
+        a = self.old.update(state, setpoint, dt, self.rotor_omega)
+        b = self.new.update(state, setpoint, dt, self.rotor_omega)
         w = min(1.0, self.k / self.steps)
         self.k += 1
         return tuple((1.0 - w) * x + w * y for x, y in zip(a, b))
@@ -91,7 +96,9 @@ def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: EulerState,
 
 class Autopilot:
     def __init__(self, model: Airframe, smc: SmcGains, pid: PidGains, params: ParamStore, rate_hz: float,
-                 wall_clock: Callable[[], float] = time.monotonic):
+                 wall_clock: Callable[[], float] = time.monotonic, plugin: AttitudeController | None = None):
+        """``plugin``: a user's controller (``--controller package.module:Class``) flies instead of the SMC/PID
+        that HX_CTRL selects; HX_CTRL then refuses every change (docs/controllers.md)."""
         self.model = model
         self.params = params
         self.period_s = 1.0 / rate_hz
@@ -99,8 +106,9 @@ class Autopilot:
         self._smc0, self._pid0 = smc, pid
         self.smc, self.pid = gains_from(params, smc, pid)
         self.settings: FlightSettings = settings_from(params)
-        self.kind = controller_kind(params)
-        self.law = ControlLaw(self._make(self.kind), model)
+        self.plugin = plugin
+        self.kind = plugin.name if plugin is not None else controller_kind(params)
+        self.law = ControlLaw(plugin if plugin is not None else self._make(self.kind), model)
         self.esc_min = int(model.esc.pwm_min_us)
         self.esc_span = int(model.esc.pwm_max_us) - self.esc_min
         self.armed = False
@@ -133,9 +141,14 @@ class Autopilot:
         return SlidingModeController(self.smc, self.model) if kind == "smc" else PidController(self.pid, self.model)
 
     def _on_param(self, name: str, value: float) -> None:
+        if name == "HX_CTRL" and self.plugin is not None:
+            # short: the ground station sees it as "Param refused: ..." in a 50-character STATUSTEXT
+            raise ParamError("HX_CTRL off: plug-in controller")
         if name.startswith(("SMC_", "PID_", "HX_PID_")):
             smc, pid = gains_from(self.params, self._smc0, self._pid0)   # raises on a value the gains refuse
             self.smc, self.pid = smc, pid
+            if self.plugin is not None:
+                return                    # stored for the built-in laws; the plug-in flies on untouched
             ctrl = self.law.controller
             if isinstance(ctrl, BlendedController):
                 ctrl = ctrl.new
@@ -369,7 +382,7 @@ class Autopilot:
             return list(self.pwm)
         self._last_meas = measurement_from_frame(frame)
         self._last_sp = sp
-        self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s)))
+        self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s, self.t)))
         return list(self.pwm)
 
     def _on_ground_tick(self) -> tuple[int, ...]:

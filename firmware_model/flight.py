@@ -10,8 +10,10 @@ import time
 from dataclasses import dataclass, replace
 
 from firmware_model.control.control_law import ControlLaw
-from firmware_model.control.controllers import Controller, make_controller
+from firmware_model.control.controllers import make_controller
 from firmware_model.control.gains import load_preset
+from firmware_model.control.loader import is_plugin_spec, parse_spec
+from firmware_model.control.plugin import AttitudeController
 from firmware_model.interface import Landed, Mode, Result, Status
 from firmware_model.reference import Reference
 from hexlink.link.airframe import Airframe
@@ -20,17 +22,24 @@ from hexlink.link.state import SensorFrame
 
 @dataclass(frozen=True)
 class ControllerChoice:
-    kind: str = "smc"                    # smc | pid
+    kind: str = "smc"                    # smc | pid | a plug-in package.module:Class (docs/controllers.md)
     preset: str = "default"              # firmware_model/data/controllers.toml
     feedforward: bool | None = None      # PID hover feed-forward: None keeps the preset's
     ideal_actuator: bool = False         # mix without clipping omega^2 at 0 (a diagnostic, not flyable)
 
     def __post_init__(self) -> None:
-        if self.kind not in ("smc", "pid"):
-            raise ValueError(f"unknown controller {self.kind!r}; expected 'smc' or 'pid'")
+        if self.kind in ("smc", "pid"):
+            return
+        if not is_plugin_spec(self.kind):
+            raise ValueError(f"unknown controller {self.kind!r}; expected 'smc', 'pid' or package.module:Class")
+        parse_spec(self.kind)               # the syntax now; the import when the controller is built
+
+    @property
+    def plugin(self) -> bool:
+        return self.kind not in ("smc", "pid")
 
 
-def build_controller(choice: ControllerChoice, model: Airframe) -> Controller:
+def build_controller(choice: ControllerChoice, model: Airframe) -> AttitudeController:
     preset = load_preset(choice.preset)
     pid = preset.pid
     if choice.feedforward is not None and choice.feedforward != pid.hover_feedforward:
@@ -65,8 +74,8 @@ class FlightCore:
         self.ticks += 1
         if self.reference is None:
             return self._off
-        sp = self.reference.at(frame_time_s(t_us))
-        return self.law.pwm(self.law.tick(frame, sp, self.period_s))
+        t = frame_time_s(t_us)
+        return self.law.pwm(self.law.tick(frame, self.reference.at(t), self.period_s, t))
 
 
 class ScriptedFlight:

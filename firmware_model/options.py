@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from firmware_model.control.loader import is_plugin_spec, parse_spec
 from hexlink.link.options import ProcessOptions, option
 
 CONTROLLERS = ("smc", "pid")
@@ -14,8 +15,9 @@ CONTROLLERS = ("smc", "pid")
 class FcOptions(ProcessOptions):
     listen: str | None = option(None, "the sim-link address to listen on (default 127.0.0.1:9002+10N)",
                                 metavar="HOST:PORT")
-    controller: str = option("smc", "the attitude/altitude law: smc or pid (HX_CTRL switches it live)",
-                             choices=CONTROLLERS)
+    controller: str = option("smc", "the attitude/altitude law: smc or pid (HX_CTRL switches it live), or your "
+                                    "own, package.module:Class, importable by this process (docs/controllers.md)",
+                             metavar="smc|pid|MODULE:CLASS")
     preset: str = option("default", "gain preset in controllers.toml: default (flies at 400 Hz) or paper "
                                     "(Tables 2 and 3)")
     feedforward: bool | None = option(None, "PID hover feed-forward on or off (default: the preset's)")
@@ -43,7 +45,10 @@ class FcOptions(ProcessOptions):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.controller not in CONTROLLERS:
-            raise ValueError(f"--controller must be one of {CONTROLLERS}, got {self.controller!r}")
+            if not is_plugin_spec(self.controller):
+                raise ValueError(f"--controller must be one of {CONTROLLERS} or package.module:Class, "
+                                 f"got {self.controller!r}")
+            parse_spec(self.controller)      # the syntax here; the import in the controller process
         if self.signing_passphrase is not None and self.signing_key_file is not None:
             raise ValueError("give --signing-passphrase or --signing-key-file, not both")
         if self.signing_passphrase == "":

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from firmware_model.control.controllers import Controller, Setpoint
 from firmware_model.control.mixer import Mixer
+from firmware_model.control.plugin import COMMANDS, MOTORS, AttitudeController, Setpoint
 from hexlink.link.airframe import Airframe, EscCurve
 from hexlink.link.kinematics import body_rates_to_euler_rates
 from hexlink.link.state import EulerState, SensorFrame, new_record
@@ -25,32 +25,68 @@ def measurement_from_frame(frame: SensorFrame | Sequence[float]) -> EulerState:
 
 
 class ControlLaw:
-    """A controller with the mixer and the ESC curve of the flight controller's vehicle model."""
+    """A controller with the mixer and the ESC curve of the flight controller's vehicle model.
 
-    def __init__(self, controller: Controller, model: Airframe, ideal_actuator: bool = False,
+    ``controller`` may be replaced at any time (the autopilot's controller switch): the law reads, once per
+    assignment, whether it commands a wrench or the motors and whether it wants the rotor-speed feedback.
+    """
+
+    def __init__(self, controller: AttitudeController, model: Airframe, ideal_actuator: bool = False,
                  limit_rotor_speed: bool = False):
-        self.controller = controller
         self.model = model
         omax = model.rotors.omega_max_radps if limit_rotor_speed else None
         self.mixer = Mixer(model.rotors, clip_low=not ideal_actuator, omega_max_radps=omax)
         self.esc = EscCurve.from_params(model.esc, model.rotors)
+        self.rotor_omega = 0.0            # eq (12) of the last command, fed back to the SMC's u_eq
+        self.controller = controller
         self.reset()
+
+    @property
+    def controller(self) -> AttitudeController:
+        return self._controller
+
+    @controller.setter
+    def controller(self, ctrl: AttitudeController) -> None:
+        commands = getattr(ctrl, "commands", None)
+        if commands not in COMMANDS:
+            raise ValueError(f"controller {getattr(ctrl, 'name', ctrl)!r}: commands must be one of {COMMANDS}, "
+                             f"got {commands!r}")
+        self._controller = ctrl
+        self._control = ctrl.control      # bound once: the tick pays one call, no lookups through the object
+        self._motors = commands == MOTORS
+        self._feedback = bool(getattr(ctrl, "rotor_feedback", False))
+        if self._feedback:
+            ctrl.rotor_omega = self.rotor_omega
 
     def reset(self) -> None:
         """As new: the controller's state cleared and no command given yet."""
-        self.controller.reset()
-        self.rotor_omega = 0.0            # eq (12) of the last command, fed back to the SMC's u_eq
+        self._controller.reset()
+        self.rotor_omega = 0.0
+        if self._feedback:
+            self._controller.rotor_omega = 0.0
         self.last_wrench = (0.0, 0.0, 0.0, 0.0)
         self.last_omega_sq: list[float] = [0.0] * 6
 
-    def tick(self, frame: SensorFrame, sp: Setpoint, dt: float) -> list[float]:
-        """Squared rotor speed commands for one sampled controller period."""
+    def tick(self, frame: SensorFrame, sp: Setpoint, dt: float, t: float = 0.0) -> list[float]:
+        """Squared rotor speed commands for one sampled controller period; ``t`` is the frame's time [s]."""
         meas = measurement_from_frame(frame)
-        u = self.controller.update(meas, sp, dt, self.rotor_omega)
-        w2 = self.mixer.rotor_speed_sq(*u)
-        self.last_wrench = u
+        out = self._control(t, meas, sp, dt)
+        if self._motors:
+            w2 = self._motor_commands(out)
+            self.last_wrench = self.mixer.wrench(w2)
+        else:
+            w2 = self.mixer.rotor_speed_sq(*out)
+            self.last_wrench = out
         self.last_omega_sq = w2
-        self.rotor_omega = self.mixer.gyro_omega(w2)
+        omega = self.rotor_omega = self.mixer.gyro_omega(w2)
+        if self._feedback:
+            self._controller.rotor_omega = omega
+        return w2
+
+    def _motor_commands(self, out: Sequence[float]) -> list[float]:
+        w2 = list(out)
+        if len(w2) != 6:
+            raise ValueError(f"controller {self._controller.name!r} returned {len(w2)} motor commands, expected 6")
         return w2
 
     def pwm(self, omega_sq: list[float]) -> list[int]:

@@ -5,8 +5,10 @@ angle rates, world z up (``hexlink.link.state.EulerState``). Output: U = (U1 [N]
 (docs/paper.md).
 
 Every controller offers two ways to run:
-- sampled: ``update(meas, sp, dt)`` computes U from its internal state and then advances that state
-  by one period dt (a flight controller at a fixed rate);
+- sampled: ``control(t, meas, sp, dt)``, the controller interface every law implements
+  (``firmware_model.control.plugin``, docs/controllers.md), computes U from its internal state and then
+  advances that state by one period dt (a flight controller at a fixed rate); ``update(meas, sp, dt,
+  rotor_omega)`` is the same step with the rotor speed of eq (12) given as an argument;
 - continuous: ``output(xc, meas, sp)`` and ``derivative(xc, meas, sp)`` with the controller state xc
   integrated by the caller together with the plant (the paper's Simulink model).
 """
@@ -17,39 +19,21 @@ import math
 from typing import NamedTuple, Protocol
 
 from firmware_model.control.gains import PidAxis, PidGains, SmcGains
+from firmware_model.control.loader import is_plugin_spec, load_controller
+from firmware_model.control.plugin import WRENCH, AttitudeController, ContinuousTime, Setpoint, Wrench
 from hexlink.link.airframe import Airframe
 from hexlink.link.kinematics import wrap_pi
 from hexlink.link.state import EulerState
 
-Wrench = tuple[float, float, float, float]
 MIN_TILT_COSINE = 0.2  # cos(phi) cos(theta) floor in the thrust compensation (78 deg of tilt)
 
 
-class Setpoint(NamedTuple):
-    """Reference r for z [m] and the Euler angles [rad], with optional rates and accelerations."""
+class Controller(AttitudeController, ContinuousTime, Protocol):
+    """The built-in laws: the controller interface (``firmware_model.control.plugin``), its continuous-time
+    part, and ``update``, the sampled step with the rotor speed of eq (12) as an argument (tests, analysis)."""
 
-    z: float = 0.0
-    roll: float = 0.0
-    pitch: float = 0.0
-    yaw: float = 0.0
-    z_rate: float = 0.0
-    roll_rate: float = 0.0
-    pitch_rate: float = 0.0
-    yaw_rate: float = 0.0
-    z_acc: float = 0.0
-    roll_acc: float = 0.0
-    pitch_acc: float = 0.0
-    yaw_acc: float = 0.0
-
-
-class Controller(Protocol):
-    name: str
-    n_states: int
     state: list[float]
 
-    def reset(self) -> None: ...
-    def output(self, xc: list[float], meas: EulerState, sp: Setpoint, rotor_omega: float = 0.0) -> Wrench: ...
-    def derivative(self, xc: list[float], meas: EulerState, sp: Setpoint) -> list[float]: ...
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench: ...
 
 
@@ -79,12 +63,15 @@ class SlidingModeController:
     """Eqs (13)-(30) as corrected: s = e_dot + lambda e, U = u_eq + k_D s / (|s| + delta)."""
 
     name = "smc"
+    commands = WRENCH
+    rotor_feedback = True     # the control law keeps self.rotor_omega at eq (12) of the last command
     n_states = 0
 
     def __init__(self, gains: SmcGains, model: Airframe | ModelConstants):
         self.gains = gains
         self.model = model if isinstance(model, ModelConstants) else ModelConstants.from_airframe(model)
         self.state: list[float] = []
+        self.rotor_omega = 0.0
 
     def reset(self) -> None:
         pass
@@ -121,6 +108,9 @@ class SlidingModeController:
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench:
         return self.output(self.state, meas, sp, rotor_omega)
 
+    def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
+        return self.output(self.state, state, setpoint, self.rotor_omega)
+
     def sliding_variables(self, meas: EulerState, sp: Setpoint) -> tuple[float, float, float, float]:
         """s per channel (z, roll, pitch, yaw), for analysis and tests."""
         g = self.gains
@@ -143,6 +133,8 @@ class PidController:
     """
 
     name = "pid"
+    commands = WRENCH
+    rotor_feedback = False
     n_states = 8
 
     def __init__(self, gains: PidGains, model: Airframe | ModelConstants):
@@ -193,10 +185,13 @@ class PidController:
         return d
 
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench:
+        return self.control(0.0, meas, sp, dt)
+
+    def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
         xc = self.state
-        e = self.errors(meas, sp)
-        raw = self._raw(xc, e, meas)
-        u = self.output(xc, meas, sp)
+        e = self.errors(state, setpoint)
+        raw = self._raw(xc, e, state)
+        u = self.output(xc, state, setpoint)
         integrate = self._integrating(raw, e)
         for i, (g, err) in enumerate(zip(self.axes, e)):
             if integrate[i]:
@@ -206,9 +201,12 @@ class PidController:
         return u
 
 
-def make_controller(kind: str, smc: SmcGains, pid: PidGains, model: Airframe) -> Controller:
+def make_controller(kind: str, smc: SmcGains, pid: PidGains, model: Airframe) -> AttitudeController:
+    """``smc``, ``pid``, or a plug-in ``package.module:Class`` built with the controller's airframe."""
     if kind == "smc":
         return SlidingModeController(smc, model)
     if kind == "pid":
         return PidController(pid, model)
-    raise ValueError(f"unknown controller {kind!r}; expected 'smc' or 'pid'")
+    if is_plugin_spec(kind):
+        return load_controller(kind, model)
+    raise ValueError(f"unknown controller {kind!r}; expected 'smc', 'pid' or package.module:Class")

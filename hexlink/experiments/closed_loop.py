@@ -22,7 +22,7 @@ import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
-from firmware_model.control.controllers import Setpoint
+from firmware_model.control.plugin import WRENCH, ContinuousTime, Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
 from hexlink.experiments.metrics import IaeAccumulator, abs_errors
@@ -48,7 +48,7 @@ AXES = ("z", "roll", "pitch", "yaw")
 
 @dataclass
 class RunSpec:
-    controller: str = "smc"                 # smc | pid
+    controller: str = "smc"                 # smc | pid | a plug-in package.module:Class (docs/controllers.md)
     preset: str = "paper"
     feedforward: bool | None = None         # PID: override the preset's hover feed-forward
     ideal_actuator: bool = False            # apply U unclipped (the paper's ideal-actuator diagnostic)
@@ -115,6 +115,9 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
     if len(reference.segments) > 1:
         raise ValueError("continuous-time control flies a constant reference; sample it (rate_hz) for a schedule")
     plant, ctrl, mixer, ref = sim.plant, law.controller, law.mixer, reference.segments[0][1]
+    if ctrl.commands != WRENCH or not isinstance(ctrl, ContinuousTime):
+        raise ValueError(f"controller {spec.controller!r} has no continuous-time form (n_states, output, derivative "
+                         "returning a wrench; docs/controllers.md): sample it (rate_hz)")
     n, nc = plant.n_states, ctrl.n_states
     h = spec.physics_dt
     steps = int(round(spec.duration_s / h))
@@ -191,7 +194,8 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
             sim.set_pwm(wire.exchange(t_us, sim.sensor_frame()))
             in_force = law.last_wrench
         else:
-            w2 = law.tick(sim.sensor_frame(), reference.at(frame_time_s(t_us)), period)
+            t = frame_time_s(t_us)
+            w2 = law.tick(sim.sensor_frame(), reference.at(t), period, t)
             if delay_steps == 0:
                 sim.set_command(w2)
                 in_force = law.last_wrench
