@@ -83,7 +83,8 @@ class FcProcess:
         self.reference = parse_reference(args.reference) if args.reference else None
         self.preset = load_preset(args.preset)
         pid0 = self.preset.pid if ff is None else replace(self.preset.pid, hover_feedforward=ff)
-        self.params = ParamStore(parameter_table(self.preset.smc, pid0, load_flight_settings(), args.controller, rate,
+        builtin = "smc" if self.choice.plugin else args.controller     # HX_CTRL's value; inert with a plug-in
+        self.params = ParamStore(parameter_table(self.preset.smc, pid0, load_flight_settings(), builtin, rate,
                                                  inst.system_id))
         self.param_warnings: list[str] = []
         if args.params and Path(args.params).exists():
@@ -134,14 +135,16 @@ class FcProcess:
         self.exit_reason = "running"
 
     def _new_flight(self) -> FlightSoftware:
-        """The scripted flight (--reference) or the autopilot, with the gains of the parameters."""
+        """The scripted flight (--reference) or the autopilot, with the gains of the parameters; a plug-in
+        controller (--controller package.module:Class) is imported and built here, or refused (PluginError)."""
         smc, pid = gains_from(self.params, self.preset.smc, self.preset.pid)
+        kind = self.choice.kind if self.choice.plugin else controller_kind(self.params)
         if self.reference is not None:
-            kind = controller_kind(self.params)
             law = ControlLaw(make_controller(kind, smc, pid, self.model), self.model,
                              ideal_actuator=self.choice.ideal_actuator)
             return ScriptedFlight(FlightCore(law, self.rate_hz, self.reference))
-        return Autopilot(self.model, self.preset.smc, self.preset.pid, self.params, self.rate_hz)
+        plugin = make_controller(kind, smc, pid, self.model) if self.choice.plugin else None
+        return Autopilot(self.model, self.preset.smc, self.preset.pid, self.params, self.rate_hz, plugin=plugin)
 
     def _live_values(self) -> dict[str, float]:
         """For the ground station, once a second: loop timing p99s [ms] and the sim-link loss [%]."""
@@ -182,6 +185,12 @@ class FcProcess:
             good.append(f)
         if not good:
             return good
+        last = self.last_t_us
+        if last is not None and good[0].t_us < last and (sender != self.peer.peer
+                                                          or now - self.peer.last_heard > self.peer.release_s):
+            # A new simulator (after the old one fell silent, or from a new address) runs its own clock: time back by
+            # any amount is its start, not a late copy of the old one's frames.
+            self._simulator_reset(last, good[0].t_us)
         self.peer.heard(sender, now)                     # a valid frame: this is the simulator
         for m in others:
             if m.get_type() == "STATUSTEXT":             # the simulator's hardware reporting (an ESC fault)
@@ -190,6 +199,13 @@ class FcProcess:
                     self.hardware_text = text
                     self.flight.hardware_fault(m.severity, text)
         return good
+
+    def _simulator_reset(self, last_us: int, t_us: int) -> None:
+        """Simulation time went back: a new simulator run. The controller starts afresh; the next frame is new."""
+        self.counts["resets"] += 1
+        link_log.warning("simulation time went back from %d to %d us: controller reset", last_us, t_us)
+        self.flight.simulator_reset()
+        self.last_t_us = None
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:
         pwm = self.flight.step(f.t_us, f.frame, received_wall)
@@ -244,10 +260,7 @@ class FcProcess:
                             c["late_frames"] += 1          # a delayed copy of an answered frame: ignore it
                             continue
                         if f.t_us < last:
-                            c["resets"] += 1
-                            link_log.warning("simulation time went back from %d to %d us: controller reset",
-                                             last, f.t_us)
-                            self.flight.simulator_reset()
+                            self._simulator_reset(last, f.t_us)
                         elif f.t_us - last > 1.5 * self.period_us:
                             c["gaps"] += 1
                             c["frames_missed"] += int(round((f.t_us - last) / self.period_us)) - 1
@@ -288,10 +301,7 @@ class FcProcess:
                     c["late_frames"] += 1                  # overtaken by a newer frame: keep the newer one
                     newest = None
                 else:
-                    c["resets"] += 1
-                    link_log.warning("simulation time went back from %d to %d us: controller reset",
-                                     self.last_t_us, newest.t_us)
-                    self.flight.simulator_reset()
+                    self._simulator_reset(self.last_t_us, newest.t_us)
             now = start = time.monotonic()
             if newest is not None and newest.t_us != self.last_t_us:
                 # one-way age of the frame at use, above the best case seen: simulated time runs on the

@@ -30,6 +30,7 @@ from hexlink.link.rates import Rates, load_rates
 from hexlink.link.stats import Histogram, percentiles_ms
 from hexlink.link.udp import LinkError, PeerLock, UdpLink
 from hexlink.link.wire import (
+    ANSWER_KINDS,
     SIM_COMPONENT_ID,
     Codec,
     decode_motor_answer,
@@ -44,7 +45,6 @@ from sim.options import SimOptions
 from sim.params import load_vehicle
 from sim.simulator import Simulator
 
-ANSWER_KINDS = ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS")
 MAX_CATCHUP_S = 5.0           # realtime: physics catches up a stall up to this long; beyond, simulated time pauses
 log = logging.getLogger("hexlink.sim")
 link_log = logging.getLogger("hexlink.sim.link")

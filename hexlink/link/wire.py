@@ -261,6 +261,9 @@ def encode_servo_output(codec: Codec, t_us: int, pwm_us: Sequence[int]) -> bytes
                              0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
+ANSWER_KINDS = ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS")   # the messages a controller may answer a frame with
+
+
 def decode_motor_answer(msg, pwm_min_us: int = 1000, pwm_max_us: int = 2000) -> MotorAnswer | None:
     """A SERVO_OUTPUT_RAW (port 0) or HIL_ACTUATOR_CONTROLS as six PWMs; None if it is not a valid answer."""
     kind = msg.get_type()

@@ -186,3 +186,21 @@ def test_a_ground_station_killed_and_restarted_within_fs_gcs_timeout_is_harmless
         back.wait(lambda v: not v.armed, 30, "landed")
     finally:
         back.close()
+
+
+@pytest.mark.slow
+def test_a_short_run_then_a_new_simulator_after_a_silence_is_a_reset_not_a_late_frame(process, tmp_path):
+    """A simulator that ran for less than the 1 s a late copy may lag, then a new one after the peer's release
+    (2 s of silence), from the same port: its frames start at 0 again and must be answered, as a reset."""
+    instance = 179
+    fc = process("fc", "--instance", str(instance), "--log-dir", str(tmp_path))
+    assert fc.wait_for("fc ready", 30), fc.last_error()
+    for run in range(2):
+        sim = process("sim", "--instance", str(instance), "--duration", "0.3", "--speedup", "0")
+        sim.join(30)
+        assert sim.proc.returncode == 0, f"run {run}: {sim.last_error()}"
+        time.sleep(2.3)                                        # beyond the controller's 2 s peer release
+    fc.stop()
+    fc.join(10)
+    summary = json.loads((tmp_path / "fc_summary.json").read_text())
+    assert summary["resets"] == 1 and summary["late_frames"] == 0
