@@ -30,15 +30,14 @@ import threading
 from pathlib import Path
 
 from firmware_model.options import FcOptions
-from hexlink.launcher import START_TIMEOUT_S, Child, Flight, LaunchError, PairOptions, Processes
-from hexlink.link.endpoints import GCS_TCP_PORT, GCS_UDP_PORT, Instance, format_addr
+from hexlink.launcher import Child, Flight, LaunchError, PairOptions, Processes
+from hexlink.link.endpoints import GCS_TAP_PORT, GCS_TCP_PORT, GCS_UDP_PORT, Instance, format_addr
 from hexlink.link.logs import TlogWriter, write_json
 from hexlink.link.udp import MAX_DATAGRAM
 from sim.options import SimOptions
 
 PARM_DIR = Path(__file__).resolve().parent / "data" / "ardupilot"
 PARM_FILES = ("copter.parm", "copter-hexa.parm")          # in this order; --params FILE comes after them
-GCS_TAP_PORT = 14552                                      # + 10 N: where ArduCopter's SERIAL1 sends with --log-dir
 FAST_SPEEDUP = 1000.0                                     # --speedup 0 (as fast as possible) for ArduCopter
 BUILD_HINT = "set HEXLINK_ARDUCOPTER or --ardupilot-bin, or build one with `python tools/build_arducopter.py`"
 
@@ -182,6 +181,8 @@ class GcsTap:
             self.tlog.maybe_flush()
 
     def stop(self) -> None:
+        if self._stop.is_set():
+            return
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(2.0)
@@ -203,15 +204,14 @@ class ArduPilotPair(Processes):
     STOP_ORDER = ("fc", "sim", "gcs_relay")
     SUMMARIES = ("sim", "gcs_relay")
 
-    def __init__(self, opts: PairOptions, echo: bool = False):
-        super().__init__(opts, echo)
+    def __init__(self, opts: PairOptions, echo: bool = False, instance_start: int | None = None):
+        super().__init__(opts, echo, instance_start)
         self.run_dir: Path | None = None
         self._temp_dir: str | None = None
         self.tap: GcsTap | None = None
         self.defaults: list[str] = []
         self.motor_map = None
         self.binary: Path | None = None
-        self._stopped = False
 
     # --- what it runs ---------------------------------------------------------------------------------------
     def _check_options(self) -> None:
@@ -303,7 +303,7 @@ class ArduPilotPair(Processes):
         return arducopter_command(self.binary, self.run_dir, self.arducopter_args())
 
     # --- life cycle -------------------------------------------------------------------------------------------
-    def start(self, timeout: float = START_TIMEOUT_S) -> None:
+    def _start(self, timeout: float) -> None:
         self._check_options()
         o = self.opts
         inst = Instance(o.instance)
@@ -352,9 +352,8 @@ class ArduPilotPair(Processes):
 
     def stop(self) -> None:
         super().stop()
-        if self.tap is not None and not self._stopped:
+        if self.tap is not None:
             self.tap.stop()
-        self._stopped = True
         if self._temp_dir is not None:
             shutil.rmtree(self._temp_dir, ignore_errors=True)
             self._temp_dir = None

@@ -2,7 +2,10 @@
 `hexlink demo` use, and what a user's script can use. It talks to the vehicle exactly as an outside
 client would (commands with acks and retries, mode changes checked on the heartbeat).
 
-Every wait here is bounded by a timeout.
+Every wait here is bounded by a timeout. Two kinds (docs/testing.md): ``wait``, ``pump`` and the commands'
+``timeout_s`` are wall-clock seconds; the ``wait_*`` methods below ``sim_time_s`` (``wait_sim``,
+``wait_altitude``, ``wait_mode``, ...) take ``timeout`` in simulated seconds, the vehicle's own clock as its
+telemetry stamps it, so they mean the same at any ``--speedup``, with a wall-clock backstop so none is unbounded.
 """
 
 from __future__ import annotations
@@ -22,6 +25,12 @@ RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUP
                 5: "IN_PROGRESS", 6: "CANCELLED"}
 CLIENT_SYSTEM_ID = 250          # not 255 (QGC) or 245 (MAVSDK), so it can run beside them
 CLIENT_COMPONENT_ID = 190       # MAV_COMP_ID_MISSIONPLANNER
+# The autopilot's messages whose time_boot_ms is its simulation time (firmware_model.gcs.telemetry: the time of
+# the sensor frame last used; SYSTEM_TIME's time_unix_usec is the wall clock and is not used).
+SIM_TIME_MESSAGES = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SYSTEM_TIME",
+                               "NAMED_VALUE_FLOAT"})
+SIM_RESET_BACK_MS = 1000        # time going back further than this is a simulator reset, not a reordered datagram
+WALL_BACKSTOP_S = (60.0, 10.0)  # a sim-time wait of T simulated seconds gives up after 60 + 10 T wall seconds
 
 
 class ClientError(RuntimeError):
@@ -49,10 +58,12 @@ class Vehicle:
         self.statustexts: deque[str] = deque(maxlen=50)
         self.received = 0
         self.first_rx: float | None = None
+        self._sim_ms: int | None = None
         self.target_system = 0
         # A ground station's 1 Hz heartbeat: the vehicle's GCS failsafe (FS_GCS_*) watches for it. One-shot
         # command-line clients leave it off, so their exit does not look like a lost ground station.
         self.send_heartbeats = send_heartbeats
+        self.heartbeat_every_s = 1.0
         self._next_heartbeat = 0.0
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
@@ -78,6 +89,10 @@ class Vehicle:
         self.received += 1
         if self.first_rx is None:
             self.first_rx = time.monotonic()
+        if kind in SIM_TIME_MESSAGES and m.get_srcComponent() == 1:
+            t = m.time_boot_ms
+            if self._sim_ms is None or t >= self._sim_ms or t < self._sim_ms - SIM_RESET_BACK_MS:
+                self._sim_ms = t
         if kind == "STATUSTEXT":
             self.statustexts.append(m.text)
         elif kind == "NAMED_VALUE_FLOAT":
@@ -93,7 +108,7 @@ class Vehicle:
                     return v
             now = time.monotonic()
             if self.send_heartbeats and now >= self._next_heartbeat:
-                self._next_heartbeat = now + 1.0
+                self._next_heartbeat = now + self.heartbeat_every_s
                 self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
                                              0, 0, 0)
             left = end - now
@@ -104,11 +119,117 @@ class Vehicle:
                 self._store(m)
 
     def wait(self, predicate, timeout_s: float, what: str):
+        """``predicate(self)``'s first true value within ``timeout_s`` of wall clock (ClientError otherwise)."""
         v = self.pump(timeout_s, predicate)
         if not v:
             raise ClientError(f"timed out after {timeout_s:g} s waiting for {what}"
                               + (f"; last vehicle message: {self.statustexts[-1]}" if self.statustexts else ""))
         return v
+
+    # --- waits in simulated time ------------------------------------------------------------------------
+    @property
+    def sim_time_s(self) -> float:
+        """The vehicle's simulated time [s] as its telemetry last stamped it (time_boot_ms; NaN before any). In
+        lockstep it is the simulator's clock; it advances only as telemetry arrives (10 Hz of wall clock by
+        default, so at speed-up F in steps of about F / 10 simulated seconds: ``set_message_rate`` refines it)."""
+        return math.nan if self._sim_ms is None else self._sim_ms / 1000.0
+
+    def wait_sim_until(self, predicate, timeout: float | None, what: str, wall_timeout_s: float | None = None):
+        """``predicate(self)``'s first true value within ``timeout`` SIMULATED seconds from now (None: no simulated
+        limit), checked at every message received. ClientError when simulated time passes the limit first, or
+        after ``wall_timeout_s`` of wall clock (default ``60 + 10 x timeout``; for ``timeout`` None, 60 s), the
+        backstop for a vehicle whose time stopped (a dead simulator, a link that went silent)."""
+        if wall_timeout_s is None:
+            wall_timeout_s = WALL_BACKSTOP_S[0] + WALL_BACKSTOP_S[1] * (timeout or 0.0)
+        wall_end = time.monotonic() + wall_timeout_s
+        if self._sim_ms is None:
+            self.pump(wall_timeout_s, lambda v: v._sim_ms is not None)
+            if self._sim_ms is None:
+                raise ClientError(f"no telemetry stamped with the vehicle's time within {wall_timeout_s:g} s "
+                                  f"waiting for {what}")
+        start = self.sim_time_s
+        deadline = math.inf if timeout is None else start + timeout
+        outcome: list = []
+
+        def until(v):
+            if v.sim_time_s > deadline:
+                outcome.append(None)
+                return True
+            value = predicate(v)
+            if value:
+                outcome.append(value)
+            return value
+
+        while not outcome:
+            left = wall_end - time.monotonic()
+            if left <= 0:
+                raise ClientError(f"gave up on the wall-clock backstop ({wall_timeout_s:g} s) waiting for {what}: "
+                                  f"simulated time went from {start:.3f} to {self.sim_time_s:.3f} s"
+                                  + self._last_text())
+            self.pump(min(left, 0.5), until)
+        if outcome[0] is None:
+            raise ClientError(f"timed out after {timeout:g} simulated s (at t = {self.sim_time_s:.3f} s) waiting "
+                              f"for {what}" + self._last_text())
+        return outcome[0]
+
+    def wait_sim(self, seconds: float, wall_timeout_s: float | None = None) -> float:
+        """Let ``seconds`` of simulated time pass (reading telemetry, sending heartbeats); returns the time."""
+        if not (seconds >= 0 and math.isfinite(seconds)):
+            raise ValueError(f"wait_sim: seconds must be >= 0, got {seconds!r}")
+        if wall_timeout_s is None:
+            wall_timeout_s = WALL_BACKSTOP_S[0] + WALL_BACKSTOP_S[1] * seconds
+        if self._sim_ms is None:
+            self.wait_sim_until(lambda v: True, None, "the vehicle's time", wall_timeout_s)
+        target = self.sim_time_s + seconds
+        self.wait_sim_until(lambda v: v.sim_time_s >= target, None, f"simulated time {target:.3f} s",
+                            wall_timeout_s)
+        return self.sim_time_s
+
+    def wait_altitude(self, alt_m: float, within: float = 0.1, timeout: float = 20.0,
+                      wall_timeout_s: float | None = None) -> float:
+        """The altitude above home [m] once it is within ``within`` m of ``alt_m``, within ``timeout`` simulated
+        seconds; returns it."""
+        got = self.wait_sim_until(lambda v: abs(v.altitude_m - alt_m) <= within and (v.altitude_m,),
+                                  timeout, f"altitude {alt_m:g} +- {within:g} m (last {self.altitude_m:.2f} m)",
+                                  wall_timeout_s)
+        return got[0]
+
+    def wait_mode(self, name: str, timeout: float = 10.0, wall_timeout_s: float | None = None) -> str:
+        """Wait for the heartbeat to report mode ``name``, within ``timeout`` simulated seconds."""
+        number = MODES.get(name.upper())
+        if number is None:
+            raise ClientError(f"unknown mode {name!r}; known: {', '.join(MODES)}")
+        self.wait_sim_until(lambda v: v.heartbeat is not None and v.heartbeat.custom_mode == number, timeout,
+                            f"mode {name.upper()} in the heartbeat", wall_timeout_s)
+        return name.upper()
+
+    def wait_armed(self, timeout: float = 10.0, wall_timeout_s: float | None = None) -> None:
+        self.wait_sim_until(lambda v: v.armed, timeout, "armed in the heartbeat", wall_timeout_s)
+
+    def wait_disarmed(self, timeout: float = 60.0, wall_timeout_s: float | None = None) -> None:
+        """Wait for the heartbeat to report disarmed (the vehicle's own disarm after LAND, say), within ``timeout``
+        simulated seconds."""
+        self.wait_sim_until(lambda v: not v.armed, timeout, "disarmed in the heartbeat", wall_timeout_s)
+
+    def wait_landed(self, timeout: float = 60.0, wall_timeout_s: float | None = None) -> None:
+        """Wait for EXTENDED_SYS_STATE to report MAV_LANDED_STATE_ON_GROUND, within ``timeout`` simulated
+        seconds."""
+        on_ground = mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
+        self.wait_sim_until(lambda v: "EXTENDED_SYS_STATE" in v.latest and v.landed_state == on_ground, timeout,
+                            "landed (EXTENDED_SYS_STATE on the ground)", wall_timeout_s)
+
+    def set_message_rate(self, message: str, hz: float) -> int:
+        """Ask for ``message`` (a name, e.g. "GLOBAL_POSITION_INT") at ``hz`` of wall clock (MAV_CMD_SET_MESSAGE_
+        INTERVAL); the COMMAND_ACK's result."""
+        msg_id = getattr(mavutil.mavlink, f"MAVLINK_MSG_ID_{message.upper()}", None)
+        if msg_id is None:
+            raise ClientError(f"unknown message {message!r}")
+        if not hz > 0:
+            raise ValueError(f"set_message_rate: hz must be > 0, got {hz!r}")
+        return self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+
+    def _last_text(self) -> str:
+        return f"; last vehicle message: {self.statustexts[-1]}" if self.statustexts else ""
 
     # --- state ---------------------------------------------------------------------------------------
     @property

@@ -4,6 +4,10 @@ The flight controller starts first (it listens), then the simulator (it owns the
 ready when the simulator reports its first answered frame. If either process exits before it is asked
 to, the launcher stops the other and reports which one died, its exit code and its last error line.
 With a ``duration`` the simulator's normal end (exit 0 after the last tick) ends the flight.
+
+``--instance auto`` (``instance=None``): the launcher claims the first instance from ``$HEXLINK_INSTANCE_START``
+(default 0) that no other launcher claims and whose every port is free (``hexlink.link.endpoints``), and holds the
+claim until the pair stops; every pair also claims its instance when it can, so launchers choosing one skip it.
 """
 
 from __future__ import annotations
@@ -23,7 +27,15 @@ from typing import Any
 
 from firmware_model.options import FcOptions
 from hexlink.link.clock import StopFlag
-from hexlink.link.endpoints import Instance, format_addr
+from hexlink.link.endpoints import (
+    GCS_RELAY_PORT,
+    MAX_INSTANCE,
+    SIM_RELAY_PORT,
+    Instance,
+    InstanceClaim,
+    claim_free_instance,
+    format_addr,
+)
 from hexlink.link.faults import REORDER_EXTRA_S, parse_faults
 from hexlink.link.logs import load_states, write_json
 from hexlink.link.options import ProcessOptions, fields_of, from_args, option, to_argv
@@ -31,11 +43,11 @@ from hexlink.link.rates import load_rates
 from sim.options import SimOptions
 
 NAMES = {"sim": "simulator", "fc": "flight controller", "relay": "sim-link relay", "gcs_relay": "GCS-link relay"}
-SIM_RELAY_PORT = 9004          # + 10 N: the fault-injecting relay between the simulator and the controller
-GCS_RELAY_PORT = 14551         # + 10 N: the relay between the controller and ground stations on 14550
 START_TIMEOUT_S = 30.0
 STOP_GRACE_S = 5.0
 PAIR_MANAGED = ("fc", "bind", "listen")   # the launcher wires the two processes to each other itself
+INSTANCE_START_ENV = "HEXLINK_INSTANCE_START"   # --instance auto searches from here (default 0)
+AUTO_ATTEMPTS = 3              # --instance auto: a port taken between the probe and the bind moves to the next one
 
 
 class LaunchError(RuntimeError):
@@ -98,7 +110,8 @@ class PairOptions:
 
     # --- shortcuts -------------------------------------------------------------------------------------
     @property
-    def instance(self) -> int:
+    def instance(self) -> int | None:
+        """The instance, or None for ``--instance auto`` (the pair resolves it when it is made)."""
         return self.sim.instance
 
     @property
@@ -146,10 +159,12 @@ class PairOptions:
         return fc
 
     def sim_argv(self) -> list[str]:
+        self._inst()                # an instance left to choose ('auto') would reach the process as 0
         return [sys.executable, "-m", "sim", *to_argv(self.sim_options()),
                 *self.extra_sim]
 
     def fc_argv(self) -> list[str]:
+        self._inst()
         return [sys.executable, "-m", "firmware_model",
                 *to_argv(self.fc_options()), *self.extra_fc]
 
@@ -242,11 +257,65 @@ class Processes:
     STOP_ORDER: tuple[str, ...] = ()
     SUMMARIES: tuple[str, ...] = ()
 
-    def __init__(self, opts: PairOptions, echo: bool = False):
+    def __init__(self, opts: PairOptions, echo: bool = False, instance_start: int | None = None):
+        """``opts.instance`` None (``--instance auto``): claim a free instance from ``instance_start`` (default
+        ``$HEXLINK_INSTANCE_START`` or 0) now, and ``opts`` becomes the options with it."""
         self.opts = opts
         self.echo = echo
         self.children: dict[str, Child] = {}
         self.started_wall = time.monotonic()
+        self.auto = opts.instance is None
+        self.claim: InstanceClaim | None = None
+        if self.auto:
+            self._claim_free(self._auto_start(instance_start))
+        else:
+            try:
+                # held while the pair runs, so launchers choosing an instance skip this one; held elsewhere (or
+                # no lock directory), the pair starts as it always has and its processes' binds decide
+                self.claim = InstanceClaim.take(opts.instance)
+            except OSError:
+                self.claim = None
+
+    @staticmethod
+    def _auto_start(given: int | None) -> int:
+        text = str(given) if given is not None else os.environ.get(INSTANCE_START_ENV, "0")
+        try:
+            start = int(text)
+        except ValueError:
+            start = -1
+        if not 0 <= start <= MAX_INSTANCE:
+            raise LaunchError(f"--instance auto: the first instance to try must be in 0..{MAX_INSTANCE}, "
+                              f"got {text!r} (${INSTANCE_START_ENV})")
+        return start
+
+    def _claim_free(self, start: int) -> None:
+        try:
+            claim = claim_free_instance(start, MAX_INSTANCE)
+        except (RuntimeError, OSError, ValueError) as exc:
+            raise LaunchError(f"--instance auto: {exc}") from None
+        self.claim = claim
+        self.opts = self.opts.replace(instance=claim.number)
+
+    def start(self, timeout: float = START_TIMEOUT_S) -> None:
+        """Start the processes; with ``--instance auto`` a port someone took between the probe and the processes'
+        binds (``claim_free_instance`` says who can) moves the pair to the next free instance, up to
+        ``AUTO_ATTEMPTS`` times."""
+        for attempt in range(AUTO_ATTEMPTS if self.auto else 1):
+            try:
+                self._start(timeout)
+                return
+            except LaunchError as exc:
+                taken = self.opts.instance
+                if not (self.auto and attempt + 1 < AUTO_ATTEMPTS and "already in use" in str(exc)
+                        and taken < MAX_INSTANCE):
+                    raise
+                print(f"hexlink sitl: instance {taken}: {exc}; trying the next free instance", file=sys.stderr,
+                      flush=True)
+                self.children.clear()
+                self._claim_free(taken + 1)
+
+    def _start(self, timeout: float) -> None:
+        raise NotImplementedError
 
     def __enter__(self):
         return self
@@ -270,6 +339,8 @@ class Processes:
             if key in self.children:
                 self.children[key].stop()
                 self.children[key].join(STOP_GRACE_S)
+        if self.claim is not None:
+            self.claim.release()
 
     def _summary(self, **fields: Any) -> dict:
         o = self.opts
@@ -302,7 +373,7 @@ class Pair(Processes):
     STOP_ORDER = ("sim", "relay", "fc", "gcs_relay")
     SUMMARIES = ("sim", "fc", "relay", "gcs_relay")
 
-    def start(self, timeout: float = START_TIMEOUT_S) -> None:
+    def _start(self, timeout: float) -> None:
         if self.opts.log_dir:
             Path(self.opts.log_dir).mkdir(parents=True, exist_ok=True)
         try:
@@ -382,12 +453,14 @@ def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False) -> Flig
     return pair.flight()
 
 
-def make_pair(opts: PairOptions, echo: bool = False) -> Pair:
-    """The pair the options ask for: hexlink's simulator with hexlink's flight controller, or with ArduCopter."""
+def make_pair(opts: PairOptions, echo: bool = False, instance_start: int | None = None) -> Processes:
+    """The pair the options ask for: hexlink's simulator with hexlink's flight controller, or with ArduCopter.
+    ``opts.instance`` None: a free instance is claimed now, searched from ``instance_start`` (default
+    ``$HEXLINK_INSTANCE_START`` or 0)."""
     if opts.firmware == "ardupilot":
         from hexlink.ardupilot import ArduPilotPair
-        return ArduPilotPair(opts, echo)
-    return Pair(opts, echo)
+        return ArduPilotPair(opts, echo, instance_start)
+    return Pair(opts, echo, instance_start)
 
 
 def run_sitl(opts: PairOptions, echo: bool = True) -> int:
@@ -399,8 +472,8 @@ def run_sitl(opts: PairOptions, echo: bool = True) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    pair = make_pair(opts, echo)
     try:
+        pair = make_pair(opts, echo)
         pair.start()
     except LaunchError as exc:
         print(f"hexlink sitl: {exc}", file=sys.stderr)

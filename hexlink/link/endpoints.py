@@ -1,9 +1,14 @@
-"""Ports and addresses of the pair and its ground-station links (docs/sitl.md), shifted by 10 per instance."""
+"""Ports and addresses of the pair and its ground-station links (docs/sitl.md), shifted by 10 per instance, and
+the choice of a free instance (``--instance auto``, docs/testing.md)."""
 
 from __future__ import annotations
 
+import errno
+import os
 import socket
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 LOOPBACK = "127.0.0.1"
 FC_SIM_PORT = 9002        # the flight controller listens here for sensor frames
@@ -11,6 +16,16 @@ SIM_PORT = 9003           # the simulator binds here (and receives the motor ans
 GCS_UDP_PORT = 14550      # ground stations listen here; the controller sends to it
 GCS_TCP_PORT = 5760       # the controller's TCP server for ground stations
 MAX_INSTANCE = 254        # system id = instance + 1 must fit in 8 bits
+SIM_RELAY_PORT = 9004     # the launcher's fault relay between the simulator and the controller (--faults)
+GCS_RELAY_PORT = 14551    # the launcher's fault relay in front of the ground stations' port (--gcs-faults)
+GCS_TAP_PORT = 14552      # --firmware ardupilot with --log-dir: the tap of ArduCopter's UDP ground-station link
+ARDUPILOT_SERIAL2_PORT = 5763   # --firmware ardupilot: ArduCopter's own TCP SERIAL2 (docs/ardupilot.md)
+ARDUPILOT_RC_PORT = 5501        # --firmware ardupilot: ArduCopter's UDP RC input
+# Every port an instance may use, whatever its options (faults, logs, firmware), all + 10 N. The ground
+# stations' UDP port is bound by them, not by the pair, but one already bound there would share the telemetry.
+UDP_PORTS = (FC_SIM_PORT, SIM_PORT, SIM_RELAY_PORT, GCS_UDP_PORT, GCS_RELAY_PORT, GCS_TAP_PORT, ARDUPILOT_RC_PORT)
+TCP_PORTS = (GCS_TCP_PORT, ARDUPILOT_SERIAL2_PORT)
+LOCK_DIR_ENV = "HEXLINK_LOCK_DIR"
 
 
 @dataclass(frozen=True)
@@ -18,6 +33,9 @@ class Instance:
     number: int = 0
 
     def __post_init__(self) -> None:
+        if self.number is None:
+            raise ValueError("--instance auto is for hexlink sitl and the launcher, which choose a free instance; "
+                             "give a process its number")
         if not 0 <= self.number <= MAX_INSTANCE:
             raise ValueError(f"--instance must be in 0..{MAX_INSTANCE}, got {self.number}")
 
@@ -43,6 +61,115 @@ class Instance:
     @property
     def gcs_tcp_addr(self) -> tuple[str, int]:
         return (LOOPBACK, self.port(GCS_TCP_PORT))
+
+    def ports(self) -> dict[str, tuple[int, ...]]:
+        """Every port this instance may use, by protocol: ``{"udp": (...), "tcp": (...)}``."""
+        return {"udp": tuple(self.port(p) for p in UDP_PORTS), "tcp": tuple(self.port(p) for p in TCP_PORTS)}
+
+    def busy_ports(self, host: str = LOOPBACK) -> list[str]:
+        """The ports of this instance something holds on ``host`` right now ('udp 9002', ...); [] when all are free.
+        UDP is probed without SO_REUSEADDR, so a ground station bound with it (pymavlink's udpin) still counts as
+        busy; TCP with it, as the controller's server binds, so a closed connection in TIME_WAIT does not."""
+        busy = []
+        for proto, ports in self.ports().items():
+            for port in ports:
+                kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
+                with socket.socket(socket.AF_INET, kind) as s:
+                    if proto == "tcp":
+                        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                    try:
+                        s.bind((host, port))
+                    except OSError as exc:
+                        if exc.errno not in (errno.EADDRINUSE, errno.EACCES):
+                            raise
+                        busy.append(f"{proto} {port}")
+        return busy
+
+
+def lock_dir() -> Path:
+    """Where launchers leave their instance locks: ``$HEXLINK_LOCK_DIR``, else a directory of this user's in the
+    system's temporary directory."""
+    given = os.environ.get(LOCK_DIR_ENV)
+    return Path(given) if given else Path(tempfile.gettempdir()) / f"hexlink-instances-{os.getuid()}"
+
+
+class InstanceClaim:
+    """An instance this process holds: an exclusive ``flock`` on ``<lock dir>/<N>.lock``. Launchers that choose an
+    instance skip every one another process holds, so two of them never take the same one whatever their timing.
+    The kernel drops the lock when the file is closed: on ``release()``, or when the process dies in any way, so
+    a crash leaves no stale claim (the file stays, unlocked, and means nothing)."""
+
+    def __init__(self, number: int, fd: int):
+        self.number = number
+        self._fd: int | None = fd
+
+    @classmethod
+    def take(cls, number: int, directory: Path | None = None) -> InstanceClaim | None:
+        """The claim of ``number``, or None if another process (or another claim in this one) holds it."""
+        import fcntl
+        Instance(number)
+        d = directory or lock_dir()
+        d.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if d.stat().st_uid != os.getuid():      # someone else's directory could hold every lock forever
+            raise PermissionError(f"the instance lock directory {d} is not this user's (set ${LOCK_DIR_ENV})")
+        fd = os.open(d / f"{number}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            return None
+        return cls(number, fd)
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> InstanceClaim:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        try:
+            self.release()
+        except Exception:           # at interpreter exit the kernel closes the file anyway
+            pass
+
+    def __repr__(self) -> str:
+        return f"InstanceClaim({self.number}, {'held' if self.held else 'released'})"
+
+
+def claim_free_instance(start: int = 0, stop: int = MAX_INSTANCE, directory: Path | None = None,
+                        skip: tuple[int, ...] = ()) -> InstanceClaim:
+    """The first instance in ``start..stop`` (both included) that no other process claims and whose every port
+    (``Instance.ports``) is free on 127.0.0.1, claimed. The claim is taken before the ports are probed, so of two
+    launchers racing for one instance only one probes it and the other moves on; hold the claim until the pair's
+    processes have bound their ports (the launcher holds it until the pair stops). What it cannot exclude: a
+    program that does not take these claims (a pair on a fixed --instance whose claim was already taken, a ground
+    station, anything else) binding one of the ports between the probe and the processes' own binds; the launcher
+    then retries on the next free instance. A ``RuntimeError`` when none is free."""
+    if not (0 <= start <= stop <= MAX_INSTANCE):
+        raise ValueError(f"instances {start}..{stop}: must be within 0..{MAX_INSTANCE}, start <= stop")
+    tried = []
+    for n in range(start, stop + 1):
+        if n in skip:
+            continue
+        claim = InstanceClaim.take(n, directory)
+        if claim is None:
+            tried.append(f"{n} claimed")
+            continue
+        busy = Instance(n).busy_ports()
+        if not busy:
+            return claim
+        claim.release()
+        tried.append(f"{n} ({busy[0]} in use)")
+    raise RuntimeError(f"no free instance in {start}..{stop}: " + ", ".join(tried[-5:]))
 
 
 def parse_addr(text: str, default_host: str = LOOPBACK) -> tuple[str, int]:

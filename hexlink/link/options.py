@@ -28,10 +28,11 @@ ON_OFF = ("on", "off")
 
 
 def option(default: Any, help: str, *, flags: tuple[str, ...] = (), metavar: str | None = None,
-           choices: tuple[str, ...] | None = None) -> Any:
+           choices: tuple[str, ...] | None = None, parse: Any = None) -> Any:
     """A dataclass field that is also a command-line option (``--field-name`` unless ``flags`` are given; when
-    several classes share a parser, a flag already taken is left out, so list a unique one first)."""
-    meta = {"help": help, "flags": flags, "metavar": metavar, "choices": choices, "cli": True}
+    several classes share a parser, a flag already taken is left out, so list a unique one first). ``parse``
+    turns the typed text into the value when the annotation's type cannot (argparse's ``type``)."""
+    meta = {"help": help, "flags": flags, "metavar": metavar, "choices": choices, "cli": True, "parse": parse}
     if isinstance(default, (list, dict, set)):
         raise TypeError("option defaults must be immutable (use a tuple)")
     return field(default=default, metadata=meta)
@@ -85,7 +86,7 @@ def add_options(parser: argparse.ArgumentParser, *classes: type, skip: tuple[str
             elif kind == "repeat":
                 kw.update(action="append", default=None, type=typ, metavar=m["metavar"])
             else:
-                kw.update(type=typ, default=f.default, metavar=m["metavar"], choices=m["choices"])
+                kw.update(type=m.get("parse") or typ, default=f.default, metavar=m["metavar"], choices=m["choices"])
             parser.add_argument(*flags, **{k: v for k, v in kw.items() if v is not None or k == "default"})
 
 
@@ -155,13 +156,26 @@ def fields_of(*classes: type) -> set[str]:
 
 CLOCKS = ("lockstep", "realtime")
 RATE_RANGE_HZ = (1.0, 10000.0)
+AUTO = "auto"
+
+
+def instance_number(text: str) -> int | None:
+    """``--instance N``, or ``--instance auto`` (None): the launcher chooses a free instance."""
+    if text.strip().lower() == AUTO:
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number 0..254 or 'auto', got {text!r}") from None
 
 
 @dataclass(frozen=True)
 class ProcessOptions:
     """The options the simulator and the flight controller share (given once to ``hexlink sitl``)."""
 
-    instance: int = option(0, "run beside other pairs: ports + 10 x N, system id N + 1 (default 0)")
+    instance: int | None = option(0, "run beside other pairs: ports + 10 x N, system id N + 1 (default 0); 'auto' "
+                                     "(hexlink sitl): the first instance whose ports are all free", metavar="N|auto",
+                                  parse=instance_number)
     clock: str = option("lockstep", "lockstep (the simulator owns time) or realtime (both on the wall clock)",
                         choices=CLOCKS)
     rate: float | None = option(None, "controller tick rate [Hz] (default 400, from rates.toml); both processes "
@@ -172,8 +186,10 @@ class ProcessOptions:
     quiet: bool = option(False, "say less: warnings, errors and the ready / done lines only")
 
     def __post_init__(self) -> None:
-        if not 0 <= self.instance <= 254:
-            raise ValueError(f"--instance must be in 0..254, got {self.instance}")
+        if self.instance == AUTO:
+            object.__setattr__(self, "instance", None)      # None: chosen by the launcher when it starts
+        if self.instance is not None and (isinstance(self.instance, str) or not 0 <= self.instance <= 254):
+            raise ValueError(f"--instance must be in 0..254 or 'auto', got {self.instance}")
         if self.rate is not None and not (math.isfinite(self.rate)
                                           and RATE_RANGE_HZ[0] <= self.rate <= RATE_RANGE_HZ[1]):
             raise ValueError(f"--rate must be in [{RATE_RANGE_HZ[0]:g}, {RATE_RANGE_HZ[1]:g}] Hz, got {self.rate}")

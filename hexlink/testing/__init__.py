@@ -1,2 +1,4 @@
-"""Testing aids that ship with hexlink: hostile traffic for the links (``junk``), used by the test suite, the
-long fuzzing campaign (``tools/fuzz_link.py``) and anyone testing their own program against bad input."""
+"""Testing aids that ship with hexlink: the pytest plugin with the ``sitl`` fixture (``pytest_plugin``, registered
+as a ``pytest11`` entry point: docs/testing.md); hostile traffic for the links (``junk``, ``strategies``), used by
+the test suite, the long fuzzing campaign (``tools/fuzz_link.py``) and anyone testing their own program against
+bad input."""
