@@ -47,6 +47,18 @@ def step_metrics(t: np.ndarray, y: np.ndarray, ref: float, start: float = 0.0, b
     return {"settling_time_s": settling, "overshoot_pct": overshoot, "steady_state_error": sse}
 
 
+def touchdown_speed(t: np.ndarray, z: np.ndarray, vz: np.ndarray, airborne_m: float = 0.02) -> float | None:
+    """The descent speed at the flight's last touchdown [m/s, positive down]: the fastest sink over the 0.5 s
+    before the vehicle was last above ``airborne_m`` (the ground contact itself stops it); None if it never
+    flew or has not come down."""
+    airborne = np.nonzero(z > airborne_m)[0]
+    if not len(airborne) or airborne[-1] == len(z) - 1:
+        return None
+    touch = airborne[-1]
+    last = (t > t[touch] - 0.5) & (t <= t[touch] + 0.05)
+    return float(np.max(-vz[last]))
+
+
 def chattering_index(t: np.ndarray, u: np.ndarray) -> float:
     """Total variation of a control signal per second: sum |u[k+1] - u[k]| / T (the units of u per s).
 

@@ -43,6 +43,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from hexlink.client import ClientError, Vehicle
+from hexlink.experiments.metrics import touchdown_speed
 from hexlink.launcher import PairOptions, make_pair
 from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
@@ -325,11 +326,9 @@ def figures(states: np.ndarray, run: Run, marks: dict) -> dict:
     before = (t >= event - 3.0) & (t < event)
     if run.has_event:
         out["steady_before_event"] = bool(before.any() and np.abs(z[before] - ALT_M).max() < SETTLE_BAND_M)
-    airborne = np.nonzero(z > 0.02)[0]
-    if len(airborne) and marks.get("disarmed"):
-        touch = airborne[-1]
-        last = (t > t[touch] - 0.5) & (t <= t[touch] + 0.05)
-        out["touchdown_mps"] = float(np.max(-vz[last]))
+    touchdown = touchdown_speed(t, z, vz)
+    if touchdown is not None and marks.get("disarmed"):
+        out["touchdown_mps"] = touchdown
     after = (t >= event) & (t <= event + EVENT_WINDOW_S)
     if run.scenario in ("gust", "loss"):
         out["iae_z_event"] = _iae(t[after], np.abs(z[after] - ALT_M))

@@ -1,0 +1,120 @@
+"""Judging a scenario's expectations: on the true state the simulator logged (altitude, position, touchdown,
+landed), on what the ground station heard (modes, arming, failsafe messages) and on the motor commands of the
+sim link's log (chattering). Each gives the figure it measured, pass or fail."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hexlink.experiments.metrics import chattering_index, touchdown_speed
+from hexlink.scenario.spec import Expect
+
+FAILSAFE_WORDS = ("failsafe", "fail-safe")
+ON_GROUND_M = 0.05
+
+
+@dataclass(frozen=True)
+class Check:
+    expect: Expect
+    passed: bool
+    measured: str
+
+    @property
+    def description(self) -> str:
+        return self.expect.describe()
+
+
+def window(e: Expect, step_times: dict[str, float]) -> tuple[float, float]:
+    """The expectation's window in simulated seconds (counted from its step when it has ``after``)."""
+    base = step_times.get(e.after, math.nan) if e.after else 0.0
+    return base + e.from_s, base + e.to_s
+
+
+def judge(e: Expect, states: np.ndarray, flown, log_dir: Path) -> Check:
+    """One expectation against one flight (``flown``: a ``hexlink.scenario.runner.Flown``)."""
+    lo, hi = window(e, flown.step_times)
+    if math.isnan(lo):
+        return Check(e, False, f"step {e.after!r} never ran")
+    t = states[:, 0]
+    w = (t >= lo) & (t <= hi)
+    if e.what in ("altitude", "position", "landed", "chattering") and not w.any():
+        return Check(e, False, f"no state in {lo:.1f}-{hi:.1f} s (the flight lasted {t[-1] if len(t) else 0:.1f} s)")
+    if e.what == "altitude":
+        z = states[w, 3]
+        zmin, zmax = float(z.min()), float(z.max())
+        return Check(e, e.min <= zmin and zmax <= e.max, f"z {zmin:.3f}..{zmax:.3f} m")
+    if e.what == "position":
+        n, east, up = e.target
+        # the state log is NWU: north = x, east = -y, up = z
+        err = np.sqrt((states[w, 1] - n) ** 2 + (-states[w, 2] - east) ** 2 + (states[w, 3] - up) ** 2)
+        worst = float(err.max())
+        return Check(e, worst <= e.max, f"max error {worst:.3f} m")
+    if e.what == "touchdown":
+        v = touchdown_speed(t, states[:, 3], states[:, 6])
+        if v is None:
+            return Check(e, False, "no touchdown")
+        return Check(e, v <= e.max, f"{v:.3f} m/s")
+    if e.what == "landed":
+        last = states[w][-1]
+        ok = last[3] < ON_GROUND_M and abs(last[6]) < 0.05
+        return Check(e, bool(ok), f"z {last[3]:.3f} m, vz {last[6]:.3f} m/s at {last[0]:.1f} s")
+    if e.what == "disarmed":
+        first_armed = next((i for i, (_, armed) in enumerate(flown.armed) if armed), None)
+        when = None if first_armed is None else _event_in_window(flown.armed[first_armed + 1:], lo, hi,
+                                                                 lambda armed: not armed)
+        if e.triggered:
+            return Check(e, when is not None, f"disarmed at {when:.1f} s" if when is not None else "never disarmed")
+        return Check(e, when is None, "stayed armed" if when is None else f"disarmed at {when:.1f} s")
+    if e.what == "mode":
+        want = e.mode.upper()
+        seen = _held_in_window(flown.modes, lo, hi, lambda m: m == want)
+        return _seen(e, seen, f"{want} at")
+    if e.what == "failsafe":
+        seen = _event_in_window(flown.texts, lo, hi, lambda s: any(w in s.lower() for w in FAILSAFE_WORDS))
+        return _seen(e, seen, "failsafe at")
+    if e.what == "chattering":
+        index = motor_chattering(log_dir, lo, hi)
+        if index is None:
+            return Check(e, False, "no motor commands in the window (logs needed)")
+        return Check(e, index <= e.max, f"{index:.0f} us/s")
+    raise ValueError(f"unknown expectation {e.what!r}")
+
+
+def _held_in_window(changes: list, lo: float, hi: float, match) -> float | None:
+    """When a state (recorded as its changes) first matched in [lo, hi]: at lo if it already held then."""
+    before = [x for s, x in changes if s < lo]
+    if before and match(before[-1]):
+        return lo
+    return _event_in_window(changes, lo, hi, match)
+
+
+def _event_in_window(events: list, lo: float, hi: float, match) -> float | None:
+    return next((s for s, x in events if lo <= s <= hi and match(x)), None)
+
+
+def _seen(e: Expect, when: float | None, what: str) -> Check:
+    if e.triggered:
+        return Check(e, when is not None, f"{what} {when:.1f} s" if when is not None else "not seen")
+    return Check(e, when is None, "not seen" if when is None else f"{what} {when:.1f} s")
+
+
+def motor_chattering(log_dir: Path, lo: float, hi: float) -> float | None:
+    """The mean over the six motors of the chattering index of their commanded PWM in [lo, hi] (us/s), from
+    the SERVO_OUTPUT_RAW answers of the sim link's .tlog (their time is the frame's simulated time)."""
+    path = Path(log_dir) / "sim_link.tlog"
+    if not path.exists():
+        return None
+    from hexlink.report import read_tlog
+    rows = [(m.time_usec / 1e6, m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw, m.servo5_raw, m.servo6_raw)
+            for m in read_tlog(path) if m.get_type() == "SERVO_OUTPUT_RAW"]
+    if not rows:
+        return None
+    a = np.array(sorted(set(rows)), dtype=float)            # resends and both directions' copies once
+    a = a[(a[:, 0] >= lo) & (a[:, 0] <= hi)]
+    if len(a) < 2:
+        return None
+    return float(np.mean([chattering_index(a[:, 0], a[:, k]) for k in range(1, 7)]))

@@ -1,0 +1,288 @@
+"""Flying a scenario: the pair started with its options, its timeline sent by a ground station in simulated time,
+and its expectations judged on the true state the simulator logged.
+
+The ground station is ``hexlink.client.Vehicle``; the vehicle's simulated clock is the ``time_boot_ms`` of its
+telemetry, so a step at 12 s is sent once the ground station has heard 12 s of simulated time (at ``--speedup 0``
+up to a few tenths of a second later: the telemetry arrives at wall-clock rates). Each step's own time is when the
+vehicle acknowledged it; windows counted ``after`` a step start there, so a late step moves its window with it.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from hexlink.client import ClientError, Vehicle
+from hexlink.launcher import LaunchError, Pair
+from hexlink.link.endpoints import Instance
+from hexlink.scenario.expectations import Check, judge
+from hexlink.scenario.spec import Scenario, Step
+
+START_WALL_S = 60.0                 # the most the pair and the ground station's first heartbeat may take
+COMMAND_ROUNDS = 5                  # a command the link lost (no ack after the client's retries) is sent again
+TELEMETRY = ("ATTITUDE", "GLOBAL_POSITION_INT")
+TELEMETRY_HZ = 50.0                 # of wall clock: at --speedup 0 (about 10x) a step lands within about 0.2 s
+
+
+@dataclass
+class Flown:
+    """What the ground station saw, in the vehicle's simulated time."""
+
+    step_times: dict[str, float] = field(default_factory=dict)        # step id -> when it was acknowledged
+    steps: list[tuple[float, str, str]] = field(default_factory=list)  # (t, do, outcome)
+    modes: list[tuple[float, str]] = field(default_factory=list)      # every change of the reported mode
+    armed: list[tuple[float, bool]] = field(default_factory=list)     # every change of the armed flag
+    texts: list[tuple[float, str]] = field(default_factory=list)      # STATUSTEXTs
+    retries: int = 0
+
+
+@dataclass
+class Result:
+    scenario: Scenario
+    checks: list[Check]
+    error: str | None
+    sim_s: float
+    wall_s: float
+    start_wall_s: float                 # starting the pair and connecting (the harness's own overhead)
+    log_dir: str
+    flown: Flown
+    flight_wall_s: float = math.nan     # from connected to the simulator's end (the rest: start-up, stop, judging)
+
+    @property
+    def passed(self) -> bool:
+        return self.error is None and all(c.passed for c in self.checks)
+
+    @property
+    def verdict(self) -> str:
+        """PASS, FAIL, XFAIL (failed as its ``known_failures`` says) or XPASS (passed despite it)."""
+        known = self.scenario.known_failure
+        if known and self.error is None:
+            return "XPASS" if self.passed else "XFAIL"
+        return "PASS" if self.passed else "FAIL"
+
+    @property
+    def ok(self) -> bool:
+        """Nothing unexpected: passed, or failed the way the scenario says its controller does."""
+        return self.verdict != "FAIL"
+
+
+class _Station(Vehicle):
+    """A ground station that writes down, in simulated time, every mode and arming change and STATUSTEXT."""
+
+    def __init__(self, url: str, flown: Flown, timeout_s: float):
+        self.flown = flown                      # before the base class reads the first heartbeat
+        super().__init__(url, timeout_s=timeout_s)
+
+    @property
+    def sim_t(self) -> float:
+        t = self.sim_time_s
+        return 0.0 if math.isnan(t) else t
+
+    def _store(self, m) -> None:
+        super()._store(m)
+        if m.get_srcSystem() != self.target_system or m.get_srcComponent() != 1:
+            return
+        kind = m.get_type()
+        if kind == "HEARTBEAT" and m.type != mavutil.mavlink.MAV_TYPE_GCS:
+            mode, armed = self.mode, self.armed
+            if not self.flown.modes or self.flown.modes[-1][1] != mode:
+                self.flown.modes.append((self.sim_t, mode))
+            if not self.flown.armed or self.flown.armed[-1][1] != armed:
+                self.flown.armed.append((self.sim_t, armed))
+        elif kind == "STATUSTEXT":
+            self.flown.texts.append((self.sim_t, m.text))
+
+
+def _connect(instance: int, flown: Flown, out: list) -> None:
+    try:
+        v = _Station(f"udpin:127.0.0.1:{Instance(instance).port(14550)}", flown, START_WALL_S)
+        v.instance = instance
+        for message in TELEMETRY:               # the clock the timeline waits on, finer than the default 10 Hz
+            v.set_message_rate(message, TELEMETRY_HZ)
+        out.append(v)
+    except (ClientError, OSError) as exc:
+        out.append(exc)
+
+
+def _send(v: _Station, step: Step) -> str:
+    """One timeline step; returns how it went (a refusal is an outcome, not an error: expectations judge it)."""
+    a, args = step.action, step.args
+    if a == "gcs":
+        v.send_heartbeats = args[0].lower() == "on"
+        return "ground station " + args[0].lower()
+    if a == "goto":
+        v.goto_local(*(float(x) for x in args))
+        return "sent"
+    for _ in range(COMMAND_ROUNDS):
+        try:
+            if a == "mode":
+                rc = v.set_mode(args[0].upper())
+            elif a == "arm":
+                rc = v.arm()
+            elif a == "disarm":
+                rc = v.disarm()
+            elif a == "takeoff":
+                rc = v.takeoff(float(args[0]))
+            elif a in ("land", "rtl"):
+                rc = v.set_mode(a.upper())
+            else:                                   # param
+                got = v.param_set(args[0].upper(), float(args[1]))
+                return f"set to {got:g}"
+            return "accepted" if rc == 0 else f"refused (result {rc})"
+        except ClientError:
+            v.flown.retries += 1
+    raise ClientError(f"{step.do!r}: no acknowledgement after {COMMAND_ROUNDS} rounds of retries")
+
+
+def _wait_sim(v: _Station, t_sim: float, sim_proc, bound_wall_s: float) -> bool:
+    """Pump until the vehicle's clock reads ``t_sim``; False if the simulator ended first (bounded)."""
+    end = time.monotonic() + bound_wall_s
+    while v.sim_t < t_sim:
+        if sim_proc.poll() is not None:
+            return False
+        if time.monotonic() > end:
+            raise ClientError(f"the vehicle's clock did not reach {t_sim:.1f} s (at {v.sim_t:.1f} s)")
+        v.pump(0.05)
+    return True
+
+
+def wall_bound_s(sc: Scenario) -> float:
+    """The most a scenario may take on the wall clock: its duration at its speed-up (as fast as possible counted
+    as twice real time, which the pair beats several times over), plus start-up."""
+    speedup = float(sc.sitl.get("speedup", 1.0))
+    return START_WALL_S + sc.duration_s / (speedup if speedup > 0 else 2.0) * 1.5
+
+
+def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = None,
+        instance_start: int | None = None) -> Result:
+    """Fly ``sc`` on ``instance`` (None: a free one from ``instance_start``, as ``--instance auto``); logs in
+    ``log_dir`` (a temporary directory, removed, if None)."""
+    if log_dir is None:
+        with tempfile.TemporaryDirectory(prefix="hexlink-scenario-") as tmp:
+            return run(sc, instance, tmp, instance_start)
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    extra = {}
+    if sc.disturbances:
+        path = log_dir / "disturbances.toml"
+        path.write_text(dump_toml(sc.disturbances))
+        extra["disturbances"] = str(path)
+    opts = sc.options(instance=instance, log_dir=str(log_dir), **extra)
+    flown = Flown()
+    t0 = time.monotonic()
+    start_wall = flight_wall = math.nan
+    error: str | None = None
+    pair = Pair(opts, instance_start=instance_start)
+    v: _Station | None = None
+    # The ground station connects while the pair starts (the controller's heartbeat comes before the simulator's
+    # first frame), so at --speedup 0 the timeline starts with the flight rather than seconds into it.
+    connected: list = []
+    connecting = threading.Thread(target=_connect, args=(pair.opts.instance, flown, connected), daemon=True)
+    connecting.start()
+    try:
+        pair.start()
+        connecting.join(START_WALL_S)
+        if connected and isinstance(connected[0], _Station) and pair.opts.instance != connected[0].instance:
+            connected[0].close()                # the launcher moved to another free instance: connect there
+            connected.clear()
+            _connect(pair.opts.instance, flown, connected)
+        if not connected or isinstance(connected[0], Exception):
+            raise ClientError(f"the ground station did not connect: {connected[0] if connected else 'timed out'}")
+        v = connected[0]
+        start_wall = time.monotonic() - t0
+        sim = pair.children["sim"]
+        bound = wall_bound_s(sc)
+        for step in sc.timeline:
+            at = step.at_s + (flown.step_times[step.after] if step.after else 0.0)
+            if not _wait_sim(v, at, sim.proc, bound):
+                error = f"the flight ended at {sc.duration_s:g} s before {step.do!r} (due at {at:.1f} s)"
+                break
+            outcome = _send(v, step)
+            flown.steps.append((v.sim_t, step.do, outcome))
+            if step.id:
+                flown.step_times[step.id] = v.sim_t
+        end = time.monotonic() + bound
+        while sim.proc.poll() is None:                  # the simulator stops itself at duration_s
+            if time.monotonic() > end:
+                raise ClientError(f"the simulator did not finish {sc.duration_s:g} s within {bound:.0f} s")
+            v.pump(0.1)
+        flight_wall = time.monotonic() - t0 - start_wall
+        if sim.proc.returncode != 0:
+            error = sim.describe_exit()
+    except (ClientError, LaunchError, OSError) as exc:
+        error = str(exc)
+    finally:
+        pair.stop()
+        connecting.join(START_WALL_S)
+        if v is None and connected and isinstance(connected[0], _Station):
+            v = connected[0]
+        if v is not None:
+            v.close()
+    flight = pair.flight()
+    states = flight.states if flight.states is not None else np.zeros((0, 13))
+    checks = [] if error else [judge(e, states, flown, log_dir) for e in sc.expect]
+    return Result(sc, checks, error, float(states[-1, 0]) if len(states) else 0.0, time.monotonic() - t0,
+                  start_wall, str(log_dir), flown, flight_wall)
+
+
+def run_many(scenarios: list[Scenario], workers: int = 1, instance_start: int | None = None,
+             out_dir: str | Path | None = None, on_result=None) -> list[Result]:
+    """Each scenario on a free instance of its own (from ``instance_start``), ``workers`` at a time (threads: the
+    work is in the processes); results in the order given. ``on_result(result)`` is called as each one ends."""
+    root = Path(out_dir) if out_dir else None
+    results: list[Result | None] = [None] * len(scenarios)
+
+    def one(i: int) -> None:
+        d = root / f"{i:03d}-{_slug(scenarios[i].name)}" if root else None
+        try:
+            results[i] = run(scenarios[i], None, d, instance_start)
+        except Exception as exc:                   # one scenario's failure to start is its own result
+            results[i] = Result(scenarios[i], [], f"{type(exc).__name__}: {exc}", 0.0, 0.0, math.nan,
+                                str(d or ""), Flown())
+        if on_result is not None:
+            on_result(results[i])
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        for f in [pool.submit(one, i) for i in range(len(scenarios))]:
+            f.result()
+    return [r for r in results if r is not None]
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:60]
+
+
+def dump_toml(table: dict, prefix: str = "") -> str:
+    """A disturbance table (numbers, lists of numbers, tables, arrays of tables) written back as TOML."""
+    lines, subtables = [], []
+    for k, v in table.items():
+        if isinstance(v, dict):
+            subtables.append((f"{prefix}{k}", v, False))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            subtables += [(f"{prefix}{k}", x, True) for x in v]
+        else:
+            lines.append(f"{k} = {_value(v)}")
+    for name, sub, array in subtables:
+        lines.append(f"\n[[{name}]]" if array else f"\n[{name}]")
+        lines.append(dump_toml(sub, f"{name}.").rstrip("\n"))
+    return "\n".join(lines) + "\n"
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")

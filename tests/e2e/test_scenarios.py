@@ -1,0 +1,85 @@
+"""`hexlink scenario run`: real pairs flown from scenario files by a ground station in simulated time; the shipped
+library passes with the SMC and the PID, or fails only where it says why. Instances 240-254."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from hexlink.scenario.spec import library, library_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
+
+def scenario_run(*args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hexlink", "scenario", "run", "--quiet", *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_the_shipped_library_passes_with_smc_and_pid_or_fails_only_where_it_says_why(tmp_path):
+    r = scenario_run("--library", "--controllers", "smc,pid", "--workers", "4", "--instance-start", "240",
+                     "--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml"))
+    out = json.loads((tmp_path / "r.json").read_text())
+    verdicts = {s["name"]: s["verdict"] for s in out["scenarios"]}
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    assert len(verdicts) == 2 * len(library())
+    assert all(v in ("PASS", "XFAIL") for v in verdicts.values()), verdicts
+    assert all(v == "PASS" for name, v in verdicts.items() if "controller=smc" in name), verdicts
+    for s in out["scenarios"]:
+        if s["verdict"] == "XFAIL":
+            assert s["known_failure"] and any(not c["passed"] for c in s["checks"])
+        assert s["sim_s"] > 0 and s["checks"]
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    assert int(suite.get("tests")) == len(verdicts) and suite.get("failures") == "0" and suite.get("errors") == "0"
+    assert "scenarios passed" in r.stdout and "simulated s in" in r.stdout
+
+
+def test_a_failed_expectation_exits_1_with_what_was_measured(tmp_path):
+    text = (library_dir() / "takeoff-hold-land.toml").read_text()
+    bad = tmp_path / "too-high.toml"
+    bad.write_text(text.replace('name = "takeoff-hold-land"', 'name = "too-high"').replace("min = 4.9", "min = 7.0")
+                   .replace("max = 5.1", "max = 8.0"))
+    r = scenario_run(str(bad), "--instance-start", "240", "--junit", str(tmp_path / "r.xml"))
+    assert r.returncode == 1, r.stdout + r.stderr
+    measured = re.search(r"FAIL  altitude z in \[7.0, 8.0\] m \(8-18 s after takeoff\): (z [45]\.\d+\.\.5\.\d+ m)",
+                         r.stdout)
+    assert "FAIL  too-high" in r.stdout and measured, r.stdout
+    failure = ET.parse(tmp_path / "r.xml").getroot().find("testcase/failure")
+    assert failure is not None and measured.group(1) in failure.get("message")
+
+
+def test_a_scenario_that_cannot_be_flown_is_refused_before_anything_starts(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\nduration_s = 5\n[[timeline]]\ndo = "loop the loop"\n')
+    r = scenario_run(str(bad), timeout=60)
+    assert r.returncode == 2 and "unknown action 'loop'" in r.stderr and str(bad) in r.stderr
+    r = scenario_run(timeout=60)
+    assert r.returncode == 2 and "no scenario files given" in r.stderr
+
+
+def test_scenario_list_names_every_shipped_scenario():
+    r = subprocess.run([sys.executable, "-m", "hexlink", "scenario", "list"], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    for path in library():
+        assert f"{path.stem}: " in r.stdout
+    assert "expects altitude" in r.stdout
+
+
+def test_the_scenario_bench_reports_the_pair_next_to_its_floor_and_the_harness_apart():
+    """A smoke run on two scenarios (figures printed, never asserted)."""
+    from hexlink.bench.scenarios import measure, table
+    m = measure(instance=73, names=("paper-step", "gcs-loss"))
+    assert [r["name"] for r in m["rows"]] == ["paper-step"] and m["paced"] == ["gcs-loss"]
+    r = m["rows"][0]
+    assert r["sim_s"] > 19.9 and r["floor_x"] > 0 and 0 < r["start_wall_s"] < r["wall_s"] and r["passed"]
+    text = table(m)
+    for s in ("pair/floor", "start-up s", "harness overhead", "paced on the wall clock by design, left out: gcs-loss"):
+        assert s in text, text
