@@ -104,6 +104,14 @@ def _run_report(args) -> int:
     return 0
 
 
+def _controller(value: str) -> str:
+    try:
+        FcOptions(controller=value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
+
+
 def _speedup(value: str) -> float:
     try:
         f = float(value)
@@ -117,7 +125,8 @@ def _speedup(value: str) -> float:
 def _add_flying(sub) -> None:
     from hexlink.gcs_cli import add_client_commands, run_client_command
     demo = sub.add_parser("demo", help="start the pair and fly takeoff, hold, move, land through the GCS link")
-    demo.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    demo.add_argument("--controller", default="smc", type=_controller,
+                      help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
     demo.add_argument("--speedup", type=_speedup, default=1.0, help="lockstep pacing (default 1: real time)")
     demo.add_argument("--instance", type=int, default=0)
     demo.add_argument("--out", default="out/demo", help="where the summary, plots and logs go (default out/demo)")
@@ -277,19 +286,20 @@ def _add_experiment(sub) -> None:
 
 def _run_bench_sim(args) -> int:
     from hexlink.bench.headless import bench_sim
-    print(bench_sim(seconds=args.seconds, repeat=args.repeat, profile=args.profile))
+    print(bench_sim(seconds=args.seconds, repeat=args.repeat, profile=args.profile, controller=args.controller))
     return 0
 
 
 def _run_bench_lockstep(args) -> int:
     from hexlink.bench.lockstep import bench_lockstep
-    print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile))
+    print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile,
+                         controller=args.controller))
     return 0
 
 
 def _run_bench_realtime(args) -> int:
     from hexlink.bench.realtime import bench_realtime
-    print(bench_realtime(seconds=args.seconds, profile=args.profile))
+    print(bench_realtime(seconds=args.seconds, profile=args.profile, controller=args.controller))
     return 0
 
 
@@ -313,16 +323,22 @@ def _add_bench(sub) -> None:
     bsim.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
     bsim.add_argument("--repeat", type=int, default=3)
     bsim.add_argument("--profile", action="store_true", help="print where a tick's time goes (cProfile)")
+    bsim.add_argument("--controller", default="smc", type=_controller,
+                      help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
     bsim.set_defaults(func=_run_bench_sim)
     block = bsub.add_parser("lockstep", help="lockstep SITL ticks per second next to the wire limit")
     block.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
     block.add_argument("--repeat", type=int, default=3)
     block.add_argument("--exchanges", type=int, default=20000, help="ping-pong exchanges per wire-limit run")
     block.add_argument("--profile", action="store_true", help="also profile both processes")
+    block.add_argument("--controller", default="smc", type=_controller,
+                      help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
     block.set_defaults(func=_run_bench_lockstep)
     brt = bsub.add_parser("realtime", help="realtime loop timing and latency next to the machine's floor")
     brt.add_argument("--seconds", type=float, default=60.0, help="length of each run (floor, then the pair)")
     brt.add_argument("--profile", action="store_true", help="then profile both processes in a run of their own")
+    brt.add_argument("--controller", default="smc", type=_controller,
+                      help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
     brt.set_defaults(func=_run_bench_realtime)
     bap = bsub.add_parser("ardupilot", help="ArduCopter on hexlink's physics in lockstep next to ArduCopter on its own "
                                             "physics and hexlink's own pair")
@@ -330,6 +346,15 @@ def _add_bench(sub) -> None:
     bap.add_argument("--seconds", type=float, default=5.0, help="wall seconds measured per configuration")
     bap.add_argument("--instance", type=int, default=75, help="the instance every run uses in turn")
     bap.set_defaults(func=_run_bench_ardupilot)
+    bsc = bsub.add_parser("scenarios", help="the shipped scenario library in lockstep next to the in-process loop")
+    bsc.add_argument("--instance", type=int, default=72, help="the instance every scenario uses in turn")
+    bsc.set_defaults(func=_run_bench_scenarios)
+
+
+def _run_bench_scenarios(args) -> int:
+    from hexlink.bench.scenarios import bench_scenarios
+    print(bench_scenarios(args.instance))
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -340,6 +365,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flying(sub)
     _add_experiment(sub)
     _add_bench(sub)
+    from hexlink.scenario.command import add_parser as add_scenario_parser
+    add_scenario_parser(sub)
+    from hexlink import check_fc
+    p = sub.add_parser("check-fc", help="check a flight-controller process against the sim-link contract",
+                       description=check_fc.__doc__.split("\n\n")[0])
+    check_fc.add_arguments(p)
+    p.set_defaults(func=check_fc.run)
     return parser
 
 

@@ -100,11 +100,16 @@ def bench(args) -> int:
     out += [f"| {r['label']} | {r['best_x']:.1f}x | {r['best_x'] / f:.1f}x |" for r in s["runs"]]
     out += [f"| numpy RK4 floor, paper model, 1 kHz | {f:.1f}x | 1 |", ""]
     m = lockstep.measure(args.seconds, args.repeat, args.exchanges, args.instance)
-    hz, wire = m["rate_hz"], m["wire"]
-    out += ["| | exchanges or ticks per s | vs the wire limit | x real time at 400 Hz |", "|---|---|---|---|"]
+    hz, wire, raw = m["rate_hz"], m["wire"], m["raw"]
+    out += ["| | exchanges or ticks per s | vs raw datagrams | vs the wire limit | x real time at 400 Hz |",
+            "|---|---|---|---|---|"]
     for label, key in (("wire limit, raw datagrams", "raw"), ("wire limit, the same frames packed and parsed", "wire"),
                        ("lockstep pair, no logs", "plain"), ("lockstep pair, .tlog + state log", "logged")):
-        out.append(f"| {label} | {m[key]:,.0f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
+        out.append(f"| {label} | {m[key]:,.0f} | {m[key] / raw:.2f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
+    out += ["", "| sim link codec, per exchange | pymavlink [us] | precompiled [us] | ratio |", "|---|---|---|---|"]
+    for label, r in {**m["codec"]["operations"], "one exchange (all four)": m["codec"]["exchange"]}.items():
+        out.append(f"| {label} | {r['pymavlink_us']:.1f} | {r['precompiled_us']:.1f} | "
+                   f"{r['precompiled_us'] / r['pymavlink_us']:.2f} |")
     out.append("")
     fl, pr = realtime.floor(args.realtime_seconds), realtime.pair(args.realtime_seconds, args.instance + 1)
     out += ["| | floor | pair | pair - floor |", "|---|---|---|---|"]
@@ -116,6 +121,8 @@ def bench(args) -> int:
                             ("sensor-to-PWM round trip p99 [ms]", "round_trip_ms", "p99")):
         a, b = (fl[key][sub], pr[key][sub]) if sub else (fl[key], pr[key])
         out.append(f"| {label} | {a:.3f} | {b:.3f} | {b - a:+.3f} |")
+    for sub in ("p50", "p99"):
+        out.append(f"| controller compute per tick {sub} [ms] | - | {pr['compute_ms'][sub]:.3f} | - |")
     print("\n".join(out))
     return 0
 

@@ -20,6 +20,7 @@ from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import Setpoint, SlidingModeController
 from firmware_model.control.gains import load_preset
+from firmware_model.flight import ControllerChoice, build_law
 from hexlink.bench import profiling
 from hexlink.link.rates import Rates, load_rates
 from sim.params import load_vehicle
@@ -28,10 +29,11 @@ from sim.simulator import Simulator
 HOLD_5M = Setpoint(z=5.0)
 
 
-def flight(seconds: float, rates: Rates, fidelity: str = "rigid_body") -> tuple[float, float]:
+def flight(seconds: float, rates: Rates, fidelity: str = "rigid_body", controller: str = "smc") -> tuple[float, float]:
     """Fly; return (wall seconds, final altitude)."""
     vehicle, airframe = load_vehicle(), load_fc_airframe()
-    law = ControlLaw(SlidingModeController(load_preset("default").smc, airframe), airframe)
+    law = (ControlLaw(SlidingModeController(load_preset("default").smc, airframe), airframe) if controller == "smc"
+           else build_law(ControllerChoice(controller, "default"), airframe))
     sim = Simulator(vehicle, fidelity, rates.physics_dt)
     period, sub = 1.0 / rates.controller_hz, rates.physics_substeps
     ticks = int(round(seconds * rates.controller_hz))
@@ -86,15 +88,15 @@ def numpy_floor(seconds: float) -> float:
     return time.perf_counter() - t0
 
 
-def _profile(seconds: float, rates: Rates) -> str:
+def _profile(seconds: float, rates: Rates, controller: str = "smc") -> str:
     prof = cProfile.Profile()
     prof.enable()
-    flight(seconds, rates)
+    flight(seconds, rates, controller=controller)
     prof.disable()
     return "\n".join(profiling.report(pstats.Stats(prof), int(round(seconds * rates.controller_hz))))
 
 
-def measure(seconds: float = 20.0, repeat: int = 3) -> dict:
+def measure(seconds: float = 20.0, repeat: int = 3, controller: str = "smc") -> dict:
     """The figures of the benchmark: the floor and each configuration in x real time (best and median)."""
     default = load_rates()
     one_khz = Rates(controller_hz=500.0, physics_substeps=2)
@@ -106,17 +108,17 @@ def measure(seconds: float = 20.0, repeat: int = 3) -> dict:
                           one_khz)):
         walls, z_end = [], math.nan
         for _ in range(repeat):
-            wall, z_end = flight(seconds, rates)
+            wall, z_end = flight(seconds, rates, controller=controller)
             walls.append(wall)
         out["runs"].append({"label": label, "controller_hz": rates.controller_hz, "best_x": seconds / min(walls),
                             "median_x": seconds / statistics.median(walls), "final_z_m": z_end})
     return out
 
 
-def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False) -> str:
-    m = measure(seconds, repeat)
+def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False, controller: str = "smc") -> str:
+    m = measure(seconds, repeat, controller)
     floor_x = m["floor_x"]
-    lines = ["hexlink bench sim: closed-loop flight (rigid_body, SMC default gains, climb to 5 m and hold), "
+    lines = [f"hexlink bench sim: closed-loop flight (rigid_body, {controller} default gains, climb to 5 m and hold), "
              f"{seconds:g} simulated s per run, best and median of {repeat}",
              f"  floor: numpy RK4, paper model, 1 kHz: {floor_x:6.1f} x real time (best)"]
     for r in m["runs"]:
@@ -127,5 +129,5 @@ def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False) -> 
     if profile:
         lines.append("")
         lines.append("Where a tick's time goes (cProfile, default rates, 5 simulated s; profiling slows it down):")
-        lines.append(_profile(5.0, load_rates()))
+        lines.append(_profile(5.0, load_rates(), controller))
     return "\n".join(lines)

@@ -89,10 +89,10 @@ def ping_pong(n: int, codec_on: bool) -> float:
 
 
 def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] | None = None,
-                  log_dir: str | None = None) -> float:
+                  log_dir: str | None = None, controller: str = "smc") -> float:
     """Ticks per wall second of the real pair at speed-up 0 (measured by the simulator over its loop)."""
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
-        opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds,
+        opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds, controller=controller,
                               log_dir=(log_dir or tmp) if log else None, env=env or {})
         pair = Pair(opts)
         pair.start()
@@ -108,23 +108,25 @@ def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] 
         raise RuntimeError("the simulator did not report its loop: " + sim.last_error())
 
 
-def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE) -> dict:
+def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE,
+            controller: str = "smc") -> dict:
     """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second."""
     return {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
             "codec": codec.measure(),
             "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
             "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat)),
-            "plain": max(lockstep_rate(seconds, False, instance) for _ in range(repeat)),
-            "logged": max(lockstep_rate(seconds, True, instance) for _ in range(repeat))}
+            "plain": max(lockstep_rate(seconds, False, instance, controller=controller) for _ in range(repeat)),
+            "logged": max(lockstep_rate(seconds, True, instance, controller=controller) for _ in range(repeat))}
 
 
-def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, profile: bool = False) -> str:
+def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, profile: bool = False,
+                   controller: str = "smc") -> str:
     rates = load_rates()
-    m = measure(seconds, repeat, exchanges)
+    m = measure(seconds, repeat, exchanges, controller=controller)
     raw, wire, plain, logged = m["raw"], m["wire"], m["plain"], m["logged"]
     hz = rates.controller_hz
     lines = [f"Lockstep SITL at speed-up 0: controller {hz:g} Hz, physics {rates.physics_hz:g} Hz "
-             f"(rigid body, SMC), {seconds:g} simulated s per run, best of {repeat}; wire limits from "
+             f"(rigid body, {controller}), {seconds:g} simulated s per run, best of {repeat}; wire limits from "
              f"{exchanges} exchanges in the same run",
              f"{'':44}{'per s':>10}{'vs wire':>9}{'x real time':>13}",
              f"{'wire limit, raw datagrams (no codec)':<44}{raw:>10.0f}{raw / wire:>9.2f}{raw / hz:>13.1f}",
@@ -137,7 +139,7 @@ def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 2000
              "", codec.table(m["codec"])]
     if profile:
         with tempfile.TemporaryDirectory(prefix="hexlink-prof-") as tmp:
-            lockstep_rate(seconds, False, BENCH_INSTANCE, env={PROFILE_DIR_ENV: tmp})
+            lockstep_rate(seconds, False, BENCH_INSTANCE, env={PROFILE_DIR_ENV: tmp}, controller=controller)
             ticks = int(round(seconds * hz))
             lines += ["", "Where a tick's time goes (cProfile own time, us per tick; profiling slows everything "
                       "about 2x, so read the split, not the sum):"]

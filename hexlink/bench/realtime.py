@@ -108,14 +108,14 @@ def floor(seconds: float, rate: float = 400.0) -> dict:
             "lateness_ms": lateness, "round_trip_ms": percentiles_ms(rtt)}
 
 
-def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False) -> dict:
+def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False, controller: str = "smc") -> dict:
     """The pair's figures; with ``profile``, both processes run under cProfile and ``profile`` holds their reports."""
     from hexlink.client import Vehicle
     from hexlink.launcher import Pair, PairOptions
     from hexlink.report import load_loop, read_tlog, sim_link_report
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-rt-") as tmp:
         opts = PairOptions.of(instance=instance, clock="realtime", reference="z=5", duration=seconds,
-                              log_dir=tmp, env={PROFILE_DIR_ENV: tmp} if profile else {})
+                              controller=controller, log_dir=tmp, env={PROFILE_DIR_ENV: tmp} if profile else {})
         p = Pair(opts)
         p.start()
         stop = threading.Event()
@@ -156,15 +156,17 @@ def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False) 
         return out
 
 
-def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int = BENCH_INSTANCE) -> str:
+def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int = BENCH_INSTANCE,
+                   controller: str = "smc") -> str:
     fl = floor(seconds)
-    pr = pair(seconds, instance)
+    pr = pair(seconds, instance, controller=controller)
 
     def row(name, key, sub):
         f, p = fl[key][sub] if sub else fl[key], pr[key][sub] if sub else pr[key]
         return f"{name:<40}{f:>12.3f}{p:>12.3f}{p - f:>+12.3f}"
 
-    lines = [f"Realtime at 400 Hz for {seconds:g} s: the pair (SMC step to 5 m, a ground station streaming everything "
+    lines = [f"Realtime at 400 Hz for {seconds:g} s: the pair ({controller} step to 5 m, a ground station streaming "
+             "everything "
              f"at 50 Hz and downloading the parameter list every 2 s: {pr['gcs_messages']} messages, "
              f"{pr['gcs_param_lists']} lists) next to the machine's floor (bare 400 Hz deadline loops, no work), "
              "measured in the same run",
@@ -186,7 +188,7 @@ def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int =
                  f"compute p99 <= 0.25 ms ({'met' if c99 <= 0.25 else 'NOT met'}: {c99:.3f})")
     if profile:
         # A run of its own: the profiler slows every call, so its timing is not the pair's.
-        prof = pair(seconds, instance, profile=True)["profile"]
+        prof = pair(seconds, instance, profile=True, controller=controller)["profile"]
         lines += ["", "Where a tick's time goes, a second run under cProfile (own time, us per tick; the profiler "
                   "slows every call, so read the split, not the sum; waiting for the next tick is in the socket "
                   "calls and sleeps):"]

@@ -44,6 +44,16 @@ def read_until(proc: subprocess.Popen, text: str, timeout: float) -> str:
     return "".join(got)
 
 
+def assert_flown_as_in_process(flight: Flight, ref) -> None:
+    """A SITL flight's state log and IAE identical, bit for bit, to the in-process wire-mode run ``ref``."""
+    import numpy as np
+    states = flight.states
+    np.testing.assert_array_equal(states[:, 0], ref.t)
+    np.testing.assert_array_equal(states[:, 3], ref.y[:, 0])        # z
+    np.testing.assert_array_equal(states[:, 7], ref.y[:, 1])        # roll
+    assert flight.iae == ref.iae
+
+
 def gcs_udp(instance: int) -> str:
     return f"udpin:127.0.0.1:{14550 + 10 * instance}"
 

@@ -23,7 +23,7 @@ from hexlink.experiments.closed_loop import RunSpec, run
 from hexlink.launcher import LaunchError, PairOptions, fly
 from hexlink.link.logs import load_states
 from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_sensor_frame, encode_servo_output
-from tests.e2e.conftest import read_until, run_cli
+from tests.e2e.conftest import assert_flown_as_in_process, read_until, run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 HOVER_FRAME = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -42,10 +42,7 @@ def test_sitl_step_matches_inprocess_bit_for_bit(fly_pair, controller):
     ref = _inprocess(controller, "z=5", 4.0)
     states = flight.states
     assert states.shape == (3201, 13)
-    np.testing.assert_array_equal(states[:, 0], ref.t)
-    np.testing.assert_array_equal(states[:, 3], ref.y[:, 0])        # z
-    np.testing.assert_array_equal(states[:, 7], ref.y[:, 1])        # roll
-    assert flight.iae == ref.iae
+    assert_flown_as_in_process(flight, ref)
     assert 3.5 < states[-1, 3] < 6.5                                  # climbing to / around 5 m
     s = flight.summary
     assert s["ticks"] == 1600 and s["frames_lost"] == 0
@@ -334,7 +331,7 @@ def test_bench_lockstep_runs_and_reports_ratios():
 def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own():
     """A smoke run (figures printed, never asserted): the table, then the loop-only profile of each process."""
     from hexlink.bench.realtime import bench_realtime
-    out = bench_realtime(seconds=2.0, profile=True, instance=68)
-    for text in ("controller period error p99 [ms]", "targets:", " simulator:", " flight controller:",
-                 "by part (us per tick)", "ground-station side", "physics"):
+    out = bench_realtime(seconds=2.0, profile=True, instance=68, controller="pid")
+    for text in ("the pair (pid step to 5 m", "controller period error p99 [ms]", "targets:", " simulator:",
+                 " flight controller:", "by part (us per tick)", "ground-station side", "physics"):
         assert text in out, out

@@ -90,3 +90,19 @@ def test_bench_flight_reaches_the_hold_altitude():
     wall, z = flight(4.0, load_rates())
     assert wall > 0
     assert z == pytest.approx(5.0, abs=0.05)
+
+
+def test_bench_sim_flies_a_plug_in_controller_and_refuses_a_bad_one():
+    """The bench takes any controller the flight controller takes (figures printed, never asserted)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run([sys.executable, "-m", "hexlink", "bench", "sim", "--seconds", "0.5", "--repeat", "1",
+                        "--controller", "examples.my_controller:CascadedPD"], capture_output=True, text=True,
+                       timeout=120, cwd=root)
+    assert r.returncode == 0, r.stderr
+    assert "examples.my_controller:CascadedPD default gains" in r.stdout and "x the floor" in r.stdout
+    bad = subprocess.run([sys.executable, "-m", "hexlink", "bench", "sim", "--controller", "lqr"], capture_output=True,
+                         text=True, timeout=60, cwd=root)
+    assert bad.returncode == 2 and "--controller must be one of" in bad.stderr

@@ -91,7 +91,8 @@ def test_readme_tables_bench_prints_the_three_tables():
              "--realtime-seconds", "2", "--instance", "92", timeout=240)
     assert r.returncode == 0, r.stderr
     for text in ("| configuration | simulated s per wall s", "| lockstep pair, no logs |",
-                 "| controller period error p99 [ms] |"):
+                 "| controller period error p99 [ms] |", "| sim link codec, per exchange |",
+                 "| one exchange (all four) |", "| controller compute per tick p99 [ms] |", "| vs raw datagrams |"):
         assert text in r.stdout, r.stdout
 
 
