@@ -165,9 +165,19 @@ def _run_paper(args) -> int:
 
 
 def _run_link_sweep(args) -> int:
+    from firmware_model.control.loader import PluginError, is_plugin_spec, load_class
     from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
+    try:
+        controllers = tuple(_controller(c.strip()) for c in args.controllers.split(",") if c.strip())
+        for c in controllers:
+            if is_plugin_spec(c):
+                load_class(c)                   # refused here, with the reason, rather than in every worker
+    except (argparse.ArgumentTypeError, PluginError) as exc:
+        print(f"hexlink experiment link-sweep: {exc}", file=sys.stderr)
+        return 2
     out = run_link_sweep(losses=_floats(args.losses, "--losses"), delays_ms=_floats(args.delays_ms, "--delays-ms"),
-                         seed=args.seed, workers=args.workers, progress=not args.no_progress, plots_dir=args.plots)
+                         controllers=controllers, seed=args.seed, workers=args.workers,
+                         progress=not args.no_progress, plots_dir=args.plots)
     print(format_link_sweep(out))
     _write_json(args.json, out)
     for p in out.get("plots", []):
@@ -249,6 +259,8 @@ def _add_experiment(sub) -> None:
     ls = esub.add_parser("link-sweep", help="SMC vs PID takeoff/hold/land over a grid of link loss and delay")
     ls.add_argument("--losses", default="0,0.1,0.2,0.3", help="loss probabilities, each way")
     ls.add_argument("--delays-ms", default="0,10,25,50", help="one-way delays [ms] (+-30%% jitter)")
+    ls.add_argument("--controllers", default="smc,pid",
+                    help="comma-separated: smc, pid, plug-ins package.module:Class (default smc,pid)")
     ls.add_argument("--seed", type=int, default=0)
     ls.add_argument("--json", metavar="FILE")
     ls.add_argument("--plots", metavar="DIR")

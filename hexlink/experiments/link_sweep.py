@@ -23,6 +23,7 @@ from pathlib import Path
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot
 from firmware_model.control.gains import load_preset
+from firmware_model.control.loader import is_plugin_spec, load_controller
 from firmware_model.interface import Mode
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
@@ -40,10 +41,11 @@ HOLD_S = 10.0
 def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
     vehicle, airframe = load_vehicle(), load_fc_airframe()
     preset, settings = load_preset("default"), load_flight_settings()
-    store = ParamStore(parameter_table(preset.smc, preset.pid, settings, controller, RATE_HZ, 1))
+    plugin = load_controller(controller, airframe) if is_plugin_spec(controller) else None
+    store = ParamStore(parameter_table(preset.smc, preset.pid, settings, "smc" if plugin else controller, RATE_HZ, 1))
     store.set("HX_FS_SENS_S", 10.0)                      # keep the failsafe out of it: laws only
     clock = [0.0]
-    ap = Autopilot(airframe, preset.smc, preset.pid, store, RATE_HZ, wall_clock=lambda: clock[0])
+    ap = Autopilot(airframe, preset.smc, preset.pid, store, RATE_HZ, wall_clock=lambda: clock[0], plugin=plugin)
     sim = Simulator(vehicle, "rigid_body", 1.0 / (RATE_HZ * SUBSTEPS))
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     down, up = FaultModel(spec, 0), FaultModel(spec, 1)

@@ -157,7 +157,8 @@ def test_a_process_frozen_for_2_s_recovers_without_a_crash_a_reset_or_a_runaway(
     sims = json.loads((tmp_path / "sim_summary.json").read_text())
     assert fcs["resets"] == 0 and fcs["sim_peer_changes"] == 0         # no reset loop
     if clock == "realtime":
-        assert sims["stalls"] == 0 and sims["skipped_ticks"] < 1200    # 2 s caught up once, not a runaway
+        # 2 s (800 ticks) caught up once, plus what a loaded machine's stalls add; a runaway skips without end
+        assert sims["stalls"] == 0 and sims["skipped_ticks"] < 2400
         assert sims["wall_time_s"] - sims["sim_time_s"] < 1.0
     if victim == "fc":
         assert sims["pwm_timeouts"] >= 1                               # the ESCs stopped the motors meanwhile

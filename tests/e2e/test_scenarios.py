@@ -24,7 +24,7 @@ def scenario_run(*args: str, timeout: float = 400.0) -> subprocess.CompletedProc
 
 
 def test_the_shipped_library_passes_with_smc_and_pid_or_fails_only_where_it_says_why(tmp_path):
-    r = scenario_run("--library", "--controllers", "smc,pid", "--workers", "4", "--instance-start", "240",
+    r = scenario_run("--library", "--controllers", "smc,pid", "--workers", "2", "--instance-start", "240",
                      "--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml"))
     out = json.loads((tmp_path / "r.json").read_text())
     verdicts = {s["name"]: s["verdict"] for s in out["scenarios"]}

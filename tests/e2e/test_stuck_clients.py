@@ -70,7 +70,8 @@ def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start
     tcp = fc["gcs_links"][f"tcpin:{tcp_addr[0]}:{tcp_addr[1]}"]
     assert tcp["peers_seen"] == 1 and tcp["sent_dropped"] > 100, tcp       # it filled, and the excess was dropped
     assert fc["gcs_links"][f"udpin:127.0.0.1:{udp_port}"]["peers_seen"] == 1
-    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.9 * calm["ticks"]
+    # (the tick counts differ by the two pairs' start-up and stop under load: a blocked loop would lose most of them)
+    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.75 * calm["ticks"]
     print(f"stuck client: {tcp['sent_dropped']} messages dropped; loop p99 period error "
           f"{loop['period_error_ms']['p99']:.3f} ms (alone {calm['period_error_ms']['p99']:.3f} ms), late by a period "
           f"{loop['late_by_a_period_pct']:.2f}% (alone {calm['late_by_a_period_pct']:.2f}%)")

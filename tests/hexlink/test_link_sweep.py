@@ -15,3 +15,20 @@ def test_link_sweep_flies_each_cell_and_draws_the_heat_map(tmp_path):
     assert (tmp_path / "link_sweep.png").stat().st_size > 20_000
     text = format_link_sweep(out)
     assert "SMC" in text and "PID" in text and "25 ms" in text
+
+
+def test_a_plug_in_controller_flies_the_sweep_through_the_same_autopilot():
+    from hexlink.experiments.link_sweep import fly_cell, format_link_sweep
+    spec = "examples.my_controller:CascadedPD"
+    cell = fly_cell(spec, 0.1, 0.0, seed=1)
+    assert cell["controller"] == spec and cell["success"] and cell["hold_max_error_m"] < 0.05
+    out = {"losses": [0.1], "delays_ms": [0.0], "controllers": [spec], "cells": [cell]}
+    assert spec.upper() in format_link_sweep(out)
+
+
+def test_link_sweep_refuses_a_controller_it_cannot_import(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "hexlink", "experiment", "link-sweep", "--controllers", "nowhere.mod:X"],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and "cannot import 'nowhere.mod'" in r.stderr
