@@ -28,7 +28,8 @@ def test_the_shipped_library_passes_with_smc_and_pid_or_fails_only_where_it_says
                      "--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml"))
     out = json.loads((tmp_path / "r.json").read_text())
     verdicts = {s["name"]: s["verdict"] for s in out["scenarios"]}
-    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    failed = [s for s in out["scenarios"] if s["verdict"] not in ("PASS", "XFAIL")]
+    assert r.returncode == 0 and not failed, json.dumps(failed, indent=1)[-6000:] + r.stderr[-2000:]
     assert len(verdicts) == 2 * len(library())
     assert all(v in ("PASS", "XFAIL") for v in verdicts.values()), verdicts
     assert all(v == "PASS" for name, v in verdicts.items() if "controller=smc" in name), verdicts

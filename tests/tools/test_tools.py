@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -70,7 +71,7 @@ def test_profile_tick_splits_a_tick():
     assert r.returncode == 0, r.stderr
     out = r.stdout
     assert "us per tick without the profiler" in out and "codec (precompiled)" in out and "sim/plants.py" in out
-    assert "by part (us per tick): physics" in out, "physics is the largest part of an in-process tick"
+    assert re.search(r"by part \(us per tick\): .*physics \d+\.\d", out), out
     assert len(out.strip().splitlines()) == 15
 
 
