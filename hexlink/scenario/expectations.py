@@ -15,6 +15,7 @@ from hexlink.scenario.spec import Expect
 
 FAILSAFE_WORDS = ("failsafe", "fail-safe")
 ON_GROUND_M = 0.05
+ATTITUDE_COLUMNS = {"roll": 7, "pitch": 8, "yaw": 9}     # hexlink.link.logs.STATE_COLUMNS (ZYX Euler, NWU / FLU)
 
 
 @dataclass(frozen=True)
@@ -41,12 +42,16 @@ def judge(e: Expect, states: np.ndarray, flown, log_dir: Path) -> Check:
         return Check(e, False, f"step {e.after!r} never ran")
     t = states[:, 0]
     w = (t >= lo) & (t <= hi)
-    if e.what in ("altitude", "position", "landed", "chattering") and not w.any():
+    if e.what in ("altitude", "attitude", "position", "landed", "chattering") and not w.any():
         return Check(e, False, f"no state in {lo:.1f}-{hi:.1f} s (the flight lasted {t[-1] if len(t) else 0:.1f} s)")
     if e.what == "altitude":
         z = states[w, 3]
         zmin, zmax = float(z.min()), float(z.max())
         return Check(e, e.min <= zmin and zmax <= e.max, f"z {zmin:.3f}..{zmax:.3f} m")
+    if e.what == "attitude":
+        a = np.degrees(states[w, ATTITUDE_COLUMNS[e.axis]])
+        amin, amax = float(a.min()), float(a.max())
+        return Check(e, e.min <= amin and amax <= e.max, f"{e.axis} {amin:.3f}..{amax:.3f} deg")
     if e.what == "position":
         n, east, up = e.target
         # the state log is NWU: north = x, east = -y, up = z

@@ -49,6 +49,7 @@ ACTIONS: dict[str, tuple[int, str]] = {
 EXPECTATIONS = {
     "altitude": "the true altitude stays within [min, max] over the window",
     "position": "the true position stays within max metres of target (north, east, up) over the window",
+    "attitude": "the true roll, pitch or yaw (axis) stays within [min, max] degrees over the window",
     "touchdown": "the vertical speed at touchdown is at most max [m/s] (the last touchdown of the flight)",
     "disarmed": "the vehicle reports itself disarmed by to_s (triggered = false: it never does in the window)",
     "mode": "the vehicle reports mode `mode` within the window (triggered = false: never)",
@@ -56,6 +57,7 @@ EXPECTATIONS = {
     "chattering": "the chattering index of the motor commands (mean total variation, us/s) is at most max",
     "landed": "the vehicle is on the ground (altitude below 5 cm, not moving) at the end of the window",
 }
+ATTITUDE_AXES = ("roll", "pitch", "yaw")
 # sitl options a scenario may not set: the runner owns them
 RUNNER_OWNED = ("instance", "duration", "log_dir", "disturbances", "gcs", "firmware", "ardupilot_bin")
 
@@ -90,11 +92,14 @@ class Expect:
     max: float | None = None
     target: tuple[float, float, float] | None = None
     mode: str | None = None
+    axis: str | None = None             # attitude: roll, pitch or yaw
     triggered: bool = True
 
     def describe(self) -> str:
         window = f"{self.from_s:g}-{self.to_s:g} s" + (f" after {self.after}" if self.after else "")
-        bounds = {"altitude": f"z in [{self.min}, {self.max}] m", "position": f"within {self.max} m of {self.target}",
+        bounds = {"altitude": f"z in [{self.min}, {self.max}] m",
+                  "attitude": f"{self.axis} in [{self.min}, {self.max}] deg",
+                  "position": f"within {self.max} m of {self.target}",
                   "touchdown": f"<= {self.max} m/s", "chattering": f"<= {self.max} us/s",
                   "mode": f"{'' if self.triggered else 'never '}{self.mode}",
                   "failsafe": "a failsafe" if self.triggered else "no failsafe",
@@ -230,8 +235,10 @@ def _check(sc: Scenario) -> None:
             raise ScenarioError(f"{where}: after = {e.after!r} is not the id of a step")
         if not e.from_s <= e.to_s:
             raise ScenarioError(f"{where}: from_s must not be after to_s")
-        need = {"altitude": ("min", "max"), "position": ("max", "target"), "touchdown": ("max",),
-                "chattering": ("max",), "mode": ("mode",)}.get(e.what, ())
+        if e.what == "attitude" and e.axis not in ATTITUDE_AXES:
+            raise ScenarioError(f"{where}: attitude needs axis = roll, pitch or yaw")
+        need = {"altitude": ("min", "max"), "attitude": ("min", "max"), "position": ("max", "target"),
+                "touchdown": ("max",), "chattering": ("max",), "mode": ("mode",)}.get(e.what, ())
         missing = [k for k in need if getattr(e, k) is None]
         if missing:
             raise ScenarioError(f"{where}: {e.what} needs {', '.join(missing)}")

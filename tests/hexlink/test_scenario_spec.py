@@ -22,7 +22,8 @@ BASE = {"name": "t", "duration_s": 10.0}
 def test_every_shipped_scenario_parses_says_what_it_is_and_checks_something():
     paths = library()
     assert {p.stem for p in paths} >= {"takeoff-hold-land", "guided-move", "rtl", "gcs-loss", "sensor-link-loss",
-                                      "link-blackout", "wind-gust", "paper-step", "paper-loss-of-lift"}
+                                      "link-blackout", "wind-gust", "paper-step", "paper-loss-of-lift",
+                                      "paper-attitude-steps"}
     for p in paths:
         sc = load(p)
         assert sc.name == p.stem and len(sc.description) > 40 and sc.expect, p
@@ -46,6 +47,8 @@ def test_every_shipped_scenario_parses_says_what_it_is_and_checks_something():
     ({"expect": [{"what": "altitude", "min": 1}]}, "altitude needs max"),
     ({"expect": [{"what": "position", "max": 1}]}, "position needs target"),
     ({"expect": [{"what": "mode"}]}, "mode needs mode"),
+    ({"expect": [{"what": "attitude", "min": 1, "max": 2}]}, "attitude needs axis = roll, pitch or yaw"),
+    ({"expect": [{"what": "attitude", "axis": "roll", "max": 2}]}, "attitude needs min"),
     ({"expect": [{"what": "landed", "from_s": 5, "to_s": 1}]}, "from_s must not be after to_s"),
     ({"expect": [{"what": "landed", "after": "x"}]}, "not the id of a step"),
     ({"expect": [{"what": "altitude", "min": "low", "max": 2}]}, "expected a number"),
@@ -105,6 +108,11 @@ def test_altitude_position_touchdown_and_landed_are_judged_on_the_true_state(tmp
     assert td.passed and math.isclose(float(td.measured.split()[0]), 0.5, abs_tol=0.01)
     assert judge(Expect("landed", from_s=31, to_s=34), s, flown, tmp_path).passed
     assert not judge(Expect("landed", from_s=10, to_s=12), s, flown, tmp_path).passed
+    s[:, 7] = np.radians(np.where(t > 3, 5.0, 0.0))                    # a 5 degree roll step at 3 s
+    roll = judge(Expect("attitude", axis="roll", from_s=4, to_s=30, min=4.9, max=5.1), s, flown, tmp_path)
+    assert roll.passed and roll.measured == "roll 5.000..5.000 deg"
+    assert not judge(Expect("attitude", axis="roll", from_s=0, to_s=30, min=4.9, max=5.1), s, flown, tmp_path).passed
+    assert judge(Expect("attitude", axis="pitch", min=-0.1, max=0.1), s, flown, tmp_path).passed
     late = judge(Expect("altitude", from_s=40, to_s=50, min=0, max=1), s, flown, tmp_path)
     assert not late.passed and "no state" in late.measured
 
@@ -152,5 +160,5 @@ def test_reports_say_pass_fail_and_known_failures_with_the_figures(tmp_path):
 
 
 def test_every_expectation_kind_is_documented_and_judged():
-    assert set(EXPECTATIONS) == {"altitude", "position", "touchdown", "disarmed", "mode", "failsafe", "chattering",
-                                 "landed"}
+    assert set(EXPECTATIONS) == {"altitude", "attitude", "position", "touchdown", "disarmed", "mode", "failsafe",
+                                 "chattering", "landed"}
