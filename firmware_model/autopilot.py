@@ -49,6 +49,9 @@ STILL_MPS = 0.15
 AT_TARGET_M = 0.5
 INTEGRATE_WITHIN_M = 1.0       # the position loop's integrator runs only this close to the target
 INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
+CRASH_ANGLE_RAD = math.radians(30.0)   # ArduCopter's crash check: this far off the attitude demand ...
+CRASH_CLIMB_MPS = 0.5                  # ... not climbing faster than this ...
+CRASH_TRIGGER_S = 2.0                  # ... for this long (simulated time): "Crash: disarming"
 
 
 class BlendedController:
@@ -126,6 +129,8 @@ class Autopilot:
         self.vel_int = [0.0, 0.0]
         self.armed_at = 0.0
         self.still_since: float | None = None
+        self.crash_s = 0.0                        # the crash check's leaky sum of seconds off and not climbing
+        self.crashes = 0
         self.pwm: tuple[int, ...] = (self.esc_min,) * 6
         self._messages: list[tuple[int, str]] = []   # (MAV_SEVERITY, text) for STATUSTEXT
         self._changed = False                        # armed or mode changed: the GCS sends a heartbeat now
@@ -223,7 +228,7 @@ class Autopilot:
         self.notify(6, "Arming motors")
         return ACCEPTED
 
-    def disarm(self, force: bool = False, why: str = "Disarming motors") -> Result:
+    def disarm(self, force: bool = False, why: str = "Disarming motors", severity: int = 6) -> Result:
         if not self.armed:
             return ACCEPTED
         if self.landed != Landed.ON_GROUND and not force:
@@ -231,7 +236,8 @@ class Autopilot:
         self.armed = False
         self._changed = True
         self.landed = Landed.ON_GROUND if self._on_ground() else self.landed
-        self.notify(6, why)
+        self.crash_s = 0.0
+        self.notify(severity, why)
         return ACCEPTED
 
     def set_mode(self, number: int) -> Result:
@@ -380,10 +386,26 @@ class Autopilot:
             self.disarm(why="Land complete: disarming")
             self.pwm = (self.esc_min,) * 6
             return list(self.pwm)
+        if self._crashed(frame, sp):
+            self.crashes += 1
+            self.disarm(force=True, why="Crash: disarming", severity=0)          # MAV_SEVERITY_EMERGENCY
+            self.pwm = (self.esc_min,) * 6
+            return list(self.pwm)
         self._last_meas = measurement_from_frame(frame)
         self._last_sp = sp
         self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s, self.t)))
         return list(self.pwm)
+
+    def _crashed(self, f: SensorFrame, sp: Setpoint) -> bool:
+        """ArduCopter's crash check (FS_CRASH_CHECK): armed in the air, the attitude more than 30 degrees off what
+        the controller is asked for and not climbing, for 2 s of simulated time. A vehicle tumbling on the ground
+        passes through level now and then, so the time is a leaky sum (down as fast as up), not a strict run."""
+        if not self.settings.crash_check:
+            return False
+        off = abs(f.roll - sp.roll) > CRASH_ANGLE_RAD or abs(f.pitch - sp.pitch) > CRASH_ANGLE_RAD
+        dt = self.period_s
+        self.crash_s = self.crash_s + dt if off and f.vz <= CRASH_CLIMB_MPS else max(0.0, self.crash_s - dt)
+        return self.crash_s >= CRASH_TRIGGER_S
 
     def _on_ground_tick(self) -> tuple[int, ...]:
         self.law.controller.reset()

@@ -83,6 +83,8 @@ class ScriptedFlight:
     parameters work, commands are refused (the scripted reference is flying, armed, in GUIDED, from
     start-up)."""
 
+    crashes = 0                   # a scripted flight has no crash check (it flies the reference whatever happens)
+
     REFUSAL = "Scripted reference flight: commands are off"
 
     def __init__(self, core: FlightCore, wall_clock=time.monotonic):

@@ -58,6 +58,8 @@ class FlightSoftware(Protocol):
     never raise on a bad value; messages for ground stations (MAV_SEVERITY, text) queue until drained."""
 
     # --- the sim link (the controller process) -------------------------------------------------------
+    crashes: int                  # how often the crash check disarmed the vehicle
+
     def step(self, t_us: int, frame: SensorFrame, received_wall: float | None = None) -> list[int]:
         """One controller tick with the sensor frame of simulation time ``t_us``: six PWMs [us]."""
         ...

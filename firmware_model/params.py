@@ -63,6 +63,7 @@ FLIGHT_PARAMS = (
     ("HX_FS_SENS_THR", "sensor_fs_throttle", 1.0, "", 0.5, 1.0, "blind descent thrust / hover thrust"),
     ("FS_GCS_ENABLE", "gcs_fs_enable", 1.0, "", 0, 1, "1: LAND when the GCS heartbeat is lost in flight"),
     ("FS_GCS_TIMEOUT", "gcs_fs_timeout_s", 1.0, "s", 1, 120, "seconds without a GCS heartbeat = GCS lost"),
+    ("FS_CRASH_CHECK", "crash_check", 1.0, "", 0, 1, "1: disarm after 2 s tilted 30 deg off the demand, not climbing"),
 )
 
 

@@ -338,6 +338,7 @@ class FcProcess:
                "sim_peer_changes": self.peer.changes,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
                "gcs_links": self.gcs.link_summary(wall),
+               "crashes": self.flight.crashes,
                "exit": self.exit_reason}
         self.rx_stats.rejected = self._rejected()
         out["link_in"] = self.rx_stats.summary(wall)

@@ -32,6 +32,7 @@ class FlightSettings:
     sensor_fs_throttle: float = 0.9
     gcs_fs_enable: float = 1.0
     gcs_fs_timeout_s: float = 5.0
+    crash_check: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

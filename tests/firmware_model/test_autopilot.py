@@ -794,3 +794,59 @@ def test_position_hold_against_wind_and_a_push(controller):
     assert drift < 0.6
     assert xy_dist(samples[-1].f, 0.0, 0.0) < 0.25
     assert all(abs(s.f[2] - 5.0) < 0.3 for s in samples)
+
+
+# --- the crash check (FS_CRASH_CHECK) ------------------------------------------------------------------------------
+
+def _texts(ap: Autopilot) -> list[tuple[int, str]]:
+    return ap.drain_messages()
+
+
+def test_absurd_gains_crash_the_vehicle_and_the_crash_check_disarms_it():
+    """SMC_RLL_KD 10000 and SMC_RLL_LAMBDA 1000 are accepted (in range) but cannot fly: the vehicle flips and
+    falls; the crash check disarms it 2 s after it is 30 degrees off its demand and not climbing."""
+    rig = Rig()
+    rig.take_off(5.0, 8.0)
+    _texts(rig.ap)
+    assert rig.store.set("SMC_RLL_KD", 10000) and rig.store.set("SMC_RLL_LAMBDA", 1000)
+    samples = rig.run(10.0, until=lambda s: not s.armed)
+    texts = _texts(rig.ap)
+    assert not rig.ap.armed and (0, "Crash: disarming") in texts, texts
+    assert rig.ap.crashes == 1 and rig.ap.pwm == (rig.ap.esc_min,) * 6
+    tilted = [s for s in samples if max(abs(s.f[6]), abs(s.f[7])) > math.radians(30)]
+    assert tilted and samples[-1].t - tilted[0].t >= 2.0 - 1e-9        # not before 2 s of the condition
+    assert samples[-1].t - tilted[0].t < 6.0
+
+
+def test_no_crash_check_when_it_is_off_and_none_in_an_ordinary_flight():
+    rig = Rig(FS_CRASH_CHECK=0)
+    rig.take_off(5.0, 8.0)
+    assert rig.store.set("SMC_RLL_KD", 10000) and rig.store.set("SMC_RLL_LAMBDA", 1000)
+    rig.run(6.0)
+    assert rig.ap.armed and rig.ap.crashes == 0                         # lying on the ground, armed: as before
+    calm = Rig()
+    calm.take_off(5.0, 8.0)
+    assert calm.ap.set_mode(Mode.LAND) == Result("accepted")
+    calm.run(15.0, until=lambda s: not s.armed)
+    assert calm.ap.crashes == 0 and not calm.ap.armed
+
+
+def test_a_motor_signal_blackout_that_drops_the_vehicle_level_is_no_crash():
+    """The ESCs stop (no motor signal) for 1.5 s while the vehicle is rolled 40 degrees: it falls from 2 m and the
+    ground levels it; that is a hard landing, not a crash (never 2 s off its demand), so it stays armed and climbs
+    back once the signal returns. (On a vehicle that stays on its side, the check fires: the absurd-gains test.)"""
+    rig = Rig()
+    rig.take_off(2.0, 6.0)
+    _texts(rig.ap)
+    rig.sim.x = rig.sim.plant.apply_jump(rig.sim.x, (0.0, 0.0, 0.0), (math.radians(40), 0.0, 0.0))
+    lowest = math.inf
+    for _ in range(int(1.5 * RATE)):                                   # 1.5 s with the motors stopped
+        rig.clock[0] = rig.k / RATE
+        rig.ap.step(frame_time_us(rig.k, RATE), rig.sim.sensor_frame())
+        rig.sim.set_pwm([1000] * 6)
+        rig.sim.advance(2)
+        rig.k += 1
+        lowest = min(lowest, rig.f[2])
+    rig.run(8.0)
+    assert lowest == 0.0 and rig.ap.armed and rig.ap.crashes == 0
+    assert abs(rig.f[2] - 2.0) < 0.05 and not any("Crash" in t for _, t in _texts(rig.ap))

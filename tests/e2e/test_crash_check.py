@@ -1,0 +1,23 @@
+"""The crash check over real MAVLink: absurd but accepted gains flip the vehicle, and the autopilot says
+"Crash: disarming", stops the motors and counts it. Instance 189; every wait bounded."""
+
+from __future__ import annotations
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def test_absurd_gains_set_by_a_ground_station_end_in_crash_disarming(start_pair, ground_station):
+    pair = start_pair(instance=189, speedup=2.0)
+    v = ground_station(189)
+    v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
+    assert v.set_mode("GUIDED") == 0 and v.arm() == 0 and v.takeoff(5) == 0
+    v.wait(lambda v: v.altitude_m > 4.8, 30, "5 m")
+    assert v.param_set("SMC_RLL_KD", 10000) == 10000 and v.param_set("SMC_RLL_LAMBDA", 1000) == 1000
+    v.wait(lambda v: any("Crash: disarming" in t for t in v.statustexts), 30, "the crash check")
+    v.wait(lambda v: not v.armed, 5, "disarmed")
+    v.close()
+    pair.stop()
+    summary = pair.flight().summary["fc"]
+    assert summary["crashes"] == 1
