@@ -96,6 +96,10 @@ def isa_density_ratio(altitude_m: float) -> float:
 class ArduCopterChild(Child):
     """ArduCopter as a ``Child``: stopped with SIGINT (it has ignored SIGTERM), then SIGKILL by ``join``."""
 
+    def __init__(self, key: str, argv: list[str], echo: bool, env: dict[str, str] | None = None):
+        super().__init__(key, argv, echo, env)
+        self.name = "ArduCopter"
+
     def stop(self) -> None:
         if self.proc.poll() is None:
             try:
@@ -317,23 +321,16 @@ class ArduPilotPair(Processes):
                 self.run_dir = Path(self._temp_dir)
             self.defaults = self._defaults(self.run_dir)
             if o.gcs_faults is not None:
-                relay = self.children["gcs_relay"] = Child("gcs_relay", o.relay_argv("gcs_relay"), self.echo, o.env)
-                if not relay.wait_for("relay ready", timeout):
-                    raise LaunchError(self._failure(relay, "did not start"))
+                self._launch("gcs_relay", o.relay_argv("gcs_relay"), "relay ready", timeout)
             if o.log_dir:
                 from hexlink.launcher import GCS_RELAY_PORT
                 target = ("127.0.0.1", inst.port(GCS_RELAY_PORT)) if o.gcs_faults is not None else inst.gcs_udp_addr
                 self.tap = GcsTap(("127.0.0.1", inst.port(GCS_TAP_PORT)), target,
                                   Path(o.log_dir) / f"gcs_udp_{target[1]}.tlog")
                 self.tap.start()
-            sim = self.children["sim"] = Child("sim", self.sim_argv(), self.echo, o.env)
-            if not sim.wait_for("sim ready", timeout):
-                raise LaunchError(self._failure(sim, "did not start"))
-            ap = self.children["fc"] = ArduCopterChild("fc", self.arducopter_argv(), self.echo)
-            ap.name = "ArduCopter"
-            if not sim.wait_for("sim linked", timeout):
-                dead = next((c for c in self.children.values() if c.proc.poll() is not None), ap)
-                raise LaunchError(self._failure(dead, "did not link"))
+            sim = self._launch("sim", self.sim_argv(), "sim ready", timeout)
+            ap = self._launch("fc", self.arducopter_argv(), None, timeout, child=ArduCopterChild, env={})
+            self._await_link(sim, timeout, ap)
         except BaseException:
             self.stop()
             raise

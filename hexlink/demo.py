@@ -86,11 +86,9 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
     finally:
         if vehicle:
             vehicle.close()
-        dead = pair.poll_dead()
-        pair.stop()
-    flight = pair.flight()
-    if dead is not None and failed is None:
-        failed = dead.describe_exit()
+        flight, died = pair.finish()
+    if failed is None:
+        failed = died
     summary = _summary(flight, steps, gcs_rx, gcs_rate)
     summary["result"] = "ok" if failed is None else f"FAILED: {failed}"
     write_json(out / "demo.json", summary)

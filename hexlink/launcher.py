@@ -12,6 +12,7 @@ claim until the pair stops; every pair also claims its instance when it can, so 
 
 from __future__ import annotations
 
+import abc
 import collections
 import dataclasses
 import json
@@ -250,7 +251,7 @@ class Flight:
     iae: dict[str, float] = field(default_factory=dict)
 
 
-class Processes:
+class Processes(abc.ABC):
     """Child processes started, watched and stopped together (``Pair``; ``hexlink.ardupilot.ArduPilotPair``):
     a context manager that stops them, ``poll_dead``, and the flight's summaries merged from the log directory."""
 
@@ -314,8 +315,34 @@ class Processes:
                 self.children.clear()
                 self._claim_free(taken + 1)
 
+    @abc.abstractmethod
     def _start(self, timeout: float) -> None:
-        raise NotImplementedError
+        """Start the processes in order (``_launch``, ``_await_link``); on any failure stop them and raise."""
+
+    def _launch(self, key: str, argv: list[str], ready: str | None, timeout: float, child: type[Child] = Child,
+                env: dict[str, str] | None = None) -> Child:
+        """Start one process as ``children[key]``; with ``ready``, wait for that line or name why it never came."""
+        c = self.children[key] = child(key, argv, self.echo, self.opts.env if env is None else env)
+        if ready is not None and not c.wait_for(ready, timeout):
+            raise LaunchError(self._failure(c, "did not start"))
+        return c
+
+    def _await_link(self, sim: Child, timeout: float, suspect: Child) -> None:
+        """Wait for the simulator's first answered frame; if it never comes, name a dead process (else ``suspect``)."""
+        if not sim.wait_for("sim linked", timeout):
+            dead = next((c for c in self.children.values() if c.proc.poll() is not None), suspect)
+            raise LaunchError(self._failure(dead, "did not link"))
+
+    def finish(self) -> tuple[Flight, str | None]:
+        """Stop every process and merge the flight; with it, how a process that died before being asked to
+        ended (None if none did)."""
+        dead = self.poll_dead()
+        self.stop()
+        return self.flight(), dead.describe_exit() if dead is not None else None
+
+    @abc.abstractmethod
+    def flight(self) -> Flight:
+        """The summaries merged into flight.json (after the processes stopped)."""
 
     def __enter__(self):
         return self
@@ -377,18 +404,12 @@ class Pair(Processes):
         if self.opts.log_dir:
             Path(self.opts.log_dir).mkdir(parents=True, exist_ok=True)
         try:
-            fc = self.children["fc"] = Child("fc", self.opts.fc_argv(), self.echo, self.opts.env)
-            if not fc.wait_for("fc ready", timeout):
-                raise LaunchError(self._failure(fc, "did not start"))
+            self._launch("fc", self.opts.fc_argv(), "fc ready", timeout)
             for key, spec in (("relay", self.opts.faults), ("gcs_relay", self.opts.gcs_faults)):
                 if spec is not None:
-                    relay = self.children[key] = Child(key, self.opts.relay_argv(key), self.echo, self.opts.env)
-                    if not relay.wait_for("relay ready", timeout):
-                        raise LaunchError(self._failure(relay, "did not start"))
-            sim = self.children["sim"] = Child("sim", self.opts.sim_argv(), self.echo, self.opts.env)
-            if not sim.wait_for("sim linked", timeout):
-                dead = next((c for c in self.children.values() if c.proc.poll() is not None), sim)
-                raise LaunchError(self._failure(dead, "did not link"))
+                    self._launch(key, self.opts.relay_argv(key), "relay ready", timeout)
+            sim = self._launch("sim", self.opts.sim_argv(), None, timeout)
+            self._await_link(sim, timeout, sim)
         except BaseException:
             self.stop()
             raise

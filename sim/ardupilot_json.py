@@ -46,7 +46,7 @@ from typing import NamedTuple
 
 from hexlink.link.airframe import Rotors
 from hexlink.link.clock import StopFlag, Stopped
-from hexlink.link.config import ConfigError, apply_overrides, from_dict, load_toml
+from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
 from hexlink.link.kinematics import euler_to_quat
@@ -54,7 +54,8 @@ from hexlink.link.logs import StateLog, write_json
 from hexlink.link.stats import Histogram, percentiles_ms
 from hexlink.link.udp import MAX_DATAGRAM, LinkError, UdpLink
 from hexlink.link.wire import PWM_VALID_US
-from sim.disturbances import DisturbanceSpec, paper_disturbance
+from sim.disturbances import DisturbanceSpec
+from sim.disturbances import from_options as disturbances_from_options
 from sim.imu import Imu, ImuNoiseSpec, gyro_frd
 from sim.noise import NoiseSpec
 from sim.options import SimOptions
@@ -367,13 +368,7 @@ class PeerSilent(RuntimeError):
 
 def build_physics(opts: SimOptions, state_log: Path | None) -> JsonPhysics:
     vehicle = apply_overrides(load_vehicle(opts.vehicle), list(opts.vehicle_set), "vehicle")
-    if opts.disturbances:
-        dist = from_dict(DisturbanceSpec, load_toml(opts.disturbances), opts.disturbances)
-    elif opts.paper_disturbance:
-        dist = paper_disturbance(opts.paper_disturbance, vehicle.body.mass_kg, vehicle.body.gravity_mps2,
-                                 opts.disturbance_time)
-    else:
-        dist = DisturbanceSpec()
+    dist = disturbances_from_options(opts, vehicle.body.mass_kg, vehicle.body.gravity_mps2)
     noise = NoiseSpec(seed=opts.seed) if opts.noise else None
     imu_noise = ImuNoiseSpec(seed=opts.seed) if opts.noise else None
     return JsonPhysics(vehicle, opts.plant, dist, noise, imu_noise, opts.physics_substeps or 1, state_log)

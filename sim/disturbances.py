@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hexlink.link.config import ConfigError, from_dict
+from hexlink.link.config import ConfigError, from_dict, load_toml
 
 INF = math.inf
 NO_DISTURBANCE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -137,3 +137,13 @@ def paper_disturbance(kind: str, mass_kg: float, gravity_mps2: float, t_d: float
         return DisturbanceSpec(forces=(ForceTorque(t_d, torque_Nm=(deg, deg, deg)),),
                                thrust=(ThrustScale(t_d, 0.7),))
     raise ConfigError(f"unknown paper disturbance {kind!r}; expected none, jump, load, loss or noise")
+
+
+def from_options(opts, mass_kg: float, gravity_mps2: float) -> DisturbanceSpec:
+    """The schedule the simulator's options (``sim.options.SimOptions``) ask for: ``--disturbances FILE``, else
+    ``--paper-disturbance`` at ``--disturbance-time`` for this vehicle, else none."""
+    if opts.disturbances:
+        return from_dict(DisturbanceSpec, load_toml(opts.disturbances), opts.disturbances)
+    if opts.paper_disturbance:
+        return paper_disturbance(opts.paper_disturbance, mass_kg, gravity_mps2, opts.disturbance_time)
+    return DisturbanceSpec()

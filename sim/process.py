@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from hexlink.link.clock import DeadlineLoop, Pacer, StopFlag, Stopped, freeze_startup_objects, loop_profile
-from hexlink.link.config import ConfigError, apply_overrides, from_dict, load_toml
+from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import Instance, format_addr, parse_addr, resolve_addr
 from hexlink.link.linkstats import LinkStats
@@ -39,7 +39,7 @@ from hexlink.link.wire import (
     frame_time_us,
     statustext,
 )
-from sim.disturbances import DisturbanceSpec, paper_disturbance
+from sim.disturbances import from_options as disturbances_from_options
 from sim.noise import NoiseSpec
 from sim.options import SimOptions
 from sim.params import load_vehicle
@@ -71,13 +71,7 @@ class SimProcess:
                       args.physics_substeps if args.physics_substeps is not None else rates.physics_substeps)
         self.rates = rates
         vehicle = apply_overrides(load_vehicle(args.vehicle), list(args.vehicle_set), "vehicle")
-        if args.disturbances:
-            dist = from_dict(DisturbanceSpec, load_toml(args.disturbances), args.disturbances)
-        elif args.paper_disturbance:
-            dist = paper_disturbance(args.paper_disturbance, vehicle.body.mass_kg, vehicle.body.gravity_mps2,
-                                     args.disturbance_time)
-        else:
-            dist = DisturbanceSpec()
+        dist = disturbances_from_options(args, vehicle.body.mass_kg, vehicle.body.gravity_mps2)
         noise = NoiseSpec(seed=args.seed) if args.noise else None
         self.sim = Simulator(vehicle, args.plant, rates.physics_dt, dist, noise)
         self.codec = Codec(inst.system_id, SIM_COMPONENT_ID, mavlink2_only=True)

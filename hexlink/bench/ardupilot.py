@@ -23,8 +23,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from hexlink.ardupilot import FAST_SPEEDUP, ArduCopterChild, ArduPilotPair, arducopter_command, parm_files
-from hexlink.launcher import Pair, PairOptions
+from hexlink.ardupilot import FAST_SPEEDUP, ArduCopterChild, arducopter_command, parm_files
+from hexlink.launcher import PairOptions, make_pair
 from hexlink.link.endpoints import Instance
 
 BENCH_INSTANCE = 75
@@ -94,29 +94,31 @@ def own_physics(binary: str, speedup: float, sim_rate_hz: int | None, seconds: f
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
+def _pair_rate(opts: PairOptions, seconds: float, warmup_s: float) -> dict:
+    """``_clock_rate`` of a pair (hexlink's own, or ArduCopter on hexlink's physics), started and stopped here."""
+    ardupilot = opts.firmware == "ardupilot"
+    pair = make_pair(opts)
+    pair.start()
+    try:
+        pids = {"sim": pair.children["sim"].proc.pid, "arducopter" if ardupilot else "fc": pair.children["fc"].proc.pid}
+        return _clock_rate(opts.instance, pids, seconds, ardupilot, warmup_s)
+    finally:
+        pair.stop()
+
+
 def on_hexlink(binary: str, speedup: float, seconds: float, instance: int, logs: bool = False,
                warmup_s: float = WARMUP_S) -> dict:
     tmp = tempfile.mkdtemp(prefix="hexlink-bench-logs-") if logs else None
-    pair = ArduPilotPair(PairOptions.of(instance=instance, firmware="ardupilot", ardupilot_bin=binary,
-                                        speedup=speedup, quiet=True, log_dir=tmp))
-    pair.start()
     try:
-        return _clock_rate(instance, {"sim": pair.children["sim"].proc.pid, "arducopter": pair.children["fc"].proc.pid},
-                           seconds, True, warmup_s)
+        return _pair_rate(PairOptions.of(instance=instance, firmware="ardupilot", ardupilot_bin=binary,
+                                         speedup=speedup, quiet=True, log_dir=tmp), seconds, warmup_s)
     finally:
-        pair.stop()
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
 def hexlink_pair(seconds: float, instance: int, warmup_s: float = WARMUP_S) -> dict:
-    pair = Pair(PairOptions.of(instance=instance, speedup=0.0, quiet=True))
-    pair.start()
-    try:
-        return _clock_rate(instance, {"sim": pair.children["sim"].proc.pid, "fc": pair.children["fc"].proc.pid},
-                           seconds, False, warmup_s)
-    finally:
-        pair.stop()
+    return _pair_rate(PairOptions.of(instance=instance, speedup=0.0, quiet=True), seconds, warmup_s)
 
 
 OWN = ((20.0, None), (50.0, None), (50.0, 800), (0.0, 800))   # (speedup (0: max), SIM_RATE_HZ or None: 1200)

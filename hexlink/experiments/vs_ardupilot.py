@@ -272,11 +272,9 @@ def fly_run(run: Run, arducopter_bin: str | None, preset: str = "default") -> di
     finally:
         if gs is not None:
             gs.close()
-        dead = pair.poll_dead()
-        pair.stop()
-    flight = pair.flight()
-    if dead is not None and error is None:
-        error = dead.describe_exit()
+        flight, died = pair.finish()
+    if error is None:
+        error = died
     res = {"scenario": run.scenario, "controller": run.controller, "wall_s": time.monotonic() - wall0,
            "error": error, **marks}
     if flight.states is not None and len(flight.states) > 1 and "t_takeoff" in marks:

@@ -144,14 +144,9 @@ def _send(v: _Station, step: Step) -> str:
 
 def _wait_sim(v: _Station, t_sim: float, sim_proc, bound_wall_s: float) -> bool:
     """Pump until the vehicle's clock reads ``t_sim``; False if the simulator ended first (bounded)."""
-    end = time.monotonic() + bound_wall_s
-    while v.sim_t < t_sim:
-        if sim_proc.poll() is not None:
-            return False
-        if time.monotonic() > end:
-            raise ClientError(f"the vehicle's clock did not reach {t_sim:.1f} s (at {v.sim_t:.1f} s)")
-        v.pump(0.05)
-    return True
+    v.wait_sim_until(lambda v: v.sim_t >= t_sim or sim_proc.poll() is not None, None,
+                     f"simulated time {t_sim:.1f} s", bound_wall_s)
+    return v.sim_t >= t_sim
 
 
 def wall_bound_s(sc: Scenario) -> float:
@@ -209,11 +204,8 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
             flown.steps.append((v.sim_t, step.do, outcome))
             if step.id:
                 flown.step_times[step.id] = v.sim_t
-        end = time.monotonic() + bound
-        while sim.proc.poll() is None:                  # the simulator stops itself at duration_s
-            if time.monotonic() > end:
-                raise ClientError(f"the simulator did not finish {sc.duration_s:g} s within {bound:.0f} s")
-            v.pump(0.1)
+        # the simulator stops itself at duration_s
+        v.wait(lambda v: sim.proc.poll() is not None, bound, f"the simulator to finish {sc.duration_s:g} s")
         flight_wall = time.monotonic() - t0 - start_wall
         if sim.proc.returncode != 0:
             error = sim.describe_exit()
