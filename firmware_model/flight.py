@@ -17,6 +17,7 @@ from firmware_model.control.plugin import AttitudeController
 from firmware_model.interface import Landed, Mode, Result, Status
 from firmware_model.reference import Reference
 from hexlink.link.airframe import Airframe
+from hexlink.link.config import apply_overrides
 from hexlink.link.state import SensorFrame
 
 
@@ -26,6 +27,7 @@ class ControllerChoice:
     preset: str = "default"              # firmware_model/data/controllers.toml
     feedforward: bool | None = None      # PID hover feed-forward: None keeps the preset's
     ideal_actuator: bool = False         # mix without clipping omega^2 at 0 (a diagnostic, not flyable)
+    gains: tuple[str, ...] = ()          # overrides of the preset's gains, e.g. "smc.roll.k_d=3.0"
 
     def __post_init__(self) -> None:
         if self.kind in ("smc", "pid"):
@@ -40,7 +42,7 @@ class ControllerChoice:
 
 
 def build_controller(choice: ControllerChoice, model: Airframe) -> AttitudeController:
-    preset = load_preset(choice.preset)
+    preset = apply_overrides(load_preset(choice.preset), list(choice.gains), f"gains preset {choice.preset!r}")
     pid = preset.pid
     if choice.feedforward is not None and choice.feedforward != pid.hover_feedforward:
         pid = replace(pid, hover_feedforward=choice.feedforward)

@@ -449,11 +449,13 @@ class Pair(Processes):
         return flight
 
 
-def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False) -> Flight:
-    """A whole flight of ``opts.sim.duration`` simulated seconds: start, wait for the simulator's end, stop."""
+def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False,
+        instance_start: int | None = None) -> Flight:
+    """A whole flight of ``opts.sim.duration`` simulated seconds: start, wait for the simulator's end, stop
+    (``opts.instance`` None: on a free instance searched from ``instance_start``, as ``make_pair``)."""
     if opts.sim.duration is None:
         raise ValueError("fly() needs a duration")
-    pair = make_pair(opts, echo)
+    pair = make_pair(opts, echo, instance_start)
     pair.start()
     try:
         end = time.monotonic() + timeout_s

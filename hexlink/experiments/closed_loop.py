@@ -50,6 +50,7 @@ AXES = ("z", "roll", "pitch", "yaw")
 class RunSpec:
     controller: str = "smc"                 # smc | pid | a plug-in package.module:Class (docs/controllers.md)
     preset: str = "paper"
+    gains: tuple[str, ...] = ()             # overrides of the preset's gains, e.g. "smc.roll.k_d=3.0"
     feedforward: bool | None = None         # PID: override the preset's hover feed-forward
     ideal_actuator: bool = False            # apply U unclipped (the paper's ideal-actuator diagnostic)
     fidelity: str = "paper"                 # paper | rigid_body
@@ -87,7 +88,7 @@ class RunResult:
 
 
 def controller_choice(spec: RunSpec) -> ControllerChoice:
-    return ControllerChoice(spec.controller, spec.preset, spec.feedforward, spec.ideal_actuator)
+    return ControllerChoice(spec.controller, spec.preset, spec.feedforward, spec.ideal_actuator, spec.gains)
 
 
 def reference_of(spec: RunSpec) -> Reference:

@@ -1,0 +1,177 @@
+"""The engines that fly a chunk of campaign flights, each returning one row per flight.
+
+- ``kernel``: the vectorised flight kernel (``hexlink.campaign.kernel``), all of a chunk's flights at once;
+- ``inprocess``: the per-vehicle closed loop (``hexlink.experiments.closed_loop``), one flight after another;
+- ``wire``: the same loop through the sim link's MAVLink messages and whole-microsecond PWMs (bit for bit a lockstep
+  SITL flight);
+- ``sitl``: the two real processes on a free instance, in lockstep as fast as they go;
+- ``auto``: the kernel for every flight it can fly, the in-process loop for the rest.
+
+A flight that fails (bad inputs for this engine, a diverging plant) gives a row with its ``error`` and no metrics:
+a property of the flight, not of the machine, so it is kept and not retried. A chunk whose worker dies is the
+runner's business (``hexlink.campaign.runner``).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from hexlink.campaign.flights import fault_spec_text, metrics_row, run_spec, step_values
+from hexlink.experiments.closed_loop import AXES, RunSpec, run
+from hexlink.experiments.metrics import step_metrics
+
+CHUNK_SIZES = {"kernel": 256, "auto": 256, "inprocess": 4, "wire": 2, "sitl": 1}
+SITL_INSTANCE_START = 100       # the sitl engine claims free instances from here (docs/campaigns.md)
+
+
+def chunk_size(engine: str, given: int | None) -> int:
+    return given or CHUNK_SIZES[engine]
+
+
+def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
+    """Fly ``(key, index, inputs)`` flights with ``engine``; one row per flight, in the order given."""
+    if engine == "sitl":
+        return [_sitl_row(key, index, inputs) for key, index, inputs in flights]
+    specs: list[RunSpec | None] = []
+    errors: list[str | None] = []
+    for _, _, inputs in flights:
+        try:
+            specs.append(run_spec(inputs))
+            errors.append(None)
+        except Exception as e:           # noqa: BLE001 - a flight's own bad input is its row's error
+            specs.append(None)
+            errors.append(f"{type(e).__name__}: {e}")
+    use_kernel = [False] * len(flights)
+    if engine in ("kernel", "auto"):
+        from hexlink.campaign.kernel import kernel_supports
+        for i, spec in enumerate(specs):
+            if spec is None:
+                continue
+            why = kernel_supports(spec)
+            if why is None:
+                use_kernel[i] = True
+            elif engine == "kernel":
+                errors[i] = f"the kernel cannot fly this: {why} (engine auto flies it in-process)"
+                specs[i] = None
+    rows: list[dict | None] = [None] * len(flights)
+    batch = [i for i, k in enumerate(use_kernel) if k]
+    if batch:
+        from hexlink.campaign.kernel import fly_batch
+        t0 = time.perf_counter()
+        results = fly_batch([specs[i] for i in batch])
+        wall = (time.perf_counter() - t0) / len(batch)
+        for i, res in zip(batch, results):
+            rows[i] = _row(flights[i], "kernel", wall, lambda res=res: res)
+    for i, (flight, spec) in enumerate(zip(flights, specs)):
+        if rows[i] is not None:
+            continue
+        if spec is None:
+            rows[i] = _error_row(flight, engine, errors[i])
+            continue
+        wire = engine == "wire"
+        t0 = time.perf_counter()
+        rows[i] = _row(flight, "wire" if wire else "inprocess", None,
+                       lambda spec=spec, wire=wire: run(replace(spec, wire=True) if wire else spec), t0)
+    return rows  # type: ignore[return-value]
+
+
+def _base(flight: tuple[str, int, dict], engine: str) -> dict:
+    key, index, inputs = flight
+    return {"key": key, "index": index, "engine": engine, **inputs}
+
+
+def _error_row(flight, engine: str, error: str | None) -> dict:
+    return {**_base(flight, engine), "error": error, "wall_s": 0.0}
+
+
+def _row(flight, engine: str, wall: float | None, fly, t0: float | None = None) -> dict:
+    try:
+        result = fly()
+        row = {**_base(flight, engine), **metrics_row(flight[2], result), "error": None}
+    except Exception as e:               # noqa: BLE001 - recorded as the flight's error
+        row = _error_row(flight, engine, f"{type(e).__name__}: {e}")
+    row["wall_s"] = wall if wall is not None else time.perf_counter() - (t0 or time.perf_counter())
+    return row
+
+
+# --- SITL -----------------------------------------------------------------------------------------------------
+def _body_overrides(changed, nominal) -> tuple[str, ...]:
+    out = []
+    for name in ("mass_kg", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "gravity_mps2"):
+        v, n = getattr(changed.body, name), getattr(nominal.body, name)
+        if v != n:
+            out.append(f"body.{name}={v!r}")
+    if replace(changed, body=nominal.body) != nominal:
+        raise ValueError("the sitl engine passes only body parameters (mass, inertia, gravity) to the processes")
+    return tuple(out)
+
+
+def sitl_options(inputs: dict, log_dir: Path):
+    """The pair's options for a campaign flight (an instance claimed when it starts)."""
+    from firmware_model.airframe import load_fc_airframe
+    from hexlink.launcher import PairOptions
+    from sim.params import load_vehicle
+    spec = run_spec({k: v for k, v in inputs.items() if k not in ("faults", "loss", "link_delay_ms", "jitter_ms")})
+    if spec.rate_hz is None:
+        raise ValueError("the sitl engine flies a sampled controller: rate_hz > 0")
+    if spec.gains:
+        raise ValueError("the sitl engine flies the presets' gains: gain.* inputs are for the in-process engines")
+    if spec.delay_s:
+        raise ValueError("the sitl engine has no loop_delay_ms: give the link a delay (link_delay_ms)")
+    if spec.ideal_actuator:
+        raise ValueError("the ideal-actuator diagnostics cannot be flown over PWM")
+    dist = inputs.get("disturbance", "none")
+    return PairOptions.of(
+        instance=None, clock="lockstep", speedup=0.0, rate=spec.rate_hz, physics_substeps=spec.resolved_substeps(),
+        controller=spec.controller, preset=spec.preset, feedforward=spec.feedforward,
+        reference=str(inputs.get("reference", "paper")), duration=spec.duration_s, log_dir=str(log_dir),
+        plant=spec.fidelity, vehicle_set=_body_overrides(spec.vehicle, load_vehicle()),
+        airframe_set=_body_overrides(spec.model, load_fc_airframe()),
+        paper_disturbance=dist if dist in ("jump", "load", "loss") else None,
+        disturbance_time=float(inputs.get("disturbance_time_s", 10.0)), noise=spec.noise is not None,
+        seed=int(inputs.get("seed", 0)), faults=fault_spec_text(inputs))
+
+
+def _sitl_row(key: str, index: int, inputs: dict) -> dict:
+    from hexlink.launcher import PairOptions, fly
+    flight = (key, index, inputs)
+    t0 = time.perf_counter()
+    try:
+        with tempfile.TemporaryDirectory(prefix="hexlink-campaign-") as tmp:
+            opts: PairOptions = sitl_options(inputs, Path(tmp))
+            done = fly(opts, timeout_s=max(120.0, 20.0 * opts.sim.duration), instance_start=SITL_INSTANCE_START)
+            row = {**_base(flight, "sitl"), **_sitl_metrics(inputs, done), "error": None}
+    except Exception as e:               # noqa: BLE001 - recorded as the flight's error
+        row = _error_row(flight, "sitl", f"{type(e).__name__}: {e}")
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _sitl_metrics(inputs: dict, flight) -> dict:
+    """IAE and the step metrics from the simulator's state log; the link's statistics from its summary."""
+    import numpy as np
+    states = flight.states
+    spec = run_spec({k: v for k, v in inputs.items() if k not in ("faults", "loss", "link_delay_ms", "jitter_ms")})
+    ref = step_values(spec.reference)
+    row: dict = {}
+    t = states[:, 0]
+    columns = {"z": 3, "roll": 7, "pitch": 8, "yaw": 9}     # t, x, y, z, vx, vy, vz, roll, pitch, yaw, ...
+    dist = inputs.get("disturbance", "none")
+    t_end = float(inputs.get("disturbance_time_s", 10.0)) if dist in ("jump", "load", "loss") else None
+    for axis in AXES:
+        m = step_metrics(t, states[:, columns[axis]], ref[axis], t_end=t_end)
+        row[f"iae_{axis}"] = float(flight.iae[axis])
+        row[f"settling_{axis}_s"] = m["settling_time_s"]
+        row[f"overshoot_{axis}_pct"] = m["overshoot_pct"]
+        row[f"sse_{axis}"] = m["steady_state_error"]
+    row["final_error_z_m"] = float(ref["z"] - states[-1, 3])
+    row["lifted_off"] = bool(np.any(states[:, 3] > 0.05))
+    sim = flight.summary.get("sim", {})
+    for name in ("ticks", "dropped_frames", "resends"):
+        v = sim.get(name)
+        row[f"link_{name}"] = int(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+    return row

@@ -1,0 +1,199 @@
+"""One campaign flight: its inputs (a flat dict, one column each in the results table) as the in-process loop's
+``RunSpec``, and its result as one row of metrics.
+
+The inputs are the names below, plus three families that reach into the data files:
+``vehicle.<section>.<key>`` (the true vehicle, e.g. ``vehicle.body.mass_kg``), ``model.<section>.<key>`` (the
+controller's own airframe) and ``gain.<smc|pid>.<axis>.<key>`` (the gains preset, e.g. ``gain.smc.roll.k_d``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from firmware_model.airframe import load_fc_airframe
+from firmware_model.control.gains import load_preset
+from firmware_model.reference import PAPER_STEP, Reference, parse_reference
+from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
+from hexlink.experiments.metrics import run_metrics, touchdown_speed
+from hexlink.link.config import apply_overrides
+from hexlink.link.faults import parse_faults
+from sim.disturbances import paper_disturbance
+from sim.noise import NoiseSpec
+from sim.params import VehicleParams, load_vehicle
+
+INPUTS: dict[str, str] = {
+    "controller": "smc | pid | pid_ff | pid_unclipped | pid_ff_unclipped | smc_true_mass | package.module:Class",
+    "preset": "the gains preset (paper | default)",
+    "fidelity": "the plant: paper | rigid_body",
+    "rate_hz": "the controller's rate [Hz]; 0 flies the paper's continuous-time controller",
+    "substeps": "physics steps per controller tick (default: steps of 1 ms or less)",
+    "duration_s": "simulated seconds",
+    "reference": "'paper' (the 5 m / 5 degree steps) or a schedule such as 'z=5;10:z=6,roll=5deg'",
+    "disturbance": "the paper's disturbance at disturbance_time_s: none | jump | load | loss | noise",
+    "disturbance_time_s": "when the paper's disturbance starts [s] (default 10)",
+    "noise": "true: Gaussian sensor noise (the paper's standard deviations)",
+    "seed": "the random streams of the sensor noise and the link faults",
+    "mass_kg": "the true vehicle's mass [kg] (the controller keeps its own unless controller = smc_true_mass)",
+    "inertia_scale": "the true vehicle's Ix, Iy, Iz times this",
+    "loop_delay_ms": "a fixed loop delay added to every command [ms]",
+    "faults": "sim-link faults, a SPEC as `hexlink sitl --faults` takes (docs/faults.md)",
+    "loss": "sim-link random loss probability (added to faults)",
+    "link_delay_ms": "sim-link one-way delay [ms] (added to faults)",
+    "jitter_ms": "sim-link delay jitter [ms] (added to faults)",
+}
+CONTROLLER_KEYS = {
+    "smc": dict(controller="smc"),
+    "smc_true_mass": dict(controller="smc"),
+    "pid": dict(controller="pid", feedforward=False),
+    "pid_ff": dict(controller="pid", feedforward=True),
+    "pid_unclipped": dict(controller="pid", feedforward=False, ideal_actuator=True),
+    "pid_ff_unclipped": dict(controller="pid", feedforward=True, ideal_actuator=True),
+}
+DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
+            "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
+RECORD_EVERY = 10            # physics steps between recorded samples for the step metrics
+
+
+@functools.lru_cache(maxsize=8)
+def _nominal_vehicle() -> VehicleParams:
+    return load_vehicle()
+
+
+@functools.lru_cache(maxsize=8)
+def _nominal_model():
+    return load_fc_airframe()
+
+
+@functools.lru_cache(maxsize=64)
+def _reference(text: str) -> Reference:
+    return parse_reference(text)
+
+
+def _family(inputs: dict, prefix: str) -> list[str]:
+    return [f"{k[len(prefix):]}={_toml(v)}" for k, v in sorted(inputs.items()) if k.startswith(prefix)]
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+def fault_spec_text(inputs: dict) -> str | None:
+    """The sim-link fault SPEC of a flight (faults, loss, link_delay_ms, jitter_ms, seed), or None for a clean link."""
+    parts = [inputs["faults"]] if inputs.get("faults") else []
+    if inputs.get("loss"):
+        parts.append(f"loss={inputs['loss']!r}")
+    if inputs.get("link_delay_ms"):
+        parts.append(f"delay={inputs['link_delay_ms']!r}ms")
+    if inputs.get("jitter_ms"):
+        parts.append(f"jitter={inputs['jitter_ms']!r}ms")
+    if not parts:
+        return None
+    if "seed=" not in ",".join(parts):
+        parts.append(f"seed={int(inputs.get('seed', 0))}")
+    return ",".join(parts)
+
+
+def _value(inputs: dict, name: str):
+    return inputs.get(name, DEFAULTS.get(name))
+
+
+def check_inputs(inputs: dict) -> None:
+    """Every input named and of a sensible value: a ValueError naming the first that is not (cheap: no flight)."""
+    for k in inputs:
+        if k not in INPUTS and not k.startswith(("vehicle.", "model.", "gain.")):
+            raise ValueError(f"unknown flight input {k!r}")
+    c = _value(inputs, "controller")
+    if c not in CONTROLLER_KEYS and ":" not in str(c):
+        raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_KEYS)} or package.module:Class")
+    if _value(inputs, "fidelity") not in ("paper", "rigid_body"):
+        raise ValueError(f"fidelity {_value(inputs, 'fidelity')!r}: expected paper or rigid_body")
+    for name in ("rate_hz", "duration_s", "mass_kg", "inertia_scale", "loop_delay_ms", "loss", "link_delay_ms",
+                 "jitter_ms", "disturbance_time_s"):
+        v = inputs.get(name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                              or v < 0):
+            raise ValueError(f"{name} = {v!r}: a finite number >= 0")
+    for name in ("duration_s", "mass_kg", "inertia_scale"):
+        if name in inputs and not inputs[name] > 0:
+            raise ValueError(f"{name} must be > 0")
+    if _value(inputs, "disturbance") not in ("none", "jump", "load", "loss", "noise"):
+        raise ValueError(f"disturbance {_value(inputs, 'disturbance')!r}: none, jump, load, loss or noise")
+    _reference(str(_value(inputs, "reference")))
+    spec = fault_spec_text(inputs)
+    if spec is not None:
+        parse_faults(spec)
+
+
+def run_spec(inputs: dict) -> RunSpec:
+    """The in-process loop's description of a flight."""
+    check_inputs(inputs)
+    vehicle = _nominal_vehicle()
+    if "mass_kg" in inputs:
+        vehicle = vehicle.with_body(mass_kg=float(inputs["mass_kg"]))
+    if "inertia_scale" in inputs:
+        vehicle = vehicle.with_inertia_scale(float(inputs["inertia_scale"]))
+    vehicle = apply_overrides(vehicle, _family(inputs, "vehicle."), "vehicle")
+    key = _value(inputs, "controller")
+    model = vehicle.airframe() if key == "smc_true_mass" else _nominal_model()
+    model = apply_overrides(model, _family(inputs, "model."), "model")
+    gains = tuple(_family(inputs, "gain."))
+    if gains:
+        apply_overrides(load_preset(_value(inputs, "preset")), list(gains), "gains")   # refuse bad keys now
+    dist = _value(inputs, "disturbance")
+    g = vehicle.body.gravity_mps2
+    rate = float(_value(inputs, "rate_hz"))
+    t_d = float(_value(inputs, "disturbance_time_s"))
+    noisy = dist == "noise" or bool(_value(inputs, "noise"))
+    spec = RunSpec(preset=_value(inputs, "preset"), gains=gains, fidelity=_value(inputs, "fidelity"),
+                   vehicle=vehicle, model=model, disturbance=paper_disturbance(dist, vehicle.body.mass_kg, g, t_d),
+                   noise=NoiseSpec(seed=int(_value(inputs, "seed"))) if noisy else None,
+                   reference=_reference(str(_value(inputs, "reference"))),
+                   duration_s=float(_value(inputs, "duration_s")),
+                   rate_hz=rate if rate > 0 else None, substeps=inputs.get("substeps"),
+                   delay_s=float(inputs.get("loop_delay_ms", 0.0)) / 1e3, record_every=RECORD_EVERY)
+    spec = replace(spec, **CONTROLLER_KEYS.get(key, dict(controller=key)))
+    faults = fault_spec_text(inputs)
+    if faults is not None:
+        if not hasattr(spec, "link"):
+            raise ValueError("sim-link faults are flown by the sitl engine only in this version")
+        spec = replace(spec, link=parse_faults(faults))
+    return spec
+
+
+def step_values(reference: Reference) -> dict[str, float]:
+    """The values the step metrics measure against: the reference's last setpoint."""
+    sp = reference.segments[-1][1] if reference.segments else PAPER_STEP
+    return {"z": sp.z, "roll": sp.roll, "pitch": sp.pitch, "yaw": sp.yaw}
+
+
+def metrics_row(inputs: dict, result: RunResult) -> dict:
+    """The metrics of an in-process (or kernel) flight, flat: iae_<axis>, settling_<axis>_s, overshoot_<axis>_pct,
+    sse_<axis>, chatter_<axis>_per_s, peak_thrust_N, final_error_z_m, lifted_off, touchdown_mps (the sink
+    rate at the last touchdown, from the recorded altitude; None if the vehicle never came down)."""
+    spec = result.spec
+    dist = _value(inputs, "disturbance")
+    t_d = float(_value(inputs, "disturbance_time_s")) if dist in ("jump", "load", "loss") else None
+    ref = spec.reference if isinstance(spec.reference, Reference) else Reference.constant(spec.reference)
+    m = run_metrics(result, step_values(ref), disturbance_time=t_d)
+    row: dict = {}
+    for axis in AXES:
+        a = m[axis]
+        row[f"iae_{axis}"] = float(result.iae[axis])
+        row[f"settling_{axis}_s"] = a["settling_time_s"]
+        row[f"overshoot_{axis}_pct"] = a["overshoot_pct"]
+        row[f"sse_{axis}"] = a["steady_state_error"]
+        row[f"chatter_{axis}_per_s"] = a["chattering_per_s"]
+    row["peak_thrust_N"] = m["z"]["peak_thrust_N"]
+    row["final_error_z_m"] = m["z"]["final_error_m"]
+    row["lifted_off"] = bool(result.lifted_off)
+    z = result.y[:, 0]
+    row["touchdown_mps"] = touchdown_speed(result.t, z, np.gradient(z, result.t)) if len(z) > 2 else None
+    return row

@@ -1,0 +1,169 @@
+"""A campaign's summary: statistics per controller, and the plots (heat maps, distributions, SMC vs PID).
+
+The ``[report]`` table of a campaign file chooses the plots; without it, a distribution of each IAE per controller,
+a heat map over the first two numeric grid axes, and SMC against each PID variant on paired flights (the same
+inputs but the controller).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import defaultdict
+from pathlib import Path
+
+from hexlink.campaign.spec import CampaignSpec
+
+IAE = ("iae_z", "iae_roll", "iae_pitch", "iae_yaw")
+NOT_INPUTS = {"key", "index", "engine", "error", "wall_s"}
+
+
+def _finite(values) -> list[float]:
+    return [float(v) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+
+
+def metric_columns(rows: list[dict], inputs: set[str]) -> list[str]:
+    cols: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in cols and k not in inputs and k not in NOT_INPUTS:
+                cols.append(k)
+    return cols
+
+
+def input_columns(spec: CampaignSpec) -> set[str]:
+    names = set(spec.base) | set(spec.grid) | set(spec.random_axes)
+    if spec.seeds:
+        names.add("seed")
+    return names
+
+
+def summary_table(rows: list[dict], spec: CampaignSpec, metrics: tuple[str, ...] = IAE) -> str:
+    by: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        by[str(r.get("controller", spec.base.get("controller", "smc")))].append(r)
+    lines = [f"{'controller':<18}{'flights':>8}{'errors':>7}" + "".join(f"{m + ' median':>16}{'p90':>11}"
+                                                                     for m in metrics)]
+    for ctrl in sorted(by):
+        group = by[ctrl]
+        cells = ""
+        for m in metrics:
+            v = sorted(_finite(r.get(m) for r in group))
+            if v:
+                p90 = v[min(len(v) - 1, int(math.ceil(0.9 * len(v))) - 1)]
+                cells += f"{statistics.median(v):>16.4g}{p90:>11.4g}"
+            else:
+                cells += f"{'-':>16}{'-':>11}"
+        errors = sum(1 for r in group if r.get("error"))
+        lines.append(f"{ctrl:<18}{len(group):>8}{errors:>7}{cells}")
+    return "\n".join(lines)
+
+
+def paired(rows: list[dict], spec: CampaignSpec, metric: str, a: str = "smc") -> dict[str, list[tuple[float, float]]]:
+    """Per other controller b: (metric with a, metric with b) for flights equal in every input but the controller."""
+    names = sorted(input_columns(spec) - {"controller"})
+    table: dict[tuple, dict[str, float]] = defaultdict(dict)
+    for r in rows:
+        v = r.get(metric)
+        if isinstance(v, (int, float)) and math.isfinite(v):
+            table[tuple(repr(r.get(n)) for n in names)][str(r.get("controller"))] = float(v)
+    out: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    for cell in table.values():
+        if a in cell:
+            for b, vb in cell.items():
+                if b != a:
+                    out[b].append((cell[a], vb))
+    return dict(out)
+
+
+def default_plots(spec: CampaignSpec) -> dict:
+    numeric = [k for k, vs in spec.grid.items() if k not in ("controller", "seed")
+               and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vs)]
+    plots: dict = {"distribution": list(IAE)}
+    if len(numeric) >= 2:
+        plots["heatmap"] = [numeric[0], numeric[1], "iae_z"]
+    controllers = spec.grid.get("controller", [])
+    if "smc" in controllers and len(controllers) > 1:
+        plots["compare"] = ["iae_z", "iae_roll"]
+    return plots
+
+
+def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    plots = {**default_plots(spec), **spec.report}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    ok = [r for r in rows if not r.get("error")]
+    by: dict[str, list[dict]] = defaultdict(list)
+    for r in ok:
+        by[str(r.get("controller", spec.base.get("controller", "smc")))].append(r)
+    controllers = sorted(by)
+
+    if plots.get("distribution"):
+        metrics = list(plots["distribution"])
+        fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.4), squeeze=False)
+        for ax, m in zip(axes[0], metrics):
+            data = [_finite(r.get(m) for r in by[c]) for c in controllers]
+            keep = [(c, d) for c, d in zip(controllers, data) if d]
+            if keep:
+                ax.boxplot([d for _, d in keep], tick_labels=[c for c, _ in keep], showfliers=True)
+                if all(min(d) > 0 for _, d in keep):
+                    ax.set_yscale("log")
+            ax.set_title(m)
+            ax.tick_params(axis="x", rotation=30)
+        fig.suptitle(f"{spec.name}: distributions per controller")
+        fig.tight_layout()
+        path = out_dir / "distributions.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    if plots.get("heatmap"):
+        xk, yk, m = plots["heatmap"]
+        xs = sorted({r.get(xk) for r in ok if r.get(xk) is not None})
+        ys = sorted({r.get(yk) for r in ok if r.get(yk) is not None})
+        if xs and ys:
+            fig, axes = plt.subplots(1, len(controllers), figsize=(3.6 * len(controllers), 3.2), squeeze=False)
+            for ax, c in zip(axes[0], controllers):
+                grid = [[math.nan] * len(xs) for _ in ys]
+                for j, y in enumerate(ys):
+                    for i, x in enumerate(xs):
+                        v = _finite(r.get(m) for r in by[c] if r.get(xk) == x and r.get(yk) == y)
+                        grid[j][i] = statistics.median(v) if v else math.nan
+                im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+                ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
+                ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+                ax.set_xlabel(xk)
+                ax.set_ylabel(yk)
+                ax.set_title(c)
+                fig.colorbar(im, ax=ax, shrink=0.8)
+            fig.suptitle(f"{spec.name}: median {m}")
+            fig.tight_layout()
+            path = out_dir / "heatmap.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            written.append(path)
+
+    if plots.get("compare"):
+        metrics = list(plots["compare"])
+        fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.4), squeeze=False)
+        drawn = False
+        for ax, m in zip(axes[0], metrics):
+            for b, pts in sorted(paired(ok, spec, m).items()):
+                ax.scatter([p[0] for p in pts], [p[1] for p in pts], s=10, label=b)
+                drawn = True
+            lo, hi = ax.get_xlim()
+            ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+            ax.set_xlabel(f"{m}, smc")
+            ax.set_ylabel(f"{m}, other")
+            ax.legend(fontsize=7)
+        fig.suptitle(f"{spec.name}: SMC against the others, flight by flight (above the line: SMC better)")
+        fig.tight_layout()
+        path = out_dir / "smc_vs_others.png"
+        if drawn:
+            fig.savefig(path, dpi=110)
+            written.append(path)
+        plt.close(fig)
+    return written

@@ -1,0 +1,178 @@
+"""Run a campaign on any ``concurrent.futures``-style executor: chunks of flights out, rows back as they finish.
+
+- The flights missing from the results directory are cut into chunks sized for the engine (the kernel flies
+  hundreds at once; a SITL pair one), each chunk one task.
+- Rows are written to the table as each chunk finishes (``hexlink.campaign.table``), so a run stopped at any point
+  keeps every finished chunk and a re-run flies only what is missing.
+- A chunk whose task fails (its worker died, the pool broke) is submitted again, up to ``RETRIES`` more times; a
+  process pool that broke is replaced first. Dask reschedules the tasks of a worker that died by itself.
+- Executors: a local process pool (default), or a Dask cluster (``--dask tcp://host:8786``, ``--dask local:N``).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hexlink.campaign import engines
+from hexlink.campaign.spec import CampaignSpec, Flight
+from hexlink.campaign.table import ResultStore
+
+RETRIES = 2
+
+
+def run_chunk(engine: str, chunk: list[tuple[str, int, dict]]) -> list[dict]:
+    """One task: a top-level function so that every executor can ship it."""
+    return engines.fly_chunk(engine, chunk)
+
+
+@dataclass
+class CampaignRun:
+    spec: CampaignSpec
+    directory: Path
+    flights: int = 0
+    skipped: int = 0                  # already in the table when the run started
+    flown: int = 0
+    failed: int = 0                   # rows with an error
+    retried_chunks: int = 0
+    lost_chunks: list[int] = field(default_factory=list)    # chunks that failed every attempt
+    wall_s: float = 0.0
+    engine: str = ""
+    executor: str = ""
+    results: Path | None = None
+
+    def summary(self) -> str:
+        rate = self.flown / self.wall_s if self.wall_s > 0 else 0.0
+        lines = [f"campaign {self.spec.name}: {self.flights} flights, {self.skipped} already done, {self.flown} flown "
+                 f"in {self.wall_s:.1f} s ({rate:,.1f} flights/s) on {self.executor}, engine {self.engine}"]
+        if self.failed:
+            lines.append(f"  {self.failed} flight(s) ended with an error (column 'error' of the table)")
+        if self.retried_chunks:
+            lines.append(f"  {self.retried_chunks} chunk(s) retried after a task failed")
+        if self.lost_chunks:
+            lines.append(f"  {len(self.lost_chunks)} chunk(s) failed {RETRIES + 1} times and are missing: run again "
+                         "to retry them")
+        if self.results:
+            lines.append(f"  results: {self.results}")
+        return "\n".join(lines)
+
+
+def chunks(flights: list[Flight], size: int) -> list[list[tuple[str, int, dict]]]:
+    items = [(f.key, f.index, f.inputs) for f in flights]
+    return [items[i:i + size] for i in range(0, len(items), size)]
+
+
+@contextmanager
+def make_executor(workers: int | None = None, dask: str | None = None):
+    """(executor, description, rebuild): a process pool, or a Dask cluster's executor (``local:N`` starts one)."""
+    if dask is None:
+        n = workers or os.cpu_count() or 1
+        holder = {"pool": ProcessPoolExecutor(max_workers=n)}
+
+        def rebuild() -> Executor:
+            holder["pool"].shutdown(wait=False, cancel_futures=True)
+            holder["pool"] = ProcessPoolExecutor(max_workers=n)
+            return holder["pool"]
+        try:
+            yield holder["pool"], f"a local pool of {n} process(es)", rebuild
+        finally:
+            holder["pool"].shutdown(wait=True, cancel_futures=True)
+        return
+    from distributed import Client, LocalCluster
+    if dask.startswith("local:"):
+        n = int(dask.split(":", 1)[1])
+        if n < 1:
+            raise ValueError("--dask local:N needs N >= 1 workers")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
+        client = Client(cluster)
+        where = f"a Dask LocalCluster of {n} worker process(es)"
+    else:
+        cluster, client = None, Client(dask)
+        where = f"the Dask cluster at {dask}"
+    try:
+        yield client.get_executor(pure=False), where, None
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None = None, workers: int | None = None,
+                 dask: str | None = None, progress: bool = True, limit: int | None = None) -> CampaignRun:
+    """Fly every flight of ``spec`` that ``directory`` does not have yet; ``limit`` stops after that many."""
+    engine = engine or spec.engine
+    store = ResultStore(directory)
+    if spec.source and Path(spec.source).exists():
+        (store.dir / "campaign.toml").write_text(Path(spec.source).read_text())
+    all_flights = spec.flights()
+    done = store.done_keys()
+    todo = [f for f in all_flights if f.key not in done]
+    if limit is not None:
+        todo = todo[:limit]
+    out = CampaignRun(spec, store.dir, flights=len(all_flights), engine=engine,
+                      skipped=sum(1 for f in all_flights if f.key in done))
+    pending = chunks(todo, engines.chunk_size(engine, spec.chunk))
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), desc=spec.name, unit="flight", dynamic_ncols=True, file=sys.stderr)
+    t0 = time.perf_counter()
+    with make_executor(workers, dask) as (executor, where, rebuild):
+        out.executor = where
+        attempts = [0] * len(pending)
+        running: dict[Future, int] = {}
+
+        def submit(i: int) -> None:
+            if attempts[i] > RETRIES:
+                out.lost_chunks.append(i)
+                return
+            if attempts[i]:
+                out.retried_chunks += 1
+            attempts[i] += 1
+            running[executor.submit(run_chunk, engine, pending[i])] = i
+
+        for i in range(len(pending)):
+            submit(i)
+        while running:
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in finished:
+                i = running.pop(fut)
+                try:
+                    rows = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    submit_later = i
+                except Exception:             # noqa: BLE001 - the task failed (its worker died): retry the chunk
+                    submit(i)
+                    continue
+                else:
+                    store.append(rows)
+                    out.flown += len(rows)
+                    out.failed += sum(1 for r in rows if r.get("error"))
+                    if bar:
+                        bar.update(len(rows))
+                    continue
+                if not broken:
+                    submit(submit_later)
+            if broken and rebuild is not None:
+                # A broken pool fails every task it holds: fly them all again on a new pool.
+                again = sorted({submit_later, *running.values()})
+                running.clear()
+                executor = rebuild()
+                for j in again:
+                    submit(j)
+    if bar:
+        bar.close()
+    out.wall_s = time.perf_counter() - t0
+    keys = [f.key for f in all_flights]
+    if set(keys) <= store.done_keys():
+        out.results = store.consolidate(set(keys))
+    return out

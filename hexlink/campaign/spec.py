@@ -1,0 +1,237 @@
+"""A campaign file: a base flight, a grid and/or a random sample over any flight input, and seeds
+(docs/campaigns.md has every key).
+
+    name = "smc-vs-pid-link"
+    engine = "auto"                  # kernel | inprocess | wire | sitl | auto (the kernel where it can fly)
+    [base]                           # the inputs every flight starts from (hexlink.campaign.flights.INPUTS)
+    rate_hz = 400
+    fidelity = "rigid_body"
+    duration_s = 10
+    [grid]                           # every combination of these lists ([[grid]] tables: the union of several)
+    controller = ["smc", "pid"]
+    loss = [0.0, 0.1, 0.2]
+    [random]                         # n draws, seeded; each axis a distribution
+    n = 20
+    seed = 1
+    mass_kg = {uniform = [1.8, 10.0]}
+    [seeds]                          # each flight of grid x random flown once per seed (input "seed")
+    count = 3
+
+A file is checked whole when it is read: unknown keys, unknown inputs, a distribution that is not one, an empty grid
+axis: each is a ``CampaignError`` naming the file and the key. Flights come out in a fixed order with a key that
+is a digest of their inputs, so a campaign resumed or re-run finds the flights it already has.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import random
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hexlink.campaign.flights import INPUTS, check_inputs
+
+ENGINES = ("auto", "kernel", "inprocess", "wire", "sitl")
+DISTRIBUTIONS = {
+    "uniform": "[low, high]: uniform",
+    "loguniform": "[low, high]: uniform in log (both > 0)",
+    "normal": "[mean, sd]: Gaussian",
+    "choice": "[a, b, ...]: one of the values, equally likely",
+    "integers": "[low, high]: a whole number, both included",
+}
+TOP_KEYS = {"name", "description", "engine", "base", "grid", "random", "seeds", "chunk", "report"}
+
+
+class CampaignError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Flight:
+    key: str                 # digest of the inputs: the flight's identity in the results table
+    index: int               # its place in the campaign's order
+    inputs: dict
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    name: str
+    engine: str = "auto"
+    description: str = ""
+    base: dict = field(default_factory=dict)
+    grids: tuple[dict, ...] = ()           # each a table of lists; the flights are the union of their products
+    random_n: int = 0
+    random_seed: int = 0
+    random_axes: dict = field(default_factory=dict)
+    seeds: tuple[int, ...] = ()
+    chunk: int | None = None               # flights per task; None: the engine's own size
+    report: dict = field(default_factory=dict)   # plots: heatmap = [x, y, metric], ...
+    source: str = ""
+
+    def flights(self) -> list[Flight]:
+        """Every flight: base, then grid x random x seeds, in a fixed order."""
+        grid_rows = [dict(zip(grid, combo)) for grid in self.grids
+                     for combo in itertools.product(*grid.values())] or [{}]
+        random_rows = self._random_rows() or [{}]
+        seed_rows = [{"seed": s} for s in self.seeds] or [{}]
+        out: list[Flight] = []
+        for g, r, s in itertools.product(grid_rows, random_rows, seed_rows):
+            inputs = {**self.base, **g, **r, **s}
+            out.append(Flight(flight_key(inputs), len(out), inputs))
+        keys = [f.key for f in out]
+        if len(set(keys)) != len(keys):
+            raise CampaignError(f"{self.source or self.name}: two flights have the same inputs (a grid value "
+                                "repeated, or a random axis that draws the same value twice)")
+        return out
+
+    def _random_rows(self) -> list[dict]:
+        if not self.random_n:
+            return []
+        rng = random.Random(self.random_seed)
+        rows = []
+        for _ in range(self.random_n):
+            rows.append({name: draw(rng, dist) for name, dist in self.random_axes.items()})
+        return rows
+
+
+def flight_key(inputs: dict) -> str:
+    text = json.dumps(inputs, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def draw(rng: random.Random, dist: dict):
+    (kind, args), = dist.items()
+    if kind == "uniform":
+        return rng.uniform(*args)
+    if kind == "loguniform":
+        return math.exp(rng.uniform(math.log(args[0]), math.log(args[1])))
+    if kind == "normal":
+        return rng.gauss(*args)
+    if kind == "choice":
+        return rng.choice(args)
+    return rng.randint(*args)
+
+
+def _check_dist(where: str, dist) -> None:
+    if not isinstance(dist, dict) or len(dist) != 1:
+        raise CampaignError(f"{where}: a distribution is one of {sorted(DISTRIBUTIONS)} = [...], e.g. "
+                            "{uniform = [1.8, 10.0]}")
+    (kind, args), = dist.items()
+    if kind not in DISTRIBUTIONS:
+        raise CampaignError(f"{where}: unknown distribution {kind!r}; known: {sorted(DISTRIBUTIONS)}")
+    if not isinstance(args, list) or not args:
+        raise CampaignError(f"{where}: {kind} takes a list ({DISTRIBUTIONS[kind]})")
+    if kind != "choice":
+        if len(args) != 2 or not all(isinstance(a, (int, float)) and math.isfinite(a) for a in args):
+            raise CampaignError(f"{where}: {kind} takes two finite numbers ({DISTRIBUTIONS[kind]})")
+        if kind in ("uniform", "loguniform", "integers") and args[0] > args[1]:
+            raise CampaignError(f"{where}: {kind} needs low <= high, got {args}")
+        if kind == "loguniform" and args[0] <= 0:
+            raise CampaignError(f"{where}: loguniform needs low > 0")
+        if kind == "normal" and args[1] < 0:
+            raise CampaignError(f"{where}: normal needs sd >= 0")
+        if kind == "integers" and not all(float(a).is_integer() for a in args):
+            raise CampaignError(f"{where}: integers takes whole numbers")
+
+
+def _check_input_name(where: str, name: str) -> None:
+    if name not in INPUTS and not any(name.startswith(p) for p in ("vehicle.", "model.", "gain.")):
+        raise CampaignError(f"{where}: unknown flight input {name!r}; known: {sorted(INPUTS)} and "
+                            "vehicle.<section>.<key>, model.<section>.<key>, gain.<smc|pid>.<axis>.<key>")
+
+
+def from_dict(data: dict, source: str = "") -> CampaignSpec:
+    where = source or "campaign"
+    unknown = set(data) - TOP_KEYS
+    if unknown:
+        raise CampaignError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(TOP_KEYS)}")
+    name = data.get("name") or (Path(source).stem if source else "")
+    if not isinstance(name, str) or not name:
+        raise CampaignError(f"{where}: name must be a non-empty string")
+    engine = data.get("engine", "auto")
+    if engine not in ENGINES:
+        raise CampaignError(f"{where}: engine {engine!r}; expected one of {ENGINES}")
+    base = dict(data.get("base", {}))
+    raw_grid = data.get("grid", {})
+    grids = tuple(dict(g) for g in (raw_grid if isinstance(raw_grid, list) else [raw_grid] if raw_grid else []))
+    for k in base:
+        _check_input_name(f"{where} [base]", k)
+    for grid in grids:
+        for k, values in grid.items():
+            _check_input_name(f"{where} [grid]", k)
+            if not isinstance(values, list) or not values:
+                raise CampaignError(f"{where} [grid] {k}: a non-empty list of values")
+    grid = {k: v for g in grids for k, v in g.items()}
+    rnd = dict(data.get("random", {}))
+    random_n = rnd.pop("n", 0)
+    random_seed = rnd.pop("seed", 0)
+    if not isinstance(random_n, int) or random_n < 0 or (rnd and random_n == 0):
+        raise CampaignError(f"{where} [random]: n must be a whole number of draws >= 1 when axes are given")
+    for k, dist in rnd.items():
+        _check_input_name(f"{where} [random]", k)
+        _check_dist(f"{where} [random] {k}", dist)
+    seeds_tab = data.get("seeds", {})
+    if isinstance(seeds_tab, list):
+        seeds = tuple(seeds_tab)
+    elif isinstance(seeds_tab, dict):
+        extra = set(seeds_tab) - {"count", "first"}
+        if extra:
+            raise CampaignError(f"{where} [seeds]: unknown key(s) {sorted(extra)}; known: count, first")
+        count, first = seeds_tab.get("count", 0), seeds_tab.get("first", 0)
+        seeds = tuple(range(first, first + count))
+    else:
+        raise CampaignError(f"{where}: seeds is a list of seeds or a table with count (and first)")
+    if not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise CampaignError(f"{where}: seeds must be whole numbers >= 0")
+    overlap = (set(base) & set(grid)) | (set(grid) & set(rnd)) | ({"seed"} & (set(grid) | set(rnd)) if seeds else set())
+    if overlap:
+        raise CampaignError(f"{where}: input(s) {sorted(overlap)} given twice (base, grid, random, seeds)")
+    chunk = data.get("chunk")
+    if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
+        raise CampaignError(f"{where}: chunk must be a whole number of flights >= 1")
+    spec = CampaignSpec(name=name, engine=engine, description=str(data.get("description", "")), base=base,
+                        grids=grids, random_n=random_n, random_seed=random_seed, random_axes=rnd, seeds=seeds,
+                        chunk=chunk, report=dict(data.get("report", {})), source=source)
+    flights = spec.flights()
+    try:
+        check_inputs(flights[0].inputs)
+        for f in flights[1:]:
+            check_inputs(f.inputs)
+    except ValueError as e:
+        raise CampaignError(f"{where}: {e}") from None
+    return spec
+
+
+def load_campaign(path: str | Path) -> CampaignSpec:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise CampaignError(f"{p}: no such campaign file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise CampaignError(f"{p}: not TOML: {e}") from None
+    return from_dict(data, str(p))
+
+
+def shipped_dir() -> Path:
+    return Path(__file__).resolve().parent.parent / "data" / "campaigns"
+
+
+def shipped() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(shipped_dir().glob("*.toml"))}
+
+
+def resolve(name_or_path: str) -> Path:
+    """A file path, or the name of a campaign shipped with the package (``hexlink campaign list``)."""
+    p = Path(name_or_path)
+    if p.exists() or p.suffix == ".toml":
+        return p
+    found = shipped().get(name_or_path)
+    if found is None:
+        raise CampaignError(f"{name_or_path!r}: no such file and no shipped campaign of that name; shipped: "
+                            f"{sorted(shipped())}")
+    return found
