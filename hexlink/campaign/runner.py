@@ -142,31 +142,27 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
             submit(i)
         while running:
             finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
-            broken = False
+            broken: list[int] = []
             for fut in finished:
                 i = running.pop(fut)
                 try:
                     rows = fut.result()
                 except BrokenProcessPool:
-                    broken = True
-                    submit_later = i
+                    broken.append(i)
+                    continue
                 except Exception:             # noqa: BLE001 - the task failed (its worker died): retry the chunk
                     submit(i)
                     continue
-                else:
-                    store.append(rows)
-                    out.flown += len(rows)
-                    out.failed += sum(1 for r in rows if r.get("error"))
-                    if bar:
-                        bar.update(len(rows))
-                    continue
-                if not broken:
-                    submit(submit_later)
-            if broken and rebuild is not None:
+                store.append(rows)
+                out.flown += len(rows)
+                out.failed += sum(1 for r in rows if r.get("error"))
+                if bar:
+                    bar.update(len(rows))
+            if broken:
                 # A broken pool fails every task it holds: fly them all again on a new pool.
-                again = sorted({submit_later, *running.values()})
+                again = sorted({*broken, *running.values()})
                 running.clear()
-                executor = rebuild()
+                executor = rebuild() if rebuild is not None else executor
                 for j in again:
                     submit(j)
     if bar:

@@ -88,6 +88,16 @@ class CampaignSpec:
                                 "repeated, or a random axis that draws the same value twice)")
         return out
 
+    @property
+    def grid(self) -> dict:
+        """Every grid axis with all its values (over all grids), in order of appearance."""
+        out: dict[str, list] = {}
+        for grid in self.grids:
+            for k, values in grid.items():
+                out.setdefault(k, [])
+                out[k] += [v for v in values if v not in out[k]]
+        return out
+
     def _random_rows(self) -> list[dict]:
         if not self.random_n:
             return []
