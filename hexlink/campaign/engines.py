@@ -36,6 +36,12 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
     """Fly ``(key, index, inputs)`` flights with ``engine``; one row per flight, in the order given."""
     if engine == "sitl":
         return [_sitl_row(key, index, inputs) for key, index, inputs in flights]
+    missions = [f for f in flights if "mission" in f[2]]
+    if missions:
+        done = {f[0]: _mission_row(f) for f in missions}
+        rest = fly_chunk(engine, [f for f in flights if "mission" not in f[2]]) if len(missions) < len(flights) else []
+        by_key = {**done, **{r["key"]: r for r in rest}}
+        return [by_key[f[0]] for f in flights]
     specs: list[RunSpec | None] = []
     errors: list[str | None] = []
     for _, _, inputs in flights:
@@ -95,6 +101,24 @@ def _row(flight, engine: str, wall: float | None, fly, t0: float | None = None) 
     except Exception as e:               # noqa: BLE001 - recorded as the flight's error
         row = _error_row(flight, engine, f"{type(e).__name__}: {e}")
     row["wall_s"] = wall if wall is not None else time.perf_counter() - (t0 or time.perf_counter())
+    return row
+
+
+def _mission_row(flight) -> dict:
+    """A mission flight: the autopilot in-process on the faulty link, as `hexlink experiment link-sweep` flies it."""
+    from hexlink.campaign.flights import check_inputs
+    from hexlink.experiments.link_sweep import fly_cell
+    _, _, inputs = flight
+    t0 = time.perf_counter()
+    try:
+        check_inputs(inputs)
+        cell = fly_cell(inputs.get("controller", "smc"), float(inputs.get("loss", 0.0)),
+                        float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)))
+        metrics = {k: v for k, v in cell.items() if k not in ("controller", "loss", "delay_ms")}
+        row = {**_base(flight, "inprocess"), **metrics, "error": None}
+    except Exception as e:               # noqa: BLE001 - recorded as the flight's error
+        row = _error_row(flight, "inprocess", f"{type(e).__name__}: {e}")
+    row["wall_s"] = time.perf_counter() - t0
     return row
 
 

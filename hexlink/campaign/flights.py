@@ -19,6 +19,7 @@ from firmware_model.control.gains import load_preset
 from firmware_model.reference import PAPER_STEP, Reference, parse_reference
 from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
 from hexlink.experiments.metrics import run_metrics, touchdown_speed
+from hexlink.experiments.rate import chatter_scale, steady_chatter
 from hexlink.link.config import apply_overrides
 from hexlink.link.faults import parse_faults
 from sim.disturbances import paper_disturbance
@@ -44,7 +45,12 @@ INPUTS: dict[str, str] = {
     "loss": "sim-link random loss probability (added to faults)",
     "link_delay_ms": "sim-link one-way delay [ms] (added to faults)",
     "jitter_ms": "sim-link delay jitter [ms] (added to faults)",
+    "record_every": "physics steps between the samples the metrics are computed from (default 10)",
+    "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
+               "LAND; with controller, loss, link_delay_ms (+-30% jitter) and seed only)",
 }
+MISSIONS = ("takeoff-hold-land",)
+MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
 CONTROLLER_KEYS = {
     "smc": dict(controller="smc"),
     "smc_true_mass": dict(controller="smc"),
@@ -110,6 +116,14 @@ def check_inputs(inputs: dict) -> None:
     for k in inputs:
         if k not in INPUTS and not k.startswith(("vehicle.", "model.", "gain.")):
             raise ValueError(f"unknown flight input {k!r}")
+    if "mission" in inputs:
+        if inputs["mission"] not in MISSIONS:
+            raise ValueError(f"mission {inputs['mission']!r}: expected one of {MISSIONS}")
+        extra = set(inputs) - MISSION_INPUTS
+        if extra:
+            raise ValueError(f"a mission flight takes only {sorted(MISSION_INPUTS)}, not {sorted(extra)}")
+        if _value(inputs, "controller") not in ("smc", "pid") and ":" not in str(inputs.get("controller")):
+            raise ValueError("a mission flight flies smc, pid or a plug-in")
     c = _value(inputs, "controller")
     if c not in CONTROLLER_KEYS and ":" not in str(c):
         raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_KEYS)} or package.module:Class")
@@ -121,6 +135,9 @@ def check_inputs(inputs: dict) -> None:
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
                               or v < 0):
             raise ValueError(f"{name} = {v!r}: a finite number >= 0")
+    r = inputs.get("record_every")
+    if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
+        raise ValueError(f"record_every = {r!r}: a whole number >= 1")
     for name in ("duration_s", "mass_kg", "inertia_scale"):
         if name in inputs and not inputs[name] > 0:
             raise ValueError(f"{name} must be > 0")
@@ -158,7 +175,8 @@ def run_spec(inputs: dict) -> RunSpec:
                    reference=_reference(str(_value(inputs, "reference"))),
                    duration_s=float(_value(inputs, "duration_s")),
                    rate_hz=rate if rate > 0 else None, substeps=inputs.get("substeps"),
-                   delay_s=float(inputs.get("loop_delay_ms", 0.0)) / 1e3, record_every=RECORD_EVERY)
+                   delay_s=float(inputs.get("loop_delay_ms", 0.0)) / 1e3,
+                   record_every=int(inputs.get("record_every", RECORD_EVERY)))
     spec = replace(spec, **CONTROLLER_KEYS.get(key, dict(controller=key)))
     faults = fault_spec_text(inputs)
     if faults is not None:
@@ -176,7 +194,8 @@ def step_values(reference: Reference) -> dict[str, float]:
 
 def metrics_row(inputs: dict, result: RunResult) -> dict:
     """The metrics of an in-process (or kernel) flight, flat: iae_<axis>, settling_<axis>_s, overshoot_<axis>_pct,
-    sse_<axis>, chatter_<axis>_per_s, peak_thrust_N, final_error_z_m, lifted_off, touchdown_mps (the sink
+    sse_<axis>, chatter_<axis>_per_s, steady_chatter_<axis> (full swings per second over the last 2 s, as
+    `hexlink experiment rate` counts them), peak_thrust_N, final_error_z_m, lifted_off, touchdown_mps (the sink
     rate at the last touchdown, from the recorded altitude; None if the vehicle never came down)."""
     spec = result.spec
     dist = _value(inputs, "disturbance")
@@ -191,6 +210,10 @@ def metrics_row(inputs: dict, result: RunResult) -> dict:
         row[f"overshoot_{axis}_pct"] = a["overshoot_pct"]
         row[f"sse_{axis}"] = a["steady_state_error"]
         row[f"chatter_{axis}_per_s"] = a["chattering_per_s"]
+    preset = load_preset(spec.preset)
+    for i, axis in enumerate(AXES):
+        scale = chatter_scale(preset, spec.controller, axis)
+        row[f"steady_chatter_{axis}"] = steady_chatter(result.t, result.u[:, i], scale)
     row["peak_thrust_N"] = m["z"]["peak_thrust_N"]
     row["final_error_z_m"] = m["z"]["final_error_m"]
     row["lifted_off"] = bool(result.lifted_off)

@@ -130,6 +130,14 @@ def steady_chatter(t: np.ndarray, u: np.ndarray, k_d: float, window_s: float = 2
     return tv / span / (2.0 * k_d) if k_d > 0 else 0.0
 
 
+def chatter_scale(preset: ControllerPreset, controller: str, axis: str) -> float:
+    """What one full swing of the command is for ``steady_chatter``: the SMC's k_D; the PID's proportional action
+    on the paper's step."""
+    if controller == "smc":
+        return preset.smc.axis(axis).k_d
+    return max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)
+
+
 def run_rate_study(rates_hz: list[float], delays_s: list[float], presets=("paper", "default"),
                    fidelity: str = "paper", duration_s: float = 6.0, workers: int | None = None,
                    progress: bool = True, plots_dir: str | None = None) -> dict:
@@ -142,11 +150,8 @@ def run_rate_study(rates_hz: list[float], delays_s: list[float], presets=("paper
         preset = load_preset(preset_name)
         row = {"iae": dict(res.iae), "mode": res.mode}
         for i, axis in enumerate(AXES):
-            if job.controller == "smc":
-                k_d = preset.smc.axis(axis).k_d
-            else:  # the PID's natural scale: its proportional action on the step size
-                k_d = max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)
-            row.setdefault("chatter", {})[axis] = steady_chatter(res.t, res.u[:, i], k_d)
+            row.setdefault("chatter", {})[axis] = steady_chatter(res.t, res.u[:, i],
+                                                                 chatter_scale(preset, job.controller, axis))
         row["diverged"] = bool(not np.all(np.isfinite(res.y)) or abs(res.y[-1, 0]) > 100)
         results.setdefault(preset_name, {}).setdefault(job.controller, {}).setdefault(f, {})[d] = row
     out: dict = {"rates_hz": rates_hz, "delays_ms": [d * 1e3 for d in delays_s], "plant": fidelity,

@@ -177,3 +177,36 @@ def test_the_command_runs_reports_and_lists(tmp_path):
     bad.write_text('name = "bad"\n[grid]\nmas_kg = [1]\n')
     refused = subprocess.run([*hexlink, "campaign", "run", str(bad)], capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "unknown flight input 'mas_kg'" in refused.stderr
+
+
+def test_the_rate_campaign_gives_the_rate_experiments_figures(tmp_path):
+    from hexlink.campaign.spec import load_campaign, shipped
+    from hexlink.experiments.rate import run_rate_study
+    shipped_spec = load_campaign(shipped()["rate"])
+    grid = {"preset": ["paper"], "controller": ["smc", "pid"], "rate_hz": [200, 1000], "loop_delay_ms": [0, 5]}
+    for k, values in grid.items():
+        assert set(values) <= set(shipped_spec.grid[k])
+    spec = from_dict({"name": "rate-short", "engine": "inprocess", "base": {**shipped_spec.base, "duration_s": 2.5},
+                      "grid": grid})
+    rows = read_results(run_campaign(spec, tmp_path, workers=2, progress=False).results)
+    study = run_rate_study([200.0, 1000.0], [0.0, 0.005], presets=("paper",), duration_s=2.5, workers=2,
+                           progress=False)["results"]["paper"]
+    assert len(rows) == 8
+    for r in rows:
+        cell = study[r["controller"]][f"{r['rate_hz']:g}"][f"{r['loop_delay_ms']:g}"]
+        for axis in ("z", "roll", "pitch", "yaw"):
+            assert r[f"iae_{axis}"] == cell["iae"][axis]
+            assert r[f"steady_chatter_{axis}"] == cell["chatter"][axis]
+
+
+def test_the_link_sweep_campaign_gives_the_link_sweep_experiments_cells(tmp_path):
+    from hexlink.experiments.link_sweep import fly_cell
+    spec = from_dict({"name": "ls-short", "engine": "auto", "base": {"mission": "takeoff-hold-land", "seed": 3},
+                      "grid": {"controller": ["smc"], "loss": [0.2], "link_delay_ms": [0.0, 25.0]}})
+    rows = read_results(run_campaign(spec, tmp_path, workers=2, progress=False).results)
+    for r in rows:
+        cell = fly_cell("smc", 0.2, r["link_delay_ms"], 3)
+        for k in ("hold_iae", "hold_max_error_m", "reached", "landed", "touchdown_speed_mps", "success"):
+            assert r[k] == cell[k], k
+    with pytest.raises(Exception, match="mission flight takes only"):
+        from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "mass_kg": 3.0}})
