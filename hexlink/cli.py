@@ -361,6 +361,19 @@ def _add_bench(sub) -> None:
     bsc = bsub.add_parser("scenarios", help="the shipped scenario library in lockstep next to the in-process loop")
     bsc.add_argument("--instance", type=int, default=72, help="the instance every scenario uses in turn")
     bsc.set_defaults(func=_run_bench_scenarios)
+    bca = bsub.add_parser("campaign", help="flights per second of each campaign engine, and Dask's overhead over the "
+                                           "local pool")
+    bca.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per flight")
+    bca.add_argument("--workers", type=int, default=None, help="pool and LocalCluster size (default: the CPUs)")
+    bca.add_argument("--no-sitl", action="store_true", help="leave out the SITL pairs")
+    bca.add_argument("--no-dask", action="store_true", help="leave out the LocalCluster")
+    bca.set_defaults(func=_run_bench_campaign)
+
+
+def _run_bench_campaign(args) -> int:
+    from hexlink.bench.campaign import bench_campaign
+    print(bench_campaign(args.seconds, args.workers, not args.no_sitl, not args.no_dask))
+    return 0
 
 
 def _run_bench_scenarios(args) -> int:
