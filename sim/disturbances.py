@@ -1,10 +1,11 @@
-"""Disturbances as data: force/torque steps and impulses, thrust loss, state jumps, wind.
+"""Disturbances as data: force/torque steps and impulses, thrust loss, state jumps, wind, motor failures.
 
 A schedule is evaluated at any time t (inside every RK4 stage) and returns one flat tuple
     (Fx, Fy, Fz, tau_x, tau_y, tau_z, thrust_scale, wind_x, wind_y, wind_z)
 with forces in the world frame [N], torques about the body axes [N m] (the paper adds them to the
 Euler-angle accelerations), the factor on total thrust U1 and the wind velocity [m/s], all NWU / FLU.
-State jumps are discrete events applied between integration steps.
+State jumps are discrete events applied between integration steps; so are motor failures, which change what each
+motor makes of its command (``motor_health``).
 """
 
 from __future__ import annotations
@@ -59,11 +60,31 @@ class Wind:
 
 
 @dataclass(frozen=True)
+class MotorFailure:
+    """From t_start_s, motor ``motor`` (1..6, the order of the rotor table) makes ``factor`` of the thrust it is
+    commanded: 0 is a dead motor or ESC (its speed target drops to zero and the rotor spins down with the motor lag),
+    0.5 a damaged propeller."""
+
+    t_start_s: float
+    motor: int
+    factor: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.motor, int) and 1 <= self.motor <= 6):
+            raise ConfigError(f"motors: motor must be 1..6, got {self.motor!r}")
+        if not 0.0 <= self.factor <= 1.0:
+            raise ConfigError(f"motors: factor must be in [0, 1], got {self.factor!r}")
+        if not (math.isfinite(self.t_start_s) and self.t_start_s >= 0):
+            raise ConfigError(f"motors: t_start_s must be >= 0, got {self.t_start_s!r}")
+
+
+@dataclass(frozen=True)
 class DisturbanceSpec:
     forces: tuple[ForceTorque, ...] = ()
     thrust: tuple[ThrustScale, ...] = ()
     jumps: tuple[StateJump, ...] = ()
     wind: Wind | None = None
+    motors: tuple[MotorFailure, ...] = ()
 
     @classmethod
     def from_dict(cls, data: dict) -> DisturbanceSpec:
@@ -88,6 +109,15 @@ class DisturbanceSchedule:
         self._pending_jumps = sorted(self.spec.jumps, key=lambda j: j.t_s)
         ws = self._wind_steady
         self._base = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ws[0], ws[1], ws[2])
+        self.motor_events = tuple(sorted({m.t_start_s for m in self.spec.motors}))
+
+    def motor_health(self, t: float) -> tuple[float, ...] | None:
+        """What each motor makes of its thrust command at t (None while every motor is whole)."""
+        health = [1.0] * 6
+        for m in self.spec.motors:
+            if m.t_start_s <= t + 1e-12:
+                health[m.motor - 1] *= m.factor
+        return None if all(h == 1.0 for h in health) else tuple(health)
 
     def at(self, t: float) -> tuple[float, ...]:
         if self._constant:

@@ -33,11 +33,22 @@ class Simulator:
         self.steps = 0
         self.u = self.plant.command([0.0] * 6)
         self.omega_sq_cmd: list[float] = [0.0] * 6
+        self._health: tuple[float, ...] | None = None
+        self._motor_events = list(self.disturbances.motor_events)
 
     # --- inputs --------------------------------------------------------------------------------
     def set_command(self, omega_sq: Sequence[float]) -> None:
         self.omega_sq_cmd = list(omega_sq)
-        self.u = self.plant.command(self.omega_sq_cmd)
+        health = self._health
+        self.u = self.plant.command(self.omega_sq_cmd if health is None else
+                                    [w * h for w, h in zip(self.omega_sq_cmd, health)])
+
+    def _motor_event(self) -> None:
+        """A motor failure is due: from now each motor makes its share of the command."""
+        while self._motor_events and self._motor_events[0] <= self.t + 1e-12:
+            self._motor_events.pop(0)
+        self._health = self.disturbances.motor_health(self.t)
+        self.set_command(self.omega_sq_cmd)
 
     def set_pwm(self, pwm_us: Sequence[float]) -> None:
         """Six ESC pulse widths [us]: 1000 stopped ... 2000 full speed (see hexlink.link.airframe)."""
@@ -71,9 +82,13 @@ class Simulator:
         """Integrate ``n_steps`` RK4 steps with the held command, applying any state jumps that are due."""
         plant, u, dist_at, h = self.plant, self.u, self.disturbances.at, self.dt
         step = plant.step
+        events = self._motor_events
         for _ in range(n_steps):
             for jump in self.disturbances.jumps_due(self.t):
                 self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)
+            if events and events[0] <= self.t + 1e-12:
+                self._motor_event()
+                u = self.u
             self.x = step(self.x, u, self.t, h, dist_at)
             self.steps += 1
             self.t = self.steps * h
@@ -85,9 +100,13 @@ class Simulator:
             raise ValueError("a physics step must be positive")
         plant, u, dist_at = self.plant, self.u, self.disturbances.at
         step = plant.step
+        events = self._motor_events
         for _ in range(n_steps):
             for jump in self.disturbances.jumps_due(self.t):
                 self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)
+            if events and events[0] <= self.t + 1e-12:
+                self._motor_event()
+                u = self.u
             self.x = step(self.x, u, self.t, dt, dist_at)
             self.steps += 1
             self.t += dt

@@ -58,6 +58,11 @@ class ControlLaw:
         if self._feedback:
             ctrl.rotor_omega = self.rotor_omega
 
+    def lose_motor(self, motor: int) -> None:
+        """Motor ``motor`` (1..6) has failed: mix without it from the next tick (a real autopilot's motor-loss
+        handling, once its detector has named the motor)."""
+        self.mixer = self.mixer.without(motor)
+
     def reset(self) -> None:
         """As new: the controller's state cleared and no command given yet."""
         self._controller.reset()

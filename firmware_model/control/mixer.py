@@ -16,14 +16,27 @@ from hexlink.link.airframe import Rotors, allocation_matrix
 
 
 class Mixer:
-    def __init__(self, rotors: Rotors, clip_low: bool = True, omega_max_radps: float | None = None):
+    def __init__(self, rotors: Rotors, clip_low: bool = True, omega_max_radps: float | None = None,
+                 lost: frozenset[int] = frozenset()):
+        """``lost``: motors (1..6) known to have failed; the pseudoinverse allocates the wrench to the others."""
+        self.rotors, self.lost = rotors, frozenset(lost)
         self.matrix = allocation_matrix(rotors)
-        pinv = np.linalg.pinv(np.array(self.matrix))
+        m = np.array(self.matrix)
+        for motor in self.lost:
+            m[:, motor - 1] = 0.0
+        pinv = np.linalg.pinv(m)
         self.pinv: tuple[tuple[float, float, float, float], ...] = tuple(
             tuple(float(v) for v in row) for row in pinv)
         self.clip_low = clip_low
         self.omega_sq_max = math.inf if omega_max_radps is None else omega_max_radps * omega_max_radps
         self.spin = rotors.spin
+        self._omega_max = omega_max_radps
+
+    def without(self, motor: int) -> Mixer:
+        """The same mixer with ``motor`` (1..6) lost as well: its share goes to the others (motor-loss handling)."""
+        if not 1 <= motor <= 6:
+            raise ValueError(f"motor must be 1..6, got {motor}")
+        return Mixer(self.rotors, self.clip_low, self._omega_max, self.lost | {motor})
 
     def rotor_speed_sq(self, u1: float, u2: float, u3: float, u4: float) -> list[float]:
         """Squared rotor speeds for a wrench command; clipped unless the mixer is the ideal one."""

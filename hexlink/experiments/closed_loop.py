@@ -66,6 +66,8 @@ class RunSpec:
     delay_s: float = 0.0                    # added loop delay (sampled only)
     record_every: int = 1                   # keep every n-th physics step in the trace
     wire: bool = False                      # sampled: through the sim link's MAVLink messages and PWMs
+    motor_detect_s: float | None = None     # sampled: the controller learns of a dead motor this long after it
+    #                                         fails (disturbance.motors, factor 0) and mixes without it; None: never
 
     def resolved_substeps(self) -> int:
         if self.rate_hz is None:
@@ -186,11 +188,14 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     wire = _Wire(law, spec.rate_hz, reference) if spec.wire else None
     pending: deque[tuple[int, list[float], tuple]] = deque()
     in_force = (0.0, 0.0, 0.0, 0.0)
+    detections = motor_detections(spec)
     iae = IaeAccumulator(reference.at, sim.t, sim.euler_state())
     rec_t, rec_y, rec_u = [], [], []
     lifted = False
     for tick in range(ticks):
         t_us = frame_time_us(tick, spec.rate_hz)
+        while detections and detections[0][0] <= sim.t + 1e-12:
+            law.lose_motor(detections.pop(0)[1])
         if wire is not None:
             sim.set_pwm(wire.exchange(t_us, sim.sensor_frame()))
             in_force = law.last_wrench
@@ -224,6 +229,13 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
         mode += ", through the sim link's MAVLink messages"
     return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u), mode,
                      lifted_off=lifted)
+
+
+def motor_detections(spec: RunSpec) -> list[tuple[float, int]]:
+    """(time, motor) at which the controller is told a dead motor is lost, in time order."""
+    if spec.motor_detect_s is None:
+        return []
+    return sorted((m.t_start_s + spec.motor_detect_s, m.motor) for m in spec.disturbance.motors if m.factor == 0.0)
 
 
 class _Wire:
