@@ -32,10 +32,19 @@ from collections.abc import Callable
 
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
 from firmware_model.control.controllers import Controller, PidController, SlidingModeController
-from firmware_model.control.gains import PidGains, SmcGains
+from firmware_model.control.gains import AXES, PidGains, SmcGains
 from firmware_model.control.plugin import WRENCH, AttitudeController, Setpoint, Wrench
+from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
 from firmware_model.interface import ACCEPTED, Landed, Mode, Result, Status
-from firmware_model.params import FLIGHT_PARAMS, ParamError, ParamStore, controller_kind, gains_from, settings_from
+from firmware_model.params import (
+    FLIGHT_PARAMS,
+    ParamError,
+    ParamStore,
+    controller_kind,
+    gain_channel,
+    gains_from,
+    settings_from,
+)
 from firmware_model.settings import FlightSettings
 from hexlink.link.airframe import Airframe
 from hexlink.link.state import EulerState, SensorFrame
@@ -152,6 +161,9 @@ class Autopilot:
         if name.startswith(("SMC_", "PID_", "HX_PID_")):
             smc, pid = gains_from(self.params, self._smc0, self._pid0)   # raises on a value the gains refuse
             self.smc, self.pid = smc, pid
+            channel = gain_channel(name)
+            if channel is not None:
+                self._warn_gains(channel[0], (channel[1],))
             if self.plugin is not None:
                 return                    # stored for the built-in laws; the plug-in flies on untouched
             ctrl = self.law.controller
@@ -171,6 +183,7 @@ class Autopilot:
             kind = controller_kind(self.params)
             if kind != self.kind:
                 self._switch_controller(kind)
+                self._warn_gains(kind)
         elif name in FLIGHT_PARAM_NAMES:
             self.settings = settings_from(self.params)
 
@@ -185,6 +198,33 @@ class Autopilot:
         self.law.controller = BlendedController(old, new, steps) if self.armed and steps > 0 else new
         self.kind = kind
         self.notify(6, f"Controller: {kind.upper()} (cross-fade {self.settings.blend_s:g} s)")
+
+    # --- gain sanity: warnings, never refusals (the paper's own gains break the limits at 400 Hz) -----------
+    def gain_limits_broken(self, controller: str, axes: tuple[str, ...] = AXES) -> list[ChannelLimit]:
+        """The channels of ``controller`` whose gains break the sampled-control limit at this controller rate
+        (``firmware_model.control.sampling_limits``, with the controller's own airframe)."""
+        return broken_limits(controller, self.smc, self.pid, self.model, 1.0 / self.period_s, axes)
+
+    def _warn_gains(self, controller: str, axes: tuple[str, ...] = AXES) -> None:
+        for lim in self.gain_limits_broken(controller, axes):
+            self.notify(4, lim.message())                                   # MAV_SEVERITY_WARNING
+
+    def _warn_prearm(self) -> None:
+        """Pre-arm warnings: reported with the pre-arm checks, never a reason to refuse."""
+        if self.plugin is None and self.params.get("ARMING_CHECK") != 0:
+            for lim in self.gain_limits_broken(self.kind):
+                self.notify(4, lim.prearm_message())
+
+    def run_prearm_checks(self) -> Result:
+        """MAV_CMD_RUN_PREARM_CHECKS, as ArduCopter answers it: refused while armed; otherwise the pre-arm
+        warnings and the first failure as STATUSTEXTs (nothing when all pass) and ACCEPTED."""
+        if self.armed:
+            return self._refuse("temporarily_rejected", "PreArm: checks: already armed")
+        self._warn_prearm()
+        why = self.prearm_failure()
+        if why:
+            self.notify(4, why)
+        return ACCEPTED
 
     # --- health --------------------------------------------------------------------------------------
     @property
@@ -211,6 +251,7 @@ class Autopilot:
         if self.mode not in ARMABLE and not force:
             return self._refuse("failed", f"Arm: mode {self.mode.name} not armable")
         if not force:
+            self._warn_prearm()
             why = self.prearm_failure()
             if why:
                 return self._refuse("failed", why)

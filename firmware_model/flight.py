@@ -133,6 +133,9 @@ class ScriptedFlight:
     def arm(self, force: bool = False) -> Result:
         return self._refuse()
 
+    def run_prearm_checks(self) -> Result:
+        return self._refuse()
+
     def disarm(self, force: bool = False) -> Result:
         return self._refuse()
 

@@ -230,5 +230,14 @@ def settings_from(store: ParamStore) -> FlightSettings:
     return FlightSettings(**{k: v for k, v in values.items() if k in known})
 
 
+def gain_channel(name: str) -> tuple[str, str] | None:
+    """("smc" | "pid", axis) of a gain parameter (``SMC_RLL_DELTA`` -> ("smc", "roll")); None for any other."""
+    parts = name.split("_")
+    if len(parts) != 3 or parts[0] not in ("SMC", "PID"):
+        return None
+    axis = {code: axis for axis, code in AXIS_CODES}.get(parts[1])
+    return None if axis is None else (parts[0].lower(), axis)
+
+
 def controller_kind(store: ParamStore) -> str:
     return CONTROLLERS[int(store.get("HX_CTRL"))]

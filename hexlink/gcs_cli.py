@@ -9,6 +9,8 @@ import time
 from hexlink.client import MODES, RESULT_NAMES, ClientError, Vehicle, default_url
 
 WATCH_PERIOD_S = 0.5
+PARAM_MESSAGES_S = 0.5      # after a PARAM_SET's echo: how long the vehicle's warnings about it may trail
+MAV_SEVERITY_WARNING = 4
 
 
 def add_client_commands(sub, url_help: str, func) -> None:
@@ -103,10 +105,30 @@ def _param(args, v: Vehicle) -> int:
     if args.value is None or not math.isfinite(args.value):
         print("hexlink param set: a finite VALUE is needed", file=sys.stderr)
         return 2
+    said = _vehicle_warnings(v)
     echoed = v.param_set(name, args.value)
     ok = math.isclose(echoed, args.value, rel_tol=1e-6, abs_tol=1e-9)
     print(f"{name} {echoed:g}" + ("" if ok else f" (refused: {v.statustexts[-1] if v.statustexts else 'kept'})"))
+    if ok:
+        # an accepted value may still come with a warning (gains beyond the sampled-control limit,
+        # docs/autopilot.md): the vehicle sends it with the echo; a late one is waited for, briefly
+        v.pump(PARAM_MESSAGES_S)
+        for text in said:
+            print(f"warning: {text}")
     return 0 if ok else 1
+
+
+def _vehicle_warnings(v: Vehicle) -> list[str]:
+    """The vehicle's STATUSTEXTs of severity WARNING or worse from now on, collected as they arrive."""
+    said: list[str] = []
+
+    def hook(_conn, m) -> None:
+        if m.get_type() == "STATUSTEXT" and m.get_srcSystem() == v.target_system \
+                and m.severity <= MAV_SEVERITY_WARNING:
+            said.append(m.text)
+
+    v.conn.message_hooks.append(hook)
+    return said
 
 
 def status_lines(v: Vehicle) -> list[str]:

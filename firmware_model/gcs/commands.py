@@ -117,6 +117,9 @@ COMMANDS: dict[int, Command] = {c.id: c for c in (
              Param(2, "force", choices=(0.0, float(FORCE_ARM), float(FORCE_DISARM)),
                    choice_names=("checked", "force arm", "force disarm"))),
             "arm (p1 1) or disarm (p1 0); p2 2989 forces an arm past the pre-arm checks, 21196 a disarm in flight"),
+    Command(M.MAV_CMD_RUN_PREARM_CHECKS, "RUN_PREARM_CHECKS", (),
+            "the pre-arm checks now: their warnings (gains beyond the sampled-control limit) and failure as "
+            "STATUSTEXTs; TEMPORARILY_REJECTED while armed"),
     Command(M.MAV_CMD_NAV_TAKEOFF, "NAV_TAKEOFF", (Param(7, "altitude [m]", lo=1e-3, hi=MAX_TAKEOFF_ALT_M),),
             "climb to p7 metres above home (armed, in GUIDED, on the ground); COMMAND_INT only in a "
             "relative-altitude frame", frames=RELATIVE_ALT_FRAMES),

@@ -310,6 +310,8 @@ class GcsServer:
             if p[0] == 1:
                 return RESULTS[fs.arm(force=p[1] == FORCE_ARM).result], None
             return RESULTS[fs.disarm(force=p[1] == FORCE_DISARM).result], None
+        if command == M.MAV_CMD_RUN_PREARM_CHECKS:
+            return RESULTS[fs.run_prearm_checks().result], None
         if command == M.MAV_CMD_NAV_TAKEOFF:
             return RESULTS[fs.takeoff(p[6]).result], None
         if command == M.MAV_CMD_NAV_LAND:

@@ -1,12 +1,10 @@
 """`hexlink experiment rate`: what sampling the paper's continuous-time controllers changes
 (docs/paper.md, section 5).
 
-Inside the SMC boundary layer each channel behaves like s' = -(a / delta) s with a the channel's
-authority. Sampled at period h with a zero-order hold and a loop delay D = (m + alpha) h, the
-recursion is  s[k+1] = s[k] - g ((1 - alpha) s[k-m] + alpha s[k-m-1]),  g = (a / delta) h,
-stable while every root of  z^(m+2) - z^(m+1) + g (1 - alpha) z + g alpha  lies inside the unit
-circle (g < 2 without delay, g < 1 with one whole period). Below the resulting minimum rate the
-channel chatters: its control jumps between +-k_D every tick.
+The analytic limit (docs/paper.md section 5, docs/rates.md) is the flight controller's own:
+``firmware_model.control.sampling_limits``, the sampled boundary layer (a / delta) h against its stability
+limit (2 without delay, less with a loop delay), which also warns when a parameter write breaks it. Below
+the resulting minimum rate a channel chatters: its control jumps between +-k_D every tick.
 
 The study runs the paper step (sampled, paper plant unless asked otherwise) over a grid of controller
 rates and added loop delays, for SMC and PID of each gain preset, and compares the measured onset of
@@ -17,13 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import ControllerPreset, load_preset
+from firmware_model.control.sampling_limits import min_stable_rate, smc_a_over_delta
 from hexlink.experiments.closed_loop import AXES, RunSpec
 from hexlink.experiments.paper import REF_VALUES, run_jobs
 from sim.params import VehicleParams, load_vehicle
@@ -31,67 +29,10 @@ from sim.params import VehicleParams, load_vehicle
 CHATTER_THRESHOLD = 1.0    # full +-k_D swings per second of the settled control signal
 
 
-def channel_authority(axis: str, vehicle: VehicleParams) -> float:
-    """a of docs/paper.md section 5 per unit k_D (hover, level): 1/m, l/Ix, l/Iy, 1/Iz."""
-    b, l = vehicle.body, vehicle.rotors.arm_length_m
-    return {"z": 1.0 / b.mass_kg, "roll": l / b.ixx_kgm2, "pitch": l / b.iyy_kgm2, "yaw": 1.0 / b.izz_kgm2}[axis]
-
-
-def spectral_radius(g: float, delay_periods: float) -> float:
-    m = int(math.floor(delay_periods + 1e-12))
-    alpha = delay_periods - m
-    coeffs = np.zeros(m + 3)
-    coeffs[0], coeffs[1] = 1.0, -1.0          # z^(m+2) - z^(m+1)
-    coeffs[-2] += g * (1.0 - alpha)           # + g (1 - alpha) z
-    coeffs[-1] += g * alpha                   # + g alpha
-    return float(np.max(np.abs(np.roots(coeffs))))
-
-
-@lru_cache(maxsize=4096)
-def _max_stable_gain(delay_periods: float) -> float:
-    m = int(math.floor(delay_periods + 1e-12))
-    if delay_periods - m < 1e-9:  # whole periods: the closed form 2 sin(pi / (2 (2m + 1)))
-        return 2.0 * math.sin(math.pi / (2.0 * (2 * m + 1)))
-    lo, hi = 0.0, 2.0
-    while spectral_radius(hi, delay_periods) < 1.0 and hi < 64.0:  # part-period delays can allow g > 2
-        lo, hi = hi, 2.0 * hi
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if spectral_radius(mid, delay_periods) < 1.0:
-            lo = mid
-        else:
-            hi = mid
-    return lo
-
-
-def max_stable_gain(delay_periods: float) -> float:
-    """Largest g = (a / delta) h for which the sampled boundary-layer loop is stable."""
-    return _max_stable_gain(round(delay_periods, 4))
-
-
-def min_stable_rate(a_over_delta: float, delay_s: float, f_max: float = 1e5) -> float:
-    """Lowest controller rate f [Hz] with (a / delta) / f below the stability limit for delay D."""
-    def stable(f: float) -> bool:
-        return a_over_delta / f < max_stable_gain(delay_s * f)
-    if not stable(f_max):
-        return math.inf
-    lo, hi = 1.0, f_max
-    if stable(lo):
-        return lo
-    for _ in range(30):
-        mid = math.sqrt(lo * hi)
-        if stable(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
 def analytic_limits(preset: ControllerPreset, vehicle: VehicleParams, delays_s: list[float]) -> dict:
     out = {}
     for axis in AXES:
-        g = preset.smc.axis(axis)
-        a_over_delta = channel_authority(axis, vehicle) * g.k_d / g.delta
+        a_over_delta = smc_a_over_delta(axis, preset.smc.axis(axis), vehicle)
         out[axis] = {"a_over_delta_per_s": a_over_delta,
                      "min_rate_hz": {f"{d * 1e3:g}": min_stable_rate(a_over_delta, d) for d in delays_s}}
     return out

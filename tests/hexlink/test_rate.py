@@ -7,30 +7,11 @@ import pytest
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import load_preset
+from firmware_model.control.sampling_limits import min_stable_rate
 from hexlink.bench.headless import flight
 from hexlink.experiments.closed_loop import RunSpec, run
-from hexlink.experiments.rate import (
-    analytic_limits,
-    max_stable_gain,
-    min_stable_rate,
-    run_rate_study,
-    spectral_radius,
-    steady_chatter,
-)
+from hexlink.experiments.rate import analytic_limits, run_rate_study, steady_chatter
 from hexlink.link.rates import Rates, load_rates
-
-
-@pytest.mark.parametrize("m", [0, 1, 2, 3])
-def test_whole_period_delay_limit_is_closed_form(m):
-    assert max_stable_gain(m) == pytest.approx(2.0 * math.sin(math.pi / (2 * (2 * m + 1))), rel=1e-12)
-
-
-@pytest.mark.parametrize("d", [0.25, 0.5, 1.5, 2.75])
-def test_fractional_delay_limit_is_the_stability_boundary(d):
-    g = max_stable_gain(d)
-    assert spectral_radius(0.99 * g, d) < 1.0 < spectral_radius(1.01 * g, d)
-    # one more whole period of delay always lowers the limit
-    assert max_stable_gain(d + 1.0) < g
 
 
 def test_paper_roll_needs_about_1khz():
