@@ -25,6 +25,8 @@ class Mixer:
         for motor in self.lost:
             m[:, motor - 1] = 0.0
         pinv = np.linalg.pinv(m)
+        for motor in self.lost:
+            pinv[motor - 1, :] = 0.0           # exactly nothing, not the pseudoinverse's rounding
         self.pinv: tuple[tuple[float, float, float, float], ...] = tuple(
             tuple(float(v) for v in row) for row in pinv)
         self.clip_low = clip_low

@@ -22,7 +22,7 @@ from hexlink.experiments.metrics import run_metrics, touchdown_speed
 from hexlink.experiments.rate import chatter_scale, steady_chatter
 from hexlink.link.config import apply_overrides
 from hexlink.link.faults import parse_faults
-from sim.disturbances import paper_disturbance
+from sim.disturbances import MotorFailure, paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import VehicleParams, load_vehicle
 
@@ -45,6 +45,11 @@ INPUTS: dict[str, str] = {
     "loss": "sim-link random loss probability (added to faults)",
     "link_delay_ms": "sim-link one-way delay [ms] (added to faults)",
     "jitter_ms": "sim-link delay jitter [ms] (added to faults)",
+    "motor_out": "a motor (1..6) fails at motor_out_s (default 5 s), making motor_factor (default 0) of its thrust",
+    "motor_out_s": "when the motor fails [s]",
+    "motor_factor": "what the failed motor still makes of its thrust command (0 dead, 0.5 a damaged propeller)",
+    "motor_detect_ms": "the controller mixes without a dead motor this long after it fails (default 100 ms); "
+                       "-1: it never learns of it",
     "record_every": "physics steps between the samples the metrics are computed from (default 10)",
     "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
                "LAND; with controller, loss, link_delay_ms (+-30% jitter) and seed only)",
@@ -61,6 +66,8 @@ CONTROLLER_KEYS = {
 }
 DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
+MOTOR_OUT_S = 5.0
+MOTOR_DETECT_MS = 100.0
 RECORD_EVERY = 10            # physics steps between recorded samples for the step metrics
 
 
@@ -135,6 +142,17 @@ def check_inputs(inputs: dict) -> None:
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
                               or v < 0):
             raise ValueError(f"{name} = {v!r}: a finite number >= 0")
+    m = inputs.get("motor_out")
+    if m is not None and (isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6):
+        raise ValueError(f"motor_out = {m!r}: a motor 1..6")
+    f = inputs.get("motor_factor")
+    if f is not None and not (isinstance(f, (int, float)) and 0.0 <= f <= 1.0):
+        raise ValueError(f"motor_factor = {f!r}: in [0, 1]")
+    d = inputs.get("motor_detect_ms")
+    if d is not None and not (isinstance(d, (int, float)) and (d == -1 or 0 <= d < 1e6)):
+        raise ValueError(f"motor_detect_ms = {d!r}: >= 0, or -1 for never")
+    if m is None and any(k in inputs for k in ("motor_out_s", "motor_factor", "motor_detect_ms")):
+        raise ValueError("motor_out_s, motor_factor and motor_detect_ms need motor_out")
     r = inputs.get("record_every")
     if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
         raise ValueError(f"record_every = {r!r}: a whole number >= 1")
@@ -178,6 +196,12 @@ def run_spec(inputs: dict) -> RunSpec:
                    delay_s=float(inputs.get("loop_delay_ms", 0.0)) / 1e3,
                    record_every=int(inputs.get("record_every", RECORD_EVERY)))
     spec = replace(spec, **CONTROLLER_KEYS.get(key, dict(controller=key)))
+    if "motor_out" in inputs:
+        failure = MotorFailure(float(inputs.get("motor_out_s", MOTOR_OUT_S)), int(inputs["motor_out"]),
+                               float(inputs.get("motor_factor", 0.0)))
+        detect = float(inputs.get("motor_detect_ms", MOTOR_DETECT_MS))
+        spec = replace(spec, disturbance=replace(spec.disturbance, motors=(*spec.disturbance.motors, failure)),
+                       motor_detect_s=None if detect < 0 else detect / 1e3)
     faults = fault_spec_text(inputs)
     if faults is not None:
         if not hasattr(spec, "link"):
@@ -190,6 +214,21 @@ def step_values(reference: Reference) -> dict[str, float]:
     """The values the step metrics measure against: the reference's last setpoint."""
     sp = reference.segments[-1][1] if reference.segments else PAPER_STEP
     return {"z": sp.z, "roll": sp.roll, "pitch": sp.pitch, "yaw": sp.yaw}
+
+
+def motor_out_metrics(result: RunResult, t_fail: float) -> dict:
+    """After a motor failure: the height lost below the altitude at the failure, the largest tilt, and whether the
+    vehicle survived: still above 1 m and within 45 degrees of level over the last second."""
+    t, y = result.t, result.y
+    after = t >= t_fail
+    if not after.any():
+        return {"alt_loss_m": None, "max_tilt_after_deg": None, "survived": None}
+    z0 = float(np.interp(t_fail, t, y[:, 0]))
+    tilt = np.degrees(np.maximum(np.abs(y[:, 1]), np.abs(y[:, 2])))
+    last = t >= t[-1] - 1.0
+    alive = bool(np.all(np.isfinite(y[last])) and np.all(y[last, 0] > 1.0) and np.all(tilt[last] < 45.0))
+    return {"alt_loss_m": max(0.0, z0 - float(np.min(y[after, 0]))), "max_tilt_after_deg": float(np.max(tilt[after])),
+            "survived": alive}
 
 
 def metrics_row(inputs: dict, result: RunResult) -> dict:
@@ -217,6 +256,8 @@ def metrics_row(inputs: dict, result: RunResult) -> dict:
     row["peak_thrust_N"] = m["z"]["peak_thrust_N"]
     row["final_error_z_m"] = m["z"]["final_error_m"]
     row["lifted_off"] = bool(result.lifted_off)
+    if "motor_out" in inputs:
+        row.update(motor_out_metrics(result, float(inputs.get("motor_out_s", MOTOR_OUT_S))))
     z = result.y[:, 0]
     row["touchdown_mps"] = touchdown_speed(result.t, z, np.gradient(z, result.t)) if len(z) > 2 else None
     return row

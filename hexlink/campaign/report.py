@@ -38,24 +38,37 @@ def input_columns(spec: CampaignSpec) -> set[str]:
     return names
 
 
-def summary_table(rows: list[dict], spec: CampaignSpec, metrics: tuple[str, ...] = IAE) -> str:
-    by: dict[str, list[dict]] = defaultdict(list)
+def summary_table(rows: list[dict], spec: CampaignSpec) -> str:
+    """Per group (``[report] by``, default the controller): the flights, the errors, and for each metric of
+    ``[report] table`` (default the four IAEs) the median and the 90th percentile; a yes/no metric is the share of
+    yes."""
+    by = list(spec.report.get("by", ["controller"]))
+    metrics = list(spec.report.get("table", IAE))
+    groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        by[str(r.get("controller", spec.base.get("controller", "smc")))].append(r)
-    lines = [f"{'controller':<18}{'flights':>8}{'errors':>7}" + "".join(f"{m + ' median':>16}{'p90':>11}"
-                                                                     for m in metrics)]
-    for ctrl in sorted(by):
-        group = by[ctrl]
-        cells = ""
+        groups[tuple(r.get(k, spec.base.get(k, "smc" if k == "controller" else None)) for k in by)].append(r)
+    width = max(18, *(len(k) + 2 for k in by))
+    head = "".join(f"{k:<{width}}" for k in by) + f"{'flights':>8}{'errors':>7}"
+    for m in metrics:
+        head += f"{m:>{max(16, len(m) + 2)}}{'p90':>10}"
+    lines = [head]
+    for key in sorted(groups, key=lambda k: tuple((v is None, str(type(v)), v) for v in k)):
+        group = groups[key]
+        errors = sum(1 for r in group if r.get("error"))
+        line = "".join(f"{str(v):<{width}}" for v in key) + f"{len(group):>8}{errors:>7}"
         for m in metrics:
+            w = max(16, len(m) + 2)
+            flags = [r.get(m) for r in group if isinstance(r.get(m), bool)]
+            if flags:
+                line += f"{f'{sum(flags)}/{len(flags)} yes':>{w}}{'':>10}"
+                continue
             v = sorted(_finite(r.get(m) for r in group))
             if v:
                 p90 = v[min(len(v) - 1, int(math.ceil(0.9 * len(v))) - 1)]
-                cells += f"{statistics.median(v):>16.4g}{p90:>11.4g}"
+                line += f"{statistics.median(v):>{w}.4g}{p90:>10.4g}"
             else:
-                cells += f"{'-':>16}{'-':>11}"
-        errors = sum(1 for r in group if r.get("error"))
-        lines.append(f"{ctrl:<18}{len(group):>8}{errors:>7}{cells}")
+                line += f"{'-':>{w}}{'-':>10}"
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -210,3 +210,21 @@ def test_the_link_sweep_campaign_gives_the_link_sweep_experiments_cells(tmp_path
             assert r[k] == cell[k], k
     with pytest.raises(Exception, match="mission flight takes only"):
         from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "mass_kg": 3.0}})
+
+
+def test_a_motor_out_campaign_reports_altitude_loss_and_survival(tmp_path):
+    spec = from_dict({"name": "mo", "engine": "inprocess",
+                      "base": {"rate_hz": 400, "fidelity": "rigid_body", "preset": "default", "reference": "z=5",
+                               "duration_s": 7, "motor_out_s": 4.0, "controller": "smc"},
+                      "grid": {"motor_out": [1, 4], "motor_detect_ms": [-1, 50]}})
+    rows = read_results(run_campaign(spec, tmp_path, workers=2, progress=False).results)
+    assert len(rows) == 4 and all(r["survived"] is True for r in rows)
+    for motor in (1, 4):
+        blind, known = (next(r for r in rows if r["motor_out"] == motor and r["motor_detect_ms"] == d)
+                        for d in (-1, 50))
+        assert known["alt_loss_m"] < blind["alt_loss_m"]
+        assert blind["max_tilt_after_deg"] > 0
+    with pytest.raises(Exception, match="need motor_out"):
+        from_dict({"name": "x", "base": {"motor_factor": 0.5}})
+    with pytest.raises(Exception, match="a motor 1..6"):
+        from_dict({"name": "x", "base": {"motor_out": 7}})
