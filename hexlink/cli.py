@@ -393,7 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hexlink.scenario.command import add_parser as add_scenario_parser
     add_scenario_parser(sub)
     from hexlink.campaign.command import add_parser as add_campaign_parser
+    from hexlink.campaign.command import add_tune_parser
     add_campaign_parser(sub)
+    add_tune_parser(sub)
     from hexlink import check_fc
     p = sub.add_parser("check-fc", help="check a flight-controller process against the sim-link contract",
                        description=check_fc.__doc__.split("\n\n")[0])

@@ -31,6 +31,43 @@ def add_parser(sub) -> None:
     ls.set_defaults(func=list_command)
 
 
+def add_tune_parser(sub) -> None:
+    from hexlink.campaign.spec import shipped_dir
+    tuning = shipped_dir().parent / "tuning"
+    t = sub.add_parser("tune", help="tune the SMC or PID gains over a robustness set of flights; write a .parm file")
+    t.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    t.add_argument("--robust", metavar="FILE", default=str(tuning / "robust.toml"),
+                   help="the flights the cost is the mean over (a campaign file without controller or gains; "
+                        "default: the shipped robustness set)")
+    t.add_argument("--held-out", metavar="FILE", default=str(tuning / "held-out.toml"),
+                   help="the flights the result is judged on next to the paper's gains and the defaults")
+    t.add_argument("--generations", type=int, default=20, help="differential-evolution generations (default 20)")
+    t.add_argument("--popsize", type=int, default=8, help="population per dimension (default 8; 12 dimensions)")
+    t.add_argument("--preset", default="default", help="the preset the other gains (PID filter, limits) come from")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", metavar="DIR", default="out/tune", help="where the .parm file and the report go")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=tune_command)
+
+
+def tune_command(args) -> int:
+    from hexlink.campaign.tune import report_text, tune, write_outputs
+    if args.generations < 1 or args.popsize < 1:
+        print("hexlink tune: --generations and --popsize must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        robust, held = load_campaign(resolve(args.robust)), load_campaign(resolve(args.held_out))
+        result = tune(args.controller, robust, held, args.generations, args.popsize, args.seed, args.preset,
+                      progress=not args.quiet)
+    except (CampaignError, ValueError) as e:
+        print(f"hexlink tune: {e}", file=sys.stderr)
+        return 2
+    print(report_text(result))
+    for path in write_outputs(result, Path(args.out)):
+        print(f"  wrote {path}")
+    return 0
+
+
 def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
     from hexlink.campaign.report import summary_table, write_plots
     print(summary_table(rows, spec))
