@@ -7,11 +7,17 @@ simulation time (the frames' time), so in lockstep a flight is repeatable; only 
 the wall clock.
 
 Modes (ArduCopter numbers):
-- STABILIZE 0 / ALT_HOLD 2: attitude level, altitude held (no RC input in SITL: throttle centred); x/y drift.
-- GUIDED 4: takeoff (NAV_TAKEOFF), then hold or fly to position targets.
-- LOITER 5: hold the position and altitude where the mode was entered.
+- STABILIZE 0 / ALT_HOLD 2: until pilot input arrives, attitude level and altitude held (the sticks taken as
+  centred); x/y drift. With pilot input (``rc_input``: RC_CHANNELS_OVERRIDE, MANUAL_CONTROL; firmware_model.pilot)
+  the sticks fly it: lean angles and yaw rate, and in STABILIZE the throttle is the collective thrust (it
+  replaces the controller's U1), in ALT_HOLD a climb-rate demand.
+- GUIDED 4: takeoff (NAV_TAKEOFF), then hold or fly to position targets (sticks ignored).
+- LOITER 5: hold the position and altitude where the mode was entered; the sticks move it (velocity, climb
+  rate, yaw rate).
 - RTL 6: climb to at least RTL_ALT, fly home, land there.
 - LAND 9: descend at LAND_SPEED where the mode was entered, detect touchdown, disarm.
+RTL and LAND ignore the sticks too. Once pilot input was seen, its loss (RC_FS_TIMEOUT, wall clock) is the RC
+failsafe: in a mode the sticks fly, LAND or RTL as FS_THR_ENABLE says (``rc_check``).
 
 The paper's laws control z and the three angles. The outer position loop here turns the horizontal
 position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
@@ -34,14 +40,29 @@ from firmware_model.control.control_law import ControlLaw, measurement_from_fram
 from firmware_model.control.controllers import Controller, PidController, SlidingModeController
 from firmware_model.control.gains import PidGains, SmcGains
 from firmware_model.control.plugin import WRENCH, AttitudeController, Setpoint, Wrench
-from firmware_model.interface import ACCEPTED, Landed, Mode, Result, Status
+from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, Landed, Mode, Result, Status
 from firmware_model.params import FLIGHT_PARAMS, ParamError, ParamStore, controller_kind, gains_from, settings_from
+from firmware_model.pilot import (
+    CENTRED,
+    IGNORED,
+    RELEASED,
+    THROTTLE_ZERO,
+    Sticks,
+    climb_rate,
+    collective_fraction,
+    lean_angles,
+    loiter_velocity,
+    sticks_from_pwm,
+    yaw_rate,
+)
 from firmware_model.settings import FlightSettings
 from hexlink.link.airframe import Airframe
 from hexlink.link.state import EulerState, SensorFrame
 
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
 ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
+PILOT_MODES = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.LOITER)     # the modes the sticks fly
+RC_FS_LAND = (3, 5, 7)          # FS_THR_ENABLE values whose action is LAND here (ArduCopter's 5 and 7 fall back to it)
 MAX_TAKEOFF_ALT_M = 1000.0
 MAX_TARGET_DISTANCE_M = 100_000.0   # a GUIDED target within 100 km of home (NaN fails the comparison too)
 GROUND_Z_M = 0.2               # below this (and still) is on the ground
@@ -52,6 +73,8 @@ INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
 CRASH_ANGLE_RAD = math.radians(30.0)   # ArduCopter's crash check: this far off the attitude demand ...
 CRASH_CLIMB_MPS = 0.5                  # ... not climbing faster than this ...
 CRASH_TRIGGER_S = 2.0                  # ... for this long (simulated time): "Crash: disarming"
+ANGLE_BOOST_MIN_COS = 0.5              # STABILIZE's angle boost: thrust / cos(tilt), at most doubled
+NO_VELOCITY = (0.0, 0.0)
 
 
 class BlendedController:
@@ -139,6 +162,20 @@ class Autopilot:
         self.hardware_failsafe = ""
         self._last_meas: EulerState | None = None
         self._last_sp = Setpoint()
+        self.ground_since = 0.0                   # simulated time the vehicle last came to rest armed on the ground
+        # pilot input (docs/autopilot.md, "Flying by hand"): None until it arrives and again once it ran out
+        self.sticks: Sticks | None = None
+        self.rc_seen = False
+        self.rc_last_wall: float | None = None
+        self.rc_lost = False                      # pilot input ran out (RC_FS_TIMEOUT), reported once
+        self.rc_failsafe = False                  # ... and FS_THR_ENABLE acted on it
+        self.vel_ff: tuple[float, float] = NO_VELOCITY    # LOITER: the sticks' velocity demand, NWU
+        self._manual_thrust = False                  # the last tick flew the pilot's collective (STABILIZE)
+        self.thrust_n: float | None = None           # this tick's collective [N], if the pilot's
+        self._pilot_landing = False                  # the pilot is asking to descend: touchdown lands the vehicle
+        body, rotors = model.body, model.rotors
+        self.hover_thrust_n = body.mass_kg * body.gravity_mps2
+        self.max_thrust_n = 6.0 * rotors.thrust_coeff * rotors.omega_max_radps ** 2
         params.listeners.append(self._on_param)
 
     # --- configuration -------------------------------------------------------------------------------
@@ -216,9 +253,11 @@ class Autopilot:
                 return self._refuse("failed", why)
         elif not self.sim_link_ok:
             return self._refuse("failed", "Arm: no sensor frames from the simulator")
+        if not force and self.params.get("ARMING_CHECK") != 0 and self._throttle_too_high():
+            return self._refuse("failed", "Arm: Throttle too high")
         self.armed = True
         self._changed = True
-        self.armed_at = self.t
+        self.armed_at = self.ground_since = self.t
         self.landed = Landed.ON_GROUND if self._on_ground() else Landed.IN_AIR
         f = self.frame
         self.target = [f.x, f.y, f.z]
@@ -227,6 +266,16 @@ class Autopilot:
         self.law.controller.reset()
         self.notify(6, "Arming motors")
         return ACCEPTED
+
+    def _throttle_too_high(self) -> bool:
+        """ArduCopter's arming check with pilot input: in STABILIZE the throttle must be at zero, in ALT_HOLD and
+        LOITER it must not ask for a climb (GUIDED, armed by a ground station, takes any throttle)."""
+        sticks = self.sticks
+        if sticks is None or self.mode not in PILOT_MODES:
+            return False
+        if self.mode == Mode.STABILIZE:
+            return sticks.throttle > THROTTLE_ZERO
+        return self._climb_demand(sticks) > 0.0
 
     def disarm(self, force: bool = False, why: str = "Disarming motors", severity: int = 6) -> Result:
         if not self.armed:
@@ -249,6 +298,7 @@ class Autopilot:
             return ACCEPTED
         self.mode = mode
         self._changed = True
+        self.vel_ff = NO_VELOCITY
         f = self.frame
         if f is not None:
             if mode in (Mode.LOITER, Mode.GUIDED, Mode.LAND, Mode.STABILIZE, Mode.ALT_HOLD):
@@ -327,6 +377,84 @@ class Autopilot:
         self.gcs_failsafe = False
         self.notify(5, "GCS heartbeat back")
 
+    # --- pilot input ---------------------------------------------------------------------------------
+    def rc_input(self, pwm: tuple[int, int, int, int]) -> None:
+        """Checked stick values from a ground station: roll, pitch, throttle, yaw [us] (firmware_model.pilot:
+        RELEASED centres a channel, IGNORED leaves it). A message that overrides none of the four is no pilot
+        input (it does not keep the input alive); with RC_OVERRIDE_TIME 0 overrides are not used at all."""
+        if self.settings.rc_override_time_s <= 0 or all(v in (RELEASED, IGNORED) for v in pwm):
+            return
+        self.sticks = sticks_from_pwm(pwm, self.sticks or CENTRED)
+        self.rc_last_wall = self.wall()
+        if not self.rc_seen:
+            self.rc_seen = True
+            self.notify(6, "RC: pilot input, the sticks fly STABILIZE, ALT_HOLD, LOITER")
+        if self.rc_lost:
+            self.rc_lost = False
+            self.notify(5, "Radio Failsafe Cleared" if self.rc_failsafe else "RC: pilot input back")
+            self.rc_failsafe = False
+            self._changed = True
+
+    def rc_age_s(self) -> float | None:
+        """Wall-clock seconds since the last pilot input; None if there never was any."""
+        return None if self.rc_last_wall is None else self.wall() - self.rc_last_wall
+
+    def rc_check(self) -> None:
+        """The ground-station side calls this often (wall clock): RC_FS_TIMEOUT after the last pilot input the RC
+        failsafe fires once (FS_THR_ENABLE 0: it is only reported), and after RC_OVERRIDE_TIME the sticks are no
+        longer used (the vehicle holds level and altitude where it is, as before any input)."""
+        age = self.rc_age_s()
+        if age is None:
+            return
+        s = self.settings
+        if age > s.rc_fs_timeout_s and not self.rc_lost:
+            self.rc_lost = True
+            self._radio_failsafe()
+        if self.sticks is not None and age > s.rc_override_time_s:
+            self.sticks = None
+            self.vel_ff = NO_VELOCITY
+            self.notify(4, "RC: pilot input timed out, sticks centred")
+
+    def _radio_failsafe(self) -> None:
+        """ArduCopter's radio failsafe: disarm on the ground (or in STABILIZE with the throttle at zero), else
+        LAND or RTL per FS_THR_ENABLE in the modes the sticks fly; GUIDED, RTL and LAND carry on."""
+        self._changed = True
+        action = int(self.settings.thr_fs_enable)
+        if not self.armed or action == 0:
+            self.notify(4, "RC: no pilot input" + (" (FS_THR_ENABLE 0)" if self.armed else ""))
+            return
+        self.rc_failsafe = True
+        sticks = self.sticks or CENTRED
+        if self.landed == Landed.ON_GROUND or (self.mode == Mode.STABILIZE and sticks.throttle <= THROTTLE_ZERO):
+            self.disarm(force=True, why="Radio Failsafe: disarming", severity=2)
+        elif self.mode in PILOT_MODES:
+            land = action in RC_FS_LAND
+            self.notify(2, "Radio Failsafe: " + ("landing" if land else "returning home"))
+            self.set_mode(Mode.LAND if land else Mode.RTL)
+        else:
+            self.notify(4, f"Radio Failsafe: {self.mode.name} carries on")
+
+    def _climb_demand(self, sticks: Sticks) -> float:
+        s = self.settings
+        down = s.pilot_speed_dn_mps or s.pilot_speed_up_mps
+        return climb_rate(sticks.throttle, s.thr_dz_us / 1000.0, s.pilot_speed_up_mps, down)
+
+    def _collective(self, sticks: Sticks, f: SensorFrame) -> float:
+        """STABILIZE: the pilot's thrust [N], ArduCopter's throttle curve with mid stick at the hover thrust of the
+        controller's own airframe, and its angle boost (thrust / cos(tilt), at most doubled)."""
+        frac = collective_fraction(sticks.throttle, self.hover_thrust_n / self.max_thrust_n)
+        tilt = max(ANGLE_BOOST_MIN_COS, math.cos(f.roll) * math.cos(f.pitch))
+        return min(frac * self.max_thrust_n / tilt, self.max_thrust_n)
+
+    def _handover_from_thrust(self) -> None:
+        """The pilot's collective stops (mode change, input lost): the altitude law takes over where the vehicle
+        is (the z reference followed it), and a PID starts from the thrust in force (its integrators preset), so
+        the thrust does not step."""
+        ctrl = self.law.controller
+        ctrl = ctrl.new if isinstance(ctrl, BlendedController) else ctrl
+        if isinstance(ctrl, PidController) and self._last_meas is not None:
+            preload_pid(ctrl, self.law.last_wrench, self._last_meas, self._last_sp)
+
     def sensor_gap(self, age_s: float) -> list[int] | None:
         """Realtime: no new sensor frame for ``age_s``. None while within HX_FS_SENS_S (the controller goes on
         with the last frame); then LAND and, until frames return, the last output held for another HX_FS_SENS_S
@@ -378,14 +506,27 @@ class Autopilot:
             return list(self.pwm)
         if isinstance(self.law.controller, BlendedController) and self.law.controller.done:
             self.law.controller = self.law.controller.new
+        sticks = self.sticks
+        if sticks is not None and self.mode not in PILOT_MODES:
+            sticks = None
+        thrust = None
+        if sticks is not None and self.mode == Mode.STABILIZE and self.law.takes_thrust:
+            thrust = self._collective(sticks, frame)
+        elif self._manual_thrust:
+            self._handover_from_thrust()
+        self._manual_thrust = thrust is not None
+        self.thrust_n = thrust
         if self.landed == Landed.ON_GROUND:
-            return list(self._on_ground_tick())
+            if sticks is None or not self._pilot_takeoff(sticks, thrust, frame):
+                return list(self._on_ground_tick(thrust))
         sp = self._setpoint(frame)
         if self.landed == Landed.LANDING and self._touchdown(frame):
             self.landed = Landed.ON_GROUND
             self.disarm(why="Land complete: disarming")
             self.pwm = (self.esc_min,) * 6
             return list(self.pwm)
+        if sticks is not None and self._pilot_landed(sticks, thrust, frame):
+            return list(self._on_ground_tick(thrust))
         if self._crashed(frame, sp):
             self.crashes += 1
             self.disarm(force=True, why="Crash: disarming", severity=0)          # MAV_SEVERITY_EMERGENCY
@@ -393,8 +534,37 @@ class Autopilot:
             return list(self.pwm)
         self._last_meas = measurement_from_frame(frame)
         self._last_sp = sp
-        self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s, self.t)))
+        self.pwm = tuple(self.law.pwm(self.law.tick(frame, sp, self.period_s, self.t, thrust)))
         return list(self.pwm)
+
+    def _pilot_takeoff(self, sticks: Sticks, thrust: float | None, f: SensorFrame) -> bool:
+        """Armed on the ground: the sticks lift it off when STABILIZE's collective exceeds the hover thrust, or
+        ALT_HOLD's / LOITER's throttle asks for a climb (the altitude reference then starts where it is)."""
+        if thrust is not None:
+            lift = thrust > self.hover_thrust_n
+        else:
+            lift = self._climb_demand(sticks) > 0.0
+        if lift:
+            self.landed = Landed.IN_AIR
+            self._changed = True
+            self.target = [f.x, f.y, max(f.z, 0.0)]
+            self.z_ref, self.z_rate_ref = f.z, 0.0
+            self.yaw_target = f.yaw
+            self.vel_int = [0.0, 0.0]
+            self.still_since = None
+        return lift
+
+    def _pilot_landed(self, sticks: Sticks, thrust: float | None, f: SensorFrame) -> bool:
+        """Flying by hand: on the ground and still for HX_LAND_DET_S while the pilot's collective is below hover
+        (STABILIZE) or the throttle asks to descend (ALT_HOLD, LOITER) is a landing (armed, motors at idle;
+        DISARM_DELAY then disarms, as ArduCopter's auto-disarm does)."""
+        if not (self._pilot_landing and self._touchdown(f)):
+            return False
+        self.landed = Landed.ON_GROUND
+        self.ground_since = self.t
+        self._changed = True
+        self.notify(6, "Landed")
+        return True
 
     def _crashed(self, f: SensorFrame, sp: Setpoint) -> bool:
         """ArduCopter's crash check (FS_CRASH_CHECK): armed in the air, the attitude more than 30 degrees off what
@@ -407,14 +577,26 @@ class Autopilot:
         self.crash_s = self.crash_s + dt if off and f.vz <= CRASH_CLIMB_MPS else max(0.0, self.crash_s - dt)
         return self.crash_s >= CRASH_TRIGGER_S
 
-    def _on_ground_tick(self) -> tuple[int, ...]:
+    def _on_ground_tick(self, thrust: float | None = None) -> tuple[int, ...]:
+        """Armed on the ground: controllers held reset, motors at idle (in STABILIZE with pilot input, at the
+        pilot's collective if that is more); LAND and RTL disarm; DISARM_DELAY after coming to rest with the
+        throttle at zero (or with no pilot input at all), it disarms itself."""
         self.law.controller.reset()
         self.vel_int = [0.0, 0.0]
+        sticks = self.sticks
+        if sticks is not None and sticks.throttle > THROTTLE_ZERO:
+            self.ground_since = self.t
         if self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase in ("", "land")):
             self.disarm(why="Land complete: disarming")
-        elif self.settings.disarm_delay_s > 0 and self.t - self.armed_at >= self.settings.disarm_delay_s:
+        elif self.settings.disarm_delay_s > 0 and self.t - self.ground_since >= self.settings.disarm_delay_s:
             self.disarm(why="Disarming: armed on the ground without takeoff")
-        self.pwm = self._idle_pwm() if self.armed else (self.esc_min,) * 6
+        if not self.armed:
+            self.pwm = (self.esc_min,) * 6
+        elif thrust is not None:
+            spin = self.law.pwm(self.law.mixer.rotor_speed_sq(thrust, 0.0, 0.0, 0.0))
+            self.pwm = tuple(max(a, b) for a, b in zip(self._idle_pwm(), spin))
+        else:
+            self.pwm = self._idle_pwm()
         return self.pwm
 
     def _touchdown(self, f: SensorFrame) -> bool:
@@ -428,6 +610,9 @@ class Autopilot:
     def _setpoint(self, f: SensorFrame) -> Setpoint:
         s, dt = self.settings, self.period_s
         mode = self.mode
+        sticks = self.sticks
+        if sticks is not None and mode in PILOT_MODES:
+            return self._pilot_setpoint(sticks, f)
         hold_xy = mode in (Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND)
         landing = mode == Mode.LAND or (mode == Mode.RTL and self.rtl_phase == "land")
         if mode == Mode.RTL:
@@ -459,6 +644,41 @@ class Autopilot:
             roll_d, pitch_d = self._position_loop(f)
         return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=z_rate)
 
+    def _pilot_setpoint(self, sticks: Sticks, f: SensorFrame) -> Setpoint:
+        """The sticks' setpoint (STABILIZE, ALT_HOLD, LOITER with pilot input): the yaw reference turns at the yaw
+        stick's rate; STABILIZE leaves z to the pilot's collective (the reference follows the vehicle, so the
+        altitude law's state stays quiet); ALT_HOLD and LOITER move the z reference at the throttle's climb rate
+        (within PILOT_ACCEL_Z); lean angles from the sticks, or in LOITER the position loop after a target the
+        sticks move."""
+        s, dt = self.settings, self.period_s
+        rate = yaw_rate(sticks, math.radians(s.pilot_yaw_rate_dps))
+        if rate:
+            self.yaw_target = math.remainder(self.yaw_target + rate * dt, math.tau)
+        if self.landed == Landed.LANDING:
+            self.landed = Landed.IN_AIR
+        if self.thrust_n is not None:
+            self.z_ref, self.z_rate_ref = f.z, f.vz
+            self.target[2] = max(f.z, 0.0)
+            self._pilot_landing = self.thrust_n < self.hover_thrust_n
+        else:
+            climb = self._climb_demand(sticks)
+            a = s.vertical_accel_mps2
+            self.z_rate_ref += min(max(climb - self.z_rate_ref, -a * dt), a * dt)
+            self.z_ref = max(self.z_ref + self.z_rate_ref * dt, f.z - 1.0, -1.0)
+            self.target[2] = max(self.z_ref, 0.0)
+            self._pilot_landing = climb < 0.0
+        if not self._pilot_landing:
+            self.still_since = None
+        if self.mode == Mode.LOITER:
+            vx, vy = self.vel_ff = loiter_velocity(sticks, s.loiter_speed_mps, f.yaw)
+            self.target[0] += vx * dt
+            self.target[1] += vy * dt
+            roll_d, pitch_d = self._position_loop(f)
+        else:
+            roll_d, pitch_d = lean_angles(sticks, math.radians(s.angle_max_deg))
+        return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=self.z_rate_ref,
+                        yaw_rate=rate)
+
     def _rtl_progress(self, f: SensorFrame) -> None:
         s = self.settings
         if self.rtl_phase == "climb" and f.z >= self.target[2] - AT_TARGET_M:
@@ -479,9 +699,14 @@ class Autopilot:
         g = self.model.body.gravity_mps2
         vx = s.pos_p * (self.target[0] - f.x)
         vy = s.pos_p * (self.target[1] - f.y)
+        v_max = s.horizontal_speed_mps
+        if self.vel_ff is not NO_VELOCITY:      # LOITER's stick velocity, fed forward
+            ffx, ffy = self.vel_ff
+            vx, vy = vx + ffx, vy + ffy
+            v_max = max(v_max, math.hypot(ffx, ffy))
         v = math.hypot(vx, vy)
-        if v > s.horizontal_speed_mps:
-            vx, vy = vx * s.horizontal_speed_mps / v, vy * s.horizontal_speed_mps / v
+        if v > v_max:
+            vx, vy = vx * v_max / v, vy * v_max / v
         a_max = g * math.tan(math.radians(s.angle_max_deg))
         # the integral of the velocity error holds station against a steady push (wind): clamped to half the
         # tilt, and integrating only near the target, so a move's own velocity error does not wind it up
@@ -506,9 +731,12 @@ class Autopilot:
     def status(self) -> Status:
         prearm_ok = self.frame is not None and self.prearm_failure() is None
         failsafe = ("sensors" if self.sensor_failsafe else "gcs" if self.gcs_failsafe and self.armed
-                    else "motors" if self.hardware_failsafe else "")
+                    else "radio" if self.rc_failsafe and self.armed else "motors" if self.hardware_failsafe else "")
+        age = self.rc_age_s()
+        rc = RC_NONE if age is None else RC_LOST if age > self.settings.rc_fs_timeout_s else RC_OK
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
-                      prearm_ok, self.kind, tuple(self.target), failsafe)
+                      prearm_ok, self.kind, tuple(self.target), failsafe, rc,
+                      self.sticks.pwm if self.sticks is not None else ())
 
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))

@@ -157,6 +157,12 @@ class ScriptedFlight:
     def gcs_back(self) -> None:
         pass
 
+    def rc_input(self, pwm: tuple[int, int, int, int]) -> None:
+        pass                              # the script flies, not the sticks
+
+    def rc_check(self) -> None:
+        pass
+
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))
 

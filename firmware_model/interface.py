@@ -37,6 +37,7 @@ class Result(NamedTuple):
 
 
 ACCEPTED = Result("accepted")
+RC_NONE, RC_OK, RC_LOST = 0, 1, 2        # pilot input: never seen, arriving, lost (Status.rc)
 
 
 class Status(NamedTuple):
@@ -51,6 +52,8 @@ class Status(NamedTuple):
     controller: str
     target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
     failsafe: str = ""                  # the failsafe in force ("" none): ground stations see MAV_STATE_CRITICAL
+    rc: int = RC_NONE                   # pilot input (SYS_STATUS's RC receiver bit)
+    rc_pwm: tuple[int, ...] = ()        # the sticks in use: roll, pitch, throttle, yaw [us] (RC_CHANNELS)
 
 
 class FlightSoftware(Protocol):
@@ -87,6 +90,14 @@ class FlightSoftware(Protocol):
     def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result: ...
     def gcs_lost(self) -> None: ...
     def gcs_back(self) -> None: ...
+
+    def rc_input(self, pwm: tuple[int, int, int, int]) -> None:
+        """Checked pilot input: roll, pitch, throttle, yaw [us] (``firmware_model.pilot``)."""
+        ...
+
+    def rc_check(self) -> None:
+        """Called often on the wall clock: the pilot input's timeouts (the RC failsafe)."""
+        ...
 
     def notify(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT for ground stations (e.g. a refused parameter write)."""

@@ -51,7 +51,8 @@ FLIGHT_PARAMS = (
     ("PILOT_TKOFF_ALT", "takeoff_alt_m", 100.0, "cm", 0, 100000, "minimum takeoff altitude"),
     ("DISARM_DELAY", "disarm_delay_s", 1.0, "s", 0, 127, "auto-disarm when armed on the ground this long (0: off)"),
     ("HX_LAND_DET_S", "land_detect_s", 1.0, "s", 0.1, 10, "still on the ground this long = touchdown"),
-    ("ANGLE_MAX", "angle_max_deg", 100.0, "cdeg", 500, 6000, "largest tilt the position loop asks for"),
+    ("ANGLE_MAX", "angle_max_deg", 100.0, "cdeg", 500, 6000, "largest tilt the position loop or the sticks ask "
+                                                              "for"),
     ("HX_POS_P", "pos_p", 1.0, "1/s", 0, 10, "position loop: velocity demand per metre of error"),
     ("HX_VEL_P", "vel_p", 1.0, "1/s", 0, 20, "position loop: acceleration demand per m/s of error"),
     ("HX_VEL_I", "vel_i", 1.0, "1/s^2", 0, 10, "position loop: integral of the velocity error (wind)"),
@@ -64,6 +65,16 @@ FLIGHT_PARAMS = (
     ("FS_GCS_ENABLE", "gcs_fs_enable", 1.0, "", 0, 1, "1: LAND when the GCS heartbeat is lost in flight"),
     ("FS_GCS_TIMEOUT", "gcs_fs_timeout_s", 1.0, "s", 1, 120, "seconds without a GCS heartbeat = GCS lost"),
     ("FS_CRASH_CHECK", "crash_check", 1.0, "", 0, 1, "1: disarm after 2 s tilted 30 deg off the demand, not climbing"),
+    ("FS_THR_ENABLE", "thr_fs_enable", 1.0, "", 0, 7, "RC failsafe: 0 off, 1 RTL, 3 LAND (2, 4, 6: RTL; 5, 7: LAND)"),
+    ("RC_OVERRIDE_TIME", "rc_override_time_s", 1.0, "s", 0, 120, "pilot input older than this is no longer used "
+                                                                  "(0: RC_CHANNELS_OVERRIDE ignored)"),
+    ("RC_FS_TIMEOUT", "rc_fs_timeout_s", 1.0, "s", 0.5, 10, "RC failsafe this long after the pilot input ran out"),
+    ("PILOT_SPEED_UP", "pilot_speed_up_mps", 100.0, "cm/s", 50, 500, "throttle stick: largest climb rate"),
+    ("PILOT_SPEED_DN", "pilot_speed_dn_mps", 100.0, "cm/s", 0, 500, "throttle stick: largest descent rate (0: "
+                                                                     "PILOT_SPEED_UP)"),
+    ("THR_DZ", "thr_dz_us", 1.0, "PWM", 0, 300, "throttle dead zone around mid stick (ALT_HOLD, LOITER)"),
+    ("LOIT_SPEED", "loiter_speed_mps", 100.0, "cm/s", 20, 3500, "LOITER: horizontal speed at full stick"),
+    ("PILOT_Y_RATE", "pilot_yaw_rate_dps", 1.0, "deg/s", 1, 360, "yaw stick: largest turn rate"),
 )
 
 

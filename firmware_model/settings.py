@@ -33,6 +33,14 @@ class FlightSettings:
     gcs_fs_enable: float = 1.0
     gcs_fs_timeout_s: float = 5.0
     crash_check: float = 1.0
+    thr_fs_enable: float = 1.0
+    rc_override_time_s: float = 3.0
+    rc_fs_timeout_s: float = 1.0
+    pilot_speed_up_mps: float = 2.5
+    pilot_speed_dn_mps: float = 0.0
+    thr_dz_us: float = 100.0
+    loiter_speed_mps: float = 12.5
+    pilot_yaw_rate_dps: float = 202.5
 
     def __post_init__(self) -> None:
         for f in fields(self):

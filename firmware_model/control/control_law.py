@@ -67,14 +67,24 @@ class ControlLaw:
         self.last_wrench = (0.0, 0.0, 0.0, 0.0)
         self.last_omega_sq: list[float] = [0.0] * 6
 
-    def tick(self, frame: SensorFrame, sp: Setpoint, dt: float, t: float = 0.0) -> list[float]:
-        """Squared rotor speed commands for one sampled controller period; ``t`` is the frame's time [s]."""
+    @property
+    def takes_thrust(self) -> bool:
+        """Whether ``tick``'s ``thrust`` applies: the controller commands a wrench (not the motors)."""
+        return not self._motors
+
+    def tick(self, frame: SensorFrame, sp: Setpoint, dt: float, t: float = 0.0,
+             thrust: float | None = None) -> list[float]:
+        """Squared rotor speed commands for one sampled controller period; ``t`` is the frame's time [s].
+        ``thrust`` [N], when given, replaces the controller's U1 (the pilot's collective in STABILIZE; the
+        controller still runs, so its attitude outputs and its state carry on); a motors controller ignores it."""
         meas = measurement_from_frame(frame)
         out = self._control(t, meas, sp, dt)
         if self._motors:
             w2 = self._motor_commands(out)
             self.last_wrench = self.mixer.wrench(w2)
         else:
+            if thrust is not None:
+                out = (thrust, out[1], out[2], out[3])
             w2 = self.mixer.rotor_speed_sq(*out)
             self.last_wrench = out
         self.last_omega_sq = w2

@@ -94,13 +94,14 @@ REQUESTABLE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HOME_POSITIO
                M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_VFR_HUD,
                M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME,
-               M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
+               M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_RC_CHANNELS)
 # The streams every ground station gets, and their intervals [s]; each can be changed with SET_MESSAGE_INTERVAL.
 DEFAULT_STREAMS_S = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1, M.MAVLINK_MSG_ID_ATTITUDE: 0.1, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+    M.MAVLINK_MSG_ID_RC_CHANNELS: 0.5,
 }
 STREAMABLE = tuple(DEFAULT_STREAMS_S)
 
@@ -138,6 +139,30 @@ COMMANDS: dict[int, Command] = {c.id: c for c in (
             "send AUTOPILOT_VERSION once"),
     Command(M.MAV_CMD_GET_HOME_POSITION, "GET_HOME_POSITION", (), "send HOME_POSITION once"),
 )}
+
+
+# Pilot input (firmware_model.pilot): the values a stick may carry, as ArduPilot's RC input accepts them
+# (RC_MIN_LIMIT_PWM .. RC_MAX_LIMIT_PWM), and MANUAL_CONTROL's axes as ArduCopter reads them.
+RC_PWM_MIN, RC_PWM_MAX = 800, 2200
+RC_RELEASE, RC_IGNORE = 0, 65535                 # RC_CHANNELS_OVERRIDE chan1-8: back to the radio / left as it was
+MANUAL_UNUSED = 32767                            # MANUAL_CONTROL: INT16_MAX, the axis is not used
+MANUAL_AXES = (("x", -1000, 1000), ("y", -1000, 1000), ("z", 0, 1000), ("r", -1000, 1000))
+
+
+def rc_override_refusal(pwm: tuple[int, int, int, int]) -> str | None:
+    """Why RC_CHANNELS_OVERRIDE's chan1-4 (roll, pitch, throttle, yaw) are refused, or None."""
+    for i, v in enumerate(pwm, 1):
+        if v not in (RC_RELEASE, RC_IGNORE) and not RC_PWM_MIN <= v <= RC_PWM_MAX:
+            return f"RC override: chan{i} {v} not {RC_PWM_MIN}..{RC_PWM_MAX}"
+    return None
+
+
+def manual_control_refusal(x: int, y: int, z: int, r: int) -> str | None:
+    """Why MANUAL_CONTROL's axes are refused, or None (z below 0 too: ArduCopter has no negative thrust)."""
+    for (name, lo, hi), v in zip(MANUAL_AXES, (x, y, z, r)):
+        if v != MANUAL_UNUSED and not lo <= v <= hi:
+            return f"MANUAL_CONTROL: {name} {v} not {lo}..{hi}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -181,6 +206,17 @@ MESSAGES: tuple[MessageRule, ...] = (
     MessageRule("FILE_TRANSFER_PROTOCOL", "TerminateSession and ResetSessions are acked",
                 "any other opcode: NAK FileNotFound, so clients use the parameter protocol"),
     MessageRule("TIMESYNC", "a request (tc1 0) is answered with the vehicle's clock", "-", guarded=False),
+    MessageRule("RC_CHANNELS_OVERRIDE", f"target system this vehicle or 0; chan1-4 = roll, pitch, throttle, yaw "
+                f"(ArduCopter's channel order) {RC_PWM_MIN}..{RC_PWM_MAX} us, {RC_RELEASE} = released (centred: there "
+                f"is no radio), {RC_IGNORE} = left as it was; chan5-18 unused; the sticks fly STABILIZE, ALT_HOLD and "
+                "LOITER (docs/autopilot.md); RC_OVERRIDE_TIME 0 ignores it",
+                "a channel outside those values: the message is dropped and counted, with a STATUSTEXT to the "
+                "sender at most once a second"),
+    MessageRule("MANUAL_CONTROL", "target this vehicle's system id; x pitch, y roll, r yaw -1000..1000, z throttle "
+                "0..1000 (as ArduCopter reads it: 500 is mid stick), 32767 = axis not used (released); the same "
+                "sticks as RC_CHANNELS_OVERRIDE",
+                "an axis outside its range: dropped and counted, a STATUSTEXT to the sender at most once a second; "
+                "another target: not for us"),
     MessageRule("HEARTBEAT", "from a ground station (type GCS): feeds the GCS failsafe (FS_GCS_*); with signing "
                 "on, only a signed one counts", "-", guarded=False),
     MessageRule("SETUP_SIGNING", "a key equal to the vehicle's is confirmed with a STATUSTEXT",

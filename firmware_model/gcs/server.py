@@ -18,11 +18,20 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.gcs import telemetry as tm
-from firmware_model.gcs.commands import COMMANDS, DEFAULT_STREAMS_S, FORCE_ARM, FORCE_DISARM, MESSAGES
+from firmware_model.gcs.commands import (
+    COMMANDS,
+    DEFAULT_STREAMS_S,
+    FORCE_ARM,
+    FORCE_DISARM,
+    MESSAGES,
+    manual_control_refusal,
+    rc_override_refusal,
+)
 from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
 from firmware_model.gcs.signing import SigningKey, Verifier
 from firmware_model.interface import FlightSoftware
 from firmware_model.params import ParamError, ParamStore
+from firmware_model.pilot import manual_control_pwm
 from hexlink.link.airframe import Home
 from hexlink.link.udp import LinkError
 from hexlink.link.wire import FC_COMPONENT_ID, statustext
@@ -34,7 +43,7 @@ RETRY_WINDOW_S = 2.0
 M = mavlink
 DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
     M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT),
-    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_RC_CHANNELS),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
@@ -84,7 +93,7 @@ class GcsServer:
         self._outbox: deque[tuple[GcsLink, Peer, object]] = deque()
         self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
                        "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0,
-                       "outbox_dropped": 0}
+                       "outbox_dropped": 0, "rc_inputs": 0, "rc_refused": 0}
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
         self.handlers = self._handlers()
@@ -105,6 +114,7 @@ class GcsServer:
             for peer, msg in link.receive():
                 self._handle(link, peer, msg)
         self._check_gcs_heartbeat(now)
+        self.flight.rc_check()
         self._flush_messages()                       # the why (STATUSTEXT) before the what (HEARTBEAT)
         st = self.flight.status()
         if self.flight.changed or now >= self._next_heartbeat:
@@ -196,6 +206,8 @@ class GcsServer:
             return tm.system_time(st)
         if msg_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
             return tm.servo_output_raw(st)
+        if msg_id == M.MAVLINK_MSG_ID_RC_CHANNELS:
+            return tm.rc_channels(st)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return tm.autopilot_version(self.system_id)
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -255,6 +267,7 @@ class GcsServer:
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
             "REQUEST_DATA_STREAM": self._data_stream, "SET_POSITION_TARGET_LOCAL_NED": self._target_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._target_global, "SETUP_SIGNING": self._setup_signing,
+            "RC_CHANNELS_OVERRIDE": self._rc_override, "MANUAL_CONTROL": self._manual_control,
         }
 
     def _ack(self, link: GcsLink, peer: Peer, msg, command: int, result: int) -> None:
@@ -358,6 +371,31 @@ class GcsServer:
             result = RESULTS[self.flight.set_mode(msg.custom_mode).result]
         self._flush_messages()
         self._ack(link, peer, msg, M.MAVLINK_MSG_ID_SET_MODE, result)   # ArduPilot acks SET_MODE as command 11
+
+    # --- pilot input -------------------------------------------------------------------------------
+    def _rc_override(self, link, peer, msg) -> None:
+        pwm = (msg.chan1_raw, msg.chan2_raw, msg.chan3_raw, msg.chan4_raw)
+        self._pilot_input(link, peer, pwm, rc_override_refusal(pwm))
+
+    def _manual_control(self, link, peer, msg) -> None:
+        if msg.target != self.system_id:               # ArduPilot's rule: MANUAL_CONTROL names its vehicle
+            self.counts["not_for_us"] += 1
+            return
+        why = manual_control_refusal(msg.x, msg.y, msg.z, msg.r)
+        self._pilot_input(link, peer, None if why else manual_control_pwm(msg.x, msg.y, msg.z, msg.r), why)
+
+    def _pilot_input(self, link, peer, pwm, why: str | None) -> None:
+        """Sticks at 10-50 Hz: a refusal is counted and told to the sender at most once a second (a flood of bad
+        ones must not flood every ground station with STATUSTEXTs)."""
+        if why is not None:
+            self.counts["rc_refused"] += 1
+            now = time.monotonic()
+            if now >= peer.next_refusal_text:
+                peer.next_refusal_text = now + 1.0
+                self._send(link, peer, statustext(4, why[:50]))
+            return
+        self.counts["rc_inputs"] += 1
+        self.flight.rc_input(pwm)
 
     # --- parameters ----------------------------------------------------------------------------------
     def _param_msg(self, name: str):

@@ -10,7 +10,7 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from firmware_model.interface import Landed, Status
+from firmware_model.interface import RC_NONE, RC_OK, Landed, Status
 from hexlink.link.airframe import Home
 from hexlink.link.frames import frame_to_ned
 from hexlink.link.state import ZERO_FRAME
@@ -27,6 +27,7 @@ SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR
            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
 ALWAYS_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY   # no fence: never breached
 BATTERY_MV = 16800                        # the battery is not modelled: a full 4S pack
+RC_RECEIVER = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER     # present once pilot input was seen, healthy while it lasts
 
 
 # --- positions -----------------------------------------------------------------------------------------
@@ -69,6 +70,10 @@ def sys_status(st: Status, drop_rate: float, errors: int):
     if st.sim_link_ok:
         health |= SENSORS
     present = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    if st.rc != RC_NONE:
+        present |= RC_RECEIVER
+        if st.rc == RC_OK:
+            health |= RC_RECEIVER
     if st.prearm_ok or st.armed:
         health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
     return mavlink.MAVLink_sys_status_message(present, present, health, 0, BATTERY_MV, -1, 100,
@@ -144,6 +149,13 @@ def system_time(st: Status):
 def servo_output_raw(st: Status):
     p = list(st.pwm) + [0] * (8 - len(st.pwm))
     return mavlink.MAVLink_servo_output_raw_message(_u64(st.t_s * 1e6) & 0xFFFFFFFF, 0, *(_u16(v) for v in p[:8]))
+
+
+def rc_channels(st: Status):
+    """The sticks in use (roll, pitch, throttle, yaw), so MAVProxy and QGroundControl show them; UINT16_MAX marks
+    a channel that is not there, as RC_CHANNELS defines it; rssi 255 is unknown."""
+    chans = [_u16(v) for v in st.rc_pwm] + [65535] * (18 - len(st.rc_pwm))
+    return mavlink.MAVLink_rc_channels_message(_ms(st), len(st.rc_pwm), *chans, 255)
 
 
 def autopilot_version(system_id: int):

@@ -13,6 +13,8 @@ comma-separated ``key=value`` items, all optional:
     corrupt=0.001         probability one byte of a packet is flipped (the receiver's CRC check rejects it)
     rate=57600            bandwidth cap in bit/s (a radio link): packets queue behind each other
     blackout=10-11        link down from 10 s to 11 s (repeatable with ';': blackout=5-6;20-25)
+    only=70               the faults strike only datagrams carrying one of these MAVLink message ids (';' between
+                          several: only=70;69); every other datagram passes untouched (counted as "passed")
     seed=1                the random stream (default 0)
 
 Times (blackouts) are the packet's simulation time when it carries one (the sim link), otherwise seconds
@@ -28,6 +30,8 @@ import random
 from dataclasses import dataclass
 
 REORDER_EXTRA_S = 0.02
+MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
+SIGNED = 0x01                   # MAVLink 2 incompat flag: a 13-byte signature follows the checksum
 
 
 class FaultSpecError(ValueError):
@@ -46,6 +50,7 @@ class FaultSpec:
     corrupt: float = 0.0
     rate_bps: float = 0.0
     blackouts: tuple[tuple[float, float], ...] = ()
+    only: tuple[int, ...] = ()
     seed: int = 0
 
     @property
@@ -69,6 +74,8 @@ class FaultSpec:
             parts.append(f"rate={self.rate_bps:g}")
         if self.blackouts:
             parts.append("blackout=" + ";".join(f"{a:g}-{b:g}" for a, b in self.blackouts))
+        if self.only:
+            parts.append("only=" + ";".join(str(i) for i in self.only))
         parts.append(f"seed={self.seed}")
         return ",".join(parts)
 
@@ -144,6 +151,14 @@ def parse_faults(text: str) -> FaultSpec:
                     raise FaultSpecError(f"faults: blackout={span!r}: need 0 <= T1 < T2")
                 spans.append((t1, t2))
             values["blackouts"] = tuple(spans)
+        elif key == "only":
+            try:
+                ids = tuple(int(v) for v in val.split(";"))
+            except ValueError:
+                raise FaultSpecError(f"faults: only={val!r}: expected message ids, e.g. only=70;69") from None
+            if not all(0 <= i < 1 << 24 for i in ids):
+                raise FaultSpecError("faults: only: message ids are 0 .. 16777215")
+            values["only"] = ids
         elif key == "seed":
             try:
                 values["seed"] = int(val)
@@ -151,8 +166,25 @@ def parse_faults(text: str) -> FaultSpec:
                 raise FaultSpecError(f"faults: seed={val!r} is not an integer") from None
         else:
             raise FaultSpecError(f"faults: unknown key {key!r}; known: loss, burst, delay, jitter, jitter_dist, "
-                                 f"reorder, dup, corrupt, rate, blackout, seed")
+                                 f"reorder, dup, corrupt, rate, blackout, only, seed")
     return FaultSpec(**values)
+
+
+def message_ids(data: bytes) -> list[int]:
+    """The message ids of the MAVLink frames in a datagram, read from their headers (no checksum check: a
+    corrupt frame still names what it was meant to be); stops at the first byte that starts no frame."""
+    ids, i, n = [], 0, len(data)
+    while i + 2 <= n:
+        magic, length = data[i], data[i + 1]
+        if magic == MAGIC_V2 and i + 10 <= n:
+            ids.append(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            i += 12 + length + (13 if data[i + 2] & SIGNED else 0)
+        elif magic == MAGIC_V1 and i + 6 <= n:
+            ids.append(data[i + 5])
+            i += 8 + length
+        else:
+            break
+    return ids
 
 
 @dataclass
@@ -172,7 +204,8 @@ class FaultModel:
         self.seen_times: dict[int, int] = {}
         self.busy_until = 0.0
         self.counts = {"packets": 0, "dropped_loss": 0, "dropped_burst": 0, "dropped_blackout": 0,
-                       "duplicated": 0, "corrupted": 0, "reordered": 0, "delivered": 0}
+                       "duplicated": 0, "corrupted": 0, "reordered": 0, "delivered": 0, "passed": 0}
+        self.only = frozenset(spec.only)
 
     def _rng(self, t_us: int | None) -> random.Random:
         if t_us is None:
@@ -187,6 +220,10 @@ class FaultModel:
         """The fate of one packet arriving at wall time ``now`` with link time ``t_s``."""
         s, c = self.spec, self.counts
         c["packets"] += 1
+        if self.only and self.only.isdisjoint(message_ids(data)):
+            c["passed"] += 1                     # not a datagram these faults are for
+            c["delivered"] += 1
+            return Fate([(0.0, data)])
         rng = self._rng(t_us)
         draws = [rng.random() for _ in range(8)]
         if any(a <= t_s < b for a, b in s.blackouts):
