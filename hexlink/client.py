@@ -65,6 +65,11 @@ class Vehicle:
         self.send_heartbeats = send_heartbeats
         self.heartbeat_every_s = 1.0
         self._next_heartbeat = 0.0
+        # The pilot's sticks, re-sent while pumping as a ground station's joystick does (``sticks_rc``,
+        # ``sticks_manual``; ``release_sticks`` stops sending, which the vehicle sees as a lost pilot)
+        self.sticks: tuple[str, tuple[int, ...]] | None = None
+        self.sticks_every_s = 0.05
+        self._next_sticks = 0.0
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
@@ -111,6 +116,9 @@ class Vehicle:
                 self._next_heartbeat = now + self.heartbeat_every_s
                 self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
                                              0, 0, 0)
+            if self.sticks is not None and now >= self._next_sticks:
+                self._next_sticks = now + self.sticks_every_s
+                self._send_sticks()
             left = end - now
             if left <= 0:
                 return None
@@ -309,6 +317,30 @@ class Vehicle:
                                                          mavutil.mavlink.MAV_FRAME_LOCAL_NED,
                                                          ignore_all_but_position, north_m, east_m, -up_m,
                                                          0, 0, 0, 0, 0, 0, 0, 0)
+
+    # --- the pilot's sticks -----------------------------------------------------------------------------
+    def sticks_rc(self, roll: int = 1500, pitch: int = 1500, throttle: int = 1500, yaw: int = 1500) -> None:
+        """Fly by hand with RC_CHANNELS_OVERRIDE (channels 1-4 as ArduCopter maps them, [us]), re-sent every
+        ``sticks_every_s`` while the client pumps; the first one goes now."""
+        self.sticks = ("rc", (roll, pitch, throttle, yaw))
+        self._send_sticks()
+
+    def sticks_manual(self, x: int = 0, y: int = 0, z: int = 500, r: int = 0) -> None:
+        """Fly by hand with MANUAL_CONTROL, QGroundControl's joystick: x pitch (forward +), y roll (right +),
+        r yaw -1000..1000, z throttle 0..1000 (500 mid stick), re-sent while the client pumps."""
+        self.sticks = ("manual", (x, y, z, r))
+        self._send_sticks()
+
+    def release_sticks(self) -> None:
+        """Stop sending the sticks (to the vehicle: the pilot's input is lost)."""
+        self.sticks = None
+
+    def _send_sticks(self) -> None:
+        kind, v = self.sticks
+        if kind == "rc":
+            self.conn.mav.rc_channels_override_send(self.target_system, 1, *v, *([0] * 14))
+        else:
+            self.conn.mav.manual_control_send(self.target_system, *v, 0)
 
     # --- parameters ----------------------------------------------------------------------------------
     def param_get(self, name: str, timeout_s: float = 3.0) -> float:

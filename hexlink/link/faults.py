@@ -50,8 +50,8 @@ class FaultSpec:
     corrupt: float = 0.0
     rate_bps: float = 0.0
     blackouts: tuple[tuple[float, float], ...] = ()
-    only: tuple[int, ...] = ()
     seed: int = 0
+    only: tuple[int, ...] = ()          # message ids the faults are for (none: every datagram)
 
     @property
     def empty(self) -> bool:

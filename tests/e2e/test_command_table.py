@@ -1,8 +1,9 @@
 """The command and message table of docs/security.md, walked over real MAVLink against the real pair: every
 parameter rule of every command broken in every way it can be (not finite, not whole, not an accepted value,
 below, above, a frame the command does not take), every message's refusal, commands for another system or
-component, and the vehicle unchanged afterwards; then the accepted side of the messages that need a flight
-(position targets, the GCS heartbeat failsafe). Instance 175; every wait bounded."""
+component, the sticks' messages refused or sent to another vehicle, and the vehicle unchanged afterwards; then
+the accepted side of the messages that need a flight (position targets, the GCS heartbeat failsafe).
+Instance 175; every wait bounded."""
 
 from __future__ import annotations
 
@@ -263,6 +264,42 @@ def walk_setup_signing(v: Vehicle) -> int:
     return 1
 
 
+def _no_pilot_input(v: Vehicle) -> None:
+    """Nothing refused or sent elsewhere reached the sticks: RC_CHANNELS shows none, SYS_STATUS no RC receiver."""
+    v.latest.pop("RC_CHANNELS", None)
+    rc = v.wait(lambda v: v.latest.get("RC_CHANNELS"), 3.0, "RC_CHANNELS")
+    assert rc.chancount == 0
+    assert not v.latest["SYS_STATUS"].onboard_control_sensors_present & m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+
+
+def walk_rc_override(v: Vehicle) -> int:
+    cases = [((1500, 1500, 2300, 1500), "RC override: chan3 2300 not 800..2200"),
+             ((500, 1500, 1500, 1500), "RC override: chan1 500 not 800..2200"),
+             ((1500, 1500, 1500, 65534), "RC override: chan4 65534 not 800..2200")]
+    for chans, why in cases:
+        _fresh(v)
+        v.pump(1.1)                              # a refusal is told at most once a second
+        v.conn.mav.rc_channels_override_send(SYSTEM, 1, *chans, *([0] * 14))
+        _said(v, why)
+    v.conn.mav.rc_channels_override_send(SYSTEM + 1, 1, 1500, 1500, 1000, 1500, *([0] * 14))   # another vehicle's
+    _no_pilot_input(v)
+    return len(cases) + 1
+
+
+def walk_manual_control(v: Vehicle) -> int:
+    cases = [((0, 0, -1, 0), "MANUAL_CONTROL: z -1 not 0..1000"), ((1001, 0, 500, 0), "MANUAL_CONTROL: x 1001"),
+             ((0, 0, 500, -1001), "MANUAL_CONTROL: r -1001 not -1000..1000")]
+    for (x, y, z, r), why in cases:
+        _fresh(v)
+        v.pump(1.1)
+        v.conn.mav.manual_control_send(SYSTEM, x, y, z, r, 0)
+        _said(v, why)
+    for target in (SYSTEM + 1, 0):               # another vehicle's, or no vehicle's: ArduPilot wants its own id
+        v.conn.mav.manual_control_send(target, 0, 0, 0, 0, 0)
+    _no_pilot_input(v)
+    return len(cases) + 2
+
+
 def walk_heartbeat(v: Vehicle) -> int:
     """The accepted side, in flight: a position target flies the vehicle, then the ground station's heartbeat
     stops for longer than FS_GCS_TIMEOUT and the vehicle lands."""
@@ -285,6 +322,7 @@ WALKERS = {"COMMAND_LONG": walk_command_long, "COMMAND_INT": walk_command_int, "
            "REQUEST_DATA_STREAM": walk_data_stream, "MISSION_REQUEST_LIST": walk_mission_list,
            "MISSION_COUNT": walk_mission_count, "MISSION_CLEAR_ALL": walk_mission_clear,
            "FILE_TRANSFER_PROTOCOL": walk_ftp, "TIMESYNC": walk_timesync, "SETUP_SIGNING": walk_setup_signing,
+           "RC_CHANNELS_OVERRIDE": walk_rc_override, "MANUAL_CONTROL": walk_manual_control,
            "HEARTBEAT": walk_heartbeat}
 
 

@@ -224,3 +224,42 @@ def test_server_global_targets_become_local():
         assert brain.targets[-1][2] == pytest.approx(7.0)
     finally:
         server.close()
+
+
+class Peer:
+    next_refusal_text = 0.0
+
+
+def test_server_pilot_input_rules(autopilot_server):
+    """RC_CHANNELS_OVERRIDE and MANUAL_CONTROL against the rules of firmware_model.gcs.commands: values outside
+    the ranges are dropped and counted, with one STATUSTEXT a second to the sender; good ones reach the sticks."""
+    server, ap, _ = autopilot_server
+    sent = []
+    server._send = lambda link, peer, msg: sent.append(msg)
+    peer = Peer()
+
+    def override(*chans):
+        return m.MAVLink_rc_channels_override_message(1, 1, *chans, *([0] * (18 - len(chans))))
+
+    for chans in [(1500, 1500, 2300, 1500), (1500, 799, 1500, 1500), (1, 1500, 1500, 1500)]:
+        server._rc_override(None, peer, override(*chans))
+    assert server.counts["rc_refused"] == 3 and server.counts["rc_inputs"] == 0 and ap.sticks is None
+    assert len(sent) == 1 and sent[0].text == "RC override: chan3 2300 not 800..2200"     # once a second
+    server._rc_override(None, peer, override(0, 65535, 1200, 0))
+    assert server.counts["rc_inputs"] == 1 and ap.sticks.pwm == (1500, 1500, 1200, 1500)
+    peer.next_refusal_text = 0.0
+    for x, y, z, r in [(0, 0, -1, 0), (1001, 0, 500, 0), (0, 0, 1001, 0), (0, -1001, 500, 0)]:
+        server._manual_control(None, peer, m.MAVLink_manual_control_message(1, x, y, z, r, 0))
+    assert server.counts["rc_refused"] == 7 and sent[-1].text == "MANUAL_CONTROL: z -1 not 0..1000"
+    server._manual_control(None, peer, m.MAVLink_manual_control_message(2, 0, 0, 1000, 0, 0))   # not for us
+    assert server.counts["not_for_us"] == 1 and ap.sticks.pwm[2] == 1200
+    server._manual_control(None, peer, m.MAVLink_manual_control_message(1, 1000, 32767, 0, -1000, 0))
+    assert ap.sticks.pwm == (1500, 1000, 1000, 1000) and server.counts["rc_inputs"] == 2
+
+
+def test_server_ignores_overrides_when_rc_override_time_is_0(autopilot_server):
+    server, ap, store = autopilot_server
+    store.set("RC_OVERRIDE_TIME", 0)
+    server._rc_override(None, Peer(), m.MAVLink_rc_channels_override_message(1, 1, 1500, 1500, 1000, 1500,
+                                                                               *([0] * 14)))
+    assert ap.sticks is None and not ap.rc_seen

@@ -281,6 +281,7 @@ BUILDERS = {
     "battery_status": lambda s: tm.battery_status(),
     "system_time": lambda s: tm.system_time(s),
     "servo_output_raw": lambda s: tm.servo_output_raw(s),
+    "rc_channels": lambda s: tm.rc_channels(s),
     "autopilot_version": lambda s: tm.autopilot_version(255),
     "statustext": lambda s: statustext(6, "Arming motors"),
     "param_value": lambda s: tm.param_value("SMC_Z_LAMBDA", 1.5, False, 51, 8),
@@ -330,3 +331,17 @@ def test_no_believable_frame_and_no_home_makes_a_message_fail_to_pack(f, t_s, ho
                   lambda s: tm.vfr_hud(s, home, 1000, 2000), lambda s: tm.global_position_int(s, home),
                   lambda s: tm.gps_raw_int(s, home), lambda s: tm.home_position(home)):
         assert len(build(s).pack(mav)) > 10
+
+
+def test_sys_status_rc_receiver_bit_and_rc_channels():
+    from firmware_model.interface import RC_LOST, RC_NONE, RC_OK
+    bit = m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    none, ok, lost = (roundtrip(tm.sys_status(status(rc=rc), 0.0, 0)) for rc in (RC_NONE, RC_OK, RC_LOST))
+    assert not none.onboard_control_sensors_present & bit
+    assert ok.onboard_control_sensors_present & ok.onboard_control_sensors_enabled & bit
+    assert ok.onboard_control_sensors_health & bit
+    assert lost.onboard_control_sensors_present & bit and not lost.onboard_control_sensors_health & bit
+    rc = roundtrip(tm.rc_channels(status(rc=RC_OK, rc_pwm=(1500, 1400, 1100, 1600))))
+    assert rc.chancount == 4 and (rc.chan1_raw, rc.chan2_raw, rc.chan3_raw, rc.chan4_raw) == (1500, 1400, 1100, 1600)
+    assert rc.chan5_raw == 65535 and rc.chan18_raw == 65535 and rc.rssi == 255
+    assert roundtrip(tm.rc_channels(status())).chancount == 0

@@ -119,3 +119,24 @@ def test_sequence_accounting_wraps_at_255_and_keeps_senders_apart():
                 stats.observe([Msg(sys_id, i & 0xFF)])
     assert stats.senders[(1, 1)].lost == stats.senders[(2, 1)].lost == 99
     assert stats.loss_fraction() == pytest.approx(198 / 1998)
+
+
+def test_only_strikes_the_datagrams_carrying_the_named_messages():
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    from hexlink.link.faults import message_ids
+    mav = m.MAVLink(None, 255, 190)
+    override = mav.rc_channels_override_encode(1, 1, *([1500] * 18)).pack(mav)
+    heartbeat = mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav)
+    assert message_ids(override) == [70] and message_ids(heartbeat + override) == [0, 70]
+    assert message_ids(b"") == [] and message_ids(b"\x00junk") == []
+    spec = parse_faults("loss=1,only=70;69")
+    assert spec.only == (70, 69) and parse_faults(spec.describe()) == spec
+    model = FaultModel(spec, 0)
+    assert model.decide(override, 0.0, 0.0).copies == []                     # dropped
+    assert model.decide(heartbeat, 0.0, 0.0).copies == [(0.0, heartbeat)]    # passed untouched
+    assert model.counts["dropped_loss"] == 1 and model.counts["passed"] == 1
+    blackout = FaultModel(parse_faults("blackout=5-10,only=70"), 1)
+    assert blackout.decide(override, 0.0, 4.0).copies and not blackout.decide(override, 0.0, 6.0).copies
+    with pytest.raises(FaultSpecError):
+        parse_faults("only=RC")
