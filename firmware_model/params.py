@@ -66,9 +66,9 @@ FLIGHT_PARAMS = (
     ("FS_GCS_TIMEOUT", "gcs_fs_timeout_s", 1.0, "s", 1, 120, "seconds without a GCS heartbeat = GCS lost"),
     ("FS_CRASH_CHECK", "crash_check", 1.0, "", 0, 1, "1: disarm after 2 s tilted 30 deg off the demand, not climbing"),
     ("FS_THR_ENABLE", "thr_fs_enable", 1.0, "", 0, 7, "RC failsafe: 0 off, 1 RTL, 3 LAND (2, 4, 6: RTL; 5, 7: LAND)"),
-    ("RC_OVERRIDE_TIME", "rc_override_time_s", 1.0, "s", 0, 120, "pilot input older than this is no longer used "
-                                                                  "(0: RC_CHANNELS_OVERRIDE ignored)"),
-    ("RC_FS_TIMEOUT", "rc_fs_timeout_s", 1.0, "s", 0.5, 10, "RC failsafe this long after the pilot input ran out"),
+    ("RC_OVERRIDE_TIME", "rc_override_time_s", 1.0, "s", 0, 120, "sticks older than this are no longer used (0: "
+                                                                  "pilot input ignored)"),
+    ("RC_FS_TIMEOUT", "rc_fs_timeout_s", 1.0, "s", 0.5, 10, "RC failsafe this long after the last pilot input"),
     ("PILOT_SPEED_UP", "pilot_speed_up_mps", 100.0, "cm/s", 50, 500, "throttle stick: largest climb rate"),
     ("PILOT_SPEED_DN", "pilot_speed_dn_mps", 100.0, "cm/s", 0, 500, "throttle stick: largest descent rate (0: "
                                                                      "PILOT_SPEED_UP)"),

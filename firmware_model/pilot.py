@@ -27,8 +27,7 @@ PWM_MIN, PWM_MID, PWM_MAX = 1000, 1500, 2000
 RELEASED = 0                    # a channel handed back to the (absent) radio: centred
 IGNORED = 65535                 # UINT16_MAX: this message leaves the channel as it was
 CHANNELS = ("roll", "pitch", "throttle", "yaw")
-THROTTLE_ZERO = 0.02            # throttle stick below 2% is "throttle zero" (arming, failsafe disarm)
-ARM_THROTTLE_MAX = 0.1          # ArduCopter refuses to arm in STABILIZE / ALT_HOLD with the throttle above this
+THROTTLE_ZERO = 0.03            # "throttle zero" up to 30 us above the bottom (ArduCopter's RC3_DZ): arming, disarming
 INT16_MAX = 32767               # MANUAL_CONTROL: an axis not in use
 
 
