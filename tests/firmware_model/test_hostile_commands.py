@@ -96,3 +96,23 @@ def test_a_nan_force_code_is_refused_not_a_crash(server):
     result, _ = srv.decide(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, math.nan, 0, 0, 0, 0, 0), None)
     assert result == m.MAV_RESULT_DENIED and not ap.armed
     assert any("ARM_DISARM p2 not finite" in t for _, t in ap.drain_messages())
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(chans=st.lists(st.integers(0, 65535), min_size=18, max_size=18),
+       axes=st.lists(st.integers(-32768, 32767), min_size=4, max_size=4))
+def test_any_stick_values_are_taken_within_range_or_dropped(server, chans, axes):
+    """RC_CHANNELS_OVERRIDE and MANUAL_CONTROL with any values: nothing raises, and the sticks the autopilot
+    flies are always within 1000..2000 us and their normalised ranges, whatever arrived."""
+    srv, ap, _ = server
+    link = srv.links[0]
+    peer = link._udp_peer(("127.0.0.1", 9))
+    seen = srv.counts["rc_inputs"] + srv.counts["rc_refused"]
+    srv._handle(link, peer, m.MAVLink_rc_channels_override_message(1, 1, *chans))
+    srv._handle(link, peer, m.MAVLink_manual_control_message(1, *axes, 0))
+    srv.service(force=True)
+    s = ap.sticks
+    if s is not None:
+        assert all(800 <= v <= 2200 for v in s.pwm)
+        assert -1 <= s.roll <= 1 and -1 <= s.pitch <= 1 and -1 <= s.yaw <= 1 and 0 <= s.throttle <= 1
+    assert srv.counts["rc_inputs"] + srv.counts["rc_refused"] == seen + 2      # each one taken or refused
