@@ -45,6 +45,7 @@ class Plant(Protocol):
     def euler_state(self, x: State) -> EulerState: ...
     def apply_jump(self, x: State, position_m: tuple, euler_rad: tuple) -> State: ...
     def quaternion(self, x: State) -> tuple[float, float, float, float]: ...
+    def rotor_speeds_sq(self, x: State, omega_sq_cmd: list[float]) -> list[float]: ...
 
 
 class PaperPlant:
@@ -121,6 +122,11 @@ class PaperPlant:
     def quaternion(self, x: State) -> tuple[float, float, float, float]:
         """The attitude as a quaternion (w, x, y, z), body FLU -> world NWU (for an IMU, sim.imu)."""
         return euler_to_quat(x[6], x[7], x[8])
+
+    def rotor_speeds_sq(self, x: State, omega_sq_cmd: list[float]) -> list[float]:
+        """The squared rotor speeds flown: the command at once (no motor lag), within the limit if set."""
+        hi = self.omega_sq_max
+        return [0.0 if v <= 0.0 else (hi if v > hi else v) for v in omega_sq_cmd]
 
 
 class RigidBodyPlant:
@@ -319,6 +325,10 @@ class RigidBodyPlant:
 
     def rotor_speeds(self, x: State) -> list[float]:
         return list(x[13:19])
+
+    def rotor_speeds_sq(self, x: State, omega_sq_cmd: list[float]) -> list[float]:
+        """The squared rotor speeds of the state (the motors' lag included; the command is not used)."""
+        return [w * w for w in x[13:19]]
 
     def quaternion(self, x: State) -> tuple[float, float, float, float]:
         """The attitude as a quaternion (w, x, y, z), body FLU -> world NWU (for an IMU, sim.imu)."""

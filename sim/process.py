@@ -35,6 +35,7 @@ from hexlink.link.wire import (
     Codec,
     decode_motor_answer,
     echo_age_us,
+    encode_battery_status,
     encode_sensor_frame,
     frame_time_us,
     statustext,
@@ -45,6 +46,7 @@ from sim.options import SimOptions
 from sim.params import load_vehicle
 from sim.simulator import Simulator
 
+BATTERY_REPORT_HZ = 10.0      # BATTERY_STATUS on the sim link this often (ArduPilot reads its monitor at 10 Hz)
 MAX_CATCHUP_S = 5.0           # realtime: physics catches up a stall up to this long; beyond, simulated time pauses
 log = logging.getLogger("hexlink.sim")
 link_log = logging.getLogger("hexlink.sim.link")
@@ -103,6 +105,8 @@ class SimProcess:
         self.last_answer_wall = 0.0
         self.peer_lost = False                # lockstep: the controller stopped answering; frames go out unwaited
         self.tick = 0
+        self.battery_every = max(1, int(round(rates.controller_hz / BATTERY_REPORT_HZ)))   # ticks
+        self.tick_s = 1.0 / rates.controller_hz
         self.wall0 = time.monotonic()
         self.loop: DeadlineLoop | None = None
         self.exit_reason = "running"
@@ -113,6 +117,8 @@ class SimProcess:
         if len(self.sent_wall) > 4096:
             self.sent_wall.pop(next(iter(self.sent_wall)))
         bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
+        if self.tick % self.battery_every == 0:
+            bufs.append(self._battery_message())
         if self.esc_report is not None:
             msg, left = self.esc_report
             bufs = [self.codec.pack(msg)] + bufs
@@ -122,6 +128,11 @@ class SimProcess:
             self.tlog.write_many(bufs)
         self.counts["frames_sent"] += 1
         return b"".join(bufs)
+
+    def _battery_message(self) -> bytes:
+        b = self.sim.battery
+        return encode_battery_status(self.codec, b.voltage_v, b.current_a, b.consumed_mah, b.energy_j,
+                                     b.remaining_pct())
 
     def _answers(self, data: bytes, sender: tuple[str, int] | None):
         """Valid motor answers in a datagram, counting everything else (and anything not from the controller)."""
@@ -190,6 +201,7 @@ class SimProcess:
             for _ in range(self.rates.physics_substeps):
                 sim.advance(1)
                 states.append(sim.t, sim.euler_state())
+        sim.discharge(self.tick_s)
         self.tick += 1
 
     def _flush(self) -> None:
@@ -329,6 +341,9 @@ class SimProcess:
             "send_errors": self.link.send_errors, "pace_resyncs": getattr(self, "pace_resyncs", 0),
             "exit": self.exit_reason,
         }
+        b = self.sim.battery
+        out["battery"] = {"voltage_v": b.voltage_v, "current_a": b.current_a, "consumed_mah": b.consumed_mah,
+                          "energy_wh": b.energy_j / 3600.0, "state_of_charge": b.state_of_charge}
         self.rx_stats.rejected = (self.codec.rejected + self.counts["rejected_answers"]
                                   + self.counts["foreign_datagrams"])
         out["link_in"] = self.rx_stats.summary(wall)

@@ -2,7 +2,8 @@
 
 Transport-free: the sim process, the in-process experiments and the tests all drive this class.
 Per controller tick: ``sensor_frame()`` (what the sensors report, with noise), then ``set_command``
-with the rotor speeds (or ``set_pwm``), then ``advance(n)`` physics steps of ``dt`` each.
+with the rotor speeds (or ``set_pwm``), then ``advance(n)`` physics steps of ``dt`` each, then (where the
+battery matters) ``discharge(tick)``: the pack (``sim.battery``) is updated once per tick, not per step.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from collections.abc import Sequence
 
 from hexlink.link.airframe import EscCurve
 from hexlink.link.state import EulerState, SensorFrame
+from sim.battery import Pack
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
 from sim.noise import NoiseSpec, SensorNoise
 from sim.params import VehicleParams
@@ -33,6 +35,7 @@ class Simulator:
         self.steps = 0
         self.u = self.plant.command([0.0] * 6)
         self.omega_sq_cmd: list[float] = [0.0] * 6
+        self.battery = Pack(vehicle.battery, vehicle.rotors.thrust_coeff)
 
     # --- inputs --------------------------------------------------------------------------------
     def set_command(self, omega_sq: Sequence[float]) -> None:
@@ -67,6 +70,10 @@ class Simulator:
         return self.plant.quaternion(self.x)
 
     # --- time ----------------------------------------------------------------------------------
+    def discharge(self, dt: float) -> None:
+        """Draw ``dt`` seconds of the rotors' power (at their speeds now) from the battery."""
+        self.battery.step(self.plant.rotor_speeds_sq(self.x, self.omega_sq_cmd), dt)
+
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` RK4 steps with the held command, applying any state jumps that are due."""
         plant, u, dist_at, h = self.plant, self.u, self.disturbances.at, self.dt

@@ -1,5 +1,5 @@
 """A precompiled MAVLink 2 codec for the sim link's few fixed messages, built at import time from pymavlink's
-own message definitions (ids, field formats and wire order, CRC_EXTRA), so no part of the dialect is
+own message definitions (ids, field formats and wire order, arrays, CRC_EXTRA), so no part of the dialect is
 written by hand here.
 
 pymavlink's generic codec costs tens of microseconds per message in Python (a message object, a header
@@ -82,12 +82,14 @@ class Layout:
     """One message's wire form, compiled from its pymavlink class."""
 
     def __init__(self, cls):
-        if any(cls.array_lengths):
-            raise ValueError(f"{cls.msgname}: arrays are not compiled")
+        self.fieldnames = tuple(cls.fieldnames)
+        # element count of each field, in constructor order (pymavlink keeps them in wire order)
+        self.counts = tuple(cls.lengths[cls.orders[i]] for i in range(len(self.fieldnames)))
+        if any(n > 1 and kind == "char" for n, kind in zip(self.counts, cls.fieldtypes)):
+            raise ValueError(f"{cls.msgname}: strings are not compiled")
         self.cls = cls
         self.id = cls.id
         self.name = cls.msgname
-        self.fieldnames = tuple(cls.fieldnames)
         self.payload = cls.unpacker                               # struct of the fields in wire order
         self.size = cls.unpacker.size
         self._crc_extra = bytes((cls.crc_extra,))
@@ -106,13 +108,23 @@ def _generated(layout: Layout):
     assignment, they skip the per-field work a generic codec does.
 
     ``pack(seq, system, component, *fields)`` takes the fields in pymavlink's constructor order and returns
-    the frame; ``make(payload, frame, system, component, seq)`` builds the message from a full-size payload."""
+    the frame; ``make(payload, frame, system, component, seq)`` builds the message from a full-size payload.
+    An array field is a sequence of its length in ``pack`` and a list in the message, as pymavlink has them."""
+    count = dict(zip(layout.fieldnames, layout.counts))
     args = ", ".join(layout.fieldnames)
-    wire = ", ".join(layout.wire_names)
-    targets = ", ".join(f"m.{name}" for name in layout.wire_names)
+    wire = ", ".join(f"*{name}" if count[name] > 1 else name for name in layout.wire_names)
+    if any(n > 1 for n in layout.counts):
+        fields, at = [], 0
+        for name in layout.wire_names:
+            n = count[name]
+            fields.append(f"m.{name} = list(v[{at}:{at + n}])" if n > 1 else f"m.{name} = v[{at}]")
+            at += n
+        unpack_line = "v = unpack(payload)\n    " + "\n    ".join(fields)
+    else:
+        unpack_line = ", ".join(f"m.{name}" for name in layout.wire_names) + ", = unpack(payload)"
     source = (f"def make(payload, frame, system, component, seq):\n"
               f"    m = new(cls)\n"
-              f"    {targets}, = unpack(payload)\n"
+              f"    {unpack_line}\n"
               f"    m._msgbuf, m._src_system, m._src_component, m._seq = frame, system, component, seq\n"
               f"    return m\n"
               f"def pack(seq, system, component, {args}):\n"
@@ -128,9 +140,10 @@ def _generated(layout: Layout):
 
 
 SIM_LINK_MESSAGES = (mavlink.MAVLink_system_time_message, mavlink.MAVLink_attitude_message,
-                     mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_servo_output_raw_message)
+                     mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_servo_output_raw_message,
+                     mavlink.MAVLink_battery_status_message)
 LAYOUTS: dict[int, Layout] = {cls.id: Layout(cls) for cls in SIM_LINK_MESSAGES}
-SYSTEM_TIME, ATTITUDE, LOCAL_POSITION_NED, SERVO_OUTPUT_RAW = (LAYOUTS[c.id] for c in SIM_LINK_MESSAGES)
+SYSTEM_TIME, ATTITUDE, LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, BATTERY_STATUS = (LAYOUTS[c.id] for c in SIM_LINK_MESSAGES)
 
 
 def parse(data: bytes) -> list[FastMessage] | None:

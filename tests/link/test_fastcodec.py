@@ -33,7 +33,9 @@ def _value(kind: str):
 @st.composite
 def message(draw):
     cls = draw(st.sampled_from(SIM_LINK_MESSAGES))
-    fields = [draw(_value(kind)) for kind in cls.fieldtypes]
+    counts = LAYOUTS[cls.id].counts
+    fields = [draw(st.lists(_value(kind), min_size=n, max_size=n)) if n > 1 else draw(_value(kind))
+              for kind, n in zip(cls.fieldtypes, counts)]
     return cls, fields
 
 
@@ -47,6 +49,8 @@ def _pymavlink_pack(cls, fields, seq, system, component) -> bytes:
 
 
 def _same(a, b) -> bool:
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
     if isinstance(a, float) and isinstance(b, float):
         return struct.pack("<d", a) == struct.pack("<d", b) or (math.isnan(a) and math.isnan(b))
     return a == b
@@ -91,6 +95,18 @@ def test_what_the_fast_parser_takes_pymavlink_takes_the_same_and_the_rest_it_lea
     slow = mavlink.MAVLink(None).parse_buffer(datagram) or []
     assert [m.get_type() for m in fast] == [m.get_type() for m in slow]
     assert all(bytes(f.get_msgbuf()) == bytes(s.get_msgbuf()) for f, s in zip(fast, slow))
+
+
+def test_every_sim_link_message_is_compiled_arrays_included():
+    """BATTERY_STATUS carries two arrays (voltages[10], voltages_ext[4]): they pack and parse as pymavlink's."""
+    assert {layout.name for layout in LAYOUTS.values()} >= {"SYSTEM_TIME", "ATTITUDE", "LOCAL_POSITION_NED",
+                                                            "SERVO_OUTPUT_RAW", "BATTERY_STATUS"}
+    b = fastcodec.BATTERY_STATUS
+    assert dict(zip(b.fieldnames, b.counts))["voltages"] == 10
+    fields = [0, 1, 1, 32767, [16800] + [65535] * 9, 1300, 250, 3000, 95, 0, 1, [0, 0, 0, 0], 0, 0]
+    (msg,) = fastcodec.parse(b.pack(7, 1, 25, *fields))
+    assert msg.voltages == [16800] + [65535] * 9 and msg.current_consumed == 250 and msg.voltages_ext == [0] * 4
+    assert b.pack(7, 1, 25, *fields) == _pymavlink_pack(b.cls, fields, 7, 1, 25)
 
 
 def test_signed_mavlink1_and_unknown_frames_are_left_to_pymavlink():
