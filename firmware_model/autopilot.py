@@ -30,6 +30,7 @@ import math
 import time
 from collections.abc import Callable
 
+from firmware_model.battery import BatteryMonitor
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
 from firmware_model.control.controllers import Controller, PidController, SlidingModeController
 from firmware_model.control.gains import PidGains, SmcGains
@@ -38,7 +39,7 @@ from firmware_model.interface import ACCEPTED, Landed, Mode, Result, Status
 from firmware_model.params import FLIGHT_PARAMS, ParamError, ParamStore, controller_kind, gains_from, settings_from
 from firmware_model.settings import FlightSettings
 from hexlink.link.airframe import Airframe
-from hexlink.link.state import EulerState, SensorFrame
+from hexlink.link.state import BatteryReport, EulerState, SensorFrame
 
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
 ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
@@ -137,6 +138,7 @@ class Autopilot:
         self.sensor_failsafe = False
         self.gcs_failsafe = False
         self.hardware_failsafe = ""
+        self.battery = BatteryMonitor(params)
         self._last_meas: EulerState | None = None
         self._last_sp = Setpoint()
         params.listeners.append(self._on_param)
@@ -196,6 +198,9 @@ class Autopilot:
             return "PreArm: no sensor frames from the simulator"
         if self.params.get("ARMING_CHECK") == 0:
             return None
+        battery = self.battery.prearm_failure()
+        if battery:
+            return battery
         f = self.frame
         tilt = math.radians(self.settings.arm_max_tilt_deg)
         if abs(f.roll) > tilt or abs(f.pitch) > tilt:
@@ -322,6 +327,34 @@ class Autopilot:
     def simulator_reset(self) -> None:
         self.disarm(force=True, why="Simulator reset: disarmed")
         self.law.controller.reset()
+        self.battery.reset()
+
+    def battery_report(self, t_us: int, report: BatteryReport) -> None:
+        """The pack's monitor reported: ArduCopter's battery failsafe (BATT_*, firmware_model.battery). On a rise
+        to low or critical: its announcement, then its action. On the ground that is a disarm; already landing, the
+        landing goes on; else LAND or RTL (terminate: motors stopped)."""
+        t = t_us / 1e6
+        monitor = self.battery
+        monitor.update(t, report)
+        fired = monitor.check(t, self.armed)
+        if fired is None:
+            return
+        level, action = fired
+        self.notify(4, monitor.announcement(level))               # MAV_SEVERITY_WARNING, as ArduPilot
+        self._changed = True
+        if action is None:
+            return
+        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase == "land")
+        if self.landed == Landed.ON_GROUND:
+            self.disarm(force=True, why="Battery Failsafe - Disarming", severity=2)
+        elif action == "terminate":
+            self.disarm(force=True, why="Battery Failsafe - Terminate: motors stopped", severity=2)
+        elif landing:
+            self.notify(2, "Battery Failsafe - Continuing Landing")
+        else:
+            mode = Mode.LAND if action == "land" else Mode.RTL
+            self.notify(2, f"Battery Failsafe - {mode.name}")
+            self.set_mode(mode)
 
     def gcs_back(self) -> None:
         self.gcs_failsafe = False
@@ -506,9 +539,10 @@ class Autopilot:
     def status(self) -> Status:
         prearm_ok = self.frame is not None and self.prearm_failure() is None
         failsafe = ("sensors" if self.sensor_failsafe else "gcs" if self.gcs_failsafe and self.armed
-                    else "motors" if self.hardware_failsafe else "")
+                    else "motors" if self.hardware_failsafe else "battery" if self.battery.level and self.armed
+                    else "")
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
-                      prearm_ok, self.kind, tuple(self.target), failsafe)
+                      prearm_ok, self.kind, tuple(self.target), failsafe, self.battery.state(self.t))
 
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))

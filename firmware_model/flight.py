@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
+from firmware_model.battery import BatteryMonitor
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import make_controller
 from firmware_model.control.gains import load_preset
@@ -17,7 +18,7 @@ from firmware_model.control.plugin import AttitudeController
 from firmware_model.interface import Landed, Mode, Result, Status
 from firmware_model.reference import Reference
 from hexlink.link.airframe import Airframe
-from hexlink.link.state import SensorFrame
+from hexlink.link.state import BatteryReport, SensorFrame
 
 
 @dataclass(frozen=True)
@@ -87,8 +88,10 @@ class ScriptedFlight:
 
     REFUSAL = "Scripted reference flight: commands are off"
 
-    def __init__(self, core: FlightCore, wall_clock=time.monotonic):
+    def __init__(self, core: FlightCore, wall_clock=time.monotonic, battery: BatteryMonitor | None = None):
+        """``battery``: the pack's monitor, for telemetry only (a scripted flight has no failsafes)."""
         self.core = core
+        self.battery = battery
         self.wall = wall_clock
         self.frame: SensorFrame | None = None
         self.t = 0.0
@@ -118,13 +121,18 @@ class ScriptedFlight:
         self.hardware_failsafe = text if severity <= 2 else ""
         self._changed = True
 
+    def battery_report(self, t_us: int, report: BatteryReport) -> None:
+        if self.battery is not None:
+            self.battery.update(t_us / 1e6, report)
+
     def status(self) -> Status:
         ok = self.last_frame_wall is not None and self.wall() - self.last_frame_wall <= self.sim_timeout_s
         sp = self.core.reference.at(self.t) if self.core.reference else None
         flying = self.frame is not None and self.frame.z > 0.2
         return Status(self.core.armed, Mode.GUIDED, Landed.IN_AIR if flying else Landed.ON_GROUND, self.frame,
                       self.t, self.pwm, ok, False, self.core.law.controller.name,
-                      (0.0, 0.0, sp.z if sp else 0.0), "motors" if self.hardware_failsafe else "")
+                      (0.0, 0.0, sp.z if sp else 0.0), "motors" if self.hardware_failsafe else "",
+                      self.battery.state(self.t) if self.battery is not None else None)
 
     def _refuse(self) -> Result:
         self.notify(4, self.REFUSAL)

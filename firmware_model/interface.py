@@ -11,7 +11,7 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import NamedTuple, Protocol
 
-from hexlink.link.state import SensorFrame
+from hexlink.link.state import BatteryReport, SensorFrame
 
 
 class Mode(IntEnum):             # ArduCopter's custom_mode numbers
@@ -39,6 +39,16 @@ class Result(NamedTuple):
 ACCEPTED = Result("accepted")
 
 
+class BatteryState(NamedTuple):
+    """The flight pack as the controller's monitor knows it (``firmware_model.battery``)."""
+    voltage_v: float
+    current_a: float | None             # None: not measured
+    consumed_mah: float | None
+    remaining_pct: int | None
+    failsafe: int                       # 0 none, 1 low, 2 critical
+    healthy: bool                       # reports arriving and no failsafe
+
+
 class Status(NamedTuple):
     armed: bool
     mode: Mode
@@ -51,6 +61,7 @@ class Status(NamedTuple):
     controller: str
     target: tuple[float, float, float]  # x, y, z (NWU) the vehicle is flying to
     failsafe: str = ""                  # the failsafe in force ("" none): ground stations see MAV_STATE_CRITICAL
+    battery: BatteryState | None = None  # None: the pack is unknown (no monitor, or no reports from the simulator)
 
 
 class FlightSoftware(Protocol):
@@ -74,6 +85,10 @@ class FlightSoftware(Protocol):
 
     def hardware_fault(self, severity: int, text: str) -> None:
         """The simulated hardware reported a fault (or its end): passed on to ground stations."""
+        ...
+
+    def battery_report(self, t_us: int, report: BatteryReport) -> None:
+        """The pack's monitor reported (a BATTERY_STATUS in the datagram of the frame of time ``t_us``)."""
         ...
 
     # --- ground stations (the GCS server) ------------------------------------------------------------

@@ -67,6 +67,24 @@ FLIGHT_PARAMS = (
 )
 
 
+# The battery monitor and its failsafes (firmware_model/battery.py): ArduCopter's names, units and action numbers.
+# The defaults are set for the simulated 4S 5000 mAh pack (ArduCopter ships the failsafes off: docs/autopilot.md).
+BATT_ACTIONS = "0 none, 1 LAND, 2 RTL, 3 SmartRTL/RTL, 4 SmartRTL/LAND, 5 terminate, 6 RTL, 7 LAND"
+BATTERY_PARAMS = (
+    ParamDef("BATT_MONITOR", 4, 0, 30, "", "0: no monitor (pack unknown); else the sim link's BATTERY_STATUS",
+             integer=True),
+    ParamDef("BATT_CAPACITY", 5000, 0, 1_000_000, "mAh", "capacity of the full pack"),
+    ParamDef("BATT_LOW_VOLT", 14.0, 0, 100, "V", "below this for BATT_LOW_TIMER: low failsafe (0: off)"),
+    ParamDef("BATT_LOW_MAH", 1000, 0, 1_000_000, "mAh", "remaining below this: low failsafe (0: off)"),
+    ParamDef("BATT_CRT_VOLT", 13.2, 0, 100, "V", "below this for BATT_LOW_TIMER: critical failsafe (0: off)"),
+    ParamDef("BATT_CRT_MAH", 500, 0, 1_000_000, "mAh", "remaining below this: critical failsafe (0: off)"),
+    ParamDef("BATT_FS_LOW_ACT", 2, 0, 7, "", f"low failsafe action: {BATT_ACTIONS}", integer=True),
+    ParamDef("BATT_FS_CRT_ACT", 1, 0, 7, "", f"critical failsafe action: {BATT_ACTIONS}", integer=True),
+    ParamDef("BATT_LOW_TIMER", 10, 0, 120, "s", "seconds below a voltage threshold before it fires (0: voltage "
+                                                "failsafes off)", integer=True),
+)
+
+
 def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, controller: str, rate_hz: float,
                     system_id: int) -> list[ParamDef]:
     defs = [
@@ -108,6 +126,7 @@ def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, cont
     for name, field_name, scale, units, lo, hi, text in FLIGHT_PARAMS:
         defs.append(ParamDef(name, getattr(settings, field_name) * scale, lo, hi, units, text,
                              target=("flight", field_name, str(scale))))
+    defs += BATTERY_PARAMS
     return defs
 
 

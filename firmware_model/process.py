@@ -21,6 +21,7 @@ from pathlib import Path
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot
+from firmware_model.battery import BatteryMonitor
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import make_controller
 from firmware_model.control.gains import load_preset
@@ -44,7 +45,14 @@ from hexlink.link.options import add_options, parse_options
 from hexlink.link.rates import load_rates
 from hexlink.link.stats import Histogram, percentiles_ms
 from hexlink.link.udp import LinkError, PeerLock, UdpLink
-from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_believable
+from hexlink.link.wire import (
+    FC_COMPONENT_ID,
+    Codec,
+    FrameAssembler,
+    decode_battery_status,
+    encode_servo_output,
+    frame_is_believable,
+)
 
 RESET_BACK_US = 1_000_000   # a frame more than 1 s older than the last one is a simulator reset; less is just late
 IDLE_WAKE_S = 0.02            # lockstep: wake this often without frames (ground stations, stop signals)
@@ -124,7 +132,7 @@ class FcProcess:
         self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, foreign_datagrams=0, stale_ticks=0,
-                           failsafe_ticks=0, late_frames=0)
+                           failsafe_ticks=0, late_frames=0, battery_reports=0, rejected_battery=0)
         self.last_new_frame_wall = time.monotonic()
         self.sim_silent = False
         self.last_t_us: int | None = None
@@ -142,7 +150,7 @@ class FcProcess:
         if self.reference is not None:
             law = ControlLaw(make_controller(kind, smc, pid, self.model), self.model,
                              ideal_actuator=self.choice.ideal_actuator)
-            return ScriptedFlight(FlightCore(law, self.rate_hz, self.reference))
+            return ScriptedFlight(FlightCore(law, self.rate_hz, self.reference), battery=BatteryMonitor(self.params))
         plugin = make_controller(kind, smc, pid, self.model) if self.choice.plugin else None
         return Autopilot(self.model, self.preset.smc, self.preset.pid, self.params, self.rate_hz, plugin=plugin)
 
@@ -193,11 +201,19 @@ class FcProcess:
             self._simulator_reset(last, good[0].t_us)
         self.peer.heard(sender, now)                     # a valid frame: this is the simulator
         for m in others:
-            if m.get_type() == "STATUSTEXT":             # the simulator's hardware reporting (an ESC fault)
+            kind = m.get_type()
+            if kind == "STATUSTEXT":                     # the simulator's hardware reporting (an ESC fault)
                 text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
                 if text != self.hardware_text:           # repeated while it lasts: pass each change on once
                     self.hardware_text = text
                     self.flight.hardware_fault(m.severity, text)
+            elif kind == "BATTERY_STATUS":               # the pack's monitor, every few frames
+                report = decode_battery_status(m)
+                if report is None:
+                    c["rejected_battery"] += 1
+                else:
+                    c["battery_reports"] += 1
+                    self.flight.battery_report(good[-1].t_us, report)
         return good
 
     def _simulator_reset(self, last_us: int, t_us: int) -> None:

@@ -191,7 +191,7 @@ class GcsServer:
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             return tm.home_position(self.home)
         if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
-            return tm.battery_status()
+            return tm.battery_status(st)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return tm.system_time(st)
         if msg_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:

@@ -24,9 +24,12 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_
 FLIGHT_SW_VERSION = 0x040507FF            # presents as ArduCopter 4.5.7 (official): QGC's APM metadata
 SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
-ALWAYS_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY   # no fence: never breached
-BATTERY_MV = 16800                        # the battery is not modelled: a full 4S pack
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+BATTERY_SENSOR = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY   # present while the pack is known; healthy without failsafe
+ALWAYS_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE          # no fence: never breached
+UINT16_MAX = 65535
+CHARGE_STATES = (mavlink.MAV_BATTERY_CHARGE_STATE_OK, mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+                 mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)   # by failsafe level
 
 
 # --- positions -----------------------------------------------------------------------------------------
@@ -65,15 +68,31 @@ def _ms(st: Status) -> int:
 
 
 def sys_status(st: Status, drop_rate: float, errors: int):
+    """SYS_STATUS: sensor health, the battery (voltage UINT16_MAX, current and remaining -1 while it is unknown:
+    no monitor, as ArduPilot reports it) and the sim link's loss and errors."""
     health = ALWAYS_HEALTHY
     if st.sim_link_ok:
         health |= SENSORS
     present = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK
     if st.prearm_ok or st.armed:
         health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
-    return mavlink.MAVLink_sys_status_message(present, present, health, 0, BATTERY_MV, -1, 100,
+    b = st.battery
+    mv, ca, pct = UINT16_MAX, -1, -1
+    if b is not None:
+        present |= BATTERY_SENSOR
+        if b.healthy:
+            health |= BATTERY_SENSOR
+        mv, ca, pct = _battery_fields(b)
+    return mavlink.MAVLink_sys_status_message(present, present, health, 0, mv, ca, pct,
                                               min(10000, int(round(drop_rate * 10000))), min(65535, errors),
                                               0, 0, 0, 0)
+
+
+def _battery_fields(b) -> tuple[int, int, int]:
+    """(voltage [mV], current [cA] or -1, remaining [%] or -1), clamped to SYS_STATUS's fields."""
+    return (_clamped(b.voltage_v * 1000, 0, UINT16_MAX - 1),
+            -1 if b.current_a is None else _clamped(b.current_a * 100, -1, 32767),
+            -1 if b.remaining_pct is None else _clamped(b.remaining_pct, 0, 100))
 
 
 def attitude(st: Status):
@@ -132,9 +151,17 @@ def home_position(home: Home):
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
 
 
-def battery_status():
+def battery_status(st: Status):
+    """BATTERY_STATUS of battery 1 as ArduPilot sends it for a monitor without cell voltages (the pack's voltage in
+    voltages[0], the others UINT16_MAX); None while the pack is unknown (ArduPilot sends none without a monitor)."""
+    b = st.battery
+    if b is None:
+        return None
+    mv, ca, pct = _battery_fields(b)
+    used = -1 if b.consumed_mah is None else _i32(b.consumed_mah)
     return mavlink.MAVLink_battery_status_message(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
-                                                  32767, [4200, 4200, 4200, 4200] + [65535] * 6, -1, -1, -1, 100)
+                                                  32767, [mv] + [UINT16_MAX] * 9, ca, used, -1, pct, 0,
+                                                  CHARGE_STATES[min(b.failsafe, 2)])
 
 
 def system_time(st: Status):

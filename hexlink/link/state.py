@@ -8,6 +8,7 @@ path, and immutable, so a frame cannot change after it was sent.
   body rates; ``hexlink.link.frames`` gives the same record in MAVLink's NED / FRD for the wire.
 - ``EulerState``: the paper's state vector s, with Euler-angle rates in place of body rates: what the
   paper's controllers measure and what the simulator's state log records.
+- ``BatteryReport``: what the flight pack's monitor reports (a sim-link BATTERY_STATUS, a few times a second).
 """
 
 from __future__ import annotations
@@ -43,6 +44,13 @@ class EulerState(NamedTuple):
     droll: float    # Euler-angle rates [rad/s]
     dpitch: float
     dyaw: float
+
+
+class BatteryReport(NamedTuple):
+    voltage_v: float                 # pack voltage under load [V]
+    current_a: float | None          # current drawn [A]; None: not measured
+    consumed_mah: float | None       # charge drawn since the start [mAh]; None: not measured
+    remaining_pct: int | None        # state of charge [%] as the pack knows it; None: not known
 
 
 ZERO_FRAME = SensorFrame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

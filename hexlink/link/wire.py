@@ -7,6 +7,10 @@ Everything that knows a MAVLink field name for the sim link lives here (docs/sit
   ``SYSTEM_TIME.time_unix_usec`` (64 bits: on this link it is simulation time since the start, not Unix
   time); ``time_boot_ms`` of all three is that time in ms (1 ms resolution, used only to tie the three
   messages together).
+- sim -> FC, in the datagram of every N-th frame (a few times a second): ``BATTERY_STATUS`` of battery 0, the
+  pack's voltage in ``voltages[0]`` (the others UINT16_MAX: no cell voltages), ``current_battery`` [cA],
+  ``current_consumed`` [mAh], ``energy_consumed`` [hJ], ``battery_remaining`` [%], -1 where not measured. A
+  controller may ignore it; one that reads it sees the pack as a power module or smart battery reports it.
 - FC -> sim: ``SERVO_OUTPUT_RAW`` with six PWMs [us] and ``time_usec`` = the answered frame's time modulo
   2**32 (the field is 32 bits and wraps after 71.6 minutes; ``echo_age_us`` compares modulo 2**32), or
   PX4-style ``HIL_ACTUATOR_CONTROLS`` (64-bit ``time_usec``, controls 0..1 mapped onto the PWM range).
@@ -24,7 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link import fastcodec
 from hexlink.link.frames import frame_from_ned, frame_to_ned
-from hexlink.link.state import SensorFrame
+from hexlink.link.state import BatteryReport, SensorFrame
 
 FC_COMPONENT_ID = 1                                  # MAV_COMP_ID_AUTOPILOT1
 SIM_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1         # 25: the simulator ("hardware") side
@@ -163,6 +167,42 @@ def encode_sensor_frame(codec: Codec, t_us: int, frame_nwu: SensorFrame | Sequen
     pack = codec.pack_fields
     return [pack(fastcodec.SYSTEM_TIME, t_us, ms), pack(fastcodec.ATTITUDE, ms, roll, pitch, yaw, p, q, r),
             pack(fastcodec.LOCAL_POSITION_NED, ms, x, y, z, vx, vy, vz)]
+
+
+UINT16_MAX = 65535
+BATTERY_MAX_V = 65.534                               # voltages[0] in mV (UINT16_MAX is "no voltage")
+
+
+def encode_battery_status(codec: Codec, voltage_v: float, current_a: float, consumed_mah: float, energy_j: float,
+                          remaining_pct: int) -> bytes:
+    """The pack's BATTERY_STATUS (battery 0, all functions, LiPo; temperature unknown), each value clamped to its
+    field."""
+    mv = _clamp_int(voltage_v * 1000.0, 0, UINT16_MAX - 1)
+    return codec.pack_fields(fastcodec.BATTERY_STATUS, 0, mavlink.MAV_BATTERY_FUNCTION_ALL,
+                             mavlink.MAV_BATTERY_TYPE_LIPO, 32767, [mv] + [UINT16_MAX] * 9,
+                             _clamp_int(current_a * 100.0, -1, 32767), _clamp_int(consumed_mah, -1, 2**31 - 1),
+                             _clamp_int(energy_j / 100.0, -1, 2**31 - 1), _clamp_int(remaining_pct, -1, 100), 0, 0,
+                             [0, 0, 0, 0], 0, 0)
+
+
+def decode_battery_status(msg) -> BatteryReport | None:
+    """Battery 0's BATTERY_STATUS as a report; None for another battery or one without a usable pack voltage
+    (voltages[0] UINT16_MAX or 0). -1 (and anything below it) in a current, consumed or remaining field is "not
+    measured"."""
+    if msg.id != 0:
+        return None
+    mv = msg.voltages[0]
+    if not 0 < mv < UINT16_MAX:
+        return None
+    cur, used, left = msg.current_battery, msg.current_consumed, msg.battery_remaining
+    return BatteryReport(mv / 1000.0, cur / 100.0 if cur >= 0 else None, float(used) if used >= 0 else None,
+                         left if 0 <= left <= 100 else None)
+
+
+def _clamp_int(v: float, lo: int, hi: int) -> int:
+    if not v == v:
+        return lo
+    return lo if v <= lo else hi if v >= hi else int(round(v))
 
 
 class FrameAssembler:

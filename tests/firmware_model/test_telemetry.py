@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from firmware_model.autopilot import Landed, Mode, Status
 from firmware_model.control.gains import load_preset
 from firmware_model.gcs import telemetry as tm
+from firmware_model.interface import BatteryState
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.link.airframe import Home
@@ -189,7 +190,26 @@ def test_sys_status_health(armed, prearm_ok, link):
     assert bool(health & m.MAV_SYS_STATUS_PREARM_CHECK) is (prearm_ok or armed)
     assert bool(health & m.MAV_SYS_STATUS_SENSOR_3D_GYRO) is link
     assert bool(health & m.MAV_SYS_STATUS_SENSOR_GPS) is link
-    assert ss.voltage_battery == tm.BATTERY_MV and ss.battery_remaining == 100
+    assert ss.voltage_battery == 65535 and ss.current_battery == -1 and ss.battery_remaining == -1   # unknown
+    assert not ss.onboard_control_sensors_present & m.MAV_SYS_STATUS_SENSOR_BATTERY
+
+
+PACK = BatteryState(15.42, 13.2, 1234.4, 75, 0, True)
+
+
+def test_a_known_pack_is_in_sys_status_and_battery_status():
+    ss = roundtrip(tm.sys_status(status(battery=PACK), 0.0, 0))
+    assert (ss.voltage_battery, ss.current_battery, ss.battery_remaining) == (15420, 1320, 75)
+    assert ss.onboard_control_sensors_present & ss.onboard_control_sensors_health & m.MAV_SYS_STATUS_SENSOR_BATTERY
+    bs = roundtrip(tm.battery_status(status(battery=PACK)))
+    assert bs.voltages == [15420] + [65535] * 9 and bs.current_battery == 1320 and bs.current_consumed == 1234
+    assert bs.battery_remaining == 75 and bs.charge_state == m.MAV_BATTERY_CHARGE_STATE_OK
+    low = PACK._replace(failsafe=1, healthy=False, current_a=None, remaining_pct=None)
+    ss = roundtrip(tm.sys_status(status(battery=low), 0.0, 0))
+    assert not ss.onboard_control_sensors_health & m.MAV_SYS_STATUS_SENSOR_BATTERY        # ArduPilot: failsafed
+    assert (ss.current_battery, ss.battery_remaining) == (-1, -1)
+    assert roundtrip(tm.battery_status(status(battery=low))).charge_state == m.MAV_BATTERY_CHARGE_STATE_LOW
+    assert tm.battery_status(status()) is None                                 # unknown pack: not sent at all
 
 
 def test_sys_status_link_counters():
@@ -278,7 +298,8 @@ BUILDERS = {
     "vfr_hud": lambda s: tm.vfr_hud(s, HOME, 1000, 2000),
     "extended_sys_state": lambda s: tm.extended_sys_state(s),
     "home_position": lambda s: tm.home_position(HOME),
-    "battery_status": lambda s: tm.battery_status(),
+    "battery_status": lambda s: tm.battery_status(s._replace(battery=PACK._replace(voltage_v=1e9, current_a=-1e9,
+                                                                                consumed_mah=1e30))),
     "system_time": lambda s: tm.system_time(s),
     "servo_output_raw": lambda s: tm.servo_output_raw(s),
     "autopilot_version": lambda s: tm.autopilot_version(255),
