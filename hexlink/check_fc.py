@@ -9,7 +9,8 @@ code is 0 only when every check passes (1 otherwise, 2 for a usage error).
 The checks run in one session in this order, each on from where the last left simulated time:
 
 link, answers, echo, answer-format, pwm-range, duplicate, late-frame, gap, junk, mavlink1, half-frame, nan-frame,
-foreign-system, message-order, no-system-time, extra-message, foreign-sender, reset, echo-wrap, new-simulator.
+foreign-system, message-order, no-system-time, extra-message, battery-message, foreign-sender, reset, echo-wrap,
+new-simulator.
 
 The controller must be in lockstep (answer each frame as it arrives): a controller ticking on its own clock
 sends its last answer again every tick, and fails ``answers`` and the checks that expect silence by design.
@@ -38,6 +39,7 @@ from hexlink.link.wire import (
     MotorAnswer,
     decode_motor_answer,
     echo_age_us,
+    encode_battery_status,
     encode_sensor_frame,
     frame_time_us,
     statustext,
@@ -383,6 +385,12 @@ def check_layouts(s: Session) -> list[Result]:
     r, _ = s.ask(data + text, t)
     out.append(Result("extra-message", r is not None, "a frame followed by a STATUSTEXT in its datagram: answered"
                       if r is not None else f"no answer to a frame with a STATUSTEXT in its datagram (t={t} us)"))
+    t, data = s.next_frame()
+    battery = encode_battery_status(s.codec, 16.2, 13.0, 120.0, 7000.0, 97)
+    r, _ = s.ask(data + battery, t)
+    out.append(Result("battery-message", r is not None, "a frame with the simulator's BATTERY_STATUS in its datagram: "
+                      "answered" if r is not None else
+                      f"no answer to a frame with a BATTERY_STATUS in its datagram (t={t} us)"))
     return out
 
 

@@ -22,7 +22,7 @@ from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_ser
 ROOT = Path(__file__).resolve().parents[2]
 CHECKS = ("link", "answers", "echo", "answer-format", "pwm-range", "duplicate", "late-frame", "gap", "junk",
           "mavlink1", "half-frame", "nan-frame", "foreign-system", "message-order", "no-system-time", "extra-message",
-          "foreign-sender", "reset", "echo-wrap", "new-simulator")
+          "battery-message", "foreign-sender", "reset", "echo-wrap", "new-simulator")
 
 
 def sim_port(instance: int) -> int:
