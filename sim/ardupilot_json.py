@@ -10,7 +10,8 @@ The protocol as implemented (docs/ardupilot.md has it field by field):
   parses the text between the last two newlines it holds), floats always written with a decimal point or an
   exponent (ArduPilot refused integers): ``timestamp`` [s, physics time], ``imu.gyro`` [rad/s, body FRD],
   ``imu.accel_body`` [m/s^2, body FRD, the specific force of ``sim.imu``], ``position`` [m, NED from home],
-  ``velocity`` [m/s, NED], ``quaternion`` [w, x, y, z, body FRD -> NED].
+  ``velocity`` [m/s, NED], ``quaternion`` [w, x, y, z, body FRD -> NED], ``battery.voltage`` [V] and
+  ``battery.current`` [A] of the simulated pack (``sim.battery``).
 
 Lockstep on ``frame_count``: a new frame applies its motor PWMs and steps the physics by 1 / frame_rate
 (``--physics-substeps`` RK4 steps, default 1), then answers the new state. ArduPilot advances its clock by the
@@ -179,13 +180,18 @@ def motor_map(rotors: Rotors, frame_type: int | None = None) -> MotorMap:
 # --- physics -> ArduPilot: the JSON state -----------------------------------------------------------------------
 
 _STATE_FORMAT = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},'
-                 '"position":[%r,%r,%r],"velocity":[%r,%r,%r],"quaternion":[%r,%r,%r,%r]}\n')
+                 '"position":[%r,%r,%r],"velocity":[%r,%r,%r],"quaternion":[%r,%r,%r,%r],'
+                 '"battery":{"voltage":%r,"current":%r}}\n')
 
 
-def encode_state(t: float, gyro: tuple, accel: tuple, pos_ned: tuple, vel_ned: tuple, quat_ned: tuple) -> bytes:
-    """The JSON answer. Python's float repr always has a '.' or an exponent (never '0'), and round-trips."""
+def encode_state(t: float, gyro: tuple, accel: tuple, pos_ned: tuple, vel_ned: tuple, quat_ned: tuple,
+                 battery: tuple[float, float] = (16.8, 0.0)) -> bytes:
+    """The JSON answer. Python's float repr always has a '.' or an exponent (never '0'), and round-trips.
+    ``battery`` is the pack's (voltage [V], current [A]): ArduPilot's JSON backend reads ``battery.voltage`` and
+    ``battery.current`` (SIM_JSON's key table) into its simulated power monitor; a build without them ignores
+    the keys."""
     values = (float(t), *map(float, gyro), *map(float, accel), *map(float, pos_ned), *map(float, vel_ned),
-              *map(float, quat_ned))
+              *map(float, quat_ned), *map(float, battery))
     for v in values:
         if v - v != 0.0:                         # NaN or infinite: not JSON, and not a state
             raise ValueError("the physics state is not finite")
@@ -331,6 +337,7 @@ class JsonPhysics:
                     self._seg_k += 1
                     sim.t = self._seg_t0 + self._seg_k * frame_dt
                 states.append(sim.t, sim.euler_state())
+        sim.discharge(frame_dt)
         return self.state_answer(v0, frame_dt)
 
     def state_answer(self, v_before: tuple[float, float, float], frame_dt: float) -> bytes:
@@ -343,7 +350,7 @@ class JsonPhysics:
         if sim.noise is not None:
             q = euler_to_quat(f.roll, f.pitch, f.yaw)
         return encode_state(sim.t, gyro_frd(f.p, f.q, f.r), accel, (f.x, -f.y, -f.z), (f.vx, -f.vy, -f.vz),
-                            quat_nwu_to_ned(q))
+                            quat_nwu_to_ned(q), (sim.battery.voltage_v, sim.battery.current_a))
 
     def flush(self) -> None:
         if self.states is not None:

@@ -172,8 +172,10 @@ def test_through_the_json_link_each_motor_alone_turns_the_vehicle_the_way_arduco
 def test_the_state_is_json_framed_by_newlines_with_every_number_a_float():
     b = encode_state(0.0, (0.0, -0.0, 1e-30), (0.0, 0.0, -9.8), (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
     s = state(b)
-    assert set(s) == {"timestamp", "imu", "position", "velocity", "quaternion"}
-    assert set(s["imu"]) == {"gyro", "accel_body"}
+    assert set(s) == {"timestamp", "imu", "position", "velocity", "quaternion", "battery"}
+    assert set(s["imu"]) == {"gyro", "accel_body"} and set(s["battery"]) == {"voltage", "current"}
+    assert state(encode_state(0.0, *[(0.0,) * 3] * 4, (1.0, 0.0, 0.0, 0.0), (15.2, 13.4)))["battery"] == {
+        "voltage": 15.2, "current": 13.4}
     for token in NUMBER.findall(b.decode()):
         assert "." in token or "e" in token.lower(), token       # ArduPilot refused integers
     with pytest.raises(ValueError):
