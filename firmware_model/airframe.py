@@ -1,6 +1,6 @@
 """The flight controller's configuration of the vehicle it flies (``data/airframe.toml``): its only
 knowledge of the airframe, as real firmware has. A simulator's vehicle file can be given instead; its
-physics tables (drag, ground contact), which no firmware knows, are skipped."""
+physics tables (drag, ground contact, the battery), which no firmware knows, are skipped."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 from hexlink.link.airframe import Airframe, load_airframe
 
-VEHICLE_PHYSICS_TABLES = ("drag", "ground")
+VEHICLE_PHYSICS_TABLES = ("drag", "ground", "battery")
 
 
 def default_airframe_path() -> Path:

@@ -63,7 +63,7 @@ def test_hexlinks_own_flight_controller_passes_every_check(controller):
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert verdicts(r.stdout) == dict.fromkeys(CHECKS, "PASS")
-    assert "system 211" in r.stdout and "20 of 20 checks pass" in r.stdout
+    assert "system 211" in r.stdout and f"{len(CHECKS)} of {len(CHECKS)} checks pass" in r.stdout
 
 
 def test_a_controller_ticking_on_its_own_clock_fails_answers_by_design(controller, capsys):
