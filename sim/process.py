@@ -5,6 +5,9 @@ sensor frame, waits for the SERVO_OUTPUT_RAW (or HIL_ACTUATOR_CONTROLS) that ans
 its PWMs, integrates ``substeps`` RK4 steps, then paces to ``--speedup`` x wall clock. A missing answer
 is resent (same bytes), then counted as a dropped frame with the last PWMs held.
 
+Every 40th frame's datagram (10 Hz at 400 Hz) also carries the pack's BATTERY_STATUS; the pack (``sim.battery``)
+is drawn on once per tick.
+
 Realtime: ticks on absolute wall-clock deadlines; at each it applies the newest answer received,
 sends the frame and integrates one tick. A tick later than a whole period is an overrun: the physics
 catches up without frames for the ticks missed.
