@@ -89,6 +89,19 @@ class DisturbanceSchedule:
         ws = self._wind_steady
         self._base = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ws[0], ws[1], ws[2])
 
+    @property
+    def constant(self) -> bool:
+        return self._constant
+
+    @property
+    def wind_steady(self) -> tuple[float, float, float]:
+        return self._wind_steady
+
+    @property
+    def gust(self) -> tuple[tuple[float, float, float], float, list[tuple[float, float]]] | None:
+        """(amplitudes, angular frequency, phases per axis) of the gusts, None without gusts."""
+        return self._gust
+
     def at(self, t: float) -> tuple[float, ...]:
         if self._constant:
             return self._base

@@ -31,17 +31,35 @@ class SensorNoise:
         self.spec = spec
         self._rng = np.random.default_rng(spec.seed)
         self._rows: list[list[float]] = []
+        self._block = np.empty((0, 12))
         self._next = 0
         self._sig = np.asarray(spec.sigmas, dtype=float)
 
+    def _refill(self) -> None:
+        self._block = self._rng.standard_normal((self.CHUNK, 12)) * self._sig
+        self._rows = self._block.tolist()
+        self._next = 0
+
     def draw(self) -> list[float]:
         if self._next >= len(self._rows):
-            block = self._rng.standard_normal((self.CHUNK, 12)) * self._sig
-            self._rows = block.tolist()
-            self._next = 0
+            self._refill()
         row = self._rows[self._next]
         self._next += 1
         return row
+
+    def draw_rows(self, n: int) -> np.ndarray:
+        """The next ``n`` draws as an (n, 12) array: the numbers ``n`` calls of ``draw`` would give (the batch
+        kernel takes its noise this way)."""
+        out = np.empty((n, 12))
+        k = 0
+        while k < n:
+            if self._next >= len(self._rows):
+                self._refill()
+            take = min(n - k, len(self._rows) - self._next)
+            out[k:k + take] = self._block[self._next:self._next + take]
+            self._next += take
+            k += take
+        return out
 
 
 class NoiseStream:

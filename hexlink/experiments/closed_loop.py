@@ -6,6 +6,9 @@
 - sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs
   ``substeps`` RK4 steps per tick, exactly the scheme of the SITL pair; an optional loop delay holds
   each command back by a whole number of physics steps. IAE is the trapezoid rule on the physics steps.
+- sampled with ``link``: faults on the sensor frames (``hexlink.link.faults.FaultSpec``: loss, delay, jitter, seeded;
+  ``sensor_link``): the controller ticks on the newest frame delivered by its tick, with that frame's time, and
+  holds the last one while frames are lost or late; before the first frame arrives it does not tick.
 - sampled with ``wire=True``: the SITL pair's computation without its sockets. Each tick's sensor frame
   is packed into the MAVLink messages of the sim link and parsed back, the flight controller's core
   (``firmware_model.flight.FlightCore``) answers with whole-microsecond PWMs in a SERVO_OUTPUT_RAW, and
@@ -26,7 +29,9 @@ from firmware_model.control.plugin import WRENCH, ContinuousTime, Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
 from hexlink.experiments.metrics import IaeAccumulator, abs_errors
+from hexlink.experiments.sensor_link import READY_SLACK_S, sensor_deliveries
 from hexlink.link.airframe import Airframe
+from hexlink.link.faults import FaultSpec
 from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -65,6 +70,7 @@ class RunSpec:
     delay_s: float = 0.0                    # added loop delay (sampled only)
     record_every: int = 1                   # keep every n-th physics step in the trace
     wire: bool = False                      # sampled: through the sim link's MAVLink messages and PWMs
+    link: FaultSpec | None = None           # sampled: faults on the sensor frames (module docstring)
 
     def resolved_substeps(self) -> int:
         if self.rate_hz is None:
@@ -110,6 +116,8 @@ def run(spec: RunSpec) -> RunResult:
 
 
 def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunResult:
+    if spec.link is not None:
+        raise ValueError("sensor-link faults need a sampled controller (rate_hz)")
     sim = Simulator(vehicle, spec.fidelity, spec.physics_dt, spec.disturbance, spec.noise)
     reference = reference_of(spec)
     if len(reference.segments) > 1:
@@ -182,6 +190,11 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     delay_steps = int(round(spec.delay_s / h))
     if spec.wire and delay_steps:
         raise ValueError("wire mode has no added delay (the lockstep link answers every frame at once)")
+    if spec.wire and spec.link is not None:
+        raise ValueError("wire mode has no sensor-link faults (fly the SITL pair with --faults for that)")
+    deliveries = sensor_deliveries(spec.link, ticks, spec.rate_hz) if spec.link is not None else None
+    in_flight: list[tuple[float, int, tuple]] = []      # (arrival time, tick, frame) of frames on their way
+    held: tuple[int, tuple] | None = None               # (tick, frame) the controller flies on
     wire = _Wire(law, spec.rate_hz, reference) if spec.wire else None
     pending: deque[tuple[int, list[float], tuple]] = deque()
     in_force = (0.0, 0.0, 0.0, 0.0)
@@ -195,12 +208,25 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
             in_force = law.last_wrench
         else:
             t = frame_time_s(t_us)
-            w2 = law.tick(sim.sensor_frame(), reference.at(t), period, t)
-            if delay_steps == 0:
-                sim.set_command(w2)
-                in_force = law.last_wrench
-            else:
-                pending.append((sim.steps + delay_steps, w2, law.last_wrench))
+            frame = sim.sensor_frame()
+            if deliveries is not None:
+                if math.isfinite(deliveries[tick]):
+                    in_flight.append((float(deliveries[tick]), tick, frame))
+                ready = [f for f in in_flight if f[0] <= t + READY_SLACK_S]
+                if ready:
+                    in_flight = [f for f in in_flight if f[0] > t + READY_SLACK_S]
+                    newest = max(ready, key=lambda f: f[1])
+                    if held is None or newest[1] > held[0]:
+                        held = (newest[1], newest[2])
+                if held is not None:
+                    frame, t = held[1], frame_time_s(frame_time_us(held[0], spec.rate_hz))
+            if deliveries is None or held is not None:
+                w2 = law.tick(frame, reference.at(t), period, t)
+                if delay_steps == 0:
+                    sim.set_command(w2)
+                    in_force = law.last_wrench
+                else:
+                    pending.append((sim.steps + delay_steps, w2, law.last_wrench))
         for j in range(sub):
             while pending and pending[0][0] <= sim.steps:
                 _, cmd, in_force = pending.popleft()
@@ -216,13 +242,20 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     rec_t.append(sim.t)
     rec_y.append(_truth(sim.euler_state()))
     rec_u.append(in_force)
+    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u),
+                     sampled_mode(spec, sub, h, delay_steps), lifted_off=lifted)
+
+
+def sampled_mode(spec: RunSpec, sub: int, h: float, delay_steps: int) -> str:
+    """RunResult.mode of a sampled run."""
     mode = f"sampled at {spec.rate_hz:g} Hz ({sub} physics step{'s' if sub > 1 else ''} of {h * 1e3:.3g} ms)"
     if delay_steps:
         mode += f", {delay_steps * h * 1e3:.3g} ms added delay"
-    if wire is not None:
+    if spec.link is not None:
+        mode += f", sensor-link faults {spec.link.describe()}"
+    if spec.wire:
         mode += ", through the sim link's MAVLink messages"
-    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u), mode,
-                     lifted_off=lifted)
+    return mode
 
 
 class _Wire:
