@@ -16,11 +16,15 @@ here (None if it can): continuous-time control, wire mode and plug-in controller
 
 from __future__ import annotations
 
+import hashlib
 import math
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
+from numba.core.dispatcher import Dispatcher
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control import batch as fc
@@ -36,6 +40,7 @@ from hexlink.experiments.closed_loop import (
 )
 from hexlink.experiments.metrics import abs_errors
 from hexlink.experiments.sensor_link import frame_sources, sensor_deliveries
+from hexlink.link import batch as link_batch
 from hexlink.link.batch import wrap_pi
 from sim import batch as sb
 from sim.noise import SensorNoise
@@ -240,6 +245,29 @@ def _fly_parallel(c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, 
         _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, ref_n,
                      d_forces, d_nf, d_thrust, d_nt, d_wind, d_jumps, d_nj, noise, src, ring,
                      X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u, rec_t, rec_y, rec_u)
+
+
+def _refresh_stale_cache() -> None:
+    """numba's cache of a compiled function checks only the function's own file, so a cached loop would keep an
+    older copy of a function it calls from another batch module. Keep a digest of all four batch modules beside
+    the cache and drop every cached batch function when any of them has changed."""
+    modules = [sys.modules[__name__], sb, fc, link_batch]
+    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
+    stamp = Path(_fly_serial._cache._cache_path) / "kernel.batch-sources.sha256"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for module in modules:
+            for obj in vars(module).values():
+                if isinstance(obj, Dispatcher) and obj.__module__ == module.__name__:
+                    obj._cache.flush()
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:        # a read-only install: numba then caches elsewhere, or not at all
+        pass
+
+
+_refresh_stale_cache()
 
 
 # --- the batch, in Python ------------------------------------------------------------------------------------------

@@ -1,0 +1,168 @@
+"""The batch kernel against the per-vehicle path (closed_loop.run, the referee): the paper's experiments, mixed
+batches, sensor-link faults and a takeoff-hold-land schedule flown both ways.
+
+Measured: the two agree bit for bit on this machine; the tests allow 1e-9 (relative for IAE, absolute for the
+trajectories) so another CPU's libm or numba release cannot fail them on the last bits.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from firmware_model.reference import parse_reference
+from hexlink.campaign.kernel import fly_batch, kernel_supports
+from hexlink.experiments.closed_loop import AXES, RunSpec, run
+from hexlink.experiments.paper import build_jobs
+from hexlink.link.faults import FaultSpec
+from sim.disturbances import DisturbanceSpec, Wind, paper_disturbance
+from sim.noise import NoiseSpec, SensorNoise
+from sim.params import load_vehicle
+
+IAE_RTOL = 1e-9
+TRACE_ATOL = 1e-9
+TAKEOFF_HOLD_LAND = parse_reference("0:z=0; 0.5:z=5; 2.5:z=5,yaw=20deg; 4:z=0")
+
+
+def assert_agree(kernel, referee):
+    for axis in AXES:
+        assert kernel.iae[axis] == pytest.approx(referee.iae[axis], rel=IAE_RTOL, abs=1e-300), axis
+    assert kernel.t.shape == referee.t.shape
+    np.testing.assert_allclose(kernel.t, referee.t, rtol=0, atol=TRACE_ATOL)
+    np.testing.assert_allclose(kernel.y, referee.y, rtol=0, atol=TRACE_ATOL)
+    np.testing.assert_allclose(kernel.u, referee.u, rtol=0, atol=TRACE_ATOL * 1e3)   # forces of up to ~1e2 N
+    assert kernel.lifted_off == referee.lifted_off
+    assert kernel.mode == referee.mode
+
+
+def short_paper_jobs(fidelity: str):
+    """build_jobs at 500 Hz, 3 s each, the table disturbances moved from 10 s to 1.5 s (all kinds still act)."""
+    jobs = build_jobs(rate_hz=500.0, fidelity=fidelity, duration_s=3.0, record_every=25)
+    vehicle = load_vehicle()
+    out = []
+    for job in jobs:
+        spec = job.spec
+        if job.group == "tables":
+            spec = replace(spec, disturbance=paper_disturbance(job.key, vehicle.body.mass_kg,
+                                                               vehicle.body.gravity_mps2, 1.5))
+        out.append((job, spec))
+    return out
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "rigid_body"])
+def test_paper_experiments_agree_with_the_per_vehicle_path(fidelity):
+    jobs = short_paper_jobs(fidelity)
+    kinds = {(j.group, j.controller) for j, _ in jobs}
+    assert ("tables", "pid_ff_unclipped") in kinds and ("mass", "smc_true_mass") in kinds and len(jobs) == 55
+    results = fly_batch([s for _, s in jobs], record_every=25)
+    for (_, spec), got in zip(jobs, results):
+        assert_agree(got, run(spec))
+    by_key = {(j.group, j.key, j.controller): r for (j, _), r in zip(jobs, results)}
+    # The disturbances act: each table's IAE differs from the undisturbed one.
+    for dist in ("jump", "load", "loss", "noise"):
+        assert by_key[("tables", dist, "smc")].iae["z"] != by_key[("tables", "none", "smc")].iae["z"]
+
+
+def test_a_mixed_batch_gives_what_each_vehicle_gives_alone():
+    vehicle = load_vehicle()
+    gusty = DisturbanceSpec(wind=Wind(steady_mps=(1.0, 0.0, 0.0), gust_amplitude_mps=(1.0, 0.5, 0.2), seed=3))
+    specs = [
+        RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
+                duration_s=2.0, reference=TAKEOFF_HOLD_LAND, disturbance=gusty, noise=NoiseSpec(seed=5)),
+        RunSpec(controller="pid", preset="default", fidelity="rigid_body", rate_hz=500.0, duration_s=2.5,
+                vehicle=vehicle.with_body(mass_kg=2.4), link=FaultSpec(loss=0.2, delay_s=0.004, seed=9)),
+        RunSpec(controller="pid", feedforward=True, fidelity="paper", rate_hz=250.0, duration_s=1.5,
+                delay_s=0.008, noise=NoiseSpec(seed=6)),
+        RunSpec(controller="smc", fidelity="paper", rate_hz=1000.0, duration_s=1.0,
+                vehicle=vehicle.with_inertia_scale(1.5), model=vehicle.with_body(mass_kg=2.0).airframe()),
+        RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
+                duration_s=2.0, reference=TAKEOFF_HOLD_LAND, disturbance=gusty, noise=NoiseSpec(seed=7)),
+    ]
+    together = fly_batch(specs, record_every=10)
+    for spec, got in zip(specs, together):
+        (alone,) = fly_batch([spec], record_every=10)
+        assert got.iae == alone.iae
+        np.testing.assert_array_equal(got.y, alone.y)
+        assert_agree(got, run(replace(spec, record_every=10)))
+    assert together[0].iae != together[4].iae          # only the noise seed differs between these two
+
+
+def test_parallel_and_serial_loops_agree():
+    specs = [RunSpec(controller=c, preset="default", fidelity="rigid_body", rate_hz=500.0, substeps=2,
+                     duration_s=1.0, noise=NoiseSpec(seed=k)) for k, c in enumerate(["smc", "pid"] * 5)]
+    a = fly_batch(specs, record_every=50, parallel=True)
+    b = fly_batch(specs, record_every=50, parallel=False)
+    for x, y in zip(a, b):
+        assert x.iae == y.iae
+        np.testing.assert_array_equal(x.y, y.y)
+
+
+@pytest.mark.parametrize("link", [
+    FaultSpec(loss=0.3, seed=1),
+    FaultSpec(delay_s=0.02, jitter_s=0.006, seed=2),
+    FaultSpec(loss=0.4, delay_s=0.05, jitter_s=0.015, seed=3),
+    FaultSpec(loss=0.2, delay_s=0.01, jitter_s=0.005, jitter_dist="normal", seed=4),
+])
+def test_sensor_link_faults_agree(link):
+    spec = RunSpec(controller="pid", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
+                   duration_s=3.0, reference=TAKEOFF_HOLD_LAND, link=link, record_every=5)
+    clean = run(replace(spec, link=None))
+    referee = run(spec)
+    assert referee.iae["z"] != clean.iae["z"]             # the faults act
+    (got,) = fly_batch([spec], record_every=5)
+    assert_agree(got, referee)
+
+
+def test_a_lost_sensor_link_never_ticks_the_controller():
+    spec = RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, duration_s=1.0,
+                   reference=TAKEOFF_HOLD_LAND, link=FaultSpec(loss=1.0), record_every=10)
+    for res in (run(spec), fly_batch([spec], record_every=10)[0]):
+        assert not res.lifted_off
+        assert np.all(res.u == 0.0)
+
+
+def test_takeoff_hold_land_trajectory_flown_both_ways():
+    spec = RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
+                   duration_s=7.0, reference=TAKEOFF_HOLD_LAND, record_every=1)
+    referee = run(spec)
+    (got,) = fly_batch([spec], record_every=1)
+    assert len(got.t) == 7 * 800 + 1
+    assert_agree(got, referee)
+    assert got.y[:, 0].max() > 4.5 and got.y[-1, 0] < 0.5          # it flew up and came down
+
+
+def test_without_record_every_the_traces_are_the_first_and_last_state():
+    spec = RunSpec(controller="smc", fidelity="paper", rate_hz=500.0, duration_s=1.0)
+    (got,) = fly_batch([spec])
+    referee = run(replace(spec, record_every=10 ** 9))
+    assert_agree(got, referee)
+    assert len(got.t) == 2 and got.t[-1] == pytest.approx(1.0)
+
+
+def test_what_the_kernel_cannot_fly():
+    assert kernel_supports(RunSpec(rate_hz=500.0)) is None
+    assert "continuous" in kernel_supports(RunSpec())
+    assert "wire" in kernel_supports(RunSpec(rate_hz=500.0, wire=True))
+    assert "plug-in" in kernel_supports(RunSpec(rate_hz=500.0, controller="userpkg.good:Thrust"))
+    with pytest.raises(ValueError, match="continuous"):
+        fly_batch([RunSpec(rate_hz=500.0), RunSpec()])
+    assert fly_batch([]) == []
+
+
+def test_noise_rows_are_the_draws():
+    a, b = SensorNoise(NoiseSpec(seed=4)), SensorNoise(NoiseSpec(seed=4))
+    drawn = np.array([a.draw() for _ in range(5000)])
+    rows = np.concatenate([b.draw_rows(7), b.draw_rows(4090), b.draw_rows(903)])
+    np.testing.assert_array_equal(drawn, rows)
+
+
+def test_the_sitl_processes_do_not_load_numba():
+    code = ("import sys, sim.process, firmware_model.process, hexlink.cli, hexlink.experiments.closed_loop; "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "False"
+
