@@ -302,6 +302,12 @@ def _run_bench_sim(args) -> int:
     return 0
 
 
+def _run_bench_kernel(args) -> int:
+    from hexlink.bench.kernel import bench_kernel
+    print(bench_kernel(repeat=args.repeat, profile=args.profile))
+    return 0
+
+
 def _run_bench_lockstep(args) -> int:
     from hexlink.bench.lockstep import bench_lockstep
     print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile,
@@ -338,6 +344,11 @@ def _add_bench(sub) -> None:
     bsim.add_argument("--controller", default="smc", type=_controller,
                       help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
     bsim.set_defaults(func=_run_bench_sim)
+    bker = bsub.add_parser("kernel", help="the batch flight kernel's vehicle-steps per s at N = 1 ... 1024, next to "
+                                          "the per-vehicle path")
+    bker.add_argument("--repeat", type=int, default=3)
+    bker.add_argument("--profile", action="store_true", help="also split a batch of 1024 into set-up, loop, results")
+    bker.set_defaults(func=_run_bench_kernel)
     block = bsub.add_parser("lockstep", help="lockstep SITL ticks per second next to the wire limit")
     block.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
     block.add_argument("--repeat", type=int, default=3)

@@ -3,7 +3,8 @@
 The flight: rigid_body plant, SMC with the default gains, take-off step to 5 m and hold, default
 rates; the loop is exactly one SITL tick in-process (sensor frame -> control law -> rotor command ->
 physics sub-steps) without any transport. Printed next to a floor measured in the same run: a plain
-numpy RK4 of the paper's 12-state model at 1 kHz with the same controller (the usual way to write it).
+numpy RK4 of the paper's 12-state model at 1 kHz with the same controller (the usual way to write it), and the
+compiled batch kernel (``hexlink.campaign.kernel``) flying the same 1 kHz flight for one vehicle.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 import pstats
 import statistics
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -22,6 +24,7 @@ from firmware_model.control.controllers import Setpoint, SlidingModeController
 from firmware_model.control.gains import load_preset
 from firmware_model.flight import ControllerChoice, build_law
 from hexlink.bench import profiling
+from hexlink.experiments.closed_loop import RunSpec
 from hexlink.link.rates import Rates, load_rates
 from sim.params import load_vehicle
 from sim.simulator import Simulator
@@ -88,6 +91,21 @@ def numpy_floor(seconds: float) -> float:
     return time.perf_counter() - t0
 
 
+def kernel_flight(seconds: float, controller: str = "smc") -> tuple[float, float] | str:
+    """The 1 kHz flight (500 Hz control x 2) through the batch kernel at N = 1: (wall seconds, final altitude), or
+    why the kernel cannot fly this controller. The wall time includes the batch's set-up, not the compile."""
+    from hexlink.campaign.kernel import fly_batch, kernel_supports
+    spec = RunSpec(controller=controller, preset="default", fidelity="rigid_body", reference=HOLD_5M,
+                   rate_hz=500.0, substeps=2, duration_s=seconds)
+    why = kernel_supports(spec)
+    if why is not None:
+        return why
+    fly_batch([replace(spec, duration_s=0.01)], parallel=False)          # compile or load the cache first
+    t0 = time.perf_counter()
+    (res,) = fly_batch([spec], parallel=False)
+    return time.perf_counter() - t0, float(res.y[-1, 0])
+
+
 def _profile(seconds: float, rates: Rates, controller: str = "smc") -> str:
     prof = cProfile.Profile()
     prof.enable()
@@ -112,6 +130,19 @@ def measure(seconds: float = 20.0, repeat: int = 3, controller: str = "smc") -> 
             walls.append(wall)
         out["runs"].append({"label": label, "controller_hz": rates.controller_hz, "best_x": seconds / min(walls),
                             "median_x": seconds / statistics.median(walls), "final_z_m": z_end})
+    walls = []
+    for _ in range(repeat):
+        got = kernel_flight(seconds, controller)
+        if isinstance(got, str):
+            out["kernel_unsupported"] = got
+            break
+        walls.append(got[0])
+        z_end = got[1]
+    if walls:
+        out["runs"].append({"label": f"compiled batch kernel, N = 1, 1 kHz physics ({one_khz.controller_hz:g} Hz "
+                                     f"control x {one_khz.physics_substeps})", "controller_hz": one_khz.controller_hz,
+                            "best_x": seconds / min(walls), "median_x": seconds / statistics.median(walls),
+                            "final_z_m": z_end})
     return out
 
 
@@ -126,6 +157,8 @@ def bench_sim(seconds: float = 20.0, repeat: int = 3, profile: bool = False, con
         lines.append(f"  {r['label']}: {best:6.1f} x real time best, {r['median_x']:6.1f} x median, "
                      f"{best / floor_x:4.1f} x the floor; {r['controller_hz'] * best:,.0f} ticks/s; "
                      f"final z {r['final_z_m']:.3f} m")
+    if "kernel_unsupported" in m:
+        lines.append(f"  compiled batch kernel: not for this controller ({m['kernel_unsupported']})")
     if profile:
         lines.append("")
         lines.append("Where a tick's time goes (cProfile, default rates, 5 simulated s; profiling slows it down):")
