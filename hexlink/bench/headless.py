@@ -100,9 +100,9 @@ def kernel_flight(seconds: float, controller: str = "smc") -> tuple[float, float
     why = kernel_supports(spec)
     if why is not None:
         return why
-    fly_batch([replace(spec, duration_s=0.01)], parallel=False)          # compile or load the cache first
+    fly_batch([replace(spec, duration_s=0.01)])          # compile or load the cache first
     t0 = time.perf_counter()
-    (res,) = fly_batch([spec], parallel=False)
+    (res,) = fly_batch([spec])
     return time.perf_counter() - t0, float(res.y[-1, 0])
 
 

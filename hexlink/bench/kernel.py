@@ -49,10 +49,10 @@ def _best(fn, repeat: int) -> float:
 def measure(repeat: int = 3, sizes: tuple[int, ...] = SIZES, referee_seconds: float = 5.0) -> dict:
     from hexlink.campaign.kernel import fly_batch
     t0 = time.perf_counter()
-    fly_batch(specs(1, 0.01), parallel=False)
-    fly_batch(specs(8, 0.01), parallel=True)
+    fly_batch(specs(1, 0.01))
     warm = time.perf_counter() - t0
-    out: dict = {"compile_or_load_s": warm, "kernel": [], "referee": []}
+    import numba
+    out: dict = {"compile_or_load_s": warm, "threads": numba.get_num_threads(), "kernel": [], "referee": []}
     for n in REFEREE_SIZES:
         batch = [replace(s, record_every=NO_TRACE) for s in specs(n, referee_seconds)]
         wall = _best(lambda b=batch: [run(s) for s in b], max(1, repeat - 1))
@@ -62,7 +62,7 @@ def measure(repeat: int = 3, sizes: tuple[int, ...] = SIZES, referee_seconds: fl
         sec = seconds_for(n)
         batch = specs(n, sec)
         row = {"n": n, "seconds": sec}
-        for mode, parallel in (("serial", False), ("parallel", True)):
+        for mode, parallel in (("one_thread", False), ("all_threads", True)):
             wall = _best(lambda b=batch, p=parallel: fly_batch(b, parallel=p), repeat)
             row[mode] = n * sec * PHYSICS_HZ / wall
         out["kernel"].append(row)
@@ -77,18 +77,20 @@ def referee_rate(m: dict, n: int) -> float:
 
 def _profile(n: int = 1024) -> list[str]:
     """Where a batch's wall time goes: building the arrays, the compiled loop, the results."""
+    import numba
+
     from hexlink.campaign import kernel
     sec = seconds_for(n)
     batch_specs = specs(n, sec)
     t0 = time.perf_counter()
     batch = kernel._Batch(batch_specs, 0)
     t1 = time.perf_counter()
-    batch.fly(kernel._fly_parallel)
+    batch.fly(kernel._fly_all)
     t2 = time.perf_counter()
     batch.results()
     t3 = time.perf_counter()
     total = t3 - t0
-    return [f"Where a batch of {n} x {sec:g} s goes (parallel loop):",
+    return [f"Where a batch of {n} x {sec:g} s goes (the loop on {numba.get_num_threads()} threads):",
             f"  set-up (specs to arrays, in Python): {1e3 * (t1 - t0):8.1f} ms  {100 * (t1 - t0) / total:5.1f} %",
             f"  the compiled loop:                    {1e3 * (t2 - t1):8.1f} ms  {100 * (t2 - t1) / total:5.1f} %",
             f"  results (RunResult per vehicle):      {1e3 * (t3 - t2):8.1f} ms  {100 * (t3 - t2) / total:5.1f} %"]
@@ -105,9 +107,9 @@ def bench_kernel(repeat: int = 3, profile: bool = False) -> str:
                      f"{r['steps_per_s']:>12,.0f} vehicle-steps/s")
     for r in m["kernel"]:
         ref = referee_rate(m, r["n"])
-        lines.append(f"  kernel N = {r['n']:>4} ({r['seconds']:g} s each): serial {r['serial']:>12,.0f}, "
-                     f"parallel {r['parallel']:>12,.0f} vehicle-steps/s; "
-                     f"{r['serial'] / ref:6.1f} x / {r['parallel'] / ref:6.1f} x the per-vehicle path")
+        lines.append(f"  kernel N = {r['n']:>4} ({r['seconds']:g} s each): one thread {r['one_thread']:>12,.0f}, "
+                     f"{m['threads']} threads {r['all_threads']:>12,.0f} vehicle-steps/s; "
+                     f"{r['one_thread'] / ref:6.1f} x / {r['all_threads'] / ref:6.1f} x the per-vehicle path")
     if profile:
         lines.append("")
         lines.extend(_profile())

@@ -91,7 +91,7 @@ def test_a_mixed_batch_gives_what_each_vehicle_gives_alone():
     assert together[0].iae != together[4].iae          # only the noise seed differs between these two
 
 
-def test_parallel_and_serial_loops_agree():
+def test_one_thread_and_all_threads_agree():
     specs = [RunSpec(controller=c, preset="default", fidelity="rigid_body", rate_hz=500.0, substeps=2,
                      duration_s=1.0, noise=NoiseSpec(seed=k)) for k, c in enumerate(["smc", "pid"] * 5)]
     a = fly_batch(specs, record_every=50, parallel=True)
