@@ -253,7 +253,7 @@ def _refresh_stale_cache() -> None:
                     obj._cache.flush()
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
-    except OSError:        # a read-only install: numba then caches elsewhere, or not at all
+    except (OSError, AttributeError):   # a read-only install (numba caches elsewhere), or numba's cache API moved
         pass
 
 

@@ -91,6 +91,18 @@ def test_a_mixed_batch_gives_what_each_vehicle_gives_alone():
     assert together[0].iae != together[4].iae          # only the noise seed differs between these two
 
 
+def test_plants_without_motor_lag_or_with_a_rotor_speed_limit():
+    vehicle = load_vehicle()
+    no_lag = replace(vehicle, rotors=replace(vehicle.rotors, motor_time_constant_s=0.0))
+    limited = replace(vehicle, rotors=replace(vehicle.rotors, limit_rotor_speed=True, omega_max_radps=700.0))
+    specs = [RunSpec(controller="pid", preset="default", fidelity="rigid_body", rate_hz=400.0, duration_s=2.0,
+                     vehicle=no_lag, record_every=7),
+             RunSpec(controller="smc", fidelity="paper", rate_hz=1000.0, duration_s=2.0, vehicle=limited,
+                     record_every=7)]
+    for spec, got in zip(specs, fly_batch(specs, record_every=7)):
+        assert_agree(got, run(spec))
+
+
 def test_one_thread_and_all_threads_agree():
     specs = [RunSpec(controller=c, preset="default", fidelity="rigid_body", rate_hz=500.0, substeps=2,
                      duration_s=1.0, noise=NoiseSpec(seed=k)) for k, c in enumerate(["smc", "pid"] * 5)]
