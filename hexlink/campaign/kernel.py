@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -47,6 +49,13 @@ from sim import batch as sb
 from sim.noise import SensorNoise
 from sim.params import load_vehicle
 from sim.plants import FIDELITIES, make_plant
+
+# numba's own thread pool, unless the user chose one: a process pool forked after a batch (ProcessPoolExecutor's
+# default on Linux, as the experiments use) then works, where GNU OpenMP's pool aborts the children. It takes one
+# parallel loop at a time, so the loop runs under a lock.
+if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "workqueue"
+_LOOP_LOCK = threading.Lock()
 
 PAPER, RIGID = 0, 1
 NOISE_CHUNK_TICKS = 1024          # ticks of noise handed to the loop at a time (bounds the memory of big batches)
@@ -289,12 +298,13 @@ def fly_batch(specs: Sequence[RunSpec], record_every: int | None = None,
     if record_every is not None and record_every < 1:
         raise ValueError("record_every must be >= 1 (or None)")
     batch = _Batch(specs, record_every or 0)
-    before = numba.get_num_threads()
-    numba.set_num_threads(min(before, n) if parallel else 1)
-    try:
-        batch.fly(_fly_all)
-    finally:
-        numba.set_num_threads(before)
+    with _LOOP_LOCK:
+        before = numba.get_num_threads()
+        numba.set_num_threads(min(before, n) if parallel else 1)
+        try:
+            batch.fly(_fly_all)
+        finally:
+            numba.set_num_threads(before)
     return batch.results()
 
 

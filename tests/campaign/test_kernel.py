@@ -7,8 +7,10 @@ trajectories) so another CPU's libm or numba release cannot fail them on the las
 
 from __future__ import annotations
 
+import multiprocessing
 import subprocess
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -163,6 +165,16 @@ def test_what_the_kernel_cannot_fly():
     with pytest.raises(ValueError, match="continuous"):
         fly_batch([RunSpec(rate_hz=500.0), RunSpec()])
     assert fly_batch([]) == []
+
+
+def _fly_one_in_a_child(seed: int) -> float:
+    return fly_batch([RunSpec(rate_hz=500.0, duration_s=0.2, noise=NoiseSpec(seed=seed))] * 2)[0].iae["z"]
+
+
+def test_a_process_pool_forked_after_a_batch_still_flies():
+    here = _fly_one_in_a_child(1)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        assert pool.submit(_fly_one_in_a_child, 1).result(timeout=120) == here
 
 
 def test_noise_rows_are_the_draws():
