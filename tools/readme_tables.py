@@ -99,14 +99,7 @@ def bench(args) -> int:
     out = ["| configuration | simulated s per wall s | vs the numpy floor |", "|---|---|---|"]
     out += [f"| {r['label']} | {r['best_x']:.1f}x | {r['best_x'] / f:.1f}x |" for r in s["runs"]]
     out += [f"| numpy RK4 floor, paper model, 1 kHz | {f:.1f}x | 1 |", ""]
-    k = kernel.measure(args.repeat)
-    out += [f"| vehicles N | kernel, one thread | kernel, {k['threads']} threads | per-vehicle path | "
-            f"{k['threads']} threads vs per-vehicle |", "|---|---|---|---|---|"]
-    for r in k["kernel"]:
-        ref = kernel.referee_rate(k, r["n"])
-        out.append(f"| {r['n']:,} | {r['one_thread'] / 1e6:.2f} M | {r['all_threads'] / 1e6:.2f} M | "
-                   f"{ref / 1e6:.3f} M | {r['all_threads'] / ref:.0f}x |")
-    out.append("")
+    out += kernel.markdown_table(kernel.measure(args.repeat)) + [""]
     m = lockstep.measure(args.seconds, args.repeat, args.exchanges, args.instance)
     hz, wire, raw = m["rate_hz"], m["wire"], m["raw"]
     out += ["| | exchanges or ticks per s | vs raw datagrams | vs the wire limit | x real time at 400 Hz |",

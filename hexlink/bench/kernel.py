@@ -75,6 +75,18 @@ def referee_rate(m: dict, n: int) -> float:
     return rows[0]["steps_per_s"] if n == 1 else rows[-1]["steps_per_s"]
 
 
+def markdown_table(m: dict) -> list[str]:
+    """The README's table of a ``measure`` result."""
+    threads = m["threads"]
+    out = [f"| vehicles N | kernel, one thread | kernel, {threads} threads | per-vehicle path | "
+           f"{threads} threads vs per-vehicle |", "|---|---|---|---|---|"]
+    for r in m["kernel"]:
+        ref = referee_rate(m, r["n"])
+        out.append(f"| {r['n']:,} | {r['one_thread'] / 1e6:.2f} M | {r['all_threads'] / 1e6:.2f} M | "
+                   f"{ref / 1e6:.3f} M | {r['all_threads'] / ref:.0f}x |")
+    return out
+
+
 def _profile(n: int = 1024) -> list[str]:
     """Where a batch's wall time goes: building the arrays, the compiled loop, the results."""
     import numba
