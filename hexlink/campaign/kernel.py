@@ -34,12 +34,13 @@ from firmware_model.control import batch as fc
 from firmware_model.flight import build_law
 from hexlink.experiments.closed_loop import (
     AXES,
+    LIFT_OFF_M,
     RunResult,
     RunSpec,
-    _truth,
     controller_choice,
     reference_of,
     sampled_mode,
+    traced_truth,
 )
 from hexlink.experiments.metrics import abs_errors
 from hexlink.experiments.sensor_link import frame_sources, sensor_deliveries
@@ -59,7 +60,6 @@ _LOOP_LOCK = threading.Lock()
 
 PAPER, RIGID = 0, 1
 NOISE_CHUNK_TICKS = 1024          # ticks of noise handed to the loop at a time (bounds the memory of big batches)
-LIFTED_M = 0.05                   # closed_loop's lift-off test
 
 # per-vehicle integers
 K_FID, K_CTRL, K_TICKS, K_SUB, K_REC, K_NOISE, K_LINK, K_DELAY = range(8)
@@ -227,7 +227,7 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
             iae[i, 3] += 0.5 * dt_i * (e3 + ep3)
             ep0, ep1, ep2, ep3 = e0, e1, e2, e3
             t_prev = t
-            if x[2] > LIFTED_M:
+            if x[2] > LIFT_OFF_M:
                 ist[i, I_LIFTED] = 1
         if tick == ticks - 1:
             _record(i, x, fid, steps * h, fi, rec_t, rec_y, rec_u, ist)
@@ -400,7 +400,7 @@ class _Batch:
         self.rec_u = np.zeros((n, max(rows), 4))
         for i in np.nonzero(self.kcfg[:, K_TICKS] == 0)[0]:       # no tick: the trace is the initial state
             plant = make_plant(specs[i].fidelity, specs[i].vehicle or default_vehicle)
-            self.rec_y[i, 0] = _truth(plant.euler_state(plant.initial_state()))
+            self.rec_y[i, 0] = traced_truth(plant.euler_state(plant.initial_state()))
             self.ist[i, I_REC] = 1
 
     def fly(self, loop) -> None:

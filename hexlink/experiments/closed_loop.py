@@ -49,6 +49,7 @@ from sim.params import VehicleParams, load_vehicle
 from sim.simulator import Simulator
 
 AXES = ("z", "roll", "pitch", "yaw")
+LIFT_OFF_M = 0.05          # RunResult.lifted_off: the vehicle rose above this once
 
 
 @dataclass
@@ -101,7 +102,8 @@ def reference_of(spec: RunSpec) -> Reference:
     return ref if isinstance(ref, Reference) else Reference.constant(ref)
 
 
-def _truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+def traced_truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+    """The row of RunResult.y: true z, roll, pitch, yaw, x, y."""
     s = euler_state
     return (s.z, s.roll, s.pitch, s.yaw, s.x, s.y)
 
@@ -165,15 +167,15 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         omega_fb[0] = mixer.gyro_omega(mixer.rotor_speed_sq(*u0))
         if k % spec.record_every == 0:
             rec_t.append(t)
-            rec_y.append(_truth(plant.euler_state(xa[:n])))
+            rec_y.append(traced_truth(plant.euler_state(xa[:n])))
             rec_u.append(u0)
         xa = rk4_step(f, t, xa, h)
         xa[:n] = plant.post_step(xa[:n])
         t = (k + 1) * h
-        if xa[2] > 0.05:
+        if xa[2] > LIFT_OFF_M:
             lifted = True
     rec_t.append(t)
-    rec_y.append(_truth(plant.euler_state(xa[:n])))
+    rec_y.append(traced_truth(plant.euler_state(xa[:n])))
     rec_u.append(last_u[0])
     iae = dict(zip(AXES, xa[n + nc:n + nc + 4]))
     return RunResult(spec, iae, np.array(rec_t), np.array(rec_y), np.array(rec_u), "continuous",
@@ -233,14 +235,14 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
                 sim.set_command(cmd)
             if (tick * sub + j) % spec.record_every == 0:
                 rec_t.append(sim.t)
-                rec_y.append(_truth(sim.euler_state()))
+                rec_y.append(traced_truth(sim.euler_state()))
                 rec_u.append(in_force)
             sim.advance(1)
             iae.add(sim.t, sim.euler_state())
-            if sim.x[2] > 0.05:
+            if sim.x[2] > LIFT_OFF_M:
                 lifted = True
     rec_t.append(sim.t)
-    rec_y.append(_truth(sim.euler_state()))
+    rec_y.append(traced_truth(sim.euler_state()))
     rec_u.append(in_force)
     return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u),
                      sampled_mode(spec, sub, h, delay_steps), lifted_off=lifted)
