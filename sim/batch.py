@@ -119,7 +119,7 @@ class DisturbanceTables:
         return cls(forces, nf, thrust, nt, wind, jumps, nj)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def disturbance_at(t, forces, n_forces, thrust, n_thrust, wind):
     """``DisturbanceSchedule.at(t)`` for one vehicle's tables (rows of ``DisturbanceTables``)."""
     if wind[W_CONSTANT] != 0.0:
@@ -153,13 +153,13 @@ def disturbance_at(t, forces, n_forces, thrust, n_thrust, wind):
 
 # --- the rigid body ----------------------------------------------------------------------------------------------
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_initial_state(x):
     x[:] = 0.0
     x[6] = 1.0
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_command(w2, P, out):
     """``RigidBodyPlant.command``: rotor speed targets limited to [omega_min, omega_max]."""
     lo, hi = P[R_WMIN], P[R_WMAX]
@@ -169,7 +169,7 @@ def rigid_command(w2, P, out):
         out[k] = hi if w > hi else (lo if w < lo else w)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_wrench(w1, w2, w3, w4, w5, w6, P):
     """``RigidBodyPlant.rotor_wrench``: (thrust, roll, pitch and yaw torques, h_z)."""
     f1, f2, f3, f4, f5, f6 = w1 * w1, w2 * w2, w3 * w3, w4 * w4, w5 * w5, w6 * w6
@@ -184,7 +184,7 @@ def rigid_wrench(w1, w2, w3, w4, w5, w6, P):
     )
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_accelerations(z, vx, vy, vz, qw, qx, qy, qz, p, q, r, wrench, dist, P):
     """``RigidBodyPlant._accelerations``."""
     thrust, tx, ty, tz, h_z = wrench
@@ -223,7 +223,7 @@ def rigid_accelerations(z, vx, vy, vz, qw, qx, qy, qz, p, q, r, wrench, dist, P)
             dp, dq, dr)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_step(x, u, t, h, P, d0, dh, d1, f0):
     """``RigidBodyPlant.step`` in place on the state row ``x`` with the targets ``u`` and the disturbances at t,
     t + h/2 and t + h; ``f0`` is the wrench of the rotor speeds in ``x``. Returns the wrench at the end of the step
@@ -286,25 +286,25 @@ def rigid_step(x, u, t, h, P, d0, dh, d1, f0):
     return f1
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_start_wrench(x, P):
     return rigid_wrench(x[13], x[14], x[15], x[16], x[17], x[18], P)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_sensor_frame(x):
     roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
     return (x[0], x[1], x[2], x[3], x[4], x[5], roll, pitch, yaw, x[10], x[11], x[12])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_truth(x):
     """(z, roll, pitch, yaw, x, y) of the Euler state (what the IAE and the traces use)."""
     roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
     return (x[2], roll, pitch, yaw, x[0], x[1])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def rigid_apply_jump(x, jump):
     """``RigidBodyPlant.apply_jump`` with a jump row (t, position (3), Euler angles (3))."""
     roll, pitch, yaw = quat_to_euler(x[6], x[7], x[8], x[9])
@@ -315,7 +315,7 @@ def rigid_apply_jump(x, jump):
 
 # --- the paper's model -------------------------------------------------------------------------------------------
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_command(w2, P, out):
     """``PaperPlant.command``: (U1, U2, U3, U4, omega) into ``out[:5]``."""
     hi = P[P_WSQMAX]
@@ -332,7 +332,7 @@ def paper_command(w2, P, out):
     out[4] = -omega
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_derivative(x, u, dist, P, out):
     """``PaperPlant.derivative`` of the state row ``x`` into ``out``."""
     z, vx, vy, vz = x[2], x[3], x[4], x[5]
@@ -358,7 +358,7 @@ def paper_derivative(x, u, dist, P, out):
     out[6], out[7], out[8], out[9], out[10], out[11] = dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_step(x, u, h, P, d0, dh, d1, work):
     """One RK4 step of ``PaperPlant`` (``sim.integrator.rk4_step``) in place on ``x``; ``work`` is (5, 12) scratch."""
     hh = 0.5 * h
@@ -378,18 +378,18 @@ def paper_step(x, u, h, P, d0, dh, d1, work):
         x[k] = x[k] + h6 * (k1[k] + 2.0 * (k2[k] + k3[k]) + k4[k])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_sensor_frame(x):
     p, q, r = euler_rates_to_body_rates(x[6], x[7], x[9], x[10], x[11])
     return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], wrap_pi(x[8]), p, q, r)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_truth(x):
     return (x[2], x[6], x[7], x[8], x[0], x[1])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def paper_apply_jump(x, jump):
     for k in range(3):
         x[k] += jump[1 + k]

@@ -78,7 +78,7 @@ def reference_tables(references: Sequence[Reference]) -> tuple[np.ndarray, np.nd
     return table, n_seg
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def reference_at(t, table, n_seg):
     """``Reference.at(t)``: the row (start, 12 setpoint fields) of the segment in force."""
     idx = 0
@@ -90,20 +90,20 @@ def reference_at(t, table, n_seg):
     return table[idx]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def measurement_from_frame(frame):
     x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
     droll, dpitch, dyaw = body_rates_to_euler_rates(roll, pitch, p, q, r)
     return (x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def tilt_cosine(phi, theta):
     c = math.cos(phi) * math.cos(theta)
     return c if c > MIN_TILT_COSINE else MIN_TILT_COSINE
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def smc_output(meas, sp, C, w):
     """``SlidingModeController.output`` with the setpoint row ``sp`` (start time first) and rotor omega ``w``."""
     m, g, ix, iy, iz, l, jr = (C[S_MODEL], C[S_MODEL + 1], C[S_MODEL + 2], C[S_MODEL + 3], C[S_MODEL + 4],
@@ -139,7 +139,7 @@ def smc_output(meas, sp, C, w):
     return (u1, u2, u3, u4)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def pid_control(meas, sp, C, xc, dt):
     """``PidController.control``: the wrench, and the state row ``xc`` advanced by one period ``dt``."""
     e0 = sp[1] - meas[2]
@@ -172,7 +172,7 @@ def pid_control(meas, sp, C, xc, dt):
     return u
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def mix(u, M, out):
     """``Mixer.rotor_speed_sq`` into ``out``; returns eq (12)'s omega of the result (``Mixer.gyro_omega``)."""
     u1, u2, u3, u4 = u

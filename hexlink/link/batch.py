@@ -1,10 +1,7 @@
 """``hexlink.link.kinematics`` compiled with numba for the vectorised flight kernel (``hexlink.campaign.kernel``).
 
 The same formulas in the same operation order as the plain-float functions, so a compiled loop and the per-vehicle
-path give the same floats. Every batch module compiles with ``fastmath`` off and numba's numpy error model: a
-division by zero gives inf or nan, as IEEE arithmetic does, instead of raising as Python would (no flyable
-configuration divides by zero; the checks Python's model adds before each division cost about a third of the
-kernel's speed, measured). Only the batch modules import this (the SITL processes never load numba).
+path give the same floats. Only the batch modules import this (the SITL processes never load numba).
 """
 
 from __future__ import annotations
@@ -16,13 +13,13 @@ from numba import njit
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def wrap_pi(angle: float) -> float:
     wrapped = (angle + math.pi) % TWO_PI - math.pi
     return -math.pi if wrapped >= math.pi else wrapped
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
@@ -35,7 +32,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     )
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
     s = 2.0 * (qw * qy - qz * qx)
@@ -44,7 +41,7 @@ def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, fl
     return roll, pitch, yaw
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def euler_rates_to_body_rates(roll: float, pitch: float, droll: float, dpitch: float,
                               dyaw: float) -> tuple[float, float, float]:
     sr, cr = math.sin(roll), math.cos(roll)
@@ -52,7 +49,7 @@ def euler_rates_to_body_rates(roll: float, pitch: float, droll: float, dpitch: f
     return (droll - sp * dyaw, cr * dpitch + sr * cp * dyaw, -sr * dpitch + cr * cp * dyaw)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(cache=True, fastmath=False)
 def body_rates_to_euler_rates(roll: float, pitch: float, p: float, q: float,
                               r: float) -> tuple[float, float, float]:
     sr, cr = math.sin(roll), math.cos(roll)
