@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import make_controller
-from firmware_model.control.gains import load_preset
+from firmware_model.control.gains import ControllerPreset, PidGains, SmcGains, load_preset
 from firmware_model.control.loader import is_plugin_spec, parse_spec
 from firmware_model.control.plugin import AttitudeController
 from firmware_model.interface import Landed, Mode, Result, Status
@@ -26,8 +26,14 @@ class ControllerChoice:
     preset: str = "default"              # firmware_model/data/controllers.toml
     feedforward: bool | None = None      # PID hover feed-forward: None keeps the preset's
     ideal_actuator: bool = False         # mix without clipping omega^2 at 0 (a diagnostic, not flyable)
+    gains: SmcGains | PidGains | None = None   # the built-in law's own gains instead of the preset's
 
     def __post_init__(self) -> None:
+        if self.gains is not None:
+            wanted = {"smc": SmcGains, "pid": PidGains}.get(self.kind)
+            if wanted is None or not isinstance(self.gains, wanted):
+                raise ValueError(f"gains {type(self.gains).__name__} do not fit controller {self.kind!r} (smc takes "
+                                 "SmcGains, pid PidGains, a plug-in its own)")
         if self.kind in ("smc", "pid"):
             return
         if not is_plugin_spec(self.kind):
@@ -39,16 +45,19 @@ class ControllerChoice:
         return self.kind not in ("smc", "pid")
 
 
-def build_controller(choice: ControllerChoice, model: Airframe) -> AttitudeController:
-    preset = load_preset(choice.preset)
-    pid = preset.pid
+def build_controller(choice: ControllerChoice, model: Airframe,
+                     preset: ControllerPreset | None = None) -> AttitudeController:
+    """The choice's controller; ``preset`` is ``choice.preset`` already loaded (a caller building many)."""
+    preset = preset or load_preset(choice.preset)
+    smc = choice.gains if isinstance(choice.gains, SmcGains) else preset.smc
+    pid = choice.gains if isinstance(choice.gains, PidGains) else preset.pid
     if choice.feedforward is not None and choice.feedforward != pid.hover_feedforward:
         pid = replace(pid, hover_feedforward=choice.feedforward)
-    return make_controller(choice.kind, preset.smc, pid, model)
+    return make_controller(choice.kind, smc, pid, model)
 
 
-def build_law(choice: ControllerChoice, model: Airframe) -> ControlLaw:
-    return ControlLaw(build_controller(choice, model), model, ideal_actuator=choice.ideal_actuator)
+def build_law(choice: ControllerChoice, model: Airframe, preset: ControllerPreset | None = None) -> ControlLaw:
+    return ControlLaw(build_controller(choice, model, preset), model, ideal_actuator=choice.ideal_actuator)
 
 
 def frame_time_s(t_us: int) -> float:

@@ -31,6 +31,7 @@ from numba.core.dispatcher import Dispatcher
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control import batch as fc
+from firmware_model.control.gains import load_preset
 from firmware_model.flight import build_law
 from hexlink.experiments.closed_loop import (
     AXES,
@@ -316,6 +317,7 @@ class _Batch:
         n = len(specs)
         default_vehicle, default_model = load_vehicle(), load_fc_airframe()
         laws: dict = {}
+        presets: dict = {}
         self.kcfg = np.zeros((n, N_KCFG), dtype=np.int64)
         self.fcfg = np.zeros((n, N_FCFG))
         self.paper_p = np.zeros((n, sb.PAPER_WIDTH))
@@ -335,7 +337,9 @@ class _Batch:
             choice = controller_choice(spec)
             key = (choice, id(model))
             if key not in laws:
-                laws[key] = (build_law(choice, model), model)
+                if choice.preset not in presets:
+                    presets[choice.preset] = load_preset(choice.preset)
+                laws[key] = (build_law(choice, model, presets[choice.preset]), model)
             law = laws[key][0]
             sub = spec.resolved_substeps()
             period = 1.0 / spec.rate_hz

@@ -25,6 +25,7 @@ import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
+from firmware_model.control.gains import PidGains, SmcGains
 from firmware_model.control.plugin import WRENCH, ContinuousTime, Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
@@ -56,6 +57,7 @@ LIFT_OFF_M = 0.05          # RunResult.lifted_off: the vehicle rose above this o
 class RunSpec:
     controller: str = "smc"                 # smc | pid | a plug-in package.module:Class (docs/controllers.md)
     preset: str = "paper"
+    gains: SmcGains | PidGains | None = None   # the controller's own gains instead of the preset's (smc or pid)
     feedforward: bool | None = None         # PID: override the preset's hover feed-forward
     ideal_actuator: bool = False            # apply U unclipped (the paper's ideal-actuator diagnostic)
     fidelity: str = "paper"                 # paper | rigid_body
@@ -94,7 +96,7 @@ class RunResult:
 
 
 def controller_choice(spec: RunSpec) -> ControllerChoice:
-    return ControllerChoice(spec.controller, spec.preset, spec.feedforward, spec.ideal_actuator)
+    return ControllerChoice(spec.controller, spec.preset, spec.feedforward, spec.ideal_actuator, spec.gains)
 
 
 def reference_of(spec: RunSpec) -> Reference:

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from firmware_model.control.gains import load_preset
 from firmware_model.reference import parse_reference
 from hexlink.campaign.kernel import fly_batch, kernel_supports
 from hexlink.experiments.closed_loop import AXES, RunSpec, run
@@ -190,3 +191,20 @@ def test_the_sitl_processes_do_not_load_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "False"
 
+
+
+def test_each_vehicle_flies_its_own_gains():
+    smc = load_preset("default").smc
+    pid = load_preset("default").pid
+    specs = [RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, duration_s=2.0,
+                     reference=TAKEOFF_HOLD_LAND, record_every=20,
+                     gains=replace(smc, z=replace(smc.z, lam=smc.z.lam * s))) for s in (0.5, 1.0, 2.0)]
+    specs.append(RunSpec(controller="pid", preset="default", fidelity="rigid_body", rate_hz=400.0, duration_s=2.0,
+                         reference=TAKEOFF_HOLD_LAND, record_every=20, gains=replace(pid, z=replace(pid.z, kp=3.0))))
+    results = fly_batch(specs, record_every=20)
+    for spec, got in zip(specs, results):
+        assert_agree(got, run(spec))
+    assert results[1].iae == fly_batch([replace(specs[1], gains=None)], record_every=20)[0].iae
+    assert len({r.iae["z"] for r in results}) == 4
+    with pytest.raises(ValueError, match="do not fit"):
+        run(RunSpec(controller="pid", rate_hz=400.0, gains=smc))
