@@ -30,19 +30,21 @@ class SensorNoise:
     def __init__(self, spec: NoiseSpec):
         self.spec = spec
         self._rng = np.random.default_rng(spec.seed)
-        self._rows: list[list[float]] = []
         self._block = np.empty((0, 12))
+        self._rows: list[list[float]] | None = None     # the block as floats, made when ``draw`` first needs it
         self._next = 0
         self._sig = np.asarray(spec.sigmas, dtype=float)
 
     def _refill(self) -> None:
         self._block = self._rng.standard_normal((self.CHUNK, 12)) * self._sig
-        self._rows = self._block.tolist()
+        self._rows = None
         self._next = 0
 
     def draw(self) -> list[float]:
-        if self._next >= len(self._rows):
+        if self._next >= len(self._block):
             self._refill()
+        if self._rows is None:
+            self._rows = self._block.tolist()
         row = self._rows[self._next]
         self._next += 1
         return row
@@ -50,16 +52,15 @@ class SensorNoise:
     def draw_rows(self, n: int) -> np.ndarray:
         """The next ``n`` draws as an (n, 12) array: the numbers ``n`` calls of ``draw`` would give (the batch
         kernel takes its noise this way)."""
-        out = np.empty((n, 12))
-        k = 0
-        while k < n:
-            if self._next >= len(self._rows):
-                self._refill()
-            take = min(n - k, len(self._rows) - self._next)
-            out[k:k + take] = self._block[self._next:self._next + take]
-            self._next += take
-            k += take
-        return out
+        take = min(n, len(self._block) - self._next)
+        head = self._block[self._next:self._next + take]
+        self._next += take
+        if take == n:
+            return head.copy()
+        # The generator's stream does not depend on how it is chunked: draw the rest directly (no spare block).
+        rest = self._rng.standard_normal((n - take, 12)) * self._sig
+        self._block, self._rows, self._next = np.empty((0, 12)), None, 0
+        return np.concatenate((head, rest))
 
 
 class NoiseStream:

@@ -183,6 +183,9 @@ def test_noise_rows_are_the_draws():
     drawn = np.array([a.draw() for _ in range(5000)])
     rows = np.concatenate([b.draw_rows(7), b.draw_rows(4090), b.draw_rows(903)])
     np.testing.assert_array_equal(drawn, rows)
+    c = SensorNoise(NoiseSpec(seed=4))
+    mixed = np.concatenate([c.draw_rows(3), [c.draw() for _ in range(4100)], c.draw_rows(897)])
+    np.testing.assert_array_equal(drawn, mixed)
 
 
 def test_the_sitl_processes_do_not_load_numba():
