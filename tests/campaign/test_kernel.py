@@ -22,6 +22,8 @@ from hexlink.campaign.kernel import fly_batch, kernel_supports
 from hexlink.experiments.closed_loop import AXES, RunSpec, run
 from hexlink.experiments.paper import build_jobs
 from hexlink.link.faults import FaultSpec
+from hexlink.link.rates import load_rates
+from hexlink.scenario.spec import library, load
 from sim.disturbances import DisturbanceSpec, Wind, paper_disturbance
 from sim.noise import NoiseSpec, SensorNoise
 from sim.params import load_vehicle
@@ -211,3 +213,21 @@ def test_each_vehicle_flies_its_own_gains():
     assert len({r.iae["z"] for r in results}) == 4
     with pytest.raises(ValueError, match="do not fit"):
         run(RunSpec(controller="pid", rate_hz=400.0, gains=smc))
+
+
+@pytest.mark.parametrize("name", ["paper-step", "paper-attitude-steps", "paper-loss-of-lift"])
+def test_the_scripted_scenarios_flown_both_ways(name):
+    """The shipped scenarios that fly a scripted reference, as their SITL flies them (its default rates, plant,
+    controller, disturbance), for 12 s: the per-vehicle sampled loop and the kernel trace the same trajectory."""
+    (path,) = [p for p in library() if load(p).name == name]
+    sitl = load(path).sitl
+    rates, vehicle = load_rates(), load_vehicle()
+    kind = sitl.get("paper_disturbance")
+    dist = (paper_disturbance(kind, vehicle.body.mass_kg, vehicle.body.gravity_mps2, float(sitl.get(
+        "disturbance_time", 10.0))) if kind else DisturbanceSpec())
+    spec = RunSpec(controller=str(sitl.get("controller", "smc")), preset=str(sitl.get("preset", "default")),
+                   fidelity=str(sitl.get("plant", "rigid_body")), rate_hz=rates.controller_hz,
+                   substeps=rates.physics_substeps, duration_s=12.0, reference=parse_reference(sitl["reference"]),
+                   disturbance=dist, record_every=4)
+    (got,) = fly_batch([spec], record_every=4)
+    assert_agree(got, run(spec))
