@@ -119,6 +119,19 @@ class DisturbanceSchedule:
                 health[m.motor - 1] *= m.factor
         return None if all(h == 1.0 for h in health) else tuple(health)
 
+    @property
+    def constant(self) -> bool:
+        return self._constant
+
+    @property
+    def wind_steady(self) -> tuple[float, float, float]:
+        return self._wind_steady
+
+    @property
+    def gust(self) -> tuple[tuple[float, float, float], float, list[tuple[float, float]]] | None:
+        """(amplitudes, angular frequency, phases per axis) of the gusts, None without gusts."""
+        return self._gust
+
     def at(self, t: float) -> tuple[float, ...]:
         if self._constant:
             return self._base

@@ -93,12 +93,13 @@ def table(args) -> int:
 
 
 def bench(args) -> int:
-    from hexlink.bench import headless, lockstep, realtime
+    from hexlink.bench import headless, kernel, lockstep, realtime
     s = headless.measure(args.seconds, args.repeat)
     f = s["floor_x"]
     out = ["| configuration | simulated s per wall s | vs the numpy floor |", "|---|---|---|"]
     out += [f"| {r['label']} | {r['best_x']:.1f}x | {r['best_x'] / f:.1f}x |" for r in s["runs"]]
     out += [f"| numpy RK4 floor, paper model, 1 kHz | {f:.1f}x | 1 |", ""]
+    out += kernel.markdown_table(kernel.measure(args.repeat)) + [""]
     m = lockstep.measure(args.seconds, args.repeat, args.exchanges, args.instance)
     hz, wire, raw = m["rate_hz"], m["wire"], m["raw"]
     out += ["| | exchanges or ticks per s | vs raw datagrams | vs the wire limit | x real time at 400 Hz |",

@@ -81,6 +81,11 @@ def _nominal_model():
     return load_fc_airframe()
 
 
+@functools.lru_cache(maxsize=8)
+def _preset(name: str):
+    return load_preset(name)
+
+
 @functools.lru_cache(maxsize=64)
 def _reference(text: str) -> Reference:
     return parse_reference(text)
@@ -179,9 +184,13 @@ def run_spec(inputs: dict) -> RunSpec:
     key = _value(inputs, "controller")
     model = vehicle.airframe() if key == "smc_true_mass" else _nominal_model()
     model = apply_overrides(model, _family(inputs, "model."), "model")
-    gains = tuple(_family(inputs, "gain."))
-    if gains:
-        apply_overrides(load_preset(_value(inputs, "preset")), list(gains), "gains")   # refuse bad keys now
+    overrides = _family(inputs, "gain.")
+    gains = None
+    if overrides:
+        if key not in CONTROLLER_KEYS:
+            raise ValueError("gain.* inputs change the built-in smc and pid, not a plug-in")
+        preset = apply_overrides(_preset(_value(inputs, "preset")), overrides, "gains")
+        gains = preset.smc if CONTROLLER_KEYS[key]["controller"] == "smc" else preset.pid
     dist = _value(inputs, "disturbance")
     g = vehicle.body.gravity_mps2
     rate = float(_value(inputs, "rate_hz"))
@@ -249,7 +258,7 @@ def metrics_row(inputs: dict, result: RunResult) -> dict:
         row[f"overshoot_{axis}_pct"] = a["overshoot_pct"]
         row[f"sse_{axis}"] = a["steady_state_error"]
         row[f"chatter_{axis}_per_s"] = a["chattering_per_s"]
-    preset = load_preset(spec.preset)
+    preset = _preset(spec.preset)
     for i, axis in enumerate(AXES):
         scale = chatter_scale(preset, spec.controller, axis)
         row[f"steady_chatter_{axis}"] = steady_chatter(result.t, result.u[:, i], scale)

@@ -6,6 +6,9 @@
 - sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs
   ``substeps`` RK4 steps per tick, exactly the scheme of the SITL pair; an optional loop delay holds
   each command back by a whole number of physics steps. IAE is the trapezoid rule on the physics steps.
+- sampled with ``link``: faults on the sensor frames (``hexlink.link.faults.FaultSpec``: loss, delay, jitter, seeded;
+  ``sensor_link``): the controller ticks on the newest frame delivered by its tick, with that frame's time, and
+  holds the last one while frames are lost or late; before the first frame arrives it does not tick.
 - sampled with ``wire=True``: the SITL pair's computation without its sockets. Each tick's sensor frame
   is packed into the MAVLink messages of the sim link and parsed back, the flight controller's core
   (``firmware_model.flight.FlightCore``) answers with whole-microsecond PWMs in a SERVO_OUTPUT_RAW, and
@@ -22,11 +25,14 @@ import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
+from firmware_model.control.gains import PidGains, SmcGains
 from firmware_model.control.plugin import WRENCH, ContinuousTime, Setpoint
 from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
 from firmware_model.reference import PAPER_STEP, Reference
 from hexlink.experiments.metrics import IaeAccumulator, abs_errors
+from hexlink.experiments.sensor_link import READY_SLACK_S, sensor_deliveries
 from hexlink.link.airframe import Airframe
+from hexlink.link.faults import FaultSpec
 from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -44,13 +50,14 @@ from sim.params import VehicleParams, load_vehicle
 from sim.simulator import Simulator
 
 AXES = ("z", "roll", "pitch", "yaw")
+LIFT_OFF_M = 0.05          # RunResult.lifted_off: the vehicle rose above this once
 
 
 @dataclass
 class RunSpec:
     controller: str = "smc"                 # smc | pid | a plug-in package.module:Class (docs/controllers.md)
     preset: str = "paper"
-    gains: tuple[str, ...] = ()             # overrides of the preset's gains, e.g. "smc.roll.k_d=3.0"
+    gains: SmcGains | PidGains | None = None   # the controller's own gains instead of the preset's (smc or pid)
     feedforward: bool | None = None         # PID: override the preset's hover feed-forward
     ideal_actuator: bool = False            # apply U unclipped (the paper's ideal-actuator diagnostic)
     fidelity: str = "paper"                 # paper | rigid_body
@@ -66,6 +73,7 @@ class RunSpec:
     delay_s: float = 0.0                    # added loop delay (sampled only)
     record_every: int = 1                   # keep every n-th physics step in the trace
     wire: bool = False                      # sampled: through the sim link's MAVLink messages and PWMs
+    link: FaultSpec | None = None           # sampled: faults on the sensor frames (module docstring)
     motor_detect_s: float | None = None     # sampled: the controller learns of a dead motor this long after it
     #                                         fails (disturbance.motors, factor 0) and mixes without it; None: never
 
@@ -98,7 +106,8 @@ def reference_of(spec: RunSpec) -> Reference:
     return ref if isinstance(ref, Reference) else Reference.constant(ref)
 
 
-def _truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+def traced_truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+    """The row of RunResult.y: true z, roll, pitch, yaw, x, y."""
     s = euler_state
     return (s.z, s.roll, s.pitch, s.yaw, s.x, s.y)
 
@@ -113,6 +122,8 @@ def run(spec: RunSpec) -> RunResult:
 
 
 def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunResult:
+    if spec.link is not None:
+        raise ValueError("sensor-link faults need a sampled controller (rate_hz)")
     sim = Simulator(vehicle, spec.fidelity, spec.physics_dt, spec.disturbance, spec.noise)
     reference = reference_of(spec)
     if len(reference.segments) > 1:
@@ -160,15 +171,15 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         omega_fb[0] = mixer.gyro_omega(mixer.rotor_speed_sq(*u0))
         if k % spec.record_every == 0:
             rec_t.append(t)
-            rec_y.append(_truth(plant.euler_state(xa[:n])))
+            rec_y.append(traced_truth(plant.euler_state(xa[:n])))
             rec_u.append(u0)
         xa = rk4_step(f, t, xa, h)
         xa[:n] = plant.post_step(xa[:n])
         t = (k + 1) * h
-        if xa[2] > 0.05:
+        if xa[2] > LIFT_OFF_M:
             lifted = True
     rec_t.append(t)
-    rec_y.append(_truth(plant.euler_state(xa[:n])))
+    rec_y.append(traced_truth(plant.euler_state(xa[:n])))
     rec_u.append(last_u[0])
     iae = dict(zip(AXES, xa[n + nc:n + nc + 4]))
     return RunResult(spec, iae, np.array(rec_t), np.array(rec_y), np.array(rec_u), "continuous",
@@ -185,6 +196,11 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
     delay_steps = int(round(spec.delay_s / h))
     if spec.wire and delay_steps:
         raise ValueError("wire mode has no added delay (the lockstep link answers every frame at once)")
+    if spec.wire and spec.link is not None:
+        raise ValueError("wire mode has no sensor-link faults (fly the SITL pair with --faults for that)")
+    deliveries = sensor_deliveries(spec.link, ticks, spec.rate_hz) if spec.link is not None else None
+    in_flight: list[tuple[float, int, tuple]] = []      # (arrival time, tick, frame) of frames on their way
+    held: tuple[int, tuple] | None = None               # (tick, frame) the controller flies on
     wire = _Wire(law, spec.rate_hz, reference) if spec.wire else None
     pending: deque[tuple[int, list[float], tuple]] = deque()
     in_force = (0.0, 0.0, 0.0, 0.0)
@@ -201,34 +217,54 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
             in_force = law.last_wrench
         else:
             t = frame_time_s(t_us)
-            w2 = law.tick(sim.sensor_frame(), reference.at(t), period, t)
-            if delay_steps == 0:
-                sim.set_command(w2)
-                in_force = law.last_wrench
-            else:
-                pending.append((sim.steps + delay_steps, w2, law.last_wrench))
+            frame = sim.sensor_frame()
+            if deliveries is not None:
+                if math.isfinite(deliveries[tick]):
+                    in_flight.append((float(deliveries[tick]), tick, frame))
+                ready = [f for f in in_flight if f[0] <= t + READY_SLACK_S]
+                if ready:
+                    in_flight = [f for f in in_flight if f[0] > t + READY_SLACK_S]
+                    newest = max(ready, key=lambda f: f[1])
+                    if held is None or newest[1] > held[0]:
+                        held = (newest[1], newest[2])
+                if held is not None:
+                    frame, t = held[1], frame_time_s(frame_time_us(held[0], spec.rate_hz))
+            if deliveries is None or held is not None:
+                w2 = law.tick(frame, reference.at(t), period, t)
+                if delay_steps == 0:
+                    sim.set_command(w2)
+                    in_force = law.last_wrench
+                else:
+                    pending.append((sim.steps + delay_steps, w2, law.last_wrench))
         for j in range(sub):
             while pending and pending[0][0] <= sim.steps:
                 _, cmd, in_force = pending.popleft()
                 sim.set_command(cmd)
             if (tick * sub + j) % spec.record_every == 0:
                 rec_t.append(sim.t)
-                rec_y.append(_truth(sim.euler_state()))
+                rec_y.append(traced_truth(sim.euler_state()))
                 rec_u.append(in_force)
             sim.advance(1)
             iae.add(sim.t, sim.euler_state())
-            if sim.x[2] > 0.05:
+            if sim.x[2] > LIFT_OFF_M:
                 lifted = True
     rec_t.append(sim.t)
-    rec_y.append(_truth(sim.euler_state()))
+    rec_y.append(traced_truth(sim.euler_state()))
     rec_u.append(in_force)
+    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u),
+                     sampled_mode(spec, sub, h, delay_steps), lifted_off=lifted)
+
+
+def sampled_mode(spec: RunSpec, sub: int, h: float, delay_steps: int) -> str:
+    """RunResult.mode of a sampled run."""
     mode = f"sampled at {spec.rate_hz:g} Hz ({sub} physics step{'s' if sub > 1 else ''} of {h * 1e3:.3g} ms)"
     if delay_steps:
         mode += f", {delay_steps * h * 1e3:.3g} ms added delay"
-    if wire is not None:
+    if spec.link is not None:
+        mode += f", sensor-link faults {spec.link.describe()}"
+    if spec.wire:
         mode += ", through the sim link's MAVLink messages"
-    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u), mode,
-                     lifted_off=lifted)
+    return mode
 
 
 def motor_detections(spec: RunSpec) -> list[tuple[float, int]]:

@@ -59,7 +59,7 @@ def test_inputs_reach_the_flight_description():
     assert (s.controller, s.feedforward, s.rate_hz) == ("pid", True, 250.0)
     assert s.vehicle.body.mass_kg == 4.0 and s.vehicle.body.izz_kgm2 == 0.2
     assert s.model.body.mass_kg == 2.0
-    assert s.gains == ("pid.z.kp=3.0",) and s.noise.seed == 5
+    assert s.gains.z.kp == 3.0 and s.noise.seed == 5
     assert run_spec({"controller": "smc_true_mass", "mass_kg": 4.0}).model.body.mass_kg == 4.0
     assert run_spec({"rate_hz": 0}).rate_hz is None
     with pytest.raises(ValueError, match="unknown key"):
