@@ -28,6 +28,22 @@ CHUNK_SIZES = {"kernel": 256, "auto": 256, "inprocess": 4, "wire": 2, "sitl": 1}
 SITL_INSTANCE_START = 100       # the sitl engine claims free instances from here (docs/campaigns.md)
 
 
+def parallel_kernel() -> bool:
+    """The kernel on all of numba's threads, unless this process is one of several workers of a pool (each then
+    flies on one thread, and the pool spreads the chunks over the cores)."""
+    import multiprocessing
+    return multiprocessing.parent_process() is None and not _in_dask_worker()
+
+
+def _in_dask_worker() -> bool:
+    try:
+        from distributed import get_worker
+        get_worker()
+        return True
+    except (ImportError, ValueError):
+        return False
+
+
 def chunk_size(engine: str, given: int | None) -> int:
     return given or CHUNK_SIZES[engine]
 
@@ -64,11 +80,14 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
                 errors[i] = f"the kernel cannot fly this: {why} (engine auto flies it in-process)"
                 specs[i] = None
     rows: list[dict | None] = [None] * len(flights)
-    batch = [i for i, k in enumerate(use_kernel) if k]
-    if batch:
+    by_every: dict[int, list[int]] = {}
+    for i, k in enumerate(use_kernel):
+        if k:
+            by_every.setdefault(specs[i].record_every, []).append(i)
+    for every, batch in by_every.items():         # the metrics need the traces at each flight's record_every
         from hexlink.campaign.kernel import fly_batch
         t0 = time.perf_counter()
-        results = fly_batch([specs[i] for i in batch])
+        results = fly_batch([specs[i] for i in batch], record_every=every, parallel=parallel_kernel())
         wall = (time.perf_counter() - t0) / len(batch)
         for i, res in zip(batch, results):
             rows[i] = _row(flights[i], "kernel", wall, lambda res=res: res)

@@ -39,6 +39,7 @@ from hexlink.experiments.closed_loop import (
     RunResult,
     RunSpec,
     controller_choice,
+    motor_detections,
     reference_of,
     sampled_mode,
     traced_truth,
@@ -48,6 +49,7 @@ from hexlink.experiments.sensor_link import frame_sources, sensor_deliveries
 from hexlink.link import batch as link_batch
 from hexlink.link.batch import wrap_pi
 from sim import batch as sb
+from sim.disturbances import DisturbanceSchedule
 from sim.noise import SensorNoise
 from sim.params import load_vehicle
 from sim.plants import FIDELITIES, make_plant
@@ -69,8 +71,10 @@ N_KCFG = 8
 F_RATE, F_PERIOD, F_H = range(3)
 N_FCFG = 3
 # integer state
-I_STEPS, I_LIFTED, I_JUMP, I_SRC, I_PHEAD, I_PCOUNT, I_REC = range(7)
-N_ISTATE = 7
+I_STEPS, I_LIFTED, I_JUMP, I_SRC, I_PHEAD, I_PCOUNT, I_REC, I_FAILED, I_DETECTED = range(9)
+N_ISTATE = 9
+MOT_T, MOT_HEALTH, MOT_DETECT = 0, 1, 7             # a vehicle's motor failure: its time, health per motor, detection
+N_MOT = 8
 # float state
 S_OMEGA, S_TPREV, S_HELD_T = range(3)
 N_FSTATE = 3
@@ -88,6 +92,8 @@ def kernel_supports(spec: RunSpec) -> str | None:
         return f"unknown plant fidelity {spec.fidelity!r}"
     if not (spec.rate_hz > 0 and math.isfinite(spec.rate_hz)):
         return "rate_hz must be positive"
+    if len({m.t_start_s for m in spec.disturbance.motors}) > 1:
+        return "motor failures at more than one time: the kernel flies one failure event per vehicle"
     return None
 
 
@@ -114,11 +120,24 @@ def _command(fid, w2, plant_row, u):
 
 
 @njit(cache=True, fastmath=False)
+def _set_command(i, fid, w2, plant_row, u, cmd, mot, ist, scaled):
+    """``Simulator.set_command``: the command kept, and each motor's share of it once a motor has failed."""
+    for k in range(6):
+        cmd[i, k] = w2[k]
+    if ist[i, I_FAILED] == 0:
+        _command(fid, w2, plant_row, u)
+        return
+    for k in range(6):
+        scaled[k] = w2[k] * mot[i, MOT_HEALTH + k]
+    _command(fid, scaled, plant_row, u)
+
+
+@njit(cache=True, fastmath=False)
 def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, ref_n,
                  d_forces, d_nf, d_thrust, d_nt, d_wind, d_jumps, d_nj,
                  noise, src, ring,
                  X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u,
-                 rec_t, rec_y, rec_u):
+                 rec_t, rec_y, rec_u, mot, mix_lost, cmd):
     """Ticks [c0, c1) of vehicle i (``closed_loop._run_sampled``, step by step)."""
     ticks = kcfg[i, K_TICKS]
     end = min(c1, ticks)
@@ -129,7 +148,9 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
     rate, period, h = fcfg[i, F_RATE], fcfg[i, F_PERIOD], fcfg[i, F_H]
     x, u, fi, wi = X[i], U[i], force[i], w2[i]
     P = paper_p[i] if fid == PAPER else rigid_p[i]
-    C, M = ctrl_p[i], mix_p[i]
+    C = ctrl_p[i]
+    M = mix_lost[i] if ist[i, I_DETECTED] else mix_p[i]
+    scaled = np.empty(6)
     table, n_seg = ref_tab[i], ref_n[i]
     forces, nf, thrust, nt, wind = d_forces[i], d_nf[i], d_thrust[i], d_nt[i], d_wind[i]
     jumps, nj = d_jumps[i], d_nj[i]
@@ -140,6 +161,9 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
     ep0, ep1, ep2, ep3 = errp[i, 0], errp[i, 1], errp[i, 2], errp[i, 3]
     t_prev = fst[i, S_TPREV]
     for tick in range(c0, end):
+        if ist[i, I_DETECTED] == 0 and mot[i, MOT_DETECT] <= steps * h + 1e-12:
+            ist[i, I_DETECTED] = 1                                # ControlLaw.lose_motor: mix without it
+            M = mix_lost[i]
         t_ctrl = np.rint(tick * 1000000 / rate) / 1e6            # frame_time_s(frame_time_us(tick, rate))
         fr = sb.paper_sensor_frame(x) if fid == PAPER else sb.rigid_sensor_frame(x)
         if nrow >= 0:
@@ -174,7 +198,7 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
                 uw = fc.pid_control(meas, sp, C, xc[i], period)
             fst[i, S_OMEGA] = fc.mix(uw, M, wi)
             if delay == 0:
-                _command(fid, wi, P, u)
+                _set_command(i, fid, wi, P, u, cmd, mot, ist, scaled)
                 fi[0], fi[1], fi[2], fi[3] = uw
             else:
                 slot_p = (ist[i, I_PHEAD] + ist[i, I_PCOUNT]) % depth
@@ -187,7 +211,7 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
         for j in range(sub):
             while ist[i, I_PCOUNT] > 0 and pend_due[i, ist[i, I_PHEAD]] <= steps:
                 head = ist[i, I_PHEAD]
-                _command(fid, pend_w2[i, head], P, u)
+                _set_command(i, fid, pend_w2[i, head], P, u, cmd, mot, ist, scaled)
                 for k in range(4):
                     fi[k] = pend_u[i, head, k]
                 ist[i, I_PHEAD] = (head + 1) % depth
@@ -204,6 +228,9 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
                     sb.rigid_apply_jump(x, jumps[jp])
                 jp += 1
             ist[i, I_JUMP] = jp
+            if ist[i, I_FAILED] == 0 and mot[i, MOT_T] <= t + 1e-12:
+                ist[i, I_FAILED] = 1                              # Simulator._motor_event: the held command, cut
+                _set_command(i, fid, cmd[i], P, u, cmd, mot, ist, scaled)
             d0 = sb.disturbance_at(t, forces, nf, thrust, nt, wind)
             dh = sb.disturbance_at(t + 0.5 * h, forces, nf, thrust, nt, wind)
             d1 = sb.disturbance_at(t + h, forces, nf, thrust, nt, wind)
@@ -240,11 +267,13 @@ def _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab
 @njit(cache=True, fastmath=False, parallel=True)
 def _fly_all(c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, ref_n,
                   d_forces, d_nf, d_thrust, d_nt, d_wind, d_jumps, d_nj, noise, src, ring,
-                  X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u, rec_t, rec_y, rec_u):
+                  X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u, rec_t, rec_y, rec_u,
+                  mot, mix_lost, cmd):
     for i in prange(kcfg.shape[0]):
         _fly_vehicle(i, c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, ref_n,
                      d_forces, d_nf, d_thrust, d_nt, d_wind, d_jumps, d_nj, noise, src, ring,
-                     X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u, rec_t, rec_y, rec_u)
+                     X, U, force, xc, iae, errp, fst, ist, held, w2, pend_due, pend_w2, pend_u, rec_t, rec_y, rec_u,
+                     mot, mix_lost, cmd)
 
 
 def _refresh_stale_cache() -> None:
@@ -324,6 +353,9 @@ class _Batch:
         self.rigid_p = np.zeros((n, sb.RIGID_WIDTH))
         self.ctrl_p = np.zeros((n, fc.CONTROLLER_WIDTH))
         self.mix_p = np.zeros((n, fc.MIXER_WIDTH))
+        self.mix_lost = np.zeros((n, fc.MIXER_WIDTH))
+        self.mot = np.full((n, N_MOT), math.inf)
+        self.cmd = np.zeros((n, 6))
         self.X = np.zeros((n, sb.N_STATES))
         self.U = np.zeros((n, sb.N_COMMAND))
         self.errp = np.zeros((n, 4))
@@ -349,7 +381,8 @@ class _Batch:
             self.sub_h.append((sub, h, delay))
             fid = PAPER if spec.fidelity == "paper" else RIGID
             kind, self.ctrl_p[i] = fc.controller_row(law, period)
-            self.mix_p[i] = fc.mixer_row(law.mixer)
+            self.mix_p[i] = self.mix_lost[i] = fc.mixer_row(law.mixer)
+            self._motor_failure(i, spec, law)
             plant = make_plant(spec.fidelity, vehicle)
             if fid == PAPER:
                 self.paper_p[i] = sb.paper_params(vehicle)
@@ -407,6 +440,24 @@ class _Batch:
             self.rec_y[i, 0] = traced_truth(plant.euler_state(plant.initial_state()))
             self.ist[i, I_REC] = 1
 
+    def _motor_failure(self, i: int, spec: RunSpec, law) -> None:
+        """The vehicle's motor failure (its time, each motor's share after it) and the mixer the controller switches
+        to when it is told (``closed_loop.motor_detections``)."""
+        motors = spec.disturbance.motors
+        if not motors:
+            return
+        t_fail = motors[0].t_start_s
+        self.mot[i, MOT_T] = t_fail
+        health = DisturbanceSchedule(spec.disturbance).motor_health(t_fail)
+        self.mot[i, MOT_HEALTH:MOT_HEALTH + 6] = health or (1.0,) * 6
+        lost = motor_detections(spec)
+        if lost:
+            mixer = law.mixer
+            for _, motor in lost:
+                mixer = mixer.without(motor)
+            self.mix_lost[i] = fc.mixer_row(mixer)
+            self.mot[i, MOT_DETECT] = lost[0][0]
+
     def fly(self, loop) -> None:
         chunk = NOISE_CHUNK_TICKS if self.noises else max(1, self.max_ticks)
         noise = np.zeros((max(1, len(self.noises)), chunk, 12))
@@ -420,7 +471,8 @@ class _Batch:
             loop(c0, c1, self.kcfg, self.fcfg, self.paper_p, self.rigid_p, self.ctrl_p, self.mix_p, self.ref_tab,
                  self.ref_n, d.forces, d.n_forces, d.thrust, d.n_thrust, d.wind, d.jumps, d.n_jumps, noise, self.src,
                  self.ring, self.X, self.U, self.force, self.xc, self.iae, self.errp, self.fst, self.ist, self.held,
-                 self.w2, self.pend_due, self.pend_w2, self.pend_u, self.rec_t, self.rec_y, self.rec_u)
+                 self.w2, self.pend_due, self.pend_w2, self.pend_u, self.rec_t, self.rec_y, self.rec_u, self.mot,
+                 self.mix_lost, self.cmd)
 
     def results(self) -> list[RunResult]:
         out = []

@@ -231,3 +231,21 @@ def test_the_scripted_scenarios_flown_both_ways(name):
                    disturbance=dist, record_every=4)
     (got,) = fly_batch([spec], record_every=4)
     assert_agree(got, run(spec))
+
+
+@pytest.mark.parametrize("fidelity", ["rigid_body", "paper"])
+def test_one_motor_out_agrees_with_the_per_vehicle_path(fidelity):
+    """A dead or damaged motor, the controller told (or never told) of it, with and without an added delay."""
+    from sim.disturbances import MotorFailure
+    specs = []
+    for motor, factor, detect, delay in ((1, 0.0, None, 0.0), (4, 0.0, 0.05, 0.0), (2, 0.5, 0.05, 0.0025),
+                                         (6, 0.0, 0.0, 0.0025)):
+        for controller in ("smc", "pid"):
+            specs.append(RunSpec(controller=controller, preset="default", fidelity=fidelity, rate_hz=400,
+                                 duration_s=3.0, reference=parse_reference("z=3"), record_every=5, delay_s=delay,
+                                 disturbance=DisturbanceSpec(motors=(MotorFailure(1.2, motor, factor),)),
+                                 motor_detect_s=detect))
+    for spec, got in zip(specs, fly_batch(specs, record_every=5)):
+        assert_agree(got, run(spec))
+    two_times = replace(specs[0], disturbance=DisturbanceSpec(motors=(MotorFailure(1.0, 1), MotorFailure(2.0, 2))))
+    assert "more than one time" in kernel_supports(two_times)
