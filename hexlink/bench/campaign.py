@@ -45,7 +45,9 @@ def _time(data: dict, workers: int | None = None, dask: str | None = None) -> tu
 def measure(seconds: float = 5.0, workers: int | None = None, with_sitl: bool = True,
             with_dask: bool = True) -> dict:
     workers = workers or os.cpu_count() or 1
-    steps_per_flight = seconds * RATE_HZ * 3           # physics steps: 400 Hz x 3 substeps (1 kHz or finer)
+    from hexlink.campaign.flights import run_spec
+    first = from_dict(campaign(4, seconds, "probe", "inprocess")).flights()[0].inputs
+    steps_per_flight = seconds * RATE_HZ * run_spec(first).resolved_substeps()
     rows = []
     plan = [("kernel", "kernel", 512), ("inprocess", "inprocess", 16)]
     if with_sitl:
@@ -56,11 +58,21 @@ def measure(seconds: float = 5.0, workers: int | None = None, with_sitl: bool = 
                      "vehicle_steps_per_s": flown * steps_per_flight / wall, "executor": where})
     out = {"seconds": seconds, "workers": workers, "engines": rows}
     if with_dask:
+        from distributed import Client, LocalCluster
         same = campaign(32, seconds, "bench-overhead", "inprocess")
         pool_wall, n, pool_where = _time(same, workers=workers)
-        dask_wall, _, dask_where = _time(same, dask=f"local:{workers}")
-        out["overhead"] = {"flights": n, "pool_wall_s": pool_wall, "dask_wall_s": dask_wall,
-                           "pool": pool_where, "dask": dask_where}
+        t0 = time.perf_counter()
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
+        client = Client(cluster)
+        start = time.perf_counter() - t0
+        try:
+            dask_wall, _, _ = _time(same, dask=cluster.scheduler_address)
+        finally:
+            client.close()
+            cluster.close()
+        out["overhead"] = {"flights": n, "pool_wall_s": pool_wall, "dask_wall_s": dask_wall, "start_s": start,
+                           "pool": pool_where, "dask": f"a Dask LocalCluster of {workers} worker process(es)"}
     return out
 
 
@@ -78,5 +90,6 @@ def bench_campaign(seconds: float = 5.0, workers: int | None = None, with_sitl: 
         o = m["overhead"]
         ratio = o["dask_wall_s"] / o["pool_wall_s"]
         lines.append(f"  the same {o['flights']} in-process flights on {o['pool']}: {o['pool_wall_s']:.2f} s; on "
-                     f"{o['dask']}: {o['dask_wall_s']:.2f} s (start-up included), {ratio:.2f}x the pool")
+                     f"{o['dask']}, already running: {o['dask_wall_s']:.2f} s, {ratio:.2f}x the pool (starting the "
+                     f"cluster took {o['start_s']:.2f} s more)")
     return "\n".join(lines)

@@ -31,11 +31,12 @@ from firmware_model.control.sampling_limits import (
     max_stable_gain,
     pid_spectral_radius,
 )
+from firmware_model.params import AXIS_CODES, CONTROLLERS
 from hexlink.campaign import engines
 from hexlink.campaign.spec import CampaignSpec, flight_key
 
 AXES = ("z", "roll", "pitch", "yaw")
-PARAM_CODES = {"z": "ALT", "roll": "RLL", "pitch": "PIT", "yaw": "YAW"}
+PARAM_CODES = dict(AXIS_CODES)            # the flight controller's parameter names: SMC_RLL_KD, ...
 CHATTER_WEIGHT = 0.05
 PEAK_WEIGHT = 0.5
 FAILED_COST = 1e3
@@ -55,6 +56,7 @@ class TuneResult:
     flights: int
     generations: int
     held_out: dict[str, dict] = field(default_factory=dict)     # gain set name -> {cost, iae medians, ...}
+    robust_costs: dict[str, float] = field(default_factory=dict)  # gain set name -> cost over the robustness set
 
     def gain_inputs(self) -> dict[str, float]:
         return {f"gain.{self.controller}.{axis}.{k}": v for axis, g in self.gains.items() for k, v in g.items()}
@@ -99,6 +101,7 @@ class Problem:
         default = self.fly_gains(self._preset_gains(load_preset("default")), count=False)
         nominal = default[0]
         self.iae_ref = {a: max(nominal[f"iae_{a}"], 1e-9) for a in AXES}
+        self.default_cost = self.cost(default)
 
     # --- the decision vector ---------------------------------------------------------------------------------
     @property
@@ -231,6 +234,7 @@ def tune(controller: str, robust: CampaignSpec, held_out: CampaignSpec, generati
     sets = {"tuned": best, "default": problem._preset_gains(load_preset("default")),
             "paper": problem._preset_gains(load_preset("paper"))}
     for name, gains in sets.items():
+        out.robust_costs[name] = out.cost if name == "tuned" else problem.cost(problem.fly_gains(gains, count=False))
         rows = problem.fly_gains(gains, held, count=False)
         costs = [problem.flight_cost(r) for r in rows]
         ok = [r for r, c in zip(rows, costs) if c < FAILED_COST]
@@ -251,7 +255,7 @@ def parm_text(result: TuneResult) -> str:
     for axis in AXES:
         for k, v in result.gains[axis].items():
             lines.append(f"{prefix}_{PARAM_CODES[axis]}_{names[k]} {v:.6g}")
-    lines.append(f"HX_CTRL {0 if result.controller == 'smc' else 1}")
+    lines.append(f"HX_CTRL {CONTROLLERS.index(result.controller)}")
     return "\n".join(lines) + "\n"
 
 
@@ -262,12 +266,14 @@ def report_text(result: TuneResult) -> str:
     for axis in AXES:
         lines.append(f"{axis:<7}" + "".join(f"{v:>12.4g}" for v in result.gains[axis].values()))
     lines.append("")
-    lines.append("Held-out set (flights the tuner never saw): mean cost (lower is better), failed flights, median IAE, "
-                 "median steady chattering (swings/s, all axes)")
-    lines.append(f"{'gains':<9}{'cost':>9}{'failed':>8}" + "".join(f"{'iae ' + a:>11}" for a in AXES)
+    lines.append("Mean cost (lower is better) over the robustness set and over the held-out set (flights the tuner "
+                 "never saw); on the held-out set: failed flights, median IAE, median steady chattering (swings/s, "
+                 "all axes)")
+    lines.append(f"{'gains':<9}{'robust':>9}{'held-out':>10}{'failed':>8}" + "".join(f"{'iae ' + a:>11}" for a in AXES)
                  + f"{'chatter':>10}")
     for name, h in result.held_out.items():
-        lines.append(f"{name:<9}{h['cost']:>9.4g}{h['failed']:>5}/{h['flights']:<2}"
+        lines.append(f"{name:<9}{result.robust_costs.get(name, math.nan):>9.4g}{h['cost']:>10.4g}"
+                     f"{h['failed']:>5}/{h['flights']:<2}"
                      + "".join(f"{h[f'iae_{a}']:>11.4g}" for a in AXES) + f"{h['steady_chatter']:>10.3g}")
     return "\n".join(lines)
 
@@ -282,5 +288,6 @@ def write_outputs(result: TuneResult, out_dir: Path) -> list[Path]:
     js = out_dir / f"tuned_{result.controller}.json"
     js.write_text(json.dumps({"controller": result.controller, "rate_hz": result.rate_hz, "gains": result.gains,
                               "cost": result.cost, "evaluations": result.evaluations, "flights": result.flights,
-                              "generations": result.generations, "held_out": result.held_out}, indent=2))
+                              "generations": result.generations, "held_out": result.held_out,
+                              "robust_costs": result.robust_costs}, indent=2))
     return [parm, rep, js]

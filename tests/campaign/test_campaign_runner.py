@@ -228,3 +228,49 @@ def test_a_motor_out_campaign_reports_altitude_loss_and_survival(tmp_path):
         from_dict({"name": "x", "base": {"motor_factor": 0.5}})
     with pytest.raises(Exception, match="a motor 1..6"):
         from_dict({"name": "x", "base": {"motor_out": 7}})
+
+
+def test_tune_improves_on_its_start_within_the_limit_and_writes_a_parameter_file(tmp_path):
+    from firmware_model.control.sampling_limits import channel_authority, max_stable_gain
+    from firmware_model.params import parameter_table
+    from hexlink.campaign.tune import AXES, LIMIT_MARGIN, parm_text, tune, write_outputs
+    robust = from_dict({"name": "r", "base": {"reference": "paper", "rate_hz": 400, "fidelity": "rigid_body",
+                                               "duration_s": 2.0},
+                        "grid": {"mass_kg": [1.83, 2.4], "loop_delay_ms": [0.0, 5.0]}})
+    held = from_dict({"name": "h", "base": {"reference": "paper", "rate_hz": 400, "fidelity": "rigid_body",
+                                             "duration_s": 2.0}, "grid": {"mass_kg": [2.1]}})
+    result = tune("smc", robust, held, generations=2, popsize=2, seed=1, progress=False)
+    assert result.cost <= result.robust_costs["default"]          # the start (the defaults) is in the population
+    assert set(result.held_out) == {"tuned", "default", "paper"}
+    assert result.held_out["paper"]["cost"] > result.held_out["default"]["cost"]   # the paper's gains chatter here
+    from firmware_model.airframe import load_fc_airframe
+    airframe, h = load_fc_airframe(), 1.0 / 400
+    limit = max_stable_gain(5e-3 * 400) * LIMIT_MARGIN
+    for axis in AXES:
+        g = result.gains[axis]
+        assert channel_authority(axis, airframe) * g["k_d"] / g["delta"] * h <= limit * (1 + 1e-9)
+    known = {p.name for p in parameter_table(*_presets())}
+    lines = [ln.split() for ln in parm_text(result).splitlines() if not ln.startswith("#")]
+    assert len(lines) == 13 and all(name in known for name, _ in lines)
+    written = write_outputs(result, tmp_path)
+    assert all(p.exists() for p in written)
+    from firmware_model.params import ParamStore, gains_from
+    store = ParamStore(parameter_table(*_presets()))
+    assert store.load(written[0]) == []                           # the flight controller takes every line
+    smc, _ = gains_from(store, *_presets()[:2])
+    assert smc.roll.k_d == pytest.approx(result.gains["roll"]["k_d"], rel=1e-5)
+    assert smc.z.delta == pytest.approx(result.gains["z"]["delta"], rel=1e-5)
+
+
+def _presets():
+    from firmware_model.control.gains import load_preset
+    from firmware_model.settings import load_flight_settings
+    preset = load_preset("default")
+    return preset.smc, preset.pid, load_flight_settings(), "smc", 400.0, 1
+
+
+def test_bench_campaign_prints_every_engine_and_the_overhead():
+    from hexlink.bench.campaign import bench_campaign
+    text = bench_campaign(seconds=0.3, workers=2, with_sitl=False, with_dask=True)
+    for word in ("kernel", "inprocess", "x in-process", "Dask LocalCluster", "the pool"):
+        assert word in text
