@@ -138,22 +138,36 @@ def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Pat
         xs = sorted({r.get(xk) for r in ok if r.get(xk) is not None})
         ys = sorted({r.get(yk) for r in ok if r.get(yk) is not None})
         if xs and ys:
-            fig, axes = plt.subplots(1, len(controllers), figsize=(3.6 * len(controllers), 3.2), squeeze=False)
-            for ax, c in zip(axes[0], controllers):
+            grids = {}
+            for c in controllers:
                 grid = [[math.nan] * len(xs) for _ in ys]
                 for j, y in enumerate(ys):
                     for i, x in enumerate(xs):
                         v = _finite(r.get(m) for r in by[c] if r.get(xk) == x and r.get(yk) == y)
                         grid[j][i] = statistics.median(v) if v else math.nan
-                im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+                grids[c] = grid
+            values = [v for g in grids.values() for row in g for v in row if math.isfinite(v)]
+            norm = None
+            if values and min(values) > 0 and max(values) > 10 * min(values):
+                from matplotlib.colors import LogNorm
+                norm = LogNorm(min(values), max(values))
+            scale = {} if norm else {"vmin": min(values, default=0.0), "vmax": max(values, default=1.0)}
+            fig, axes = plt.subplots(1, len(controllers), figsize=(3.8 * len(controllers), 3.4), squeeze=False,
+                                     layout="constrained")
+            for ax, c in zip(axes[0], controllers):      # one colour scale for every panel: compare them
+                im = ax.imshow(grids[c], origin="lower", aspect="auto", cmap="viridis", norm=norm, **scale)
+                for j in range(len(ys)):
+                    for i in range(len(xs)):
+                        v = grids[c][j][i]
+                        if math.isfinite(v):
+                            ax.text(i, j, f"{v:.3g}", ha="center", va="center", color="w", fontsize=7)
                 ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
                 ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
                 ax.set_xlabel(xk)
                 ax.set_ylabel(yk)
                 ax.set_title(c)
-                fig.colorbar(im, ax=ax, shrink=0.8)
+            fig.colorbar(im, ax=list(axes[0]), shrink=0.8)
             fig.suptitle(f"{spec.name}: median {m}")
-            fig.tight_layout()
             path = out_dir / "heatmap.png"
             fig.savefig(path, dpi=110)
             plt.close(fig)
