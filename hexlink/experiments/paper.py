@@ -88,35 +88,54 @@ def build_jobs(rate_hz: float | None = None, fidelity: str = "paper", duration_s
     return jobs
 
 
-def _execute(job: Job) -> tuple[Job, RunResult]:
-    res = run(job.spec)
+def _finish(job: Job, res: RunResult) -> tuple[Job, RunResult]:
     t_d = DISTURBANCE_TIME_S if job.group == "tables" and job.key in ("jump", "load", "loss") else None
     res.metrics = run_metrics(res, REF_VALUES, disturbance_time=t_d)
     res.spec = replace(res.spec, vehicle=None, model=None)  # keep the pickles small
     return job, res
 
 
+def _execute(job: Job) -> tuple[Job, RunResult]:
+    return _finish(job, run(job.spec))
+
+
 def run_jobs(jobs: list[Job], workers: int | None = None, progress: bool = True) -> list[tuple[Job, RunResult]]:
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    """Every job's result, in order: the sampled runs through the batch kernel (``hexlink.campaign.kernel``, which
+    gives the per-vehicle loop's numbers to the last bit), the rest (continuous-time, wire mode, plug-ins) one by one
+    on a process pool of ``workers``."""
+    from hexlink.campaign.kernel import fly_batch, kernel_supports
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=len(jobs), desc="runs", unit="run", dynamic_ncols=True)
-    done: list[tuple[Job, RunResult]] = []
-    if workers <= 1:
-        for job in jobs:
-            done.append(_execute(job))
+    done: dict[int, tuple[Job, RunResult]] = {}
+    by_every: dict[int, list[int]] = {}
+    for i, job in enumerate(jobs):
+        if kernel_supports(job.spec) is None:
+            by_every.setdefault(job.spec.record_every, []).append(i)
+    for every, idx in by_every.items():
+        for i, res in zip(idx, fly_batch([jobs[i].spec for i in idx], record_every=every)):
+            done[i] = _finish(jobs[i], res)
+        if bar:
+            bar.update(len(idx))
+    rest = [i for i in range(len(jobs)) if i not in done]
+    workers = workers or min(max(1, len(rest)), os.cpu_count() or 1)
+    if workers <= 1 or len(rest) <= 1:
+        results = map(_execute, (jobs[i] for i in rest))
+    else:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        results = pool.map(_execute, (jobs[i] for i in rest), chunksize=1)
+    try:
+        for i, item in zip(rest, results):
+            done[i] = item
             if bar:
                 bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for item in pool.map(_execute, jobs, chunksize=1):
-                done.append(item)
-                if bar:
-                    bar.update()
+    finally:
+        if workers > 1 and len(rest) > 1:
+            pool.shutdown()
     if bar:
         bar.close()
-    return done
+    return [done[i] for i in range(len(jobs))]
 
 
 def assemble(done: list[tuple[Job, RunResult]], rate_hz: float | None, fidelity: str, preset: str) -> dict:
