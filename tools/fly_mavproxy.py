@@ -109,7 +109,8 @@ def fly(args) -> dict:
             seen["parameters"] = int(con.expect(r"Received (\d+) parameters", args.timeout).group(1))
             con.retry("mode GUIDED", r"Mode GUIDED", args.timeout)
             con.retry("arm throttle", r"\bARMED\b", args.timeout, each_s=5.0)   # pre-arm checks may refuse a while
-            con.retry(f"takeoff {args.alt:g}", r"NAV_TAKEOFF: ACCEPTED", args.timeout)
+            # A retry after a lost ACK finds the first takeoff under way: "already flying" is then its answer.
+            con.retry(f"takeoff {args.alt:g}", r"NAV_TAKEOFF: ACCEPTED|Takeoff: already flying", args.timeout)
             alt_mm, end = 0, time.monotonic() + args.timeout
             while time.monotonic() < end and alt_mm < 1000 * (args.alt - 0.2):
                 alt_mm = int(con.expect(r"relative_alt : (-?\d+)", 5, con.send("status GLOBAL_POSITION_INT")).group(1))

@@ -216,7 +216,13 @@ def test_a_restarted_arducopter_resets_the_physics(arducopter_bin, tmp_path):
         said("sim ready", 30)
         aps.append(arducopter("first"))
         said("sim linked", 30)
-        time.sleep(1.0)
+        flown_s, deadline = 0.0, time.monotonic() + 30      # fly past 1.5 s of simulated time, however loaded
+        states = tmp_path / "logs" / "sim_states.f64"
+        while flown_s <= 1.5 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            if states.exists() and states.stat().st_size:
+                rows = load_states(states)
+                flown_s = float(rows[-1, 0]) if len(rows) else 0.0
         aps[0].kill()
         aps[0].wait(5)
         aps.append(arducopter("second"))
