@@ -63,7 +63,7 @@ def measure(seconds: float = 5.0, workers: int | None = None, with_sitl: bool = 
         pool_wall, n, pool_where = _time(same, workers=workers)
         t0 = time.perf_counter()
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None)
+                               dashboard_address="127.0.0.1:0")
         client = Client(cluster)
         start = time.perf_counter() - t0
         try:

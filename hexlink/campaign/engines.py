@@ -50,14 +50,14 @@ def chunk_size(engine: str, given: int | None) -> int:
 
 def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
     """Fly ``(key, index, inputs)`` flights with ``engine``; one row per flight, in the order given."""
+    special = [f for f in flights if "mission" in f[2] or "scenario" in f[2]]
+    if special:
+        done = {f[0]: _scenario_row(f) if "scenario" in f[2] else _mission_row(f) for f in special}
+        rest = [f for f in flights if f[0] not in done]
+        by_key = {**done, **{r["key"]: r for r in (fly_chunk(engine, rest) if rest else [])}}
+        return [by_key[f[0]] for f in flights]
     if engine == "sitl":
         return [_sitl_row(key, index, inputs) for key, index, inputs in flights]
-    missions = [f for f in flights if "mission" in f[2]]
-    if missions:
-        done = {f[0]: _mission_row(f) for f in missions}
-        rest = fly_chunk(engine, [f for f in flights if "mission" not in f[2]]) if len(missions) < len(flights) else []
-        by_key = {**done, **{r["key"]: r for r in rest}}
-        return [by_key[f[0]] for f in flights]
     specs: list[RunSpec | None] = []
     errors: list[str | None] = []
     for _, _, inputs in flights:
@@ -137,6 +137,26 @@ def _mission_row(flight) -> dict:
         row = {**_base(flight, "inprocess"), **metrics, "error": None}
     except Exception as e:               # noqa: BLE001 - recorded as the flight's error
         row = _error_row(flight, "inprocess", f"{type(e).__name__}: {e}")
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _scenario_row(flight) -> dict:
+    """A scenario flight: the scenario file flown by a real SITL pair on a free instance, its verdict and checks."""
+    from hexlink.campaign.flights import scenario_of
+    from hexlink.scenario.expectations import FAILSAFE_WORDS
+    from hexlink.scenario.runner import run as run_scenario
+    _, _, inputs = flight
+    t0 = time.perf_counter()
+    try:
+        result = run_scenario(scenario_of(inputs), instance_start=SITL_INSTANCE_START)
+        failed = [c.description for c in result.checks if not c.passed]
+        row = {**_base(flight, "sitl"), "verdict": result.verdict, "passed": result.passed,
+               "checks": len(result.checks), "checks_failed": "; ".join(failed) or None,
+               "failsafes": sum(1 for _, text in result.flown.texts if any(w in text.lower() for w in FAILSAFE_WORDS)),
+               "command_retries": result.flown.retries, "sim_s": result.sim_s, "error": result.error}
+    except Exception as e:               # noqa: BLE001 - recorded as the flight's error
+        row = _error_row(flight, "sitl", f"{type(e).__name__}: {e}")
     row["wall_s"] = time.perf_counter() - t0
     return row
 

@@ -53,8 +53,11 @@ INPUTS: dict[str, str] = {
     "record_every": "physics steps between the samples the metrics are computed from (default 10)",
     "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
                "LAND; with controller, loss, link_delay_ms (+-30% jitter) and seed only)",
+    "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
+                "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
 MISSIONS = ("takeoff-hold-land",)
+SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
 CONTROLLER_KEYS = {
     "smc": dict(controller="smc"),
@@ -126,8 +129,17 @@ def _value(inputs: dict, name: str):
 def check_inputs(inputs: dict) -> None:
     """Every input named and of a sensible value: a ValueError naming the first that is not (cheap: no flight)."""
     for k in inputs:
-        if k not in INPUTS and not k.startswith(("vehicle.", "model.", "gain.")):
+        if k not in INPUTS and not k.startswith(("vehicle.", "model.", "gain.", "sitl.")):
             raise ValueError(f"unknown flight input {k!r}")
+    if "scenario" in inputs:
+        extra = {k for k in inputs if k not in SCENARIO_INPUTS and not k.startswith("sitl.")}
+        if extra:
+            raise ValueError(f"a scenario flight takes only {sorted(SCENARIO_INPUTS)} and sitl.<option>, not "
+                             f"{sorted(extra)}")
+        scenario_of(inputs)                  # the file is read and checked whole now
+        return
+    if any(k.startswith("sitl.") for k in inputs):
+        raise ValueError("sitl.<option> inputs are for scenario flights")
     if "mission" in inputs:
         if inputs["mission"] not in MISSIONS:
             raise ValueError(f"mission {inputs['mission']!r}: expected one of {MISSIONS}")
@@ -170,6 +182,24 @@ def check_inputs(inputs: dict) -> None:
     spec = fault_spec_text(inputs)
     if spec is not None:
         parse_faults(spec)
+
+
+def scenario_of(inputs: dict):
+    """The scenario file of a scenario flight, with the flight's controller, link faults and sitl.<option> inputs."""
+    from hexlink.scenario.spec import library_dir, load
+    name = str(inputs["scenario"])
+    path = library_dir() / f"{name}.toml"
+    sc = load(path if path.exists() and "/" not in name else name)
+    changes = {k[len("sitl."):]: v for k, v in sorted(inputs.items()) if k.startswith("sitl.")}
+    if "controller" in inputs:
+        changes["controller"] = inputs["controller"]
+    faults = fault_spec_text(inputs)
+    if faults is not None:
+        changes["faults"] = faults
+    if changes:
+        sc = sc.with_sitl(**changes)
+        sc.options()                         # an option `hexlink sitl` refuses is refused now
+    return sc
 
 
 def run_spec(inputs: dict) -> RunSpec:

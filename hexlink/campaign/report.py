@@ -43,7 +43,8 @@ def summary_table(rows: list[dict], spec: CampaignSpec) -> str:
     ``[report] table`` (default the four IAEs) the median and the 90th percentile; a yes/no metric is the share of
     yes."""
     by = list(spec.report.get("by", ["controller"]))
-    metrics = list(spec.report.get("table", IAE))
+    default = IAE if any(r.get("iae_z") is not None for r in rows) else ("passed", "failsafes", "hold_iae")
+    metrics = [m for m in spec.report.get("table", default) if "table" in spec.report or any(m in r for r in rows)]
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
         groups[tuple(r.get(k, spec.base.get(k, "smc" if k == "controller" else None)) for k in by)].append(r)

@@ -90,7 +90,7 @@ def make_executor(workers: int | None = None, dask: str | None = None):
         if n < 1:
             raise ValueError("--dask local:N needs N >= 1 workers")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None)
+                               dashboard_address="127.0.0.1:0")
         client = Client(cluster)
         where = f"a Dask LocalCluster of {n} worker process(es)"
     else:

@@ -149,9 +149,10 @@ def _check_dist(where: str, dist) -> None:
 
 
 def _check_input_name(where: str, name: str) -> None:
-    if name not in INPUTS and not any(name.startswith(p) for p in ("vehicle.", "model.", "gain.")):
+    if name not in INPUTS and not any(name.startswith(p) for p in ("vehicle.", "model.", "gain.", "sitl.")):
         raise CampaignError(f"{where}: unknown flight input {name!r}; known: {sorted(INPUTS)} and "
-                            "vehicle.<section>.<key>, model.<section>.<key>, gain.<smc|pid>.<axis>.<key>")
+                            "vehicle.<section>.<key>, model.<section>.<key>, gain.<smc|pid>.<axis>.<key>, "
+                            "sitl.<option> (scenario flights)")
 
 
 def from_dict(data: dict, source: str = "") -> CampaignSpec:

@@ -121,7 +121,7 @@ def test_the_paper_campaign_gives_the_paper_experiments_figures(tmp_path):
 def test_on_a_dask_cluster_a_killed_worker_loses_nothing(tmp_path):
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None)
+                                       dashboard_address="127.0.0.1:0")
     client = distributed.Client(cluster)
     try:
         spec = from_dict({**SMALL, "chunk": 1, "base": {**SMALL["base"], "duration_s": 3.0},
@@ -274,3 +274,18 @@ def test_bench_campaign_prints_every_engine_and_the_overhead():
     text = bench_campaign(seconds=0.3, workers=2, with_sitl=False, with_dask=True)
     for word in ("kernel", "inprocess", "x in-process", "Dask LocalCluster", "the pool"):
         assert word in text
+
+
+@pytest.mark.slow
+def test_a_scenario_file_is_a_campaign_axis_flown_by_real_sitl_pairs(tmp_path):
+    spec = from_dict({"name": "scen", "engine": "auto", "base": {"scenario": "takeoff-hold-land"},
+                      "grid": {"controller": ["smc", "pid"]}})
+    rows = read_results(run_campaign(spec, tmp_path, workers=2, progress=False).results)
+    assert {r["controller"] for r in rows} == {"smc", "pid"}
+    for r in rows:
+        assert r["engine"] == "sitl" and r["error"] is None
+        assert r["verdict"] == "PASS" and r["checks"] >= 3 and r["failsafes"] == 0 and r["sim_s"] > 30
+    with pytest.raises(Exception, match="scenario flight takes only"):
+        from_dict({"name": "x", "base": {"scenario": "takeoff-hold-land", "mass_kg": 2.0}})
+    with pytest.raises(Exception, match="sitl.<option> inputs are for scenario flights"):
+        from_dict({"name": "x", "base": {"sitl.rate": 200}})
