@@ -1,6 +1,6 @@
 """MAVLink 2 signing against the real pair: only signed commands are obeyed, telemetry reaches everyone, replays
 and stale timestamps are refused, MAVLink 1 cannot go around it, and the timestamps stay valid in lockstep at
-any speed-up. Instances 150-159; every wait bounded."""
+any speed-up. Instances 150-154; every wait bounded."""
 
 from __future__ import annotations
 
