@@ -25,6 +25,8 @@ from hexlink.campaign.spec import CampaignSpec, Flight
 from hexlink.campaign.table import ResultStore
 
 RETRIES = 2
+WINDOW_PER_WORKER = 2          # chunks in flight per pool worker: what a broken pool can take down with it
+DASK_WINDOW = 64               # chunks in flight on a Dask cluster (its scheduler spreads them)
 
 
 def run_chunk(engine: str, chunk: list[tuple[str, int, dict]]) -> list[dict]:
@@ -54,7 +56,7 @@ class CampaignRun:
         if self.failed:
             lines.append(f"  {self.failed} flight(s) ended with an error (column 'error' of the table)")
         if self.retried_chunks:
-            lines.append(f"  {self.retried_chunks} chunk(s) retried after a task failed")
+            lines.append(f"  {self.retried_chunks} time(s) a chunk was flown again after its task failed")
         if self.lost_chunks:
             lines.append(f"  {len(self.lost_chunks)} chunk(s) failed {RETRIES + 1} times and are missing: run again "
                          "to retry them")
@@ -126,45 +128,8 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
     t0 = time.perf_counter()
     with make_executor(workers, dask) as (executor, where, rebuild):
         out.executor = where
-        attempts = [0] * len(pending)
-        running: dict[Future, int] = {}
-
-        def submit(i: int) -> None:
-            if attempts[i] > RETRIES:
-                out.lost_chunks.append(i)
-                return
-            if attempts[i]:
-                out.retried_chunks += 1
-            attempts[i] += 1
-            running[executor.submit(run_chunk, engine, pending[i])] = i
-
-        for i in range(len(pending)):
-            submit(i)
-        while running:
-            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
-            broken: list[int] = []
-            for fut in finished:
-                i = running.pop(fut)
-                try:
-                    rows = fut.result()
-                except BrokenProcessPool:
-                    broken.append(i)
-                    continue
-                except Exception:             # noqa: BLE001 - the task failed (its worker died): retry the chunk
-                    submit(i)
-                    continue
-                store.append(rows)
-                out.flown += len(rows)
-                out.failed += sum(1 for r in rows if r.get("error"))
-                if bar:
-                    bar.update(len(rows))
-            if broken:
-                # A broken pool fails every task it holds: fly them all again on a new pool.
-                again = sorted({*broken, *running.values()})
-                running.clear()
-                executor = rebuild() if rebuild is not None else executor
-                for j in again:
-                    submit(j)
+        _fly_chunks(executor, rebuild, engine, pending, store, out, bar, window=WINDOW_PER_WORKER * (workers or
+                    os.cpu_count() or 1) if dask is None else DASK_WINDOW)
     if bar:
         bar.close()
     out.wall_s = time.perf_counter() - t0
@@ -172,3 +137,73 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
     if set(keys) <= store.done_keys():
         out.results = store.consolidate(set(keys))
     return out
+
+
+def _fly_chunks(executor, rebuild, engine: str, pending: list, store: ResultStore, out: CampaignRun, bar,
+                window: int) -> None:
+    """Keep ``window`` chunks in flight; write each chunk's rows as it finishes; retry a failed task.
+
+    A process pool that breaks (a worker died) fails every task it holds, the guilty one and the innocent. The
+    chunks it held are then flown one at a time on a new pool, so that only a chunk that breaks a pool on its own
+    uses up its attempts (RETRIES + 1); the others are flown again as if nothing had happened."""
+    attempts = [0] * len(pending)
+    queue = list(range(len(pending)))            # to fly, in order
+    suspects: list[int] = []                     # held by a pool that broke: flown one at a time
+    running: dict[Future, int] = {}
+    alone = False                                # is the one chunk in flight a suspect flown alone?
+
+    def submit(i: int) -> None:
+        nonlocal executor
+        if attempts[i] > RETRIES:
+            out.lost_chunks.append(i)
+            return
+        attempts[i] += 1
+        try:
+            fut = executor.submit(run_chunk, engine, pending[i])
+        except BrokenProcessPool:
+            if rebuild is None:
+                raise
+            executor = rebuild()
+            fut = executor.submit(run_chunk, engine, pending[i])
+        running[fut] = i
+
+    while queue or suspects or running:
+        if suspects and not running:
+            alone = True
+            submit(suspects.pop(0))
+        elif not suspects:
+            alone = False
+            while queue and len(running) < window:
+                submit(queue.pop(0))
+        if not running:
+            continue
+        finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+        broken: list[int] = []
+        for fut in finished:
+            i = running.pop(fut)
+            try:
+                rows = fut.result()
+            except BrokenProcessPool:
+                broken.append(i)
+                continue
+            except Exception as exc:             # noqa: BLE001 - the task failed (its worker died): retry it
+                print(f"campaign: a chunk failed ({type(exc).__name__}: {exc}); flying it again", file=sys.stderr)
+                out.retried_chunks += 1
+                queue.insert(0, i)
+                continue
+            store.append(rows)
+            out.flown += len(rows)
+            out.failed += sum(1 for r in rows if r.get("error"))
+            if bar:
+                bar.update(len(rows))
+        if broken:
+            held = sorted({*broken, *running.values()})
+            running.clear()
+            out.retried_chunks += len(held)
+            executor = rebuild() if rebuild is not None else executor
+            if alone:
+                suspects[:0] = held              # it broke a pool on its own: the attempt counts
+            else:
+                for j in held:                   # any of them may be innocent: the attempt does not count
+                    attempts[j] -= 1
+                suspects.extend(held)

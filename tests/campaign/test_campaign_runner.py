@@ -81,6 +81,23 @@ def test_a_worker_that_dies_loses_only_its_chunk_which_is_flown_again(tmp_path, 
     assert sorted(r["index"] for r in rows) == list(range(6))
 
 
+def test_a_chunk_that_always_kills_its_worker_is_lost_alone_and_the_others_land(tmp_path, monkeypatch):
+    real = engines.fly_chunk
+
+    def poison(engine, chunk):
+        if any(index == 2 for _, index, _ in chunk):
+            os._exit(9)
+        return real(engine, chunk)
+
+    monkeypatch.setattr(engines, "fly_chunk", poison)
+    spec = from_dict({**SMALL, "chunk": 1})
+    out = run_campaign(spec, tmp_path, workers=2, progress=False)
+    assert out.lost_chunks == [2] and out.results is None
+    rows = read_results(tmp_path)
+    assert sorted(r["index"] for r in rows) == [0, 1, 3, 4, 5]
+    assert "failed 3 times" in out.summary()
+
+
 def test_a_bad_flight_is_a_row_with_its_error_not_a_failed_campaign(tmp_path):
     spec = from_dict({**SMALL, "grid": {"controller": ["smc", "nosuch.module:Law"]}})
     out = run_campaign(spec, tmp_path, workers=1, progress=False)
