@@ -78,7 +78,7 @@ def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
 
 def run_command(args) -> int:
     from hexlink.campaign.runner import run_campaign
-    from hexlink.campaign.table import read_results
+    from hexlink.campaign.table import ResultStore
     try:
         spec = load_campaign(resolve(args.spec))
     except CampaignError as e:
@@ -92,18 +92,18 @@ def run_command(args) -> int:
         print(f"hexlink campaign: {e}", file=sys.stderr)
         return 2
     print(result.summary())
-    rows = read_results(out)
+    rows = ResultStore(out).rows({f.key: f.index for f in spec.flights()})
     if rows:
         _report(rows, spec, out, plots=not args.no_plots)
     return 1 if result.lost_chunks else 0
 
 
 def report_command(args) -> int:
-    from hexlink.campaign.table import read_results
+    from hexlink.campaign.table import ResultStore
     directory = Path(args.dir)
     try:
         spec = load_campaign(resolve(args.spec) if args.spec else directory / "campaign.toml")
-        rows = read_results(directory)
+        rows = ResultStore(directory).rows({f.key: f.index for f in spec.flights()})
     except (CampaignError, OSError) as e:
         print(f"hexlink campaign: {e}", file=sys.stderr)
         return 2

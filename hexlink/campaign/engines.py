@@ -44,8 +44,25 @@ def _in_dask_worker() -> bool:
         return False
 
 
-def chunk_size(engine: str, given: int | None) -> int:
-    return given or CHUNK_SIZES[engine]
+SAMPLES_PER_CHUNK = 1_000_000   # the kernel's traces of a chunk: 88 bytes a sample, about 90 MB
+
+
+def chunk_size(engine: str, given: int | None, flights: list[dict] | None = None) -> int:
+    """Flights per task: the campaign's ``chunk``, else the engine's size, for the kernel no more than its traces'
+    memory allows for the longest of ``flights``."""
+    if given:
+        return given
+    size = CHUNK_SIZES[engine]
+    if engine in ("kernel", "auto") and flights:
+        from hexlink.campaign.flights import samples
+        longest = 1
+        for inputs in flights:
+            try:
+                longest = max(longest, samples(run_spec(inputs)))
+            except Exception:             # noqa: BLE001 - a flight that cannot be built fails in its own row
+                continue
+        size = max(1, min(size, SAMPLES_PER_CHUNK // longest))
+    return size
 
 
 def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
@@ -73,7 +90,11 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
         for i, spec in enumerate(specs):
             if spec is None:
                 continue
-            why = kernel_supports(spec)
+            try:
+                why = kernel_supports(spec)
+            except Exception as e:        # noqa: BLE001 - the flight's own bad input
+                errors[i], specs[i] = f"{type(e).__name__}: {e}", None
+                continue
             if why is None:
                 use_kernel[i] = True
             elif engine == "kernel":
@@ -87,7 +108,15 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
     for every, batch in by_every.items():         # the metrics need the traces at each flight's record_every
         from hexlink.campaign.kernel import fly_batch
         t0 = time.perf_counter()
-        results = fly_batch([specs[i] for i in batch], record_every=every, parallel=parallel_kernel())
+        try:
+            results = fly_batch([specs[i] for i in batch], record_every=every, parallel=parallel_kernel())
+        except Exception:                   # noqa: BLE001 - one flight's fault: fly them one by one to find it
+            for i in batch:
+                alone = specs[i]
+                rows[i] = _row(flights[i], "kernel", None,
+                               lambda alone=alone, every=every: fly_batch([alone], every, parallel=False)[0],
+                               time.perf_counter())
+            continue
         wall = (time.perf_counter() - t0) / len(batch)
         for i, res in zip(batch, results):
             rows[i] = _row(flights[i], "kernel", wall, lambda res=res: res)
@@ -188,7 +217,16 @@ def sitl_options(inputs: dict, log_dir: Path):
     if spec.ideal_actuator:
         raise ValueError("the ideal-actuator diagnostics cannot be flown over PWM")
     dist = inputs.get("disturbance", "none")
-    return PairOptions.of(
+    disturbances = None
+    if spec.disturbance.motors:
+        if spec.motor_detect_s is not None:
+            raise ValueError("the SITL flight controller is never told of a failed motor: give motor_detect_ms = -1")
+        if dist in ("jump", "load", "loss"):
+            raise ValueError("the sitl engine flies a motor failure or a paper disturbance, not both")
+        disturbances = log_dir / "motors.toml"
+        disturbances.write_text("motors = [" + ", ".join(f"{{t_start_s = {m.t_start_s!r}, motor = {m.motor}, factor = "
+                                                          f"{m.factor!r}}}" for m in spec.disturbance.motors) + "]\n")
+    return PairOptions.of(disturbances=str(disturbances) if disturbances else None,
         instance=None, clock="lockstep", speedup=0.0, rate=spec.rate_hz, physics_substeps=spec.resolved_substeps(),
         controller=spec.controller, preset=spec.preset, feedforward=spec.feedforward,
         reference=str(inputs.get("reference", "paper")), duration=spec.duration_s, log_dir=str(log_dir),
@@ -232,6 +270,9 @@ def _sitl_metrics(inputs: dict, flight) -> dict:
         row[f"overshoot_{axis}_pct"] = m["overshoot_pct"]
         row[f"sse_{axis}"] = m["steady_state_error"]
     row["final_error_z_m"] = float(ref["z"] - states[-1, 3])
+    if "motor_out" in inputs:
+        from hexlink.campaign.flights import MOTOR_OUT_S, motor_out_metrics
+        row.update(motor_out_metrics(t, states[:, [3, 7, 8, 9]], float(inputs.get("motor_out_s", MOTOR_OUT_S))))
     row["lifted_off"] = bool(np.any(states[:, 3] > 0.05))
     sim = flight.summary.get("sim", {})
     for name in ("ticks", "dropped_frames", "resends"):

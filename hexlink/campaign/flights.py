@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
-from firmware_model.control.gains import load_preset
+from firmware_model.control.gains import PidGains, SmcGains, load_preset, load_presets
 from firmware_model.reference import PAPER_STEP, Reference, parse_reference
 from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
 from hexlink.experiments.metrics import run_metrics, touchdown_speed
@@ -50,13 +50,15 @@ INPUTS: dict[str, str] = {
     "motor_factor": "what the failed motor still makes of its thrust command (0 dead, 0.5 a damaged propeller)",
     "motor_detect_ms": "the controller mixes without a dead motor this long after it fails (default 100 ms); "
                        "-1: it never learns of it",
-    "record_every": "physics steps between the samples the metrics are computed from (default 10)",
+    "record_every": "physics steps between the samples the metrics are computed from (default 1: every step, which "
+                    "the chattering counts need)",
     "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
                "LAND; with controller, loss, link_delay_ms (+-30% jitter) and seed only)",
     "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
                 "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
 MISSIONS = ("takeoff-hold-land",)
+INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
 CONTROLLER_KEYS = {
@@ -71,7 +73,7 @@ DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_h
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
 MOTOR_OUT_S = 5.0
 MOTOR_DETECT_MS = 100.0
-RECORD_EVERY = 10            # physics steps between recorded samples for the step metrics
+RECORD_EVERY = 1             # physics steps between recorded samples for the step metrics
 
 
 @functools.lru_cache(maxsize=8)
@@ -87,6 +89,29 @@ def _nominal_model():
 @functools.lru_cache(maxsize=8)
 def _preset(name: str):
     return load_preset(name)
+
+
+@functools.lru_cache(maxsize=1)
+def _preset_names() -> frozenset[str]:
+    return frozenset(load_presets())
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def canonical(inputs: dict) -> dict:
+    """The inputs with their numbers in one type each (whole-number inputs as int, the rest as float), so that
+    ``rate_hz = 400`` and ``400.0`` are the same flight, with the same key, in the same column type."""
+    out = {}
+    for k, v in inputs.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            out[k] = v
+        elif k in INT_INPUTS:
+            out[k] = int(v) if isinstance(v, float) and v.is_integer() else v
+        else:
+            out[k] = float(v)
+    return out
 
 
 @functools.lru_cache(maxsize=64)
@@ -131,6 +156,17 @@ def check_inputs(inputs: dict) -> None:
     for k in inputs:
         if k not in INPUTS and not k.startswith(("vehicle.", "model.", "gain.", "sitl.")):
             raise ValueError(f"unknown flight input {k!r}")
+    for name in ("controller", "preset", "fidelity", "reference", "disturbance", "faults", "mission", "scenario"):
+        if name in inputs and not isinstance(inputs[name], str):
+            raise ValueError(f"{name} = {inputs[name]!r}: a string")
+    for name in INT_INPUTS:
+        v = inputs.get(name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < (1 if name != "seed" else 0)):
+            raise ValueError(f"{name} = {v!r}: a whole number >= {1 if name != 'seed' else 0}")
+    for name in ("loss", "link_delay_ms", "jitter_ms"):
+        v = inputs.get(name)
+        if v is not None and not (_number(v) and v >= 0):
+            raise ValueError(f"{name} = {v!r}: a finite number >= 0")
     if "scenario" in inputs:
         extra = {k for k in inputs if k not in SCENARIO_INPUTS and not k.startswith("sitl.")}
         if extra:
@@ -148,6 +184,10 @@ def check_inputs(inputs: dict) -> None:
             raise ValueError(f"a mission flight takes only {sorted(MISSION_INPUTS)}, not {sorted(extra)}")
         if _value(inputs, "controller") not in ("smc", "pid") and ":" not in str(inputs.get("controller")):
             raise ValueError("a mission flight flies smc, pid or a plug-in")
+    if "noise" in inputs and not isinstance(inputs["noise"], bool):
+        raise ValueError(f"noise = {inputs['noise']!r}: true or false")
+    if _value(inputs, "preset") not in _preset_names():
+        raise ValueError(f"preset {_value(inputs, 'preset')!r}: expected one of {sorted(_preset_names())}")
     c = _value(inputs, "controller")
     if c not in CONTROLLER_KEYS and ":" not in str(c):
         raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_KEYS)} or package.module:Class")
@@ -160,19 +200,19 @@ def check_inputs(inputs: dict) -> None:
                               or v < 0):
             raise ValueError(f"{name} = {v!r}: a finite number >= 0")
     m = inputs.get("motor_out")
-    if m is not None and (isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6):
+    if m is not None and not 1 <= m <= 6:
         raise ValueError(f"motor_out = {m!r}: a motor 1..6")
     f = inputs.get("motor_factor")
-    if f is not None and not (isinstance(f, (int, float)) and 0.0 <= f <= 1.0):
+    if f is not None and not (_number(f) and 0.0 <= f <= 1.0):
         raise ValueError(f"motor_factor = {f!r}: in [0, 1]")
     d = inputs.get("motor_detect_ms")
-    if d is not None and not (isinstance(d, (int, float)) and (d == -1 or 0 <= d < 1e6)):
+    if d is not None and not (_number(d) and (d == -1 or 0 <= d < 1e6)):
         raise ValueError(f"motor_detect_ms = {d!r}: >= 0, or -1 for never")
+    t_out = inputs.get("motor_out_s", MOTOR_OUT_S)
+    if m is not None and not (_number(t_out) and 0 <= t_out < float(_value(inputs, "duration_s"))):
+        raise ValueError(f"motor_out_s = {t_out!r}: a time within the flight (0 <= t < duration_s)")
     if m is None and any(k in inputs for k in ("motor_out_s", "motor_factor", "motor_detect_ms")):
         raise ValueError("motor_out_s, motor_factor and motor_detect_ms need motor_out")
-    r = inputs.get("record_every")
-    if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
-        raise ValueError(f"record_every = {r!r}: a whole number >= 1")
     for name in ("duration_s", "mass_kg", "inertia_scale"):
         if name in inputs and not inputs[name] > 0:
             raise ValueError(f"{name} must be > 0")
@@ -182,6 +222,11 @@ def check_inputs(inputs: dict) -> None:
     spec = fault_spec_text(inputs)
     if spec is not None:
         parse_faults(spec)
+    for prefix, base in (("vehicle.", _nominal_vehicle()), ("model.", _nominal_model()),
+                         ("gain.", _preset(_value(inputs, "preset")))):
+        overrides = _family(inputs, prefix)
+        if overrides:
+            apply_overrides(base, overrides, prefix.rstrip("."))      # an unknown key or a bad value: refused now
 
 
 def scenario_of(inputs: dict):
@@ -249,16 +294,23 @@ def run_spec(inputs: dict) -> RunSpec:
     return spec
 
 
+def samples(spec: RunSpec) -> int:
+    """How many trace samples a flight keeps (the memory a batch of them needs)."""
+    sub = spec.resolved_substeps()
+    steps = spec.duration_s * (spec.rate_hz or 1.0 / spec.physics_dt) * (sub if spec.rate_hz else 1)
+    return int(steps // max(1, spec.record_every)) + 2
+
+
 def step_values(reference: Reference) -> dict[str, float]:
     """The values the step metrics measure against: the reference's last setpoint."""
     sp = reference.segments[-1][1] if reference.segments else PAPER_STEP
     return {"z": sp.z, "roll": sp.roll, "pitch": sp.pitch, "yaw": sp.yaw}
 
 
-def motor_out_metrics(result: RunResult, t_fail: float) -> dict:
-    """After a motor failure: the height lost below the altitude at the failure, the largest tilt, and whether the
-    vehicle survived: still above 1 m and within 45 degrees of level over the last second."""
-    t, y = result.t, result.y
+def motor_out_metrics(t: np.ndarray, y: np.ndarray, t_fail: float) -> dict:
+    """After a motor failure (``y``: z, roll, pitch, ... at times ``t``): the height lost below the altitude at the
+    failure, the largest tilt, and whether the vehicle survived: still above 1 m and within 45 degrees of level over
+    the last second."""
     after = t >= t_fail
     if not after.any():
         return {"alt_loss_m": None, "max_tilt_after_deg": None, "survived": None}
@@ -289,6 +341,10 @@ def metrics_row(inputs: dict, result: RunResult) -> dict:
         row[f"sse_{axis}"] = a["steady_state_error"]
         row[f"chatter_{axis}_per_s"] = a["chattering_per_s"]
     preset = _preset(spec.preset)
+    if isinstance(spec.gains, SmcGains):             # the flight's own gains (gain.* inputs, the tuner's candidates)
+        preset = replace(preset, smc=spec.gains)
+    elif isinstance(spec.gains, PidGains):
+        preset = replace(preset, pid=spec.gains)
     for i, axis in enumerate(AXES):
         scale = chatter_scale(preset, spec.controller, axis)
         row[f"steady_chatter_{axis}"] = steady_chatter(result.t, result.u[:, i], scale)
@@ -296,7 +352,7 @@ def metrics_row(inputs: dict, result: RunResult) -> dict:
     row["final_error_z_m"] = m["z"]["final_error_m"]
     row["lifted_off"] = bool(result.lifted_off)
     if "motor_out" in inputs:
-        row.update(motor_out_metrics(result, float(inputs.get("motor_out_s", MOTOR_OUT_S))))
+        row.update(motor_out_metrics(result.t, result.y, float(inputs.get("motor_out_s", MOTOR_OUT_S))))
     z = result.y[:, 0]
     row["touchdown_mps"] = touchdown_speed(result.t, z, np.gradient(z, result.t)) if len(z) > 2 else None
     return row

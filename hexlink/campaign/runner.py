@@ -120,7 +120,9 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
         todo = todo[:limit]
     out = CampaignRun(spec, store.dir, flights=len(all_flights), engine=engine,
                       skipped=sum(1 for f in all_flights if f.key in done))
-    pending = chunks(todo, engines.chunk_size(engine, spec.chunk))
+    pending = chunks(todo, engines.chunk_size(engine, spec.chunk, [f.inputs for f in todo
+                                                                  if "mission" not in f.inputs
+                                                                  and "scenario" not in f.inputs]))
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -133,9 +135,11 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
     if bar:
         bar.close()
     out.wall_s = time.perf_counter() - t0
-    keys = [f.key for f in all_flights]
-    if set(keys) <= store.done_keys():
-        out.results = store.consolidate(set(keys))
+    order = {f.key: f.index for f in all_flights}
+    if set(order) <= store.row_keys():           # every flight has its row (a failed one: its error)
+        out.results = store.consolidate(order)
+    else:
+        store.drop_results()
     return out
 
 

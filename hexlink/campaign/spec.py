@@ -33,7 +33,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hexlink.campaign.flights import INPUTS, check_inputs
+from hexlink.campaign.flights import INPUTS, canonical, check_inputs
 
 ENGINES = ("auto", "kernel", "inprocess", "wire", "sitl")
 DISTRIBUTIONS = {
@@ -80,7 +80,7 @@ class CampaignSpec:
         seed_rows = [{"seed": s} for s in self.seeds] or [{}]
         out: list[Flight] = []
         for g, r, s in itertools.product(grid_rows, random_rows, seed_rows):
-            inputs = {**self.base, **g, **r, **s}
+            inputs = canonical({**self.base, **g, **r, **s})
             out.append(Flight(flight_key(inputs), len(out), inputs))
         keys = [f.key for f in out]
         if len(set(keys)) != len(keys):
@@ -123,7 +123,7 @@ def draw(rng: random.Random, dist: dict):
         return rng.gauss(*args)
     if kind == "choice":
         return rng.choice(args)
-    return rng.randint(*args)
+    return rng.randint(int(args[0]), int(args[1]))
 
 
 def _check_dist(where: str, dist) -> None:
@@ -135,6 +135,8 @@ def _check_dist(where: str, dist) -> None:
         raise CampaignError(f"{where}: unknown distribution {kind!r}; known: {sorted(DISTRIBUTIONS)}")
     if not isinstance(args, list) or not args:
         raise CampaignError(f"{where}: {kind} takes a list ({DISTRIBUTIONS[kind]})")
+    if kind == "choice" and not all(isinstance(a, (str, int, float)) for a in args):
+        raise CampaignError(f"{where}: choice takes plain values (numbers, strings, true/false)")
     if kind != "choice":
         if len(args) != 2 or not all(isinstance(a, (int, float)) and math.isfinite(a) for a in args):
             raise CampaignError(f"{where}: {kind} takes two finite numbers ({DISTRIBUTIONS[kind]})")
@@ -144,7 +146,7 @@ def _check_dist(where: str, dist) -> None:
             raise CampaignError(f"{where}: loguniform needs low > 0")
         if kind == "normal" and args[1] < 0:
             raise CampaignError(f"{where}: normal needs sd >= 0")
-        if kind == "integers" and not all(float(a).is_integer() for a in args):
+        if kind == "integers" and not all(isinstance(a, int) for a in args):
             raise CampaignError(f"{where}: integers takes whole numbers")
 
 
@@ -155,8 +157,42 @@ def _check_input_name(where: str, name: str) -> None:
                             "sitl.<option> (scenario flights)")
 
 
+REPORT_KEYS = {"by": "list of inputs", "table": "list of metrics", "heatmap": "[x input, y input, metric]",
+               "distribution": "list of metrics", "compare": "list of metrics"}
+
+
 def from_dict(data: dict, source: str = "") -> CampaignSpec:
+    """A campaign from its TOML table, checked whole: a ``CampaignError`` names the file and the key."""
+    try:
+        return _from_dict(data, source)
+    except CampaignError:
+        raise
+    except (TypeError, ValueError, AttributeError, KeyError) as e:
+        raise CampaignError(f"{source or 'campaign'}: {type(e).__name__}: {e}") from None
+
+
+def _check_report(where: str, report) -> None:
+    if not isinstance(report, dict):
+        raise CampaignError(f"{where} [report]: a table with {sorted(REPORT_KEYS)}")
+    for k, v in report.items():
+        if k not in REPORT_KEYS:
+            raise CampaignError(f"{where} [report]: unknown key {k!r}; known: {sorted(REPORT_KEYS)}")
+        if not (isinstance(v, list) and v and all(isinstance(x, str) for x in v)):
+            raise CampaignError(f"{where} [report] {k}: {REPORT_KEYS[k]}, as a list of names")
+        if k == "heatmap" and len(v) != 3:
+            raise CampaignError(f"{where} [report] heatmap: {REPORT_KEYS[k]}")
+
+
+def _from_dict(data: dict, source: str = "") -> CampaignSpec:
     where = source or "campaign"
+    if not isinstance(data, dict):
+        raise CampaignError(f"{where}: a campaign is a table")
+    for key, kind in (("base", dict), ("random", dict)):
+        if not isinstance(data.get(key, {}), kind):
+            raise CampaignError(f"{where}: [{key}] must be a table")
+    raw = data.get("grid", {})
+    if not (isinstance(raw, dict) or (isinstance(raw, list) and all(isinstance(g, dict) for g in raw))):
+        raise CampaignError(f"{where}: grid is a table of lists, or [[grid]] tables")
     unknown = set(data) - TOP_KEYS
     if unknown:
         raise CampaignError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(TOP_KEYS)}")
@@ -180,7 +216,9 @@ def from_dict(data: dict, source: str = "") -> CampaignSpec:
     rnd = dict(data.get("random", {}))
     random_n = rnd.pop("n", 0)
     random_seed = rnd.pop("seed", 0)
-    if not isinstance(random_n, int) or random_n < 0 or (rnd and random_n == 0):
+    if not isinstance(random_seed, int) or isinstance(random_seed, bool):
+        raise CampaignError(f"{where} [random]: seed must be a whole number")
+    if isinstance(random_n, bool) or not isinstance(random_n, int) or random_n < 0 or (rnd and random_n == 0):
         raise CampaignError(f"{where} [random]: n must be a whole number of draws >= 1 when axes are given")
     for k, dist in rnd.items():
         _check_input_name(f"{where} [random]", k)
@@ -193,14 +231,18 @@ def from_dict(data: dict, source: str = "") -> CampaignSpec:
         if extra:
             raise CampaignError(f"{where} [seeds]: unknown key(s) {sorted(extra)}; known: count, first")
         count, first = seeds_tab.get("count", 0), seeds_tab.get("first", 0)
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (count, first)):
+            raise CampaignError(f"{where} [seeds]: count and first must be whole numbers >= 0")
         seeds = tuple(range(first, first + count))
     else:
         raise CampaignError(f"{where}: seeds is a list of seeds or a table with count (and first)")
-    if not all(isinstance(s, int) and s >= 0 for s in seeds):
+    if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
         raise CampaignError(f"{where}: seeds must be whole numbers >= 0")
-    overlap = (set(base) & set(grid)) | (set(grid) & set(rnd)) | ({"seed"} & (set(grid) | set(rnd)) if seeds else set())
+    overlap = ((set(base) & set(grid)) | (set(grid) & set(rnd)) | (set(base) & set(rnd))
+               | ({"seed"} & (set(base) | set(grid) | set(rnd)) if seeds else set()))
     if overlap:
         raise CampaignError(f"{where}: input(s) {sorted(overlap)} given twice (base, grid, random, seeds)")
+    _check_report(where, data.get("report", {}))
     chunk = data.get("chunk")
     if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
         raise CampaignError(f"{where}: chunk must be a whole number of flights >= 1")

@@ -62,6 +62,20 @@ class ResultStore:
         self._next = 1 + max((int(p.stem.split("-")[1]) for p in self.parts.glob("part-*.parquet")), default=0)
 
     def done_keys(self) -> set[str]:
+        """The flights the table has a row for without an error (a flight that ended in an error, say a SITL pair
+        that found no free instance, is flown again by the next run; its new row replaces the old)."""
+        keys: set[str] = set()
+        for p in sorted(self.parts.glob("part-*.parquet")):
+            t = pq.read_table(p, columns=["key", "error"])
+            for key, error in zip(t.column("key").to_pylist(), t.column("error").to_pylist()):
+                if error is None:
+                    keys.add(key)
+                else:
+                    keys.discard(key)
+        return keys
+
+    def row_keys(self) -> set[str]:
+        """The flights the table has a row for, with or without an error."""
         keys: set[str] = set()
         for p in sorted(self.parts.glob("part-*.parquet")):
             keys.update(pq.read_table(p, columns=["key"]).column("key").to_pylist())
@@ -73,21 +87,28 @@ class ResultStore:
         _write_atomic(_table(rows), path)
         return path
 
-    def rows(self, keys: set[str] | None = None) -> list[dict]:
-        """Every row of every part (of ``keys`` only, if given), in the campaign's flight order (a row per key: the
-        first part that has it)."""
+    def rows(self, order: dict[str, int] | None = None) -> list[dict]:
+        """Every flight's latest row (only the flights of ``order``, key -> its place in the campaign, if given;
+        their ``index`` is then that place), in the campaign's order."""
         seen: dict[str, dict] = {}
         for p in sorted(self.parts.glob("part-*.parquet")):
             for row in pq.read_table(p).to_pylist():
-                if keys is None or row["key"] in keys:
-                    seen.setdefault(row["key"], row)
+                if order is None or row["key"] in order:
+                    seen[row["key"]] = row
+        if order is not None:
+            for key, row in seen.items():
+                row["index"] = order[key]
         return sorted(seen.values(), key=lambda r: r["index"])
 
-    def consolidate(self, keys: set[str] | None = None) -> Path:
-        """``results.parquet``: every row (of ``keys``), one table (columns that a part lacks are null there)."""
+    def consolidate(self, order: dict[str, int] | None = None) -> Path:
+        """``results.parquet``: every flight's row (of ``order``), one table (columns a part lacks are null there)."""
         path = self.dir / RESULTS
-        _write_atomic(_table(self.rows(keys)), path)
+        _write_atomic(_table(self.rows(order)), path)
         return path
+
+    def drop_results(self) -> None:
+        """The consolidated table no longer says what the campaign is (a run that changed or did not finish)."""
+        (self.dir / RESULTS).unlink(missing_ok=True)
 
 
 def read_results(path: str | Path) -> list[dict]:

@@ -100,6 +100,9 @@ class Problem:
         self.flown = 0
         default = self.fly_gains(self._preset_gains(load_preset("default")), count=False)
         nominal = default[0]
+        if nominal.get("error") or nominal.get("iae_z") is None:
+            raise ValueError(f"the robustness set's first flight, which sets the cost's scale, failed with the "
+                             f"default gains: {nominal.get('error')}")
         self.iae_ref = {a: max(nominal[f"iae_{a}"], 1e-9) for a in AXES}
         self.default_cost = self.cost(default)
 
@@ -172,7 +175,8 @@ class Problem:
             for j, f in enumerate(flights):
                 inputs = self.inputs(gains, f)
                 batch.append((flight_key(inputs), c * len(flights) + j, inputs))
-        rows = engines.fly_chunk("auto", batch)
+        size = engines.chunk_size("kernel", None, [inputs for _, _, inputs in batch[:len(flights)]])
+        rows = [row for k in range(0, len(batch), size) for row in engines.fly_chunk("auto", batch[k:k + size])]
         if count:
             self.evaluations += len(population)
             self.flown += len(batch)

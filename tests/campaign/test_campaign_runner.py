@@ -105,6 +105,8 @@ def test_a_bad_flight_is_a_row_with_its_error_not_a_failed_campaign(tmp_path):
     assert out.failed == 1
     bad = [r for r in rows if r["error"]]
     assert len(bad) == 1 and "nosuch" in bad[0]["error"] and bad[0]["iae_z"] is None
+    again = run_campaign(spec, tmp_path, workers=1, progress=False)     # a failed flight is flown again, alone
+    assert (again.skipped, again.flown, again.failed) == (1, 1, 1) and len(read_results(again.results)) == 2
 
 
 def test_the_paper_campaign_gives_the_paper_experiments_figures(tmp_path):

@@ -30,6 +30,30 @@ def spec(**kw):
     ({"engine": "gpu"}, "engine"),
     ({"grid": {"loss": [0.1, 0.1]}}, "same inputs"),
     ({"seeds": {"count": 2, "step": 1}}, "unknown key"),
+    ({"seeds": {"count": "3"}}, "whole numbers"),
+    ({"random": {"n": 2, "seed": [1], "mass_kg": {"uniform": [1, 2]}}}, "seed must be"),
+    ({"base": 5}, r"\[base\] must be a table"),
+    ({"grid": ["a"]}, "grid is a table"),
+    ({"report": "abc"}, "report"),
+    ({"report": {"by": "controller"}}, "list of names"),
+    ({"report": {"heatmap": ["loss", "iae_z"]}}, "heatmap"),
+    ({"base": {"controller": ["smc"]}}, "a string"),
+    ({"base": {"substeps": "abc"}}, "whole number"),
+    ({"base": {"substeps": 0}}, "whole number"),
+    ({"base": {"seed": -1}}, "whole number"),
+    ({"base": {"seed": True}}, "whole number"),
+    ({"base": {"preset": "bogus"}}, "preset 'bogus'"),
+    ({"base": {"vehicle.body.nosuch": 1.0}}, "unknown key"),
+    ({"base": {"gain.smc.roll.nosuch": 1.0}}, "unknown key"),
+    ({"base": {"noise": "false"}}, "true or false"),
+    ({"base": {"motor_out": 1, "motor_out_s": 30.0, "duration_s": 10}}, "within the flight"),
+    ({"base": {"motor_out": 1, "motor_factor": True}}, "motor_factor"),
+    ({"base": {"faults": 5}}, "a string"),
+    ({"base": {"mass_kg": 2.0}, "random": {"n": 2, "mass_kg": {"uniform": [1, 2]}}}, "given twice"),
+    ({"base": {"seed": 1}, "seeds": {"count": 2}}, "given twice"),
+    ({"random": {"n": 2, "seed": 1, "substeps": {"integers": [1.0, 6.0]}}}, "whole numbers"),
+    ({"random": {"n": 2, "mass_kg": {"choice": [{"a": 1}]}}}, "plain values"),
+    ({"grid": {"loss": [0, 0.0]}}, "same inputs"),
 ])
 def test_bad_campaign_files_are_refused_with_the_key(data, words):
     with pytest.raises(CampaignError, match=words):
@@ -51,6 +75,13 @@ def test_flights_are_the_grids_union_times_the_sample_times_the_seeds_in_a_fixed
     assert len(scales) == 3 and all(0.5 <= v <= 1.5 for v in scales)
     other = spec(base={"duration_s": 2}, random={"n": 3, "seed": 8, "inertia_scale": {"uniform": [0.5, 1.5]}})
     assert {f.inputs["inertia_scale"] for f in other.flights()} != scales
+
+
+def test_numbers_are_one_type_per_input_so_400_and_400_0_are_the_same_flight():
+    a = spec(base={"rate_hz": 400, "seed": 2.0}).flights()[0]
+    b = spec(base={"rate_hz": 400.0, "seed": 2}).flights()[0]
+    assert a.key == b.key and a.inputs == {"rate_hz": 400.0, "seed": 2}
+    assert isinstance(a.inputs["rate_hz"], float) and isinstance(a.inputs["seed"], int)
 
 
 def test_inputs_reach_the_flight_description():
