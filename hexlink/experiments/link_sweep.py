@@ -16,8 +16,6 @@ under 1 m/s (the fastest descent below 0.5 m) and the vehicle's own disarm.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from firmware_model.airframe import load_fc_airframe
@@ -115,27 +113,31 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> di
             "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max}
 
 
-def _cell(args):
-    return fly_cell(*args)
+CELL_METRICS = ("hold_iae", "hold_max_error_m", "reached", "landed", "touchdown_speed_mps", "success",
+                "max_altitude_m")
 
 
 def run_link_sweep(losses=(0.0, 0.1, 0.2, 0.3), delays_ms=(0.0, 10.0, 25.0, 50.0),
                    controllers=("smc", "pid"), seed: int = 0, workers: int | None = None, progress: bool = True,
                    plots_dir: str | None = None) -> dict:
-    jobs = [(c, loss, d, seed) for c in controllers for loss in losses for d in delays_ms]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs), desc="cells", unit="flight", dynamic_ncols=True)
-    cells = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for cell in pool.map(_cell, jobs):
-            cells.append(cell)
-            if bar:
-                bar.update()
-    if bar:
-        bar.close()
+    """The grid as a campaign (the shipped ``link-sweep`` campaign's flights), flown by the campaign runner."""
+    import tempfile
+
+    from hexlink.campaign.runner import run_campaign
+    from hexlink.campaign.spec import from_dict
+    from hexlink.campaign.table import ResultStore
+    spec = from_dict({"name": "link-sweep", "engine": "inprocess", "chunk": 1,
+                      "base": {"mission": "takeoff-hold-land", "seed": seed},
+                      "grid": {"controller": list(controllers), "loss": [float(v) for v in losses],
+                               "link_delay_ms": [float(v) for v in delays_ms]}})
+    with tempfile.TemporaryDirectory(prefix="hexlink-link-sweep-") as tmp:
+        run = run_campaign(spec, tmp, workers=workers, progress=progress)
+        rows = ResultStore(tmp).rows({f.key: f.index for f in spec.flights()})
+    failed = [r for r in rows if r.get("error")]
+    if run.lost_chunks or failed or len(rows) != run.flights:
+        raise RuntimeError(f"link sweep: {len(failed)} cell(s) failed ({failed[0]['error'] if failed else 'lost'})")
+    cells = [{"controller": r["controller"], "loss": r["loss"], "delay_ms": r["link_delay_ms"],
+              **{k: r[k] for k in CELL_METRICS}} for r in rows]
     out = {"losses": list(losses), "delays_ms": list(delays_ms), "controllers": list(controllers), "seed": seed,
            "cells": cells}
     if plots_dir:
