@@ -86,10 +86,14 @@ def min_stable_rate(a_over_delta: float, delay_s: float, f_max: float = MAX_RATE
         return a_over_delta / f < max_stable_gain(delay_s * f)
     if not stable(f_max):
         return math.inf
-    lo, hi = 1.0, f_max
-    if stable(lo):
-        return lo
-    for _ in range(30):
+    if stable(1.0):
+        return 1.0
+    return _lowest_stable_rate(stable, 1.0, f_max, 30)
+
+
+def _lowest_stable_rate(stable, lo: float, hi: float, steps: int) -> float:
+    """Bisection in log f between an unstable rate ``lo`` and a stable rate ``hi``: the lowest stable rate found."""
+    for _ in range(steps):
         mid = math.sqrt(lo * hi)
         if stable(mid):
             hi = mid
@@ -159,13 +163,7 @@ def pid_min_stable_rate(gains: PidAxis, b: float, f_max: float = MAX_RATE_HZ) ->
         hi = lo
     else:
         return 1.0
-    for _ in range(20):
-        mid = math.sqrt(lo * hi)
-        if stable(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return _lowest_stable_rate(stable, lo, hi, 20)
 
 
 # --- the verdicts ------------------------------------------------------------------------------------------

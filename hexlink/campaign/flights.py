@@ -19,6 +19,7 @@ from firmware_model.control.gains import PidGains, SmcGains, load_preset, load_p
 from firmware_model.reference import PAPER_STEP, Reference, parse_reference
 from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
 from hexlink.experiments.metrics import run_metrics, touchdown_speed
+from hexlink.experiments.paper import CONTROLLER_FIELDS
 from hexlink.experiments.rate import chatter_scale, steady_chatter
 from hexlink.link.config import apply_overrides
 from hexlink.link.faults import parse_faults
@@ -61,14 +62,6 @@ MISSIONS = ("takeoff-hold-land",)
 INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
-CONTROLLER_KEYS = {
-    "smc": dict(controller="smc"),
-    "smc_true_mass": dict(controller="smc"),
-    "pid": dict(controller="pid", feedforward=False),
-    "pid_ff": dict(controller="pid", feedforward=True),
-    "pid_unclipped": dict(controller="pid", feedforward=False, ideal_actuator=True),
-    "pid_ff_unclipped": dict(controller="pid", feedforward=True, ideal_actuator=True),
-}
 DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
 MOTOR_OUT_S = 5.0
@@ -189,8 +182,8 @@ def check_inputs(inputs: dict) -> None:
     if _value(inputs, "preset") not in _preset_names():
         raise ValueError(f"preset {_value(inputs, 'preset')!r}: expected one of {sorted(_preset_names())}")
     c = _value(inputs, "controller")
-    if c not in CONTROLLER_KEYS and ":" not in str(c):
-        raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_KEYS)} or package.module:Class")
+    if c not in CONTROLLER_FIELDS and ":" not in str(c):
+        raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_FIELDS)} or package.module:Class")
     if _value(inputs, "fidelity") not in ("paper", "rigid_body"):
         raise ValueError(f"fidelity {_value(inputs, 'fidelity')!r}: expected paper or rigid_body")
     for name in ("rate_hz", "duration_s", "mass_kg", "inertia_scale", "loop_delay_ms", "loss", "link_delay_ms",
@@ -262,10 +255,10 @@ def run_spec(inputs: dict) -> RunSpec:
     overrides = _family(inputs, "gain.")
     gains = None
     if overrides:
-        if key not in CONTROLLER_KEYS:
+        if key not in CONTROLLER_FIELDS:
             raise ValueError("gain.* inputs change the built-in smc and pid, not a plug-in")
         preset = apply_overrides(_preset(_value(inputs, "preset")), overrides, "gains")
-        gains = preset.smc if CONTROLLER_KEYS[key]["controller"] == "smc" else preset.pid
+        gains = preset.smc if CONTROLLER_FIELDS[key]["controller"] == "smc" else preset.pid
     dist = _value(inputs, "disturbance")
     g = vehicle.body.gravity_mps2
     rate = float(_value(inputs, "rate_hz"))
@@ -279,7 +272,7 @@ def run_spec(inputs: dict) -> RunSpec:
                    rate_hz=rate if rate > 0 else None, substeps=inputs.get("substeps"),
                    delay_s=float(inputs.get("loop_delay_ms", 0.0)) / 1e3,
                    record_every=int(inputs.get("record_every", RECORD_EVERY)))
-    spec = replace(spec, **CONTROLLER_KEYS.get(key, dict(controller=key)))
+    spec = replace(spec, **CONTROLLER_FIELDS.get(key, dict(controller=key)))
     if "motor_out" in inputs:
         failure = MotorFailure(float(inputs.get("motor_out_s", MOTOR_OUT_S)), int(inputs["motor_out"]),
                                float(inputs.get("motor_factor", 0.0)))

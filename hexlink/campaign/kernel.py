@@ -47,6 +47,7 @@ from hexlink.experiments.closed_loop import (
 from hexlink.experiments.metrics import abs_errors
 from hexlink.experiments.sensor_link import frame_sources, sensor_deliveries
 from hexlink.link import batch as link_batch
+from hexlink.link import kinematics
 from hexlink.link.batch import wrap_pi
 from sim import batch as sb
 from sim.disturbances import DisturbanceSchedule
@@ -278,18 +279,19 @@ def _fly_all(c0, c1, kcfg, fcfg, paper_p, rigid_p, ctrl_p, mix_p, ref_tab, ref_n
 
 def _refresh_stale_cache() -> None:
     """numba's cache of a compiled function checks only the function's own file, so a cached loop would keep an
-    older copy of a function it calls from another batch module. Keep a digest of all four batch modules beside
-    the cache and drop every cached batch function when any of them has changed."""
+    older copy of a function it calls from another module. Keep a digest of the batch modules and of the
+    kinematics they compile beside the cache, and drop every cached batch function when any of them has changed."""
     modules = [sys.modules[__name__], sb, fc, link_batch]
-    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
+    sources = [*modules, kinematics]
+    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in sources)).hexdigest()
     stamp = Path(_fly_all._cache._cache_path) / "kernel.batch-sources.sha256"
     try:
         if stamp.is_file() and stamp.read_text() == digest:
             return
-        for module in modules:
-            for obj in vars(module).values():
-                if isinstance(obj, Dispatcher) and obj.__module__ == module.__name__:
-                    obj._cache.flush()
+        compiled = {id(obj): obj for module in modules for obj in vars(module).values()
+                    if isinstance(obj, Dispatcher)}
+        for obj in compiled.values():
+            obj._cache.flush()
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
     except (OSError, AttributeError):   # a read-only install (numba caches elsewhere), or numba's cache API moved

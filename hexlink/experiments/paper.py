@@ -47,17 +47,20 @@ class Job:
     spec: RunSpec
 
 
+# The RunSpec fields that make each controller key (smc_true_mass: the plant's own airframe as the model, set apart).
+CONTROLLER_FIELDS = {
+    "smc": dict(controller="smc"),
+    "smc_true_mass": dict(controller="smc"),
+    "pid": dict(controller="pid", feedforward=False),
+    "pid_ff": dict(controller="pid", feedforward=True),
+    "pid_unclipped": dict(controller="pid", feedforward=False, ideal_actuator=True),
+    "pid_ff_unclipped": dict(controller="pid", feedforward=True, ideal_actuator=True),
+}
+
+
 def controller_spec(name: str, base: RunSpec) -> RunSpec:
     """The RunSpec fields that make each JSON controller key."""
-    table = {
-        "smc": dict(controller="smc"),
-        "smc_true_mass": dict(controller="smc"),
-        "pid": dict(controller="pid", feedforward=False),
-        "pid_ff": dict(controller="pid", feedforward=True),
-        "pid_unclipped": dict(controller="pid", feedforward=False, ideal_actuator=True),
-        "pid_ff_unclipped": dict(controller="pid", feedforward=True, ideal_actuator=True),
-    }
-    return replace(base, **table[name])
+    return replace(base, **CONTROLLER_FIELDS[name])
 
 
 def build_jobs(rate_hz: float | None = None, fidelity: str = "paper", duration_s: float = 20.0,
