@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from hexlink.campaign.flights import fault_spec_text, metrics_row, run_spec, step_values
@@ -55,8 +55,12 @@ def chunk_size(engine: str, given: int | None, flights: list[dict] | None = None
     size = CHUNK_SIZES[engine]
     if engine in ("kernel", "auto") and flights:
         from hexlink.campaign.flights import samples
-        longest = 1
+        longest, seen = 1, set()
         for inputs in flights:
+            length = tuple(inputs.get(name) for name in ("duration_s", "rate_hz", "substeps", "record_every"))
+            if length in seen:                # the traces' length depends on these alone: one flight of each
+                continue
+            seen.add(length)
             try:
                 longest = max(longest, samples(run_spec(inputs)))
             except Exception:             # noqa: BLE001 - a flight that cannot be built fails in its own row
@@ -191,23 +195,21 @@ def _scenario_row(flight) -> dict:
 
 
 # --- SITL -----------------------------------------------------------------------------------------------------
-def _body_overrides(changed, nominal) -> tuple[str, ...]:
-    out = []
-    for name in ("mass_kg", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "gravity_mps2"):
-        v, n = getattr(changed.body, name), getattr(nominal.body, name)
-        if v != n:
-            out.append(f"body.{name}={v!r}")
-    if replace(changed, body=nominal.body) != nominal:
-        raise ValueError("the sitl engine passes only body parameters (mass, inertia, gravity) to the processes")
-    return tuple(out)
+LINK_INPUTS = ("faults", "loss", "link_delay_ms", "jitter_ms")
 
 
-def sitl_options(inputs: dict, log_dir: Path):
-    """The pair's options for a campaign flight (an instance claimed when it starts)."""
+def sitl_spec(inputs: dict) -> RunSpec:
+    """A SITL flight's description without its link faults (the relay flies those, not the in-process loop)."""
+    return run_spec({k: v for k, v in inputs.items() if k not in LINK_INPUTS})
+
+
+def sitl_options(inputs: dict, spec: RunSpec, log_dir: Path):
+    """The pair's options for a campaign flight (an instance claimed when it starts); ``spec`` is its ``sitl_spec``."""
     from firmware_model.airframe import load_fc_airframe
+    from hexlink.experiments.sitl_paper import body_overrides
     from hexlink.launcher import PairOptions
+    from hexlink.link.config import dump_toml
     from sim.params import load_vehicle
-    spec = run_spec({k: v for k, v in inputs.items() if k not in ("faults", "loss", "link_delay_ms", "jitter_ms")})
     if spec.rate_hz is None:
         raise ValueError("the sitl engine flies a sampled controller: rate_hz > 0")
     if spec.gains:
@@ -224,14 +226,13 @@ def sitl_options(inputs: dict, log_dir: Path):
         if dist in ("jump", "load", "loss"):
             raise ValueError("the sitl engine flies a motor failure or a paper disturbance, not both")
         disturbances = log_dir / "motors.toml"
-        disturbances.write_text("motors = [" + ", ".join(f"{{t_start_s = {m.t_start_s!r}, motor = {m.motor}, factor = "
-                                                          f"{m.factor!r}}}" for m in spec.disturbance.motors) + "]\n")
+        disturbances.write_text(dump_toml({"motors": [asdict(m) for m in spec.disturbance.motors]}))
     return PairOptions.of(disturbances=str(disturbances) if disturbances else None,
         instance=None, clock="lockstep", speedup=0.0, rate=spec.rate_hz, physics_substeps=spec.resolved_substeps(),
         controller=spec.controller, preset=spec.preset, feedforward=spec.feedforward,
         reference=str(inputs.get("reference", "paper")), duration=spec.duration_s, log_dir=str(log_dir),
-        plant=spec.fidelity, vehicle_set=_body_overrides(spec.vehicle, load_vehicle()),
-        airframe_set=_body_overrides(spec.model, load_fc_airframe()),
+        plant=spec.fidelity, vehicle_set=body_overrides(spec.vehicle, load_vehicle()),
+        airframe_set=body_overrides(spec.model, load_fc_airframe()),
         paper_disturbance=dist if dist in ("jump", "load", "loss") else None,
         disturbance_time=float(inputs.get("disturbance_time_s", 10.0)), noise=spec.noise is not None,
         seed=int(inputs.get("seed", 0)), faults=fault_spec_text(inputs))
@@ -243,24 +244,27 @@ def _sitl_row(key: str, index: int, inputs: dict) -> dict:
     t0 = time.perf_counter()
     try:
         with tempfile.TemporaryDirectory(prefix="hexlink-campaign-") as tmp:
-            opts: PairOptions = sitl_options(inputs, Path(tmp))
+            spec = sitl_spec(inputs)
+            opts: PairOptions = sitl_options(inputs, spec, Path(tmp))
             done = fly(opts, timeout_s=max(120.0, 20.0 * opts.sim.duration), instance_start=SITL_INSTANCE_START)
-            row = {**_base(flight, "sitl"), **_sitl_metrics(inputs, done), "error": None}
+            row = {**_base(flight, "sitl"), **_sitl_metrics(inputs, spec, done), "error": None}
     except Exception as e:               # noqa: BLE001 - recorded as the flight's error
         row = _error_row(flight, "sitl", f"{type(e).__name__}: {e}")
     row["wall_s"] = time.perf_counter() - t0
     return row
 
 
-def _sitl_metrics(inputs: dict, flight) -> dict:
+def _sitl_metrics(inputs: dict, spec: RunSpec, flight) -> dict:
     """IAE and the step metrics from the simulator's state log; the link's statistics from its summary."""
     import numpy as np
+
+    from hexlink.experiments.closed_loop import LIFT_OFF_M
+    from hexlink.link.logs import STATE_COLUMNS
     states = flight.states
-    spec = run_spec({k: v for k, v in inputs.items() if k not in ("faults", "loss", "link_delay_ms", "jitter_ms")})
     ref = step_values(spec.reference)
     row: dict = {}
     t = states[:, 0]
-    columns = {"z": 3, "roll": 7, "pitch": 8, "yaw": 9}     # t, x, y, z, vx, vy, vz, roll, pitch, yaw, ...
+    columns = {axis: STATE_COLUMNS.index(axis) for axis in AXES}
     dist = inputs.get("disturbance", "none")
     t_end = float(inputs.get("disturbance_time_s", 10.0)) if dist in ("jump", "load", "loss") else None
     for axis in AXES:
@@ -269,11 +273,13 @@ def _sitl_metrics(inputs: dict, flight) -> dict:
         row[f"settling_{axis}_s"] = m["settling_time_s"]
         row[f"overshoot_{axis}_pct"] = m["overshoot_pct"]
         row[f"sse_{axis}"] = m["steady_state_error"]
-    row["final_error_z_m"] = float(ref["z"] - states[-1, 3])
+    z = states[:, columns["z"]]
+    row["final_error_z_m"] = float(ref["z"] - z[-1])
     if "motor_out" in inputs:
         from hexlink.campaign.flights import MOTOR_OUT_S, motor_out_metrics
-        row.update(motor_out_metrics(t, states[:, [3, 7, 8, 9]], float(inputs.get("motor_out_s", MOTOR_OUT_S))))
-    row["lifted_off"] = bool(np.any(states[:, 3] > 0.05))
+        truth = states[:, [columns[axis] for axis in AXES]]          # z, roll, pitch, yaw as the in-process traces
+        row.update(motor_out_metrics(t, truth, float(inputs.get("motor_out_s", MOTOR_OUT_S))))
+    row["lifted_off"] = bool(np.any(z > LIFT_OFF_M))
     sim = flight.summary.get("sim", {})
     for name in ("ticks", "dropped_frames", "resends"):
         v = sim.get(name)

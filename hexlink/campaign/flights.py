@@ -21,7 +21,7 @@ from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
 from hexlink.experiments.metrics import run_metrics, touchdown_speed
 from hexlink.experiments.paper import CONTROLLER_FIELDS
 from hexlink.experiments.rate import chatter_scale, steady_chatter
-from hexlink.link.config import apply_overrides
+from hexlink.link.config import apply_overrides, toml_value
 from hexlink.link.faults import parse_faults
 from sim.disturbances import MotorFailure, paper_disturbance
 from sim.noise import NoiseSpec
@@ -113,15 +113,7 @@ def _reference(text: str) -> Reference:
 
 
 def _family(inputs: dict, prefix: str) -> list[str]:
-    return [f"{k[len(prefix):]}={_toml(v)}" for k, v in sorted(inputs.items()) if k.startswith(prefix)]
-
-
-def _toml(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return repr(v)
+    return [f"{k[len(prefix):]}={toml_value(v)}" for k, v in sorted(inputs.items()) if k.startswith(prefix)]
 
 
 def fault_spec_text(inputs: dict) -> str | None:

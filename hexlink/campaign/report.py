@@ -43,8 +43,11 @@ def summary_table(rows: list[dict], spec: CampaignSpec) -> str:
     ``[report] table`` (default the four IAEs) the median and the 90th percentile; a yes/no metric is the share of
     yes."""
     by = list(spec.report.get("by", ["controller"]))
-    default = IAE if any(r.get("iae_z") is not None for r in rows) else ("passed", "failsafes", "hold_iae")
-    metrics = [m for m in spec.report.get("table", default) if "table" in spec.report or any(m in r for r in rows)]
+    if "table" in spec.report:
+        metrics = list(spec.report["table"])
+    else:                                 # the IAEs, or what a mission or scenario flight's row has instead
+        default = IAE if any(r.get("iae_z") is not None for r in rows) else ("passed", "failsafes", "hold_iae")
+        metrics = [m for m in default if any(m in r for r in rows)]
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
         groups[tuple(r.get(k, spec.base.get(k, "smc" if k == "controller" else None)) for k in by)].append(r)

@@ -123,18 +123,16 @@ def run_jobs(jobs: list[Job], workers: int | None = None, progress: bool = True)
             bar.update(len(idx))
     rest = [i for i in range(len(jobs)) if i not in done]
     workers = workers or min(max(1, len(rest)), os.cpu_count() or 1)
-    if workers <= 1 or len(rest) <= 1:
-        results = map(_execute, (jobs[i] for i in rest))
-    else:
-        pool = ProcessPoolExecutor(max_workers=workers)
-        results = pool.map(_execute, (jobs[i] for i in rest), chunksize=1)
+    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 and len(rest) > 1 else None
     try:
+        todo = (jobs[i] for i in rest)
+        results = pool.map(_execute, todo, chunksize=1) if pool else map(_execute, todo)
         for i, item in zip(rest, results):
             done[i] = item
             if bar:
                 bar.update()
     finally:
-        if workers > 1 and len(rest) > 1:
+        if pool:
             pool.shutdown()
     if bar:
         bar.close()

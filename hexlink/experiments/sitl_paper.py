@@ -32,7 +32,8 @@ from sim.params import VehicleParams, load_vehicle
 FIRST_INSTANCE = 60          # experiments fly as instances 60, 61, ... (ports 9602 ...), away from the default 0
 
 
-def _body_overrides(vehicle: Airframe | None, nominal: Airframe) -> tuple[str, ...]:
+def body_overrides(vehicle: Airframe | None, nominal: Airframe) -> tuple[str, ...]:
+    """``--set``/``--airframe-set`` arguments that make ``nominal`` into ``vehicle`` (body parameters only)."""
     if vehicle is None:
         return ()
     out = []
@@ -53,8 +54,8 @@ def pair_options(job: Job, instance: int, log_dir: Path) -> PairOptions:
         instance=instance, clock="lockstep", speedup=0.0, rate=s.rate_hz,
         physics_substeps=s.resolved_substeps(), controller=s.controller, preset=s.preset,
         feedforward=s.feedforward, reference="paper", duration=s.duration_s, log_dir=str(log_dir),
-        plant=s.fidelity, vehicle_set=_body_overrides(s.vehicle, nominal),
-        airframe_set=_body_overrides(s.model.airframe() if s.model else None, load_fc_airframe()),
+        plant=s.fidelity, vehicle_set=body_overrides(s.vehicle, nominal),
+        airframe_set=body_overrides(s.model.airframe() if s.model else None, load_fc_airframe()),
         paper_disturbance=dist if dist in ("jump", "load", "loss") else None,
         disturbance_time=DISTURBANCE_TIME_S, noise=dist == "noise", seed=s.noise.seed if s.noise else 0)
 

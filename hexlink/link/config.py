@@ -120,3 +120,32 @@ def apply_overrides(obj: T, overrides: list[str], where: str = "") -> T:
             raise ConfigError(f"override {text!r}: unknown key {path[-1]!r}; known: {sorted(node)}")
         node[path[-1]] = value
     return from_dict(type(obj), data, where or type(obj).__name__)
+
+
+def dump_toml(table: dict, prefix: str = "") -> str:
+    """A table of numbers, strings, lists, tables and arrays of tables written as TOML (a disturbance file)."""
+    lines, subtables = [], []
+    for k, v in table.items():
+        if isinstance(v, dict):
+            subtables.append((f"{prefix}{k}", v, False))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            subtables += [(f"{prefix}{k}", x, True) for x in v]
+        else:
+            lines.append(f"{k} = {toml_value(v)}")
+    for name, sub, array in subtables:
+        lines.append(f"\n[[{name}]]" if array else f"\n[{name}]")
+        lines.append(dump_toml(sub, f"{name}.").rstrip("\n"))
+    return "\n".join(lines) + "\n"
+
+
+def toml_value(v) -> str:
+    """One value in TOML syntax (what ``parse_override`` reads back)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")

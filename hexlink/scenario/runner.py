@@ -22,6 +22,7 @@ from pymavlink import mavutil
 
 from hexlink.client import ClientError, Vehicle
 from hexlink.launcher import LaunchError, Pair
+from hexlink.link.config import dump_toml
 from hexlink.link.endpoints import Instance
 from hexlink.scenario.expectations import Check, judge
 from hexlink.scenario.spec import Scenario, Step
@@ -250,31 +251,3 @@ def run_many(scenarios: list[Scenario], workers: int = 1, instance_start: int | 
 
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:60]
-
-
-def dump_toml(table: dict, prefix: str = "") -> str:
-    """A disturbance table (numbers, lists of numbers, tables, arrays of tables) written back as TOML."""
-    lines, subtables = [], []
-    for k, v in table.items():
-        if isinstance(v, dict):
-            subtables.append((f"{prefix}{k}", v, False))
-        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-            subtables += [(f"{prefix}{k}", x, True) for x in v]
-        else:
-            lines.append(f"{k} = {_value(v)}")
-    for name, sub, array in subtables:
-        lines.append(f"\n[[{name}]]" if array else f"\n[{name}]")
-        lines.append(dump_toml(sub, f"{name}.").rstrip("\n"))
-    return "\n".join(lines) + "\n"
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as TOML")
