@@ -154,12 +154,6 @@ def disturbance_at(t, forces, n_forces, thrust, n_thrust, wind):
 # --- the rigid body ----------------------------------------------------------------------------------------------
 
 @njit(cache=True, fastmath=False)
-def rigid_initial_state(x):
-    x[:] = 0.0
-    x[6] = 1.0
-
-
-@njit(cache=True, fastmath=False)
 def rigid_command(w2, P, out):
     """``RigidBodyPlant.command``: rotor speed targets limited to [omega_min, omega_max]."""
     lo, hi = P[R_WMIN], P[R_WMAX]

@@ -15,20 +15,10 @@ from pathlib import Path
 from hexlink.campaign.spec import CampaignSpec
 
 IAE = ("iae_z", "iae_roll", "iae_pitch", "iae_yaw")
-NOT_INPUTS = {"key", "index", "engine", "error", "wall_s"}
 
 
 def _finite(values) -> list[float]:
     return [float(v) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
-
-
-def metric_columns(rows: list[dict], inputs: set[str]) -> list[str]:
-    cols: list[str] = []
-    for r in rows:
-        for k in r:
-            if k not in cols and k not in inputs and k not in NOT_INPUTS:
-                cols.append(k)
-    return cols
 
 
 def input_columns(spec: CampaignSpec) -> set[str]:

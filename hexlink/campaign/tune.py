@@ -58,9 +58,6 @@ class TuneResult:
     held_out: dict[str, dict] = field(default_factory=dict)     # gain set name -> {cost, iae medians, ...}
     robust_costs: dict[str, float] = field(default_factory=dict)  # gain set name -> cost over the robustness set
 
-    def gain_inputs(self) -> dict[str, float]:
-        return {f"gain.{self.controller}.{axis}.{k}": v for axis, g in self.gains.items() for k, v in g.items()}
-
 
 def _flights(spec: CampaignSpec) -> list[dict]:
     return [f.inputs for f in spec.flights()]
