@@ -1,6 +1,6 @@
 """The flight controller's per-frame core, transport-free: sensor frame in, six PWMs out.
 
-The controller process, the in-process experiments (``hexlink.experiments.closed_loop`` in wire mode)
+The controller process, the in-process experiments (``hexlink.flight.closed_loop`` in wire mode)
 and the tests run this same object, so a SITL flight and an in-process flight compute identical numbers.
 """
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from firmware_model.control.controllers import Setpoint
 
@@ -28,6 +29,27 @@ class ReferenceError(ValueError):
     pass
 
 
+def segment_index(starts, n: int, t_s: float) -> int:
+    """The segment in force at ``t_s``: the last of the first ``n`` start times at or before it (the first if none
+    is)."""
+    idx = 0
+    for k in range(n):
+        if t_s >= starts[k]:
+            idx = k
+        else:
+            break
+    return idx
+
+
+class ReferenceTable(NamedTuple):
+    """A schedule as numbers: the segments' start times and setpoints (``Setpoint``'s fields in order), and how many
+    there are (the batch kernel pads the tables of many vehicles to one length)."""
+
+    starts: tuple[float, ...]
+    setpoints: tuple[tuple[float, ...], ...]
+    n: int
+
+
 @dataclass(frozen=True)
 class Reference:
     segments: tuple[tuple[float, Setpoint], ...]    # (start time [s], setpoint), sorted by time
@@ -36,15 +58,14 @@ class Reference:
     def constant(cls, sp: Setpoint) -> Reference:
         return cls(((0.0, sp),))
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "starts", tuple(start for start, _ in self.segments))
+
     def at(self, t_s: float) -> Setpoint:
-        segs = self.segments
-        sp = segs[0][1]
-        for start, s in segs:
-            if t_s >= start:
-                sp = s
-            else:
-                break
-        return sp
+        return self.segments[segment_index(self.starts, len(self.starts), t_s)][1]
+
+    def table(self) -> ReferenceTable:
+        return ReferenceTable(self.starts, tuple(tuple(sp) for _, sp in self.segments), len(self.segments))
 
     def describe(self) -> str:
         parts = []

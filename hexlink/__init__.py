@@ -8,10 +8,10 @@ The path of one controller tick, and where each part lives:
 
     ground stations (MAVProxy, QGroundControl, MAVSDK, pymavlink)  <-->  firmware_model.gcs
 
-Layers, imports pointing down only (import-linter checks them in the test command):
-- top, this package: the launcher (``launcher``, ``hexlink sitl``), the command (``cli``), the fault-injecting
-  relay (``relay``), the ground-station client and its commands (``client``, ``gcs_cli``), ``demo``,
-  ``report``, the experiments (``experiments``) and the benchmarks (``bench``);
+Layers, imports pointing down only (import-linter checks them in the test command; docs/architecture.md):
+- top, this package, itself in layers: the command (``cli``); the applications (``bench``, ``experiments``,
+  ``demo``, ``testing``); campaigns (``campaign``); scenario files (``scenario``); the process pairs and the
+  ground-station client (``sitl``, ``gcs``); flight in-process (``flight``);
 - middle: ``sim`` and ``firmware_model``, two programs that never import each other;
 - bottom: ``hexlink.link``, the link and what both sides share.
 """

@@ -5,10 +5,37 @@ options classes."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
+from firmware_model import process as fc_process
+from firmware_model.control.loader import PluginError, is_plugin_spec, load_class
 from firmware_model.options import FcOptions
+from hexlink.bench.ardupilot import bench_ardupilot
+from hexlink.bench.campaign import bench_campaign
+from hexlink.bench.headless import bench_sim
+from hexlink.bench.kernel import bench_kernel
+from hexlink.bench.lockstep import bench_lockstep
+from hexlink.bench.realtime import bench_realtime
+from hexlink.bench.scenarios import bench_scenarios
+from hexlink.campaign.command import add_parser as add_campaign_parser
+from hexlink.campaign.command import add_tune_parser
+from hexlink.demo import run_demo
+from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
+from hexlink.experiments.paper import format_report, run_paper
+from hexlink.experiments.rate import format_rate_report, run_rate_study
+from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
+from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
+from hexlink.gcs.commands import add_client_commands, run_client_command
+from hexlink.link.logs import write_json
 from hexlink.link.options import add_options, options_or_usage
+from hexlink.scenario.command import add_parser as add_scenario_parser
+from hexlink.sitl import relay
+from hexlink.sitl.launcher import run_sitl
+from hexlink.sitl.options import PAIR_MANAGED, PairOptions
+from hexlink.sitl.report import run_report
+from hexlink.testing import check_fc
+from sim import process as sim_process
 from sim.options import SimOptions
 
 
@@ -34,7 +61,6 @@ def _floats(text: str, what: str) -> list[float]:
 
 def _write_json(path: str | None, out: dict) -> None:
     if path:
-        from hexlink.link.logs import write_json
         write_json(path, out)
         print(f"JSON written to {path}")
 
@@ -42,17 +68,14 @@ def _write_json(path: str | None, out: dict) -> None:
 # --- the processes -----------------------------------------------------------------------------------------
 
 def _run_sim(args) -> int:
-    from sim.process import run
-    return run(options_or_usage(SimOptions, args.parser, args))
+    return sim_process.run(options_or_usage(SimOptions, args.parser, args))
 
 
 def _run_fc(args) -> int:
-    from firmware_model.process import run
-    return run(options_or_usage(FcOptions, args.parser, args))
+    return fc_process.run(options_or_usage(FcOptions, args.parser, args))
 
 
 def _run_sitl(args) -> int:
-    from hexlink.launcher import PairOptions, run_sitl
     try:
         opts = PairOptions.from_args(args)
     except ValueError as exc:
@@ -61,13 +84,10 @@ def _run_sitl(args) -> int:
 
 
 def _run_relay(args) -> int:
-    from hexlink.relay import run
-    return run(args)
+    return relay.run(args)
 
 
 def _add_processes(sub) -> None:
-    from hexlink.launcher import PAIR_MANAGED, PairOptions
-    from hexlink.relay import add_relay_arguments
     p = sub.add_parser("sitl", help="start the simulator and the flight controller as two processes",
                        description="Start the SITL pair (simulator + flight controller over MAVLink/UDP on "
                                    "127.0.0.1). Prints a line containing 'ready' once both talk; Ctrl-C stops both. "
@@ -83,19 +103,17 @@ def _add_processes(sub) -> None:
     add_options(p, FcOptions)
     p.set_defaults(func=_run_fc, parser=p)
     p = sub.add_parser("relay", help="a fault-injecting MAVLink/UDP relay between two endpoints")
-    add_relay_arguments(p)
+    relay.add_relay_arguments(p)
     p.set_defaults(func=_run_relay)
 
 
 # --- flying ------------------------------------------------------------------------------------------------
 
 def _run_demo(args) -> int:
-    from hexlink.demo import run_demo
     return run_demo(out_dir=args.out, controller=args.controller, speedup=args.speedup, instance=args.instance)
 
 
 def _run_report(args) -> int:
-    from hexlink.report import run_report
     try:
         print(run_report(args.flight_dir, args.plots, args.json))
     except FileNotFoundError as exc:
@@ -123,7 +141,6 @@ def _speedup(value: str) -> float:
 
 
 def _add_flying(sub) -> None:
-    from hexlink.gcs_cli import add_client_commands, run_client_command
     demo = sub.add_parser("demo", help="start the pair and fly takeoff, hold, move, land through the GCS link")
     demo.add_argument("--controller", default="smc", type=_controller,
                       help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
@@ -144,14 +161,12 @@ def _add_flying(sub) -> None:
 
 def _run_paper(args) -> int:
     if args.via == "sitl":
-        from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
         out = run_paper_via_sitl(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration,
                                  preset=args.preset, groups=tuple(args.only) if args.only else ("tables",),
                                  workers=args.workers, progress=not args.no_progress, keep_logs=args.keep_logs)
         print(format_sitl_report(out))
         _write_json(args.json, out)
         return 0
-    from hexlink.experiments.paper import format_report, run_paper
     groups = tuple(args.only) if args.only else ("tables", "mass", "inertia")
     out = run_paper(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration, preset=args.preset,
                     json_path=args.json, plots_dir=args.plots, workers=args.workers,
@@ -165,8 +180,6 @@ def _run_paper(args) -> int:
 
 
 def _run_link_sweep(args) -> int:
-    from firmware_model.control.loader import PluginError, is_plugin_spec, load_class
-    from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
     try:
         controllers = tuple(_controller(c.strip()) for c in args.controllers.split(",") if c.strip())
         for c in controllers:
@@ -186,7 +199,6 @@ def _run_link_sweep(args) -> int:
 
 
 def _run_rate(args) -> int:
-    from hexlink.experiments.rate import format_rate_report, run_rate_study
     presets = tuple(args.preset) if args.preset else ("paper", "default")
     out = run_rate_study(rates_hz=_floats(args.rates, "--rates"),
                          delays_s=[d / 1000.0 for d in _floats(args.delays_ms, "--delays-ms")],
@@ -206,9 +218,7 @@ def _names(text: str, known: tuple[str, ...], what: str) -> tuple[str, ...]:
 
 
 def _run_vs_ardupilot(args) -> int:
-    import os
 
-    from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
     scenarios = _names(args.scenarios, SCENARIOS, "--scenarios")
     controllers = _names(args.controllers, CONTROLLERS, "--controllers")
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
@@ -297,34 +307,28 @@ def _add_experiment(sub) -> None:
 # --- benchmarks --------------------------------------------------------------------------------------------
 
 def _run_bench_sim(args) -> int:
-    from hexlink.bench.headless import bench_sim
     print(bench_sim(seconds=args.seconds, repeat=args.repeat, profile=args.profile, controller=args.controller))
     return 0
 
 
 def _run_bench_kernel(args) -> int:
-    from hexlink.bench.kernel import bench_kernel
     print(bench_kernel(repeat=args.repeat, profile=args.profile))
     return 0
 
 
 def _run_bench_lockstep(args) -> int:
-    from hexlink.bench.lockstep import bench_lockstep
     print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile,
                          controller=args.controller))
     return 0
 
 
 def _run_bench_realtime(args) -> int:
-    from hexlink.bench.realtime import bench_realtime
     print(bench_realtime(seconds=args.seconds, profile=args.profile, controller=args.controller))
     return 0
 
 
 def _run_bench_ardupilot(args) -> int:
-    import os
 
-    from hexlink.bench.ardupilot import bench_ardupilot
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if not binary:
         print("hexlink bench ardupilot: needs --ardupilot-bin PATH or HEXLINK_ARDUCOPTER (build one with "
@@ -382,13 +386,11 @@ def _add_bench(sub) -> None:
 
 
 def _run_bench_campaign(args) -> int:
-    from hexlink.bench.campaign import bench_campaign
     print(bench_campaign(args.seconds, args.workers, not args.no_sitl, not args.no_dask))
     return 0
 
 
 def _run_bench_scenarios(args) -> int:
-    from hexlink.bench.scenarios import bench_scenarios
     print(bench_scenarios(args.instance))
     return 0
 
@@ -401,13 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flying(sub)
     _add_experiment(sub)
     _add_bench(sub)
-    from hexlink.scenario.command import add_parser as add_scenario_parser
     add_scenario_parser(sub)
-    from hexlink.campaign.command import add_parser as add_campaign_parser
-    from hexlink.campaign.command import add_tune_parser
     add_campaign_parser(sub)
     add_tune_parser(sub)
-    from hexlink import check_fc
     p = sub.add_parser("check-fc", help="check a flight-controller process against the sim-link contract",
                        description=check_fc.__doc__.split("\n\n")[0])
     check_fc.add_arguments(p)

@@ -13,10 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hexlink.client import ClientError, Vehicle, default_url
-from hexlink.launcher import LaunchError, Pair, PairOptions
+from hexlink.flight.plots import pyplot, save_figure
+from hexlink.gcs.client import ClientError, Vehicle, default_url
 from hexlink.link.endpoints import Instance
 from hexlink.link.logs import write_json
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.processes import LaunchError
 
 TAKEOFF_ALT_M = 5.0
 MOVE_NORTH_M = 5.0
@@ -132,9 +135,8 @@ def _summary(flight, steps: dict, gcs_rx: int, gcs_rate: float) -> dict:
 
 
 def _plots(states: np.ndarray, out: Path) -> list[str]:
-    from hexlink.experiments.plots import plt, save_figure
     t, x, y, z = states[:, 0], states[:, 1], states[:, 2], states[:, 3]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = pyplot().subplots(1, 2, figsize=(11, 4))
     axes[0].plot(t, z, label="altitude (up)")
     axes[0].plot(t, x, label="north")
     axes[0].plot(t, -y, label="east")

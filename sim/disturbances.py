@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -91,25 +92,85 @@ class DisturbanceSpec:
         return from_dict(cls, data, "disturbances")
 
 
+class DisturbanceTable(NamedTuple):
+    """A schedule's forces, thrust factors and wind as a typed record of numbers: what ``disturbance_at`` reads (the
+    batch kernel pads the event tables of many vehicles to one length; ``n_forces`` and ``n_thrust`` say how many
+    rows count)."""
+
+    constant: bool                                   # no force, thrust or gust event: the same tuple at any t
+    forces: tuple[tuple[float, ...], ...]            # rows t_start, t_end, force (3), torque (3)
+    n_forces: int
+    thrust: tuple[tuple[float, ...], ...]            # rows t_start, t_end, factor
+    n_thrust: int
+    wind: tuple[float, float, float]                 # steady wind [m/s]
+    gust: bool
+    gust_amplitude: tuple[float, float, float]       # [m/s]
+    gust_omega: float                                # [rad/s]
+    gust_phases: tuple[tuple[float, float], ...]     # per axis, the phases of its two sines [rad]
+
+    @classmethod
+    def of(cls, spec: DisturbanceSpec) -> DisturbanceTable:
+        w = spec.wind
+        steady = tuple(float(v) for v in w.steady_mps) if w else (0.0, 0.0, 0.0)
+        gust = bool(w and any(a != 0.0 for a in w.gust_amplitude_mps))
+        amplitude, omega, phases = (0.0, 0.0, 0.0), 0.0, ((0.0, 0.0),) * 3
+        if gust:
+            if w.gust_period_s <= 0:
+                raise ConfigError("wind.gust_period_s must be positive")
+            rows = np.random.default_rng(w.seed).uniform(0.0, 2.0 * math.pi, size=(3, 2))
+            amplitude, omega = tuple(float(v) for v in w.gust_amplitude_mps), 2.0 * math.pi / w.gust_period_s
+            phases = tuple((float(a), float(b)) for a, b in rows)
+        forces = tuple((ev.t_start_s, ev.t_end_s, *ev.force_N, *ev.torque_Nm) for ev in spec.forces)
+        thrust = tuple((ev.t_start_s, ev.t_end_s, ev.factor) for ev in spec.thrust)
+        return cls(not (forces or thrust or gust), forces, len(forces), thrust, len(thrust), steady, gust, amplitude,
+                   omega, phases)
+
+
+def disturbance_at(D: DisturbanceTable, t: float) -> tuple[float, ...]:
+    """(Fx, Fy, Fz, tau_x, tau_y, tau_z, thrust_scale, wind_x, wind_y, wind_z) at time t (module docstring)."""
+    wx, wy, wz = D.wind[0], D.wind[1], D.wind[2]
+    if D.constant:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, wx, wy, wz)
+    fx = fy = fz = tx = ty = tz = 0.0
+    for k in range(D.n_forces):
+        ev = D.forces[k]
+        if ev[0] <= t < ev[1]:
+            fx += ev[2]
+            fy += ev[3]
+            fz += ev[4]
+            tx += ev[5]
+            ty += ev[6]
+            tz += ev[7]
+    scale = 1.0
+    for k in range(D.n_thrust):
+        ev = D.thrust[k]
+        if ev[0] <= t < ev[1]:
+            scale *= ev[2]
+    if D.gust:
+        a, omega, ph = D.gust_amplitude, D.gust_omega, D.gust_phases
+        wx += a[0] * (0.6 * math.sin(omega * t + ph[0][0]) + 0.4 * math.sin(2.7 * omega * t + ph[0][1]))
+        wy += a[1] * (0.6 * math.sin(omega * t + ph[1][0]) + 0.4 * math.sin(2.7 * omega * t + ph[1][1]))
+        wz += a[2] * (0.6 * math.sin(omega * t + ph[2][0]) + 0.4 * math.sin(2.7 * omega * t + ph[2][1]))
+    return (fx, fy, fz, tx, ty, tz, scale, wx, wy, wz)
+
+
 @dataclass
 class DisturbanceSchedule:
+    """A spec in time: ``at(t)`` (``disturbance_at`` on its table), the state jumps each returned once when due, and
+    what each motor makes of its command (``motor_health``)."""
+
     spec: DisturbanceSpec = field(default_factory=DisturbanceSpec)
 
     def __post_init__(self) -> None:
-        w = self.spec.wind
-        self._wind_steady = w.steady_mps if w else (0.0, 0.0, 0.0)
-        self._gust = None
-        if w and any(a != 0.0 for a in w.gust_amplitude_mps):
-            if w.gust_period_s <= 0:
-                raise ConfigError("wind.gust_period_s must be positive")
-            phases = np.random.default_rng(w.seed).uniform(0.0, 2.0 * math.pi, size=(3, 2))
-            self._gust = (w.gust_amplitude_mps, 2.0 * math.pi / w.gust_period_s,
-                          [tuple(float(v) for v in row) for row in phases])
-        self._constant = not (self.spec.forces or self.spec.thrust or self._gust)
+        self.table = DisturbanceTable.of(self.spec)
         self._pending_jumps = sorted(self.spec.jumps, key=lambda j: j.t_s)
-        ws = self._wind_steady
-        self._base = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, ws[0], ws[1], ws[2])
         self.motor_events = tuple(sorted({m.t_start_s for m in self.spec.motors}))
+        # a constant schedule is one tuple at any time: made once, for the hot path
+        self._base = disturbance_at(self.table, 0.0) if self.table.constant else None
+
+    def at(self, t: float) -> tuple[float, ...]:
+        base = self._base
+        return base if base is not None else disturbance_at(self.table, t)
 
     def motor_health(self, t: float) -> tuple[float, ...] | None:
         """What each motor makes of its thrust command at t (None while every motor is whole)."""
@@ -121,40 +182,7 @@ class DisturbanceSchedule:
 
     @property
     def constant(self) -> bool:
-        return self._constant
-
-    @property
-    def wind_steady(self) -> tuple[float, float, float]:
-        return self._wind_steady
-
-    @property
-    def gust(self) -> tuple[tuple[float, float, float], float, list[tuple[float, float]]] | None:
-        """(amplitudes, angular frequency, phases per axis) of the gusts, None without gusts."""
-        return self._gust
-
-    def at(self, t: float) -> tuple[float, ...]:
-        if self._constant:
-            return self._base
-        fx = fy = fz = tx = ty = tz = 0.0
-        for ev in self.spec.forces:
-            if ev.t_start_s <= t < ev.t_end_s:
-                fx += ev.force_N[0]
-                fy += ev.force_N[1]
-                fz += ev.force_N[2]
-                tx += ev.torque_Nm[0]
-                ty += ev.torque_Nm[1]
-                tz += ev.torque_Nm[2]
-        scale = 1.0
-        for ev in self.spec.thrust:
-            if ev.t_start_s <= t < ev.t_end_s:
-                scale *= ev.factor
-        wx, wy, wz = self._wind_steady
-        if self._gust is not None:
-            amp, omega, phases = self._gust
-            wx += amp[0] * (0.6 * math.sin(omega * t + phases[0][0]) + 0.4 * math.sin(2.7 * omega * t + phases[0][1]))
-            wy += amp[1] * (0.6 * math.sin(omega * t + phases[1][0]) + 0.4 * math.sin(2.7 * omega * t + phases[1][1]))
-            wz += amp[2] * (0.6 * math.sin(omega * t + phases[2][0]) + 0.4 * math.sin(2.7 * omega * t + phases[2][1]))
-        return (fx, fy, fz, tx, ty, tz, scale, wx, wy, wz)
+        return self.table.constant
 
     def jumps_due(self, t: float) -> list[StateJump]:
         """Jumps with time <= t that have not been applied yet (each is returned once)."""

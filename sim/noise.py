@@ -22,6 +22,13 @@ class NoiseSpec:
             raise ValueError("noise needs 12 non-negative standard deviations")
 
 
+def add_noise(frame, draw) -> tuple[float, ...]:
+    """A sensor frame with one draw of noise added, element by element (12 of each)."""
+    return (frame[0] + draw[0], frame[1] + draw[1], frame[2] + draw[2], frame[3] + draw[3], frame[4] + draw[4],
+            frame[5] + draw[5], frame[6] + draw[6], frame[7] + draw[7], frame[8] + draw[8], frame[9] + draw[9],
+            frame[10] + draw[10], frame[11] + draw[11])
+
+
 class SensorNoise:
     """Draw k is always the same for a given seed, whatever the chunking (numpy default_rng)."""
 

@@ -43,6 +43,7 @@ from hexlink.link.wire import (
     frame_time_us,
     statustext,
 )
+from sim.ardupilot_json import run_json
 from sim.disturbances import from_options as disturbances_from_options
 from sim.noise import NoiseSpec
 from sim.options import SimOptions
@@ -377,7 +378,6 @@ def run(opts: SimOptions) -> int:
     """The simulator process with these options; returns its exit code."""
     process_logger("sim", opts.verbose, opts.quiet)
     if opts.protocol == "ardupilot-json":
-        from sim.ardupilot_json import run_json
         return run_json(opts)
     stop = StopFlag()
     try:

@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from hexlink.link.airframe import EscCurve
-from hexlink.link.state import EulerState, SensorFrame
+from hexlink.link.state import EulerState, SensorFrame, new_record
 from sim.battery import Pack
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
-from sim.noise import NoiseSpec, SensorNoise
+from sim.noise import NoiseSpec, SensorNoise, add_noise
 from sim.params import VehicleParams
 from sim.plants import make_plant
 
@@ -30,7 +30,7 @@ class Simulator:
         self.disturbances = DisturbanceSchedule(disturbances or DisturbanceSpec())
         self.noise = SensorNoise(noise) if noise is not None else None
         self.esc = EscCurve.from_params(vehicle.esc, vehicle.rotors)
-        self.x: list[float] = self.plant.initial_state()
+        self.x: tuple[float, ...] = self.plant.initial_state()
         self.t = 0.0
         self.steps = 0
         self.u = self.plant.command([0.0] * 6)
@@ -66,10 +66,14 @@ class Simulator:
         frame = self.plant.sensor_frame(self.x)
         if self.noise is None:
             return frame
-        return SensorFrame._make([a + n for a, n in zip(frame, self.noise.draw())])
+        return new_record(SensorFrame, add_noise(frame, self.noise.draw()))
 
     def euler_state(self) -> EulerState:
         return self.plant.euler_state(self.x)
+
+    def truth(self) -> tuple[float, float, float, float, float, float]:
+        """(z, roll, pitch, yaw, x, y) of the true state: what traces and IAE use."""
+        return self.plant.truth(self.x)
 
     def velocity(self) -> tuple[float, float, float]:
         """The true velocity [m/s, world NWU] (both plants keep it in states 3-5)."""

@@ -12,10 +12,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import grimp
 import pytest
 
 from firmware_model.airframe import load_fc_airframe
+from firmware_model.autopilot import Autopilot
+from firmware_model.flight import ScriptedFlight
 from firmware_model.interface import FlightSoftware
+from firmware_model.options import FcOptions
+from hexlink.cli import build_parser
+from hexlink.sitl.options import PAIR_MANAGED, PairOptions
+from sim.options import SimOptions
 from sim.params import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,14 +38,17 @@ def _lint(cwd: Path) -> subprocess.CompletedProcess:
 def test_the_layer_contracts_hold():
     r = _lint(ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "3 kept, 0 broken" in r.stdout
+    assert "4 kept, 0 broken" in r.stdout
 
 
 @pytest.mark.parametrize("victim, line, broken", [
     ("firmware_model/autopilot.py", "from sim import params as _p  # noqa", "never import each other"),
     ("sim/simulator.py", "from firmware_model.control import mixer as _m  # noqa", "never import each other"),
-    ("hexlink/link/wire.py", "from hexlink import launcher as _l  # noqa", "The link layer is the bottom"),
-    ("sim/plants.py", "from hexlink.experiments import metrics as _m  # noqa", "use only the link layer"),
+    ("hexlink/link/wire.py", "from hexlink.sitl import launcher as _l  # noqa", "The link layer is the bottom"),
+    ("sim/plants.py", "from hexlink.flight import metrics as _m  # noqa", "use only the link layer"),
+    ("hexlink/flight/metrics.py", "from hexlink.sitl import launcher as _l  # noqa", "stands in layers"),
+    ("hexlink/sitl/pair.py", "from hexlink.gcs import client as _c  # noqa", "stands in layers"),
+    ("hexlink/campaign/spec.py", "from hexlink.experiments import paper as _p  # noqa", "stands in layers"),
 ])
 def test_the_contracts_fail_on_an_import_against_the_layers(tmp_path, victim, line, broken):
     for pkg in PACKAGES:
@@ -49,6 +59,69 @@ def test_the_contracts_fail_on_an_import_against_the_layers(tmp_path, victim, li
     r = _lint(tmp_path)
     assert r.returncode != 0, r.stdout
     assert broken in r.stdout.split("Broken contracts", 1)[-1], r.stdout
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Every module of the three packages and the modules of theirs it imports, imports inside functions included
+    (grimp reads every import statement of a module)."""
+    graph = grimp.build_graph(*PACKAGES, cache_dir=None)
+    return {m: set(graph.find_modules_directly_imported_by(m)) for m in graph.modules}
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iteratively)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+    for root in sorted(edges):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(edges[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(edges.get(child, ())))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    component.append(w)
+                    if w == node:
+                        break
+                if len(component) > 1:
+                    out.append(sorted(component))
+    return out
+
+
+def test_no_import_cycle_anywhere_counting_imports_inside_functions():
+    edges = _import_graph()
+    assert "hexlink.flight.kernel_loop" in edges["hexlink.flight.kernel"]      # imported inside fly_batch: counted
+    assert _cycles(edges) == []
+
+
+def test_the_cycle_finder_finds_a_cycle_hidden_in_a_function():
+    edges = _import_graph()
+    assert "hexlink.sitl.launcher" in edges["hexlink.cli"]
+    edges["hexlink.flight.metrics"] = edges["hexlink.flight.metrics"] | {"hexlink.cli"}   # as a deferred import would
+    (cycle,) = [c for c in _cycles(edges) if "hexlink.cli" in c]
+    assert "hexlink.flight.metrics" in cycle
 
 
 def test_the_repository_is_self_contained():
@@ -103,8 +176,6 @@ def test_the_controller_knows_the_vehicle_only_through_its_own_airframe_which_ma
 
 
 def test_both_flight_softwares_implement_the_interface_the_gcs_drives():
-    from firmware_model.autopilot import Autopilot
-    from firmware_model.flight import ScriptedFlight
     wanted = {n: inspect.signature(getattr(FlightSoftware, n)) for n in dir(FlightSoftware)
               if not n.startswith("_") and callable(getattr(FlightSoftware, n))}
     assert {"status", "arm", "step", "notify", "take_changed", "simulator_reset"} <= set(wanted)
@@ -117,10 +188,6 @@ def test_both_flight_softwares_implement_the_interface_the_gcs_drives():
 
 def test_options_are_declared_once():
     """The `hexlink sitl` parser is the union of the two processes' options and the launcher's, each name once."""
-    from firmware_model.options import FcOptions
-    from hexlink.cli import build_parser
-    from hexlink.launcher import PAIR_MANAGED, PairOptions
-    from sim.options import SimOptions
     sitl = build_parser()._subparsers._group_actions[0].choices["sitl"]
     dests = {a.dest for a in sitl._actions if a.dest != "help"}
     declared = {f.name for cls in (SimOptions, FcOptions, PairOptions) for f in dataclasses.fields(cls)

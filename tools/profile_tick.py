@@ -20,7 +20,7 @@ import time
 
 from firmware_model.reference import parse_reference
 from hexlink.bench.profiling import report
-from hexlink.experiments.closed_loop import RunSpec, run
+from hexlink.flight.closed_loop import RunSpec, run
 
 
 def spec(seconds: float, wire: bool) -> RunSpec:

@@ -21,15 +21,20 @@ import re
 import sys
 from pathlib import Path
 
+from pymavlink.dialects.v20 import ardupilotmega
+
+from firmware_model.control.gains import load_preset
+from firmware_model.gcs.commands import COMMANDS, MESSAGES
+from firmware_model.params import parameter_table
+from firmware_model.settings import load_flight_settings
+from hexlink.bench import headless, kernel, lockstep, realtime
+
 
 def _num(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
 
 def param_table() -> str:
-    from firmware_model.control.gains import load_preset
-    from firmware_model.params import parameter_table
-    from firmware_model.settings import load_flight_settings
     preset = load_preset("default")
     rows = ["| name | default | units | range | what |", "|---|---|---|---|---|"]
     for d in parameter_table(preset.smc, preset.pid, load_flight_settings(), "smc", 400.0, 1):
@@ -40,7 +45,6 @@ def param_table() -> str:
 
 def command_table() -> str:
     """Every command (COMMAND_LONG / COMMAND_INT) with its parameter rules, then every message acted on."""
-    from firmware_model.gcs.commands import COMMANDS, MESSAGES
     rows = ["| command (id) | does | parameters checked | a value against the rules gets |", "|---|---|---|---|"]
     names = {v: k.removeprefix("MAV_RESULT_") for k, v in vars(_mavlink()).items() if k.startswith("MAV_RESULT_")}
     for c in COMMANDS.values():
@@ -55,7 +59,6 @@ def command_table() -> str:
 
 
 def _mavlink():
-    from pymavlink.dialects.v20 import ardupilotmega
     return ardupilotmega
 
 
@@ -93,7 +96,6 @@ def table(args) -> int:
 
 
 def bench(args) -> int:
-    from hexlink.bench import headless, kernel, lockstep, realtime
     s = headless.measure(args.seconds, args.repeat)
     f = s["floor_x"]
     out = ["| configuration | simulated s per wall s | vs the numpy floor |", "|---|---|---|"]

@@ -20,8 +20,10 @@ import tempfile
 import threading
 import time
 
-from hexlink.client import Vehicle
-from hexlink.launcher import LaunchError, Pair, PairOptions
+from hexlink.gcs.client import Vehicle
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.processes import LaunchError
 from hexlink.testing.resources import rss_kib
 
 CYCLE = "0:z=5; 10:z=2; 20:z=5; 30:z=3,yaw=90deg; 40:z=5,yaw=0deg"   # 50 s, then it holds 5 m

@@ -11,17 +11,15 @@ import math
 from collections.abc import Sequence
 
 from firmware_model.control.mixer import Mixer
+from firmware_model.control.model import euler_measurement
 from firmware_model.control.plugin import COMMANDS, MOTORS, AttitudeController, Setpoint
 from hexlink.link.airframe import Airframe, EscCurve
-from hexlink.link.kinematics import body_rates_to_euler_rates
 from hexlink.link.state import EulerState, SensorFrame, new_record
 
 
 def measurement_from_frame(frame: SensorFrame | Sequence[float]) -> EulerState:
-    """The paper's controller state: body rates become Euler-angle rates."""
-    x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r = frame
-    droll, dpitch, dyaw = body_rates_to_euler_rates(roll, pitch, p, q, r)
-    return new_record(EulerState, (x, y, z, vx, vy, vz, roll, pitch, yaw, droll, dpitch, dyaw))
+    """The paper's controller state as a record: body rates become Euler-angle rates (``euler_measurement``)."""
+    return new_record(EulerState, euler_measurement(frame))
 
 
 class ControlLaw:

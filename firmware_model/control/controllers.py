@@ -15,17 +15,17 @@ Every controller offers two ways to run:
 
 from __future__ import annotations
 
-import math
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 from firmware_model.control.gains import PidAxis, PidGains, SmcGains
 from firmware_model.control.loader import is_plugin_spec, load_controller
+from firmware_model.control.model import ModelConstants
+from firmware_model.control.pid import PidLaw, pid_derivative, pid_errors, pid_output, pid_step
 from firmware_model.control.plugin import WRENCH, AttitudeController, ContinuousTime, Setpoint, Wrench
+from firmware_model.control.smc import SmcLaw, smc_wrench
 from hexlink.link.airframe import Airframe
 from hexlink.link.kinematics import wrap_pi
 from hexlink.link.state import EulerState
-
-MIN_TILT_COSINE = 0.2  # cos(phi) cos(theta) floor in the thrust compensation (78 deg of tilt)
 
 
 class Controller(AttitudeController, ContinuousTime, Protocol):
@@ -37,30 +37,8 @@ class Controller(AttitudeController, ContinuousTime, Protocol):
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench: ...
 
 
-class ModelConstants(NamedTuple):
-    """The controller's *model* of the vehicle (nominal, or the true mass in "SMC model m")."""
-
-    m: float
-    g: float
-    ix: float
-    iy: float
-    iz: float
-    l: float
-    jr: float
-
-    @classmethod
-    def from_airframe(cls, v: Airframe) -> ModelConstants:
-        return cls(v.body.mass_kg, v.body.gravity_mps2, v.body.ixx_kgm2, v.body.iyy_kgm2, v.body.izz_kgm2,
-                   v.rotors.arm_length_m, v.rotors.rotor_inertia_kgm2)
-
-
-def tilt_cosine(phi: float, theta: float) -> float:
-    c = math.cos(phi) * math.cos(theta)
-    return c if c > MIN_TILT_COSINE else MIN_TILT_COSINE
-
-
 class SlidingModeController:
-    """Eqs (13)-(30) as corrected: s = e_dot + lambda e, U = u_eq + k_D s / (|s| + delta)."""
+    """Eqs (13)-(30) as corrected: s = e_dot + lambda e, U = u_eq + k_D s / (|s| + delta) (``smc_wrench``)."""
 
     name = "smc"
     commands = WRENCH
@@ -70,6 +48,7 @@ class SlidingModeController:
     def __init__(self, gains: SmcGains, model: Airframe | ModelConstants):
         self.gains = gains
         self.model = model if isinstance(model, ModelConstants) else ModelConstants.from_airframe(model)
+        self.law = SmcLaw.of(gains, self.model)
         self.state: list[float] = []
         self.rotor_omega = 0.0
 
@@ -77,39 +56,16 @@ class SlidingModeController:
         pass
 
     def output(self, xc: list[float], meas: EulerState, sp: Setpoint, rotor_omega: float = 0.0) -> Wrench:
-        m, g, ix, iy, iz, l, jr = self.model
-        gz, gr, gp, gy = self.gains.z, self.gains.roll, self.gains.pitch, self.gains.yaw
-        _, _, z, _, _, vz, phi, theta, psi, dphi, dtheta, dpsi = meas
-        w = rotor_omega
-
-        de = sp.z_rate - vz
-        s = de + gz.lam * (sp.z - z)                                                      # eq (15)
-        u1 = (sp.z_acc + g + gz.lam * de) * m / tilt_cosine(phi, theta) + gz.k_d * s / (abs(s) + gz.delta)  # (27)
-
-        de = sp.roll_rate - dphi
-        s = de + gr.lam * (sp.roll - phi)
-        u2 = ((sp.roll_acc - (jr / ix) * dtheta * w - dtheta * dpsi * (iy - iz) / ix + gr.lam * de) * ix / l
-              + gr.k_d * s / (abs(s) + gr.delta))                                          # eq (28), corr. 3
-
-        de = sp.pitch_rate - dtheta
-        s = de + gp.lam * (sp.pitch - theta)
-        u3 = ((sp.pitch_acc + (jr / iy) * dphi * w - dphi * dpsi * (iz - ix) / iy + gp.lam * de) * iy / l
-              + gp.k_d * s / (abs(s) + gp.delta))                                          # eq (29)
-
-        de = sp.yaw_rate - dpsi
-        s = de + gy.lam * wrap_pi(sp.yaw - psi)
-        u4 = ((sp.yaw_acc - dphi * dtheta * (ix - iy) / iz + gy.lam * de) * iz
-              + gy.k_d * s / (abs(s) + gy.delta))                                          # eq (30), corr. 6
-        return (u1, u2, u3, u4)
+        return smc_wrench(self.law, meas, sp, rotor_omega)
 
     def derivative(self, xc: list[float], meas: EulerState, sp: Setpoint) -> list[float]:
         return []
 
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench:
-        return self.output(self.state, meas, sp, rotor_omega)
+        return smc_wrench(self.law, meas, sp, rotor_omega)
 
     def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
-        return self.output(self.state, state, setpoint, self.rotor_omega)
+        return smc_wrench(self.law, state, setpoint, self.rotor_omega)
 
     def sliding_variables(self, meas: EulerState, sp: Setpoint) -> tuple[float, float, float, float]:
         """s per channel (z, roll, pitch, yaw), for analysis and tests."""
@@ -123,9 +79,7 @@ class SlidingModeController:
 
 
 class PidController:
-    """Table 3 PIDs, parallel form with a filtered derivative (Simulink's PID block):
-
-        U = Kp e + Ki int(e) + Kd N (e - x_f),   x_f' = N (e - x_f)      i.e. Kd N s / (s + N)
+    """Table 3 PIDs, parallel form with a filtered derivative (``firmware_model.control.pid``).
 
     State per axis (integral, x_f), both zero at start (Simulink's defaults): the derivative kick
     Kd N e(0) is part of the paper's result. Optional hover feed-forward m g / (cos phi cos theta) on
@@ -141,6 +95,8 @@ class PidController:
         self.gains = gains
         self.model = model if isinstance(model, ModelConstants) else ModelConstants.from_airframe(model)
         self.axes: tuple[PidAxis, PidAxis, PidAxis, PidAxis] = (gains.z, gains.roll, gains.pitch, gains.yaw)
+        self.law = PidLaw.of(gains, self.model, 0.0)
+        self._dt = 0.0                      # the period self.law's filter decay was made for
         self.state = [0.0] * 8
         if gains.hover_feedforward:
             self.name = "pid_ff"
@@ -150,54 +106,22 @@ class PidController:
 
     @staticmethod
     def errors(meas: EulerState, sp: Setpoint) -> tuple[float, float, float, float]:
-        return (sp.z - meas.z, sp.roll - meas.roll, sp.pitch - meas.pitch, wrap_pi(sp.yaw - meas.yaw))
-
-    def _raw(self, xc: list[float], e: tuple[float, ...], meas: EulerState) -> list[float]:
-        out = []
-        for i, (g, err) in enumerate(zip(self.axes, e)):
-            out.append(g.kp * err + g.ki * xc[2 * i] + g.kd * g.n * (err - xc[2 * i + 1]))
-        if self.gains.hover_feedforward:
-            out[0] += self.model.m * self.model.g / tilt_cosine(meas.roll, meas.pitch)
-        return out
+        return pid_errors(meas, sp)
 
     def output(self, xc: list[float], meas: EulerState, sp: Setpoint, rotor_omega: float = 0.0) -> Wrench:
-        out = self._raw(xc, self.errors(meas, sp), meas)
-        if self.gains.anti_windup:
-            for i, g in enumerate(self.axes):
-                out[i] = min(max(out[i], g.output_min), g.output_max)
-        return (out[0], out[1], out[2], out[3])
-
-    def _integrating(self, raw: list[float], e: tuple[float, ...]) -> list[bool]:
-        if not self.gains.anti_windup:
-            return [True] * 4
-        flags = []
-        for g, u, err in zip(self.axes, raw, e):
-            flags.append(not ((u >= g.output_max and err > 0) or (u <= g.output_min and err < 0)))
-        return flags
+        return pid_output(self.law, xc, meas, sp)
 
     def derivative(self, xc: list[float], meas: EulerState, sp: Setpoint) -> list[float]:
-        e = self.errors(meas, sp)
-        integrate = self._integrating(self._raw(xc, e, meas), e)
-        d = []
-        for i, (g, err) in enumerate(zip(self.axes, e)):
-            d.append(err if integrate[i] else 0.0)
-            d.append(g.n * (err - xc[2 * i + 1]))
-        return d
+        return list(pid_derivative(self.law, xc, meas, sp))
 
     def update(self, meas: EulerState, sp: Setpoint, dt: float, rotor_omega: float = 0.0) -> Wrench:
         return self.control(0.0, meas, sp, dt)
 
     def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
-        xc = self.state
-        e = self.errors(state, setpoint)
-        raw = self._raw(xc, e, state)
-        u = self.output(xc, state, setpoint)
-        integrate = self._integrating(raw, e)
-        for i, (g, err) in enumerate(zip(self.axes, e)):
-            if integrate[i]:
-                xc[2 * i] += err * dt
-            # Exact (zero-order-hold) discretisation of x_f' = N (e - x_f): stable for any N dt.
-            xc[2 * i + 1] += (1.0 - math.exp(-g.n * dt)) * (err - xc[2 * i + 1])
+        if dt != self._dt:
+            self.law, self._dt = PidLaw.of(self.gains, self.model, dt), dt
+        u, xc = pid_step(self.law, state, setpoint, self.state, dt)
+        self.state = list(xc)
         return u
 
 

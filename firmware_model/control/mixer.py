@@ -1,18 +1,58 @@
 """The mixer: U = (U1, U2, U3, U4) -> six squared rotor speeds, through the pseudoinverse of M.
 
 omega_i^2 = max(0, (M+ U)_i), optionally also <= omega_max^2; U_applied = M omega^2 (docs/paper.md).
-M comes from the rotor table of the controller's own airframe (``hexlink.link.airframe``). Precomputed as
-plain-float rows: this runs every controller tick (and in every RK4 stage when the paper's continuous-time
-controller is emulated).
+M comes from the rotor table of the controller's own airframe (``hexlink.link.airframe``). The law is written once,
+as plain functions over floats (``mix``, ``gyro_omega``) and a typed record of plain-float rows (``MixerTable``):
+it runs every controller tick (and in every RK4 stage when the paper's continuous-time controller is emulated), and
+the batch kernel compiles these very functions with numba.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from hexlink.link.airframe import Rotors, allocation_matrix
+
+
+class MixerTable(NamedTuple):
+    pinv: tuple[tuple[float, float, float, float], ...]     # M+ (6 x 4)
+    clip: bool                                              # clip omega^2 to [0, omega_sq_max] (not the ideal one)
+    omega_sq_max: float
+    spin: tuple[float, ...]                                 # +1 counter-clockwise seen from above, -1 clockwise
+
+
+def _clipped(w2: float, clip: bool, hi: float) -> float:
+    if clip:
+        if w2 < 0.0:
+            return 0.0
+        if w2 > hi:
+            return hi
+    return w2
+
+
+def _row(r, u1: float, u2: float, u3: float, u4: float) -> float:
+    return r[0] * u1 + r[1] * u2 + r[2] * u3 + r[3] * u4
+
+
+def mix(T: MixerTable, u1: float, u2: float, u3: float, u4: float) -> tuple[float, ...]:
+    """Squared rotor speeds for a wrench command; clipped unless the mixer is the ideal one."""
+    p, clip, hi = T.pinv, T.clip, T.omega_sq_max
+    return (_clipped(_row(p[0], u1, u2, u3, u4), clip, hi), _clipped(_row(p[1], u1, u2, u3, u4), clip, hi),
+            _clipped(_row(p[2], u1, u2, u3, u4), clip, hi), _clipped(_row(p[3], u1, u2, u3, u4), clip, hi),
+            _clipped(_row(p[4], u1, u2, u3, u4), clip, hi), _clipped(_row(p[5], u1, u2, u3, u4), clip, hi))
+
+
+def gyro_omega(T: MixerTable, omega_sq) -> float:
+    """Eq (12) from squared speeds (negative entries, possible in the ideal mixer, count as 0)."""
+    s = T.spin
+    omega = 0.0
+    for k in range(6):
+        if omega_sq[k] > 0.0:
+            omega += s[k] * math.sqrt(omega_sq[k])
+    return -omega
 
 
 class Mixer:
@@ -33,6 +73,7 @@ class Mixer:
         self.omega_sq_max = math.inf if omega_max_radps is None else omega_max_radps * omega_max_radps
         self.spin = rotors.spin
         self._omega_max = omega_max_radps
+        self.table = MixerTable(self.pinv, clip_low, self.omega_sq_max, tuple(float(v) for v in rotors.spin))
 
     def without(self, motor: int) -> Mixer:
         """The same mixer with ``motor`` (1..6) lost as well: its share goes to the others (motor-loss handling)."""
@@ -40,17 +81,9 @@ class Mixer:
             raise ValueError(f"motor must be 1..6, got {motor}")
         return Mixer(self.rotors, self.clip_low, self._omega_max, self.lost | {motor})
 
-    def rotor_speed_sq(self, u1: float, u2: float, u3: float, u4: float) -> list[float]:
-        """Squared rotor speeds for a wrench command; clipped unless the mixer is the ideal one."""
-        out = [r0 * u1 + r1 * u2 + r2 * u3 + r3 * u4 for r0, r1, r2, r3 in self.pinv]
-        if self.clip_low:
-            hi = self.omega_sq_max
-            for i, w2 in enumerate(out):
-                if w2 < 0.0:
-                    out[i] = 0.0
-                elif w2 > hi:
-                    out[i] = hi
-        return out
+    def rotor_speed_sq(self, u1: float, u2: float, u3: float, u4: float) -> tuple[float, ...]:
+        """Squared rotor speeds for a wrench command (``mix``)."""
+        return mix(self.table, u1, u2, u3, u4)
 
     def wrench(self, omega_sq: list[float] | tuple[float, ...]) -> tuple[float, float, float, float]:
         """U = M omega^2."""
@@ -63,5 +96,5 @@ class Mixer:
         )
 
     def gyro_omega(self, omega_sq: list[float] | tuple[float, ...]) -> float:
-        """Eq (12) from squared speeds (negative entries, possible in the ideal mixer, count as 0)."""
-        return -sum(s * math.sqrt(w2) for s, w2 in zip(self.spin, omega_sq) if w2 > 0.0)
+        """Eq (12) from squared speeds (``gyro_omega``)."""
+        return gyro_omega(self.table, omega_sq)

@@ -23,9 +23,10 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from hexlink.ardupilot import FAST_SPEEDUP, ArduCopterChild, arducopter_command, parm_files
-from hexlink.launcher import PairOptions, make_pair
 from hexlink.link.endpoints import Instance
+from hexlink.sitl.ardupilot import FAST_SPEEDUP, ArduCopterChild, arducopter_command, parm_files
+from hexlink.sitl.launcher import make_pair
+from hexlink.sitl.options import PairOptions
 
 BENCH_INSTANCE = 75
 WARMUP_S = 2.0

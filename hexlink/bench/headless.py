@@ -4,7 +4,7 @@ The flight: rigid_body plant, SMC with the default gains, take-off step to 5 m a
 rates; the loop is exactly one SITL tick in-process (sensor frame -> control law -> rotor command ->
 physics sub-steps) without any transport. Printed next to a floor measured in the same run: a plain
 numpy RK4 of the paper's 12-state model at 1 kHz with the same controller (the usual way to write it), and the
-compiled batch kernel (``hexlink.campaign.kernel``) flying the same 1 kHz flight for one vehicle.
+compiled batch kernel (``hexlink.flight.kernel``) flying the same 1 kHz flight for one vehicle.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from firmware_model.control.controllers import Setpoint, SlidingModeController
 from firmware_model.control.gains import load_preset
 from firmware_model.flight import ControllerChoice, build_law
 from hexlink.bench import profiling
-from hexlink.experiments.closed_loop import RunSpec
+from hexlink.flight.closed_loop import RunSpec
+from hexlink.flight.kernel import fly_batch, kernel_supports
 from hexlink.link.rates import Rates, load_rates
 from sim.params import load_vehicle
 from sim.simulator import Simulator
@@ -94,7 +95,6 @@ def numpy_floor(seconds: float) -> float:
 def kernel_flight(seconds: float, controller: str = "smc") -> tuple[float, float] | str:
     """The 1 kHz flight (500 Hz control x 2) through the batch kernel at N = 1: (wall seconds, final altitude), or
     why the kernel cannot fly this controller. The wall time includes the batch's set-up, not the compile."""
-    from hexlink.campaign.kernel import fly_batch, kernel_supports
     spec = RunSpec(controller=controller, preset="default", fidelity="rigid_body", reference=HOLD_5M,
                    rate_hz=500.0, substeps=2, duration_s=seconds)
     why = kernel_supports(spec)

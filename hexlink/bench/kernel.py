@@ -14,7 +14,8 @@ import time
 from dataclasses import replace
 
 from firmware_model.control.plugin import Setpoint
-from hexlink.experiments.closed_loop import RunSpec, run
+from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.flight.kernel import Batch, fly_batch
 from sim.params import load_vehicle
 
 SIZES = (1, 16, 256, 1024)
@@ -37,6 +38,13 @@ def seconds_for(n: int) -> float:
     return min(20.0, max(1.0, BUDGET_STEPS / (n * PHYSICS_HZ)))
 
 
+def kernel_loop():
+    """The compiled loop's module (it imports numba: loaded when a kernel bench runs)."""
+    from hexlink.flight import kernel_loop as loop  # noqa: PLC0415 - numba, deferred as the kernel defers it
+
+    return loop
+
+
 def _best(fn, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -47,12 +55,11 @@ def _best(fn, repeat: int) -> float:
 
 
 def measure(repeat: int = 3, sizes: tuple[int, ...] = SIZES, referee_seconds: float = 5.0) -> dict:
-    from hexlink.campaign.kernel import fly_batch
     t0 = time.perf_counter()
     fly_batch(specs(1, 0.01))
     warm = time.perf_counter() - t0
-    import numba
-    out: dict = {"compile_or_load_s": warm, "threads": numba.get_num_threads(), "kernel": [], "referee": []}
+    out: dict = {"compile_or_load_s": warm, "threads": kernel_loop().numba.get_num_threads(), "kernel": [],
+                 "referee": []}
     for n in REFEREE_SIZES:
         batch = [replace(s, record_every=NO_TRACE) for s in specs(n, referee_seconds)]
         wall = _best(lambda b=batch: [run(s) for s in b], max(1, repeat - 1))
@@ -89,20 +96,18 @@ def markdown_table(m: dict) -> list[str]:
 
 def _profile(n: int = 1024) -> list[str]:
     """Where a batch's wall time goes: building the arrays, the compiled loop, the results."""
-    import numba
-
-    from hexlink.campaign import kernel
+    loop = kernel_loop()
     sec = seconds_for(n)
     batch_specs = specs(n, sec)
     t0 = time.perf_counter()
-    batch = kernel._Batch(batch_specs, 0)
+    batch = Batch(batch_specs, None)
     t1 = time.perf_counter()
-    batch.fly(kernel._fly_all)
+    batch.fly(loop.fly, threads=n)
     t2 = time.perf_counter()
     batch.results()
     t3 = time.perf_counter()
     total = t3 - t0
-    return [f"Where a batch of {n} x {sec:g} s goes (the loop on {numba.get_num_threads()} threads):",
+    return [f"Where a batch of {n} x {sec:g} s goes (the loop on {loop.numba.get_num_threads()} threads):",
             f"  set-up (specs to arrays, in Python): {1e3 * (t1 - t0):8.1f} ms  {100 * (t1 - t0) / total:5.1f} %",
             f"  the compiled loop:                    {1e3 * (t2 - t1):8.1f} ms  {100 * (t2 - t1) / total:5.1f} %",
             f"  results (RunResult per vehicle):      {1e3 * (t3 - t2):8.1f} ms  {100 * (t3 - t2) / total:5.1f} %"]

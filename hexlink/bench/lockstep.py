@@ -4,7 +4,7 @@
   out, SERVO_OUTPUT_RAW back), pre-encoded: only system calls and process wake-ups.
 - wire limit, codec: the same ping-pong, each side packing and parsing its messages with the sim link's
   own code (hexlink.link.wire), but no physics and no control. This is the limit a lockstep tick can reach.
-- lockstep: the real pair (``hexlink.launcher``) at speed-up 0, with and without logs.
+- lockstep: the real pair (``hexlink.sitl.launcher``) at speed-up 0, with and without logs.
 - ``--profile``: both processes under cProfile; a tick's time split into codec, system calls, physics,
   control, logging and the rest.
 """
@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 from hexlink.bench import codec, profiling
-from hexlink.launcher import Pair, PairOptions
 from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.rates import load_rates
@@ -33,6 +32,8 @@ from hexlink.link.wire import (
     encode_sensor_frame,
     encode_servo_output,
 )
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
 
 FRAME = (1.0, 2.0, 5.0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, 0.001, 0.002, 0.003)
 PWM = [1500] * 6

@@ -25,10 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from hexlink.bench import profiling
+from hexlink.gcs.client import Vehicle
 from hexlink.link.clock import PROFILE_DIR_ENV, DeadlineLoop
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.wire import SIM_COMPONENT_ID, Codec, encode_sensor_frame, encode_servo_output
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.report import load_loop, read_tlog, sim_link_report
 
 BENCH_INSTANCE = 71
 FRAME = (0.0,) * 12
@@ -110,9 +114,6 @@ def floor(seconds: float, rate: float = 400.0) -> dict:
 
 def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False, controller: str = "smc") -> dict:
     """The pair's figures; with ``profile``, both processes run under cProfile and ``profile`` holds their reports."""
-    from hexlink.client import Vehicle
-    from hexlink.launcher import Pair, PairOptions
-    from hexlink.report import load_loop, read_tlog, sim_link_report
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-rt-") as tmp:
         opts = PairOptions.of(instance=instance, clock="realtime", reference="z=5", duration=seconds,
                               controller=controller, log_dir=tmp, env={PROFILE_DIR_ENV: tmp} if profile else {})

@@ -12,8 +12,8 @@ from __future__ import annotations
 import time
 
 from firmware_model.reference import parse_reference
-from hexlink.experiments.closed_loop import RunSpec
-from hexlink.experiments.closed_loop import run as run_inprocess
+from hexlink.flight.closed_loop import RunSpec
+from hexlink.flight.closed_loop import run as run_inprocess
 from hexlink.link.rates import load_rates
 from hexlink.scenario.runner import Result, run
 from hexlink.scenario.spec import Scenario, library, load

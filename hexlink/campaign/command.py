@@ -5,7 +5,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hexlink.campaign.spec import ENGINES, CampaignError, load_campaign, resolve, shipped
+from hexlink.campaign.report import summary_table, write_plots
+from hexlink.campaign.runner import run_campaign
+from hexlink.campaign.spec import ENGINES, CampaignError, load_campaign, resolve, shipped, shipped_dir
+from hexlink.campaign.table import ResultStore
+from hexlink.campaign.tune import report_text, tune, write_outputs
 
 
 def add_parser(sub) -> None:
@@ -32,7 +36,6 @@ def add_parser(sub) -> None:
 
 
 def add_tune_parser(sub) -> None:
-    from hexlink.campaign.spec import shipped_dir
     tuning = shipped_dir().parent / "tuning"
     t = sub.add_parser("tune", help="tune the SMC or PID gains over a robustness set of flights; write a .parm file")
     t.add_argument("--controller", choices=("smc", "pid"), default="smc")
@@ -51,7 +54,6 @@ def add_tune_parser(sub) -> None:
 
 
 def tune_command(args) -> int:
-    from hexlink.campaign.tune import report_text, tune, write_outputs
     if args.generations < 1 or args.popsize < 1:
         print("hexlink tune: --generations and --popsize must be >= 1", file=sys.stderr)
         return 2
@@ -69,7 +71,6 @@ def tune_command(args) -> int:
 
 
 def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
-    from hexlink.campaign.report import summary_table, write_plots
     print(summary_table(rows, spec))
     if plots:
         for path in write_plots(rows, spec, directory / "plots"):
@@ -77,8 +78,6 @@ def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
 
 
 def run_command(args) -> int:
-    from hexlink.campaign.runner import run_campaign
-    from hexlink.campaign.table import ResultStore
     try:
         spec = load_campaign(resolve(args.spec))
     except CampaignError as e:
@@ -99,7 +98,6 @@ def run_command(args) -> int:
 
 
 def report_command(args) -> int:
-    from hexlink.campaign.table import ResultStore
     directory = Path(args.dir)
     try:
         spec = load_campaign(resolve(args.spec) if args.spec else directory / "campaign.toml")

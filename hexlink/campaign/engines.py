@@ -1,7 +1,7 @@
 """The engines that fly a chunk of campaign flights, each returning one row per flight.
 
-- ``kernel``: the vectorised flight kernel (``hexlink.campaign.kernel``), all of a chunk's flights at once;
-- ``inprocess``: the per-vehicle closed loop (``hexlink.experiments.closed_loop``), one flight after another;
+- ``kernel``: the vectorised flight kernel (``hexlink.flight.kernel``), all of a chunk's flights at once;
+- ``inprocess``: the per-vehicle closed loop (``hexlink.flight.closed_loop``), one flight after another;
 - ``wire``: the same loop through the sim link's MAVLink messages and whole-microsecond PWMs (bit for bit a lockstep
   SITL flight);
 - ``sitl``: the two real processes on a free instance, in lockstep as fast as they go;
@@ -15,14 +15,37 @@ runner's business (``hexlink.campaign.runner``).
 from __future__ import annotations
 
 import math
+import multiprocessing
 import tempfile
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from hexlink.campaign.flights import fault_spec_text, metrics_row, run_spec, step_values
-from hexlink.experiments.closed_loop import AXES, RunSpec, run
-from hexlink.experiments.metrics import step_metrics
+import numpy as np
+
+from firmware_model.airframe import load_fc_airframe
+from hexlink.campaign.flights import (
+    MOTOR_OUT_S,
+    check_inputs,
+    fault_spec_text,
+    metrics_row,
+    motor_out_metrics,
+    run_spec,
+    samples,
+    scenario_of,
+    step_values,
+)
+from hexlink.flight.closed_loop import AXES, LIFT_OFF_M, RunSpec, run
+from hexlink.flight.kernel import fly_batch, kernel_supports
+from hexlink.flight.metrics import step_metrics
+from hexlink.flight.mission import fly_cell
+from hexlink.link.config import dump_toml
+from hexlink.link.logs import STATE_COLUMNS
+from hexlink.scenario.expectations import FAILSAFE_WORDS
+from hexlink.scenario.runner import run as run_scenario
+from hexlink.sitl.launcher import fly
+from hexlink.sitl.options import PairOptions, body_overrides
+from sim.params import load_vehicle
 
 CHUNK_SIZES = {"kernel": 256, "auto": 256, "inprocess": 4, "wire": 2, "sitl": 1}
 SITL_INSTANCE_START = 100       # the sitl engine claims free instances from here (docs/campaigns.md)
@@ -31,13 +54,12 @@ SITL_INSTANCE_START = 100       # the sitl engine claims free instances from her
 def parallel_kernel() -> bool:
     """The kernel on all of numba's threads, unless this process is one of several workers of a pool (each then
     flies on one thread, and the pool spreads the chunks over the cores)."""
-    import multiprocessing
     return multiprocessing.parent_process() is None and not _in_dask_worker()
 
 
 def _in_dask_worker() -> bool:
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # noqa: PLC0415 - Dask is an optional extra, imported when a cluster is asked for
         get_worker()
         return True
     except (ImportError, ValueError):
@@ -54,7 +76,6 @@ def chunk_size(engine: str, given: int | None, flights: list[dict] | None = None
         return given
     size = CHUNK_SIZES[engine]
     if engine in ("kernel", "auto") and flights:
-        from hexlink.campaign.flights import samples
         longest, seen = 1, set()
         for inputs in flights:
             length = tuple(inputs.get(name) for name in ("duration_s", "rate_hz", "substeps", "record_every"))
@@ -90,7 +111,6 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
             errors.append(f"{type(e).__name__}: {e}")
     use_kernel = [False] * len(flights)
     if engine in ("kernel", "auto"):
-        from hexlink.campaign.kernel import kernel_supports
         for i, spec in enumerate(specs):
             if spec is None:
                 continue
@@ -110,7 +130,6 @@ def fly_chunk(engine: str, flights: list[tuple[str, int, dict]]) -> list[dict]:
         if k:
             by_every.setdefault(specs[i].record_every, []).append(i)
     for every, batch in by_every.items():         # the metrics need the traces at each flight's record_every
-        from hexlink.campaign.kernel import fly_batch
         t0 = time.perf_counter()
         try:
             results = fly_batch([specs[i] for i in batch], record_every=every, parallel=parallel_kernel())
@@ -158,8 +177,6 @@ def _row(flight, engine: str, wall: float | None, fly, t0: float | None = None) 
 
 def _mission_row(flight) -> dict:
     """A mission flight: the autopilot in-process on the faulty link, as `hexlink experiment link-sweep` flies it."""
-    from hexlink.campaign.flights import check_inputs
-    from hexlink.experiments.link_sweep import fly_cell
     _, _, inputs = flight
     t0 = time.perf_counter()
     try:
@@ -176,9 +193,6 @@ def _mission_row(flight) -> dict:
 
 def _scenario_row(flight) -> dict:
     """A scenario flight: the scenario file flown by a real SITL pair on a free instance, its verdict and checks."""
-    from hexlink.campaign.flights import scenario_of
-    from hexlink.scenario.expectations import FAILSAFE_WORDS
-    from hexlink.scenario.runner import run as run_scenario
     _, _, inputs = flight
     t0 = time.perf_counter()
     try:
@@ -205,11 +219,6 @@ def sitl_spec(inputs: dict) -> RunSpec:
 
 def sitl_options(inputs: dict, spec: RunSpec, log_dir: Path):
     """The pair's options for a campaign flight (an instance claimed when it starts); ``spec`` is its ``sitl_spec``."""
-    from firmware_model.airframe import load_fc_airframe
-    from hexlink.experiments.sitl_paper import body_overrides
-    from hexlink.launcher import PairOptions
-    from hexlink.link.config import dump_toml
-    from sim.params import load_vehicle
     if spec.rate_hz is None:
         raise ValueError("the sitl engine flies a sampled controller: rate_hz > 0")
     if spec.gains:
@@ -239,7 +248,6 @@ def sitl_options(inputs: dict, spec: RunSpec, log_dir: Path):
 
 
 def _sitl_row(key: str, index: int, inputs: dict) -> dict:
-    from hexlink.launcher import PairOptions, fly
     flight = (key, index, inputs)
     t0 = time.perf_counter()
     try:
@@ -256,10 +264,7 @@ def _sitl_row(key: str, index: int, inputs: dict) -> dict:
 
 def _sitl_metrics(inputs: dict, spec: RunSpec, flight) -> dict:
     """IAE and the step metrics from the simulator's state log; the link's statistics from its summary."""
-    import numpy as np
 
-    from hexlink.experiments.closed_loop import LIFT_OFF_M
-    from hexlink.link.logs import STATE_COLUMNS
     states = flight.states
     ref = step_values(spec.reference)
     row: dict = {}
@@ -276,7 +281,6 @@ def _sitl_metrics(inputs: dict, spec: RunSpec, flight) -> dict:
     z = states[:, columns["z"]]
     row["final_error_z_m"] = float(ref["z"] - z[-1])
     if "motor_out" in inputs:
-        from hexlink.campaign.flights import MOTOR_OUT_S, motor_out_metrics
         truth = states[:, [columns[axis] for axis in AXES]]          # z, roll, pitch, yaw as the in-process traces
         row.update(motor_out_metrics(t, truth, float(inputs.get("motor_out_s", MOTOR_OUT_S))))
     row["lifted_off"] = bool(np.any(z > LIFT_OFF_M))

@@ -17,12 +17,12 @@ import numpy as np
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import PidGains, SmcGains, load_preset, load_presets
 from firmware_model.reference import PAPER_STEP, Reference, parse_reference
-from hexlink.experiments.closed_loop import AXES, RunResult, RunSpec
-from hexlink.experiments.metrics import run_metrics, touchdown_speed
-from hexlink.experiments.paper import CONTROLLER_FIELDS
-from hexlink.experiments.rate import chatter_scale, steady_chatter
+from hexlink.flight.closed_loop import AXES, RunResult, RunSpec
+from hexlink.flight.metrics import chatter_scale, run_metrics, steady_chatter, touchdown_speed
+from hexlink.flight.variants import CONTROLLER_FIELDS
 from hexlink.link.config import apply_overrides, toml_value
 from hexlink.link.faults import parse_faults
+from hexlink.scenario.spec import library_dir, load
 from sim.disturbances import MotorFailure, paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import VehicleParams, load_vehicle
@@ -216,7 +216,6 @@ def check_inputs(inputs: dict) -> None:
 
 def scenario_of(inputs: dict):
     """The scenario file of a scenario flight, with the flight's controller, link faults and sitl.<option> inputs."""
-    from hexlink.scenario.spec import library_dir, load
     name = str(inputs["scenario"])
     path = library_dir() / f"{name}.toml"
     sc = load(path if path.exists() and "/" not in name else name)

@@ -13,6 +13,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from hexlink.campaign.spec import CampaignSpec
+from hexlink.flight.plots import log_norm, pyplot
 
 IAE = ("iae_z", "iae_roll", "iae_pitch", "iae_yaw")
 
@@ -96,9 +97,7 @@ def default_plots(spec: CampaignSpec) -> dict:
 
 
 def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     plots = {**default_plots(spec), **spec.report}
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -143,8 +142,7 @@ def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Pat
             values = [v for g in grids.values() for row in g for v in row if math.isfinite(v)]
             norm = None
             if values and min(values) > 0 and max(values) > 10 * min(values):
-                from matplotlib.colors import LogNorm
-                norm = LogNorm(min(values), max(values))
+                norm = log_norm(min(values), max(values))
             scale = {} if norm else {"vmin": min(values, default=0.0), "vmax": max(values, default=1.0)}
             fig, axes = plt.subplots(1, len(controllers), figsize=(3.8 * len(controllers), 3.4), squeeze=False,
                                      layout="constrained")

@@ -20,6 +20,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tqdm import tqdm
+
 from hexlink.campaign import engines
 from hexlink.campaign.spec import CampaignSpec, Flight
 from hexlink.campaign.table import ResultStore
@@ -86,7 +88,7 @@ def make_executor(workers: int | None = None, dask: str | None = None):
         finally:
             holder["pool"].shutdown(wait=True, cancel_futures=True)
         return
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # noqa: PLC0415 - Dask is an optional extra, imported when a cluster is asked for
     if dask.startswith("local:"):
         n = int(dask.split(":", 1)[1])
         if n < 1:
@@ -125,7 +127,6 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
                                                                   and "scenario" not in f.inputs]))
     bar = None
     if progress and todo:
-        from tqdm import tqdm
         bar = tqdm(total=len(todo), desc=spec.name, unit="flight", dynamic_ncols=True, file=sys.stderr)
     t0 = time.perf_counter()
     with make_executor(workers, dask) as (executor, where, rebuild):

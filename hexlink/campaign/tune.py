@@ -17,11 +17,14 @@ rate (``firmware_model.control.sampling_limits``) costs FAILED_COST without flyi
 
 from __future__ import annotations
 
+import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import PidAxis, load_preset
@@ -207,16 +210,14 @@ class Problem:
 
 def tune(controller: str, robust: CampaignSpec, held_out: CampaignSpec, generations: int = 20, popsize: int = 8,
          seed: int = 0, preset: str = "default", progress: bool = True) -> TuneResult:
-    from scipy.optimize import differential_evolution
+    from scipy.optimize import differential_evolution  # noqa: PLC0415 - scipy.optimize: loaded when a tuning runs
     problem = Problem(controller, robust, preset)
-    start = problem.x_of(problem._preset_gains(load_preset(preset)))
+    start_gains = problem._preset_gains(load_preset(preset))
+    start = problem.x_of(start_gains)
     lo, hi = np.array(problem.bounds).T
     start = np.clip(start, lo, hi)
     bar = None
     if progress:
-        import sys
-
-        from tqdm import tqdm
         bar = tqdm(total=generations, desc=f"tune {controller}", unit="gen", dynamic_ncols=True, file=sys.stderr)
 
     def step(*_args, **_kw) -> bool:
@@ -228,9 +229,11 @@ def tune(controller: str, robust: CampaignSpec, held_out: CampaignSpec, generati
                                  callback=step)
     if bar:
         bar.close()
-    best = problem.gains_of(res.x)
-    out = TuneResult(controller, problem.rate_hz, best, float(res.fun), problem.evaluations, problem.flown,
-                     int(res.nit))
+    best, cost = problem.gains_of(res.x), float(res.fun)
+    start_cost = problem.cost(problem.fly_gains(start_gains, count=False))
+    if start_cost <= cost:          # nothing beat the start (whose round trip through the search space is inexact)
+        best, cost = start_gains, start_cost
+    out = TuneResult(controller, problem.rate_hz, best, cost, problem.evaluations, problem.flown, int(res.nit))
     held = _flights(held_out)
     sets = {"tuned": best, "default": problem._preset_gains(load_preset("default")),
             "paper": problem._preset_gains(load_preset("paper"))}
@@ -280,7 +283,6 @@ def report_text(result: TuneResult) -> str:
 
 
 def write_outputs(result: TuneResult, out_dir: Path) -> list[Path]:
-    import json
     out_dir.mkdir(parents=True, exist_ok=True)
     parm = out_dir / f"tuned_{result.controller}.parm"
     parm.write_text(parm_text(result))

@@ -15,9 +15,14 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from tqdm import tqdm
+
 from firmware_model.airframe import load_fc_airframe
-from hexlink.experiments.closed_loop import AXES, PAPER_STEP, RunResult, RunSpec, run
-from hexlink.experiments.metrics import delta_percent, run_metrics
+from hexlink.flight.closed_loop import AXES, RunResult, RunSpec, run
+from hexlink.flight.kernel import fly_batch, kernel_supports
+from hexlink.flight.metrics import REF_VALUES, delta_percent, run_metrics
+from hexlink.flight.plots import paper_figures
+from hexlink.flight.variants import controller_spec
 from hexlink.link.logs import write_json
 from sim.disturbances import paper_disturbance
 from sim.noise import NoiseSpec
@@ -36,7 +41,6 @@ PAPER_TABLE4 = {"smc": {"z": 3.95, "roll": 1.54e-4, "pitch": 1.54e-4, "yaw": 7.8
                 "pid": {"z": 4.26, "roll": 8.19e-5, "pitch": 8.19e-5, "yaw": 1.6e-4}}
 PAPER_TABLE5 = {"smc": {"z": 4.18, "roll": 1.59e-4, "pitch": 1.59e-4, "yaw": 8.20e-4},
                 "pid": {"z": 4.26, "roll": 8.51e-4, "pitch": 3.04e-2, "yaw": 1.6e-4}}
-REF_VALUES = {"z": PAPER_STEP.z, "roll": PAPER_STEP.roll, "pitch": PAPER_STEP.pitch, "yaw": PAPER_STEP.yaw}
 
 
 @dataclass(frozen=True)
@@ -45,22 +49,6 @@ class Job:
     key: str            # disturbance name, mass or scale
     controller: str     # the JSON controller key
     spec: RunSpec
-
-
-# The RunSpec fields that make each controller key (smc_true_mass: the plant's own airframe as the model, set apart).
-CONTROLLER_FIELDS = {
-    "smc": dict(controller="smc"),
-    "smc_true_mass": dict(controller="smc"),
-    "pid": dict(controller="pid", feedforward=False),
-    "pid_ff": dict(controller="pid", feedforward=True),
-    "pid_unclipped": dict(controller="pid", feedforward=False, ideal_actuator=True),
-    "pid_ff_unclipped": dict(controller="pid", feedforward=True, ideal_actuator=True),
-}
-
-
-def controller_spec(name: str, base: RunSpec) -> RunSpec:
-    """The RunSpec fields that make each JSON controller key."""
-    return replace(base, **CONTROLLER_FIELDS[name])
 
 
 def build_jobs(rate_hz: float | None = None, fidelity: str = "paper", duration_s: float = 20.0,
@@ -103,13 +91,11 @@ def _execute(job: Job) -> tuple[Job, RunResult]:
 
 
 def run_jobs(jobs: list[Job], workers: int | None = None, progress: bool = True) -> list[tuple[Job, RunResult]]:
-    """Every job's result, in order: the sampled runs through the batch kernel (``hexlink.campaign.kernel``, which
+    """Every job's result, in order: the sampled runs through the batch kernel (``hexlink.flight.kernel``, which
     gives the per-vehicle loop's numbers to the last bit), the rest (continuous-time, wire mode, plug-ins) one by one
     on a process pool of ``workers``."""
-    from hexlink.campaign.kernel import fly_batch, kernel_supports
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(jobs), desc="runs", unit="run", dynamic_ncols=True)
     done: dict[int, tuple[Job, RunResult]] = {}
     by_every: dict[int, list[int]] = {}
@@ -251,6 +237,5 @@ def run_paper(rate_hz: float | None = None, fidelity: str = "paper", duration_s:
     if json_path:
         write_json(json_path, out)
     if plots_dir:
-        from hexlink.experiments.plots import paper_figures
         out["plots"] = [str(p) for p in paper_figures(done, Path(plots_dir))]
     return out

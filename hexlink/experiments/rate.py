@@ -22,8 +22,10 @@ import numpy as np
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import ControllerPreset, load_preset
 from firmware_model.control.sampling_limits import min_stable_rate, smc_a_over_delta
-from hexlink.experiments.closed_loop import AXES, RunSpec
-from hexlink.experiments.paper import REF_VALUES, run_jobs
+from hexlink.experiments.paper import run_jobs
+from hexlink.flight.closed_loop import AXES, RunSpec
+from hexlink.flight.metrics import chatter_scale, steady_chatter
+from hexlink.flight.plots import rate_figures
 from sim.params import VehicleParams, load_vehicle
 
 CHATTER_THRESHOLD = 1.0    # full +-k_D swings per second of the settled control signal
@@ -58,25 +60,6 @@ def build_rate_jobs(rates_hz, delays_s, presets, fidelity, duration_s) -> list[R
                                    record_every=1)
                     jobs.append(RateJob("rate", f"{preset}|{f:g}|{d * 1e3:g}", ctrl, spec))
     return jobs
-
-
-def steady_chatter(t: np.ndarray, u: np.ndarray, k_d: float, window_s: float = 2.0) -> float:
-    """Full +-k_D swings per second of u over the last window (total variation / (2 k_D) per second).
-
-    A settled, smooth controller scores about 0; one that chatters every tick at f scores about f;
-    a delay-driven limit cycle scores its frequency."""
-    sel = t >= t[-1] - window_s
-    tv = float(np.sum(np.abs(np.diff(u[sel]))))
-    span = float(t[sel][-1] - t[sel][0]) or 1.0
-    return tv / span / (2.0 * k_d) if k_d > 0 else 0.0
-
-
-def chatter_scale(preset: ControllerPreset, controller: str, axis: str) -> float:
-    """What one full swing of the command is for ``steady_chatter``: the SMC's k_D; the PID's proportional action
-    on the paper's step."""
-    if controller == "smc":
-        return preset.smc.axis(axis).k_d
-    return max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)
 
 
 def run_rate_study(rates_hz: list[float], delays_s: list[float], presets=("paper", "default"),
@@ -118,7 +101,6 @@ def run_rate_study(rates_hz: list[float], delays_s: list[float], presets=("paper
                 onset[axis][dk] = first
         out["measured_onset_hz"][preset_name] = onset
     if plots_dir:
-        from hexlink.experiments.plots import rate_figures
         out["plots"] = [str(p) for p in rate_figures(out, Path(plots_dir))]
     return out
 

@@ -6,7 +6,7 @@ Each run is flown three ways, side by side:
   no ceiling: that is most of the difference between them and a SITL flight);
 - in-process, wire: the same loop through the sim link's MAVLink messages and whole-microsecond PWMs,
   without sockets (``RunSpec.wire``);
-- SITL: ``hexlink.launcher.fly`` starts the simulator and flight-controller processes on 127.0.0.1 at
+- SITL: ``hexlink.sitl.launcher.fly`` starts the simulator and flight-controller processes on 127.0.0.1 at
   speed-up 0; the IAE is computed from the simulator's state log.
 Lockstep makes the SITL run deterministic, so it must equal the wire run bit for bit; float vs wire shows what the
 link's quantisation alone (float32 fields, whole-microsecond PWM) changes. The ideal-actuator PID diagnostics
@@ -15,35 +15,22 @@ cannot be flown over PWM (it has no negative thrust) and are left out.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+from tqdm import tqdm
+
 from firmware_model.airframe import load_fc_airframe
-from hexlink.experiments.closed_loop import AXES, RunSpec
 from hexlink.experiments.paper import DISTURBANCE_TIME_S, Job, build_jobs, run_jobs
-from hexlink.launcher import PairOptions, fly
-from hexlink.link.airframe import Airframe
+from hexlink.flight.closed_loop import AXES, RunSpec
 from hexlink.link.rates import load_rates
+from hexlink.sitl.launcher import fly
+from hexlink.sitl.options import PairOptions, body_overrides
 from sim.params import VehicleParams, load_vehicle
 
 FIRST_INSTANCE = 60          # experiments fly as instances 60, 61, ... (ports 9602 ...), away from the default 0
-
-
-def body_overrides(vehicle: Airframe | None, nominal: Airframe) -> tuple[str, ...]:
-    """``--set``/``--airframe-set`` arguments that make ``nominal`` into ``vehicle`` (body parameters only)."""
-    if vehicle is None:
-        return ()
-    out = []
-    for f in dataclasses.fields(nominal.body):
-        v, n = getattr(vehicle.body, f.name), getattr(nominal.body, f.name)
-        if v != n:
-            out.append(f"body.{f.name}={v!r}")
-    if dataclasses.replace(vehicle, body=nominal.body) != nominal:
-        raise ValueError("only body parameter errors can be passed to the SITL processes here")
-    return tuple(out)
 
 
 def pair_options(job: Job, instance: int, log_dir: Path) -> PairOptions:
@@ -74,7 +61,6 @@ def run_paper_via_sitl(rate_hz: float | None = None, fidelity: str = "paper", du
     rows = []
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(jobs), desc="SITL flights", unit="flight", dynamic_ncols=True)
     with tempfile.TemporaryDirectory(prefix="hexlink-sitl-") as tmp:
         base = Path(keep_logs) if keep_logs else Path(tmp)

@@ -2,9 +2,9 @@
 scenarios on identical physics, judged on the true state the simulator logs.
 
 Every run is a real pair: hexlink's simulator (rigid body, the paper's vehicle) with either a real ArduCopter SITL
-on ArduPilot's JSON link (``hexlink.ardupilot``) or hexlink's own flight controller (``firmware_model``, its SMC or
+on ArduPilot's JSON link (``hexlink.sitl.ardupilot``) or hexlink's own flight controller (``firmware_model``, its SMC or
 PID with the ``default`` gains: the paper's own gains chatter at 400 Hz, docs/rates.md). One ground-station script
-(``hexlink.client`` over the UDP GCS link, 14550 + 10 N) flies them all the same way: GUIDED, arm, NAV_TAKEOFF to
+(``hexlink.gcs.client`` over the UDP GCS link, 14550 + 10 N) flies them all the same way: GUIDED, arm, NAV_TAKEOFF to
 5 m, a hold until ``AFTER_EVENT_S`` after the scenario's event, LAND, the vehicle's own disarm. ArduCopter flies
 hexlink's flight settings here (its climb, descent and landing speeds and GCS failsafe set to hexlink's,
 ``arducopter_params``), so what differs is the controllers, the estimators and the autopilots' logic.
@@ -42,11 +42,15 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from hexlink.client import ClientError, Vehicle
-from hexlink.experiments.metrics import touchdown_speed
-from hexlink.launcher import PairOptions, make_pair
+from firmware_model.settings import load_flight_settings
+from hexlink.flight.metrics import touchdown_speed
+from hexlink.flight.plots import pyplot, save_figure
+from hexlink.gcs.client import CLIENT_SYSTEM_ID, ClientError, Vehicle
 from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
+from hexlink.sitl.launcher import make_pair
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.report import read_tlog
 
 SCENARIOS = ("step", "gust", "loss", "blackout", "gcs-faults")
 CONTROLLERS = ("arducopter", "smc", "pid")
@@ -72,8 +76,6 @@ WALL_S = 120.0                     # the most any one step may take
 
 def arducopter_params() -> dict[str, float]:
     """ArduCopter set to fly hexlink's flight settings (firmware_model/data/flight.toml) and its GCS failsafe."""
-    from firmware_model.settings import load_flight_settings
-    from hexlink.client import CLIENT_SYSTEM_ID
     s = load_flight_settings()
     return {"WPNAV_SPEED_UP": 100 * s.takeoff_speed_mps, "WPNAV_SPEED_DN": 100 * s.descent_speed_mps,
             "LAND_SPEED": 100 * s.land_speed_mps, "PILOT_ACCEL_Z": 100 * s.vertical_accel_mps2,
@@ -81,7 +83,7 @@ def arducopter_params() -> dict[str, float]:
             "DISARM_DELAY": s.disarm_delay_s,
             "FS_GCS_ENABLE": 5 if s.gcs_fs_enable else 0,        # 5 = LAND, as hexlink's FS_GCS_ENABLE 1
             "FS_GCS_TIMEOUT": s.gcs_fs_timeout_s,
-            "MAV_GCS_SYSID": CLIENT_SYSTEM_ID}                   # whose heartbeats count (hexlink.client's)
+            "MAV_GCS_SYSID": CLIENT_SYSTEM_ID}                   # whose heartbeats count (hexlink.gcs.client's)
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,7 @@ def _options(run: Run, arducopter_bin: str | None, preset: str) -> PairOptions:
 
 
 class _Station(Vehicle):
-    """``hexlink.client.Vehicle`` with its ground-station heartbeat every ``HEARTBEAT_EVERY_S`` of wall clock, in
+    """``hexlink.gcs.client.Vehicle`` with its ground-station heartbeat every ``HEARTBEAT_EVERY_S`` of wall clock, in
     every wait (its commands' too): ArduCopter times its GCS failsafe on its simulated clock, which runs about ten
     times faster here, so a 1 Hz heartbeat would look lost."""
 
@@ -291,7 +293,6 @@ LAND = 9
 def mode_change_after(log_dir: Path, t0: float, mode: int) -> float | None:
     """When (on the vehicle's clock, after ``t0``) the vehicle first reported ``mode`` in its heartbeat, from the GCS
     link's .tlog (hexlink's controller writes its own; the launcher taps ArduCopter's)."""
-    from hexlink.report import read_tlog
     for path in sorted(log_dir.glob("gcs_*.tlog")):
         clock = None
         for m in read_tlog(path):
@@ -366,9 +367,8 @@ def run_vs_ardupilot(arducopter_bin: str | None, scenarios=SCENARIOS, controller
 
 
 def plot(results: dict, root: Path, controllers) -> list[str]:
-    from hexlink.experiments.plots import plt, save_figure
     names = list(results["scenarios"])
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), squeeze=False)
+    fig, axes = pyplot().subplots(len(names), 1, figsize=(9, 2.6 * len(names)), squeeze=False)
     for ax, scenario in zip(axes[:, 0], names):
         for controller in controllers:
             res = results["scenarios"][scenario].get(controller, {})

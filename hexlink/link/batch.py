@@ -1,23 +1,48 @@
-"""``hexlink.link.kinematics`` compiled with numba for the vectorised flight kernel (``hexlink.campaign.kernel``).
+"""The laws compiled as they stand, for loops over many vehicles: numba on the very functions the per-vehicle path
+calls.
 
-The very functions of ``hexlink.link.kinematics``, compiled as they stand, so a compiled loop and the per-vehicle
-path run the same formulas in the same operation order and give the same floats. Only the batch modules import
-this (the SITL processes never load numba).
+``compile_modules(*modules)`` compiles every plain function of the modules with numba (``cache=True``,
+``fastmath=False``), each one's calls to the others going to their compiled forms, and gives one module-like object
+per module (``compiled["sim.rigid_body"].step``), which compiled code can call. A compiled loop and the per-vehicle
+path then run the same formulas in the same operation order and give the same floats. Their typed parameter records
+reach compiled code as structured arrays (``hexlink.link.records``).
+
+Only the batch kernel imports this (the SITL processes never load numba).
 """
 
 from __future__ import annotations
 
+import inspect
+import types
+
 from numba import njit
 
-from hexlink.link import kinematics
+
+def compile_modules(*modules: types.ModuleType) -> dict[str, types.ModuleType]:
+    """{module name: a module of its functions compiled}, the functions' calls to each other rebound to the
+    compiled forms (compiled lazily, on first call)."""
+    plain = {id(obj): obj for m in modules for obj in vars(m).values()
+             if inspect.isfunction(obj) and obj.__module__ == m.__name__}
+    made: dict[int, tuple] = {}
+    for f in plain.values():
+        scope = dict(f.__globals__)
+        copy = types.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
+        copy.__qualname__, copy.__module__, copy.__doc__ = f.__qualname__, f.__module__, f.__doc__
+        made[id(f)] = (njit(cache=True, fastmath=False)(copy), scope)
+    for _, scope in made.values():
+        for name, value in list(scope.items()):
+            if id(value) in made and plain[id(value)] is value:
+                scope[name] = made[id(value)][0]
+    out = {}
+    for m in modules:
+        compiled = types.ModuleType(f"{m.__name__} (compiled)")
+        for name, obj in vars(m).items():
+            if id(obj) in made and plain[id(obj)] is obj:
+                setattr(compiled, name, made[id(obj)][0])
+        out[m.__name__] = compiled
+    return out
 
 
-def _compiled(function):
-    return njit(cache=True, fastmath=False)(function)
-
-
-wrap_pi = _compiled(kinematics.wrap_pi)
-euler_to_quat = _compiled(kinematics.euler_to_quat)
-quat_to_euler = _compiled(kinematics.quat_to_euler)
-euler_rates_to_body_rates = _compiled(kinematics.euler_rates_to_body_rates)
-body_rates_to_euler_rates = _compiled(kinematics.body_rates_to_euler_rates)
+def dispatchers(compiled: dict[str, types.ModuleType]):
+    """Every compiled function of ``compile_modules``' result (to drop their caches together)."""
+    return [obj for m in compiled.values() for obj in vars(m).values() if hasattr(obj, "_cache")]

@@ -4,6 +4,7 @@ the choice of a free instance (``--instance auto``, docs/testing.md)."""
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import socket
 import tempfile
@@ -106,7 +107,6 @@ class InstanceClaim:
     @classmethod
     def take(cls, number: int, directory: Path | None = None) -> InstanceClaim | None:
         """The claim of ``number``, or None if another process (or another claim in this one) holds it."""
-        import fcntl
         Instance(number)
         d = directory or lock_dir()
         d.mkdir(mode=0o700, parents=True, exist_ok=True)

@@ -61,9 +61,11 @@ def _kind(hint: Any) -> tuple[str, type | None]:
     return "value", hint
 
 
-def add_options(parser: argparse.ArgumentParser, *classes: type, skip: tuple[str, ...] = ()) -> None:
+def add_options(parser: argparse.ArgumentParser, *classes: type, skip: tuple[str, ...] = (),
+                choices: dict[str, tuple[str, ...]] | None = None) -> None:
     """Arguments for every option field of ``classes``; a name seen before (a shared field) and a flag taken
-    before are added once."""
+    before are added once. ``choices`` gives a field's choices where they come from a registry the options'
+    module cannot import (the firmwares of a pair)."""
     names: set[str] = set(skip)
     taken: set[str] = set()
     for cls in classes:
@@ -86,7 +88,8 @@ def add_options(parser: argparse.ArgumentParser, *classes: type, skip: tuple[str
             elif kind == "repeat":
                 kw.update(action="append", default=None, type=typ, metavar=m["metavar"])
             else:
-                kw.update(type=m.get("parse") or typ, default=f.default, metavar=m["metavar"], choices=m["choices"])
+                kw.update(type=m.get("parse") or typ, default=f.default, metavar=m["metavar"],
+                          choices=(choices or {}).get(f.name, m["choices"]))
             parser.add_argument(*flags, **{k: v for k, v in kw.items() if v is not None or k == "default"})
 
 

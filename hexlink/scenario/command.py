@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from hexlink.scenario import report
+from hexlink.scenario.runner import run_many
 from hexlink.scenario.spec import Scenario, ScenarioError, library, load
 
 DEFAULT_INSTANCE = 100
@@ -46,8 +48,6 @@ def expand(files: list[str], with_library: bool, controllers: str | None) -> lis
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from hexlink.scenario import report
-    from hexlink.scenario.runner import run_many
     if args.workers < 1:
         print("hexlink scenario run: --workers must be at least 1", file=sys.stderr)
         return 2

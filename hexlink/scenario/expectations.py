@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hexlink.experiments.metrics import chattering_index, touchdown_speed
+from hexlink.flight.metrics import chattering_index, touchdown_speed
 from hexlink.scenario.spec import Expect
+from hexlink.sitl.report import read_tlog
 
 FAILSAFE_WORDS = ("failsafe", "fail-safe")
 ON_GROUND_M = 0.05
@@ -113,7 +114,6 @@ def motor_chattering(log_dir: Path, lo: float, hi: float) -> float | None:
     path = Path(log_dir) / "sim_link.tlog"
     if not path.exists():
         return None
-    from hexlink.report import read_tlog
     rows = [(m.time_usec / 1e6, m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw, m.servo5_raw, m.servo6_raw)
             for m in read_tlog(path) if m.get_type() == "SERVO_OUTPUT_RAW"]
     if not rows:

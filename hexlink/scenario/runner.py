@@ -1,7 +1,7 @@
 """Flying a scenario: the pair started with its options, its timeline sent by a ground station in simulated time,
 and its expectations judged on the true state the simulator logged.
 
-The ground station is ``hexlink.client.Vehicle``; the vehicle's simulated clock is the ``time_boot_ms`` of its
+The ground station is ``hexlink.gcs.client.Vehicle``; the vehicle's simulated clock is the ``time_boot_ms`` of its
 telemetry, so a step at 12 s is sent once the ground station has heard 12 s of simulated time (at ``--speedup 0``
 up to a few tenths of a second later: the telemetry arrives at wall-clock rates). Each step's own time is when the
 vehicle acknowledged it; windows counted ``after`` a step start there, so a late step moves its window with it.
@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from hexlink.client import ClientError, Vehicle
-from hexlink.launcher import LaunchError, Pair
+from hexlink.gcs.client import ClientError, Vehicle
 from hexlink.link.config import dump_toml
 from hexlink.link.endpoints import Instance
 from hexlink.scenario.expectations import Check, judge
 from hexlink.scenario.spec import Scenario, Step
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.processes import LaunchError
 
 START_WALL_S = 60.0                 # the most the pair and the ground station's first heartbeat may take
 COMMAND_ROUNDS = 5                  # a command the link lost (no ack after the client's retries) is sent again

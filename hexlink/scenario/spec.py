@@ -31,8 +31,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hexlink.launcher import PairOptions
 from hexlink.link.config import ConfigError, from_dict
+from hexlink.sitl.options import PairOptions
+from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
 
 # action -> (number of arguments, what they are)
 ACTIONS: dict[str, tuple[int, str]] = {
@@ -192,7 +193,6 @@ def _check(sc: Scenario) -> None:
                             f"a [disturbances] table)")
     sc.options()                                                    # every [sitl] option as `hexlink sitl` checks it
     if sc.disturbances:
-        from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
         try:
             DisturbanceSchedule(DisturbanceSpec.from_dict(sc.disturbances))
         except (ConfigError, ValueError, TypeError) as exc:

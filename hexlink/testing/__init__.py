@@ -1,4 +1,4 @@
 """Testing aids that ship with hexlink: the pytest plugin with the ``sitl`` fixture (``pytest_plugin``, registered
-as a ``pytest11`` entry point: docs/testing.md); hostile traffic for the links (``junk``, ``strategies``), used by
-the test suite, the long fuzzing campaign (``tools/fuzz_link.py``) and anyone testing their own program against
-bad input."""
+as a ``pytest11`` entry point: docs/testing.md), the sim-link contract checker for any flight controller
+(``check_fc``: `hexlink check-fc`), and hostile traffic for the links (``junk``, ``strategies``), used by the test
+suite, the long fuzzing campaign (``tools/fuzz_link.py``) and anyone testing their own program against bad input."""

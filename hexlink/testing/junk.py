@@ -19,11 +19,16 @@ simulator, and the first sender of one is the controller's peer by design (docs/
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import random
+import socket
+import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from hexlink.link.endpoints import parse_addr
 from hexlink.link.state import SensorFrame
 from hexlink.link.wire import FC_COMPONENT_ID, SIM_COMPONENT_ID, Codec, encode_sensor_frame
 
@@ -115,8 +120,6 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
           tcp: list[tuple[str, int]] = ()) -> dict:
     """Send junk datagrams round-robin to ``targets`` at ``rate_hz`` in all for ``seconds``, and the same junk as
     a byte stream to each TCP address in ``tcp``; returns what was sent."""
-    import socket
-    import time
     junk = Junk(system_id, seed)
     pool = junk.batch(4096)
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -153,10 +156,7 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-    import json
 
-    from hexlink.link.endpoints import parse_addr
     p = argparse.ArgumentParser(prog="python -m hexlink.testing.junk",
                                 description="Spray hostile datagrams at MAVLink endpoints (loopback testing).")
     p.add_argument("--target", action="append", default=[], metavar="HOST:PORT", help="a UDP endpoint (repeatable)")

@@ -22,8 +22,10 @@ from typing import TYPE_CHECKING, Any
 import pytest
 
 if TYPE_CHECKING:
-    from hexlink.client import Vehicle
-    from hexlink.launcher import Flight, Pair, PairOptions
+    from hexlink.gcs.client import Vehicle
+    from hexlink.sitl.options import PairOptions
+    from hexlink.sitl.pair import Pair
+    from hexlink.sitl.processes import Flight
 
 DEFAULT_INSTANCE_START = 230        # above the fixed instances of hexlink's own tests (20..229)
 DEFAULT_TELEMETRY_HZ = 50.0         # GLOBAL_POSITION_INT and ATTITUDE: the resolution of the vehicle's time seen
@@ -49,8 +51,8 @@ def _instance_start(config: pytest.Config) -> int:
 
 
 class SitlRun:
-    """One pair started by the ``sitl`` fixture: ``vehicle`` (a connected ``hexlink.client.Vehicle`` whose
-    ``wait_*`` methods count simulated seconds), ``pair`` (``hexlink.launcher.Pair``), ``options``, ``instance``,
+    """One pair started by the ``sitl`` fixture: ``vehicle`` (a connected ``hexlink.gcs.client.Vehicle`` whose
+    ``wait_*`` methods count simulated seconds), ``pair`` (``hexlink.sitl.launcher.Pair``), ``options``, ``instance``,
     ``log_dir``; after ``stop()`` (or the test) ``flight`` (``Pair.flight()``), ``summary`` and ``link_stats``."""
 
     def __init__(self, pair: Pair):
@@ -82,7 +84,7 @@ class SitlRun:
     def connect(self, url: str | None = None, **kw: Any) -> Vehicle:
         """Another ground station on this pair (default: its UDP port, 14550 + 10 N), closed at ``stop()``;
         waits raise at once if a process of the pair died."""
-        from hexlink.client import Vehicle
+        from hexlink.gcs.client import Vehicle
 
         pair = self.pair
 
@@ -90,7 +92,7 @@ class SitlRun:
             def pump(self, duration_s: float = 0.0, until=None):
                 import time
 
-                from hexlink.client import ClientError
+                from hexlink.gcs.client import ClientError
                 end = time.monotonic() + duration_s
                 while True:
                     dead = pair.poll_dead()
@@ -184,7 +186,9 @@ def sitl(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Callable[..
     with a connected ground station (``connect=False``: none) that sees the vehicle armable (``ready=False``:
     do not wait) and gets position and attitude at ``telemetry_hz`` (None: the vehicle's default 10 Hz).
     Returns a ``SitlRun``. Every pair is stopped after the test, passed or failed."""
-    from hexlink.launcher import START_TIMEOUT_S, PairOptions, make_pair
+    from hexlink.sitl.launcher import make_pair
+    from hexlink.sitl.options import PairOptions
+    from hexlink.sitl.processes import START_TIMEOUT_S
 
     runs: list[SitlRun] = []
     request.node.stash[_RUNS] = runs

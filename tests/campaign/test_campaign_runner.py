@@ -12,12 +12,22 @@ import time
 import pyarrow.parquet as pq
 import pytest
 
+from firmware_model.airframe import load_fc_airframe
+from firmware_model.control.gains import load_preset
+from firmware_model.control.sampling_limits import channel_authority, max_stable_gain
+from firmware_model.params import ParamStore, gains_from, parameter_table
+from firmware_model.settings import load_flight_settings
+from hexlink.bench.campaign import bench_campaign
 from hexlink.campaign import engines
+from hexlink.campaign.flights import run_spec
 from hexlink.campaign.runner import run_campaign
-from hexlink.campaign.spec import from_dict
+from hexlink.campaign.spec import from_dict, load_campaign, shipped
 from hexlink.campaign.table import read_results
-from hexlink.experiments.closed_loop import run
+from hexlink.campaign.tune import AXES, LIMIT_MARGIN, parm_text, tune, write_outputs
 from hexlink.experiments.paper import build_jobs
+from hexlink.experiments.rate import run_rate_study
+from hexlink.flight.closed_loop import run
+from hexlink.flight.mission import fly_cell
 
 SMALL = {"name": "small", "engine": "inprocess", "chunk": 2,
          "base": {"rate_hz": 400, "duration_s": 1.0, "preset": "default"},
@@ -40,7 +50,6 @@ def test_a_campaign_writes_one_row_per_flight_with_its_inputs_and_metrics(tmp_pa
     rows = table.to_pylist()
     assert [r["index"] for r in rows] == list(range(6))
     for r in rows:
-        from hexlink.campaign.flights import run_spec
         direct = run(run_spec({k: r[k] for k in ("rate_hz", "duration_s", "preset", "controller", "mass_kg")}))
         assert r["iae_z"] == direct.iae["z"] and r["iae_yaw"] == direct.iae["yaw"]
 
@@ -111,7 +120,6 @@ def test_a_bad_flight_is_a_row_with_its_error_not_a_failed_campaign(tmp_path):
 
 def test_the_paper_campaign_gives_the_paper_experiments_figures(tmp_path):
     """The shipped paper campaign's inputs fly the same runs as `hexlink experiment paper` (shortened here)."""
-    from hexlink.campaign.spec import load_campaign, shipped
     shipped_spec = load_campaign(shipped()["paper"])
     data = {"name": "paper-short", "engine": "inprocess", "base": {**shipped_spec.base, "duration_s": 12.0},
             "grid": [{"disturbance": ["none", "loss", "noise"], "controller": ["smc", "pid_ff_unclipped"]},
@@ -199,8 +207,6 @@ def test_the_command_runs_reports_and_lists(tmp_path):
 
 
 def test_the_rate_campaign_gives_the_rate_experiments_figures(tmp_path):
-    from hexlink.campaign.spec import load_campaign, shipped
-    from hexlink.experiments.rate import run_rate_study
     shipped_spec = load_campaign(shipped()["rate"])
     grid = {"preset": ["paper"], "controller": ["smc", "pid"], "rate_hz": [200, 1000], "loop_delay_ms": [0, 5]}
     for k, values in grid.items():
@@ -219,7 +225,6 @@ def test_the_rate_campaign_gives_the_rate_experiments_figures(tmp_path):
 
 
 def test_the_link_sweep_campaign_gives_the_link_sweep_experiments_cells(tmp_path):
-    from hexlink.experiments.link_sweep import fly_cell
     spec = from_dict({"name": "ls-short", "engine": "auto", "base": {"mission": "takeoff-hold-land", "seed": 3},
                       "grid": {"controller": ["smc"], "loss": [0.2], "link_delay_ms": [0.0, 25.0]}})
     rows = read_results(run_campaign(spec, tmp_path, workers=2, progress=False).results)
@@ -250,9 +255,6 @@ def test_a_motor_out_campaign_reports_altitude_loss_and_survival(tmp_path):
 
 
 def test_tune_improves_on_its_start_within_the_limit_and_writes_a_parameter_file(tmp_path):
-    from firmware_model.control.sampling_limits import channel_authority, max_stable_gain
-    from firmware_model.params import parameter_table
-    from hexlink.campaign.tune import AXES, LIMIT_MARGIN, parm_text, tune, write_outputs
     robust = from_dict({"name": "r", "base": {"reference": "paper", "rate_hz": 400, "fidelity": "rigid_body",
                                                "duration_s": 2.0},
                         "grid": {"mass_kg": [1.83, 2.4], "loop_delay_ms": [0.0, 5.0]}})
@@ -262,7 +264,6 @@ def test_tune_improves_on_its_start_within_the_limit_and_writes_a_parameter_file
     assert result.cost <= result.robust_costs["default"]          # the start (the defaults) is in the population
     assert set(result.held_out) == {"tuned", "default", "paper"}
     assert result.held_out["paper"]["cost"] > result.held_out["default"]["cost"]   # the paper's gains chatter here
-    from firmware_model.airframe import load_fc_airframe
     airframe, h = load_fc_airframe(), 1.0 / 400
     limit = max_stable_gain(5e-3 * 400) * LIMIT_MARGIN
     for axis in AXES:
@@ -273,7 +274,6 @@ def test_tune_improves_on_its_start_within_the_limit_and_writes_a_parameter_file
     assert len(lines) == 13 and all(name in known for name, _ in lines)
     written = write_outputs(result, tmp_path)
     assert all(p.exists() for p in written)
-    from firmware_model.params import ParamStore, gains_from
     store = ParamStore(parameter_table(*_presets()))
     assert store.load(written[0]) == []                           # the flight controller takes every line
     smc, _ = gains_from(store, *_presets()[:2])
@@ -282,14 +282,11 @@ def test_tune_improves_on_its_start_within_the_limit_and_writes_a_parameter_file
 
 
 def _presets():
-    from firmware_model.control.gains import load_preset
-    from firmware_model.settings import load_flight_settings
     preset = load_preset("default")
     return preset.smc, preset.pid, load_flight_settings(), "smc", 400.0, 1
 
 
 def test_bench_campaign_prints_every_engine_and_the_overhead():
-    from hexlink.bench.campaign import bench_campaign
     text = bench_campaign(seconds=0.3, workers=2, with_sitl=False, with_dask=True)
     for word in ("kernel", "inprocess", "x in-process", "Dask LocalCluster", "the pool"):
         assert word in text

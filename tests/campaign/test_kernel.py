@@ -1,8 +1,8 @@
 """The batch kernel against the per-vehicle path (closed_loop.run, the referee): the paper's experiments, mixed
 batches, sensor-link faults and a takeoff-hold-land schedule flown both ways.
 
-Measured: the two agree bit for bit on this machine; the tests allow 1e-9 (relative for IAE, absolute for the
-trajectories) so another CPU's libm or numba release cannot fail them on the last bits.
+Both paths call the same functions for every law (the kernel compiles them with numba, fastmath off), so they agree
+exactly: every IAE, time, state and wrench is asserted equal (==), bit for bit.
 """
 
 from __future__ import annotations
@@ -17,29 +17,35 @@ import numpy as np
 import pytest
 
 from firmware_model.control.gains import load_preset
-from firmware_model.reference import parse_reference
-from hexlink.campaign.kernel import fly_batch, kernel_supports
-from hexlink.experiments.closed_loop import AXES, RunSpec, run
+from firmware_model.control.plugin import Setpoint
+from firmware_model.reference import Reference, parse_reference
 from hexlink.experiments.paper import build_jobs
+from hexlink.flight.closed_loop import AXES, RunSpec, run
+from hexlink.flight.kernel import MAX_EVENTS, MAX_SEGMENTS, fly_batch, kernel_supports
 from hexlink.link.faults import FaultSpec
 from hexlink.link.rates import load_rates
 from hexlink.scenario.spec import library, load
-from sim.disturbances import DisturbanceSpec, Wind, paper_disturbance
+from sim.disturbances import (
+    DisturbanceSpec,
+    ForceTorque,
+    MotorFailure,
+    StateJump,
+    ThrustScale,
+    Wind,
+    paper_disturbance,
+)
 from sim.noise import NoiseSpec, SensorNoise
 from sim.params import load_vehicle
 
-IAE_RTOL = 1e-9
-TRACE_ATOL = 1e-9
 TAKEOFF_HOLD_LAND = parse_reference("0:z=0; 0.5:z=5; 2.5:z=5,yaw=20deg; 4:z=0")
 
 
 def assert_agree(kernel, referee):
     for axis in AXES:
-        assert kernel.iae[axis] == pytest.approx(referee.iae[axis], rel=IAE_RTOL, abs=1e-300), axis
-    assert kernel.t.shape == referee.t.shape
-    np.testing.assert_allclose(kernel.t, referee.t, rtol=0, atol=TRACE_ATOL)
-    np.testing.assert_allclose(kernel.y, referee.y, rtol=0, atol=TRACE_ATOL)
-    np.testing.assert_allclose(kernel.u, referee.u, rtol=0, atol=TRACE_ATOL * 1e3)   # forces of up to ~1e2 N
+        assert kernel.iae[axis] == referee.iae[axis], axis
+    np.testing.assert_array_equal(kernel.t, referee.t)
+    np.testing.assert_array_equal(kernel.y, referee.y)
+    np.testing.assert_array_equal(kernel.u, referee.u)
     assert kernel.lifted_off == referee.lifted_off
     assert kernel.mode == referee.mode
 
@@ -191,7 +197,7 @@ def test_noise_rows_are_the_draws():
 
 
 def test_the_sitl_processes_do_not_load_numba():
-    code = ("import sys, sim.process, firmware_model.process, hexlink.cli, hexlink.experiments.closed_loop; "
+    code = ("import sys, sim.process, firmware_model.process, hexlink.cli, hexlink.flight.closed_loop; "
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "False"
@@ -236,7 +242,6 @@ def test_the_scripted_scenarios_flown_both_ways(name):
 @pytest.mark.parametrize("fidelity", ["rigid_body", "paper"])
 def test_one_motor_out_agrees_with_the_per_vehicle_path(fidelity):
     """A dead or damaged motor, the controller told (or never told) of it, with and without an added delay."""
-    from sim.disturbances import MotorFailure
     specs = []
     for motor, factor, detect, delay in ((1, 0.0, None, 0.0), (4, 0.0, 0.05, 0.0), (2, 0.5, 0.05, 0.0025),
                                          (6, 0.0, 0.0, 0.0025)):
@@ -249,3 +254,28 @@ def test_one_motor_out_agrees_with_the_per_vehicle_path(fidelity):
         assert_agree(got, run(spec))
     two_times = replace(specs[0], disturbance=DisturbanceSpec(motors=(MotorFailure(1.0, 1), MotorFailure(2.0, 2))))
     assert "more than one time" in kernel_supports(two_times)
+
+
+@pytest.mark.parametrize("fidelity", ["rigid_body", "paper"])
+def test_every_disturbance_kind_and_full_tables_agree(fidelity):
+    """Forces, thrust factors and state jumps filling the kernel's event tables, gusts, and a reference schedule of
+    the most segments it takes; one more event or segment is flown in-process instead."""
+    forces = tuple(ForceTorque(0.2 + 0.15 * k, 0.3 + 0.15 * k, (0.5, -0.3, 1.5), (0.01, 0.0, -0.02))
+                   for k in range(MAX_EVENTS))
+    thrust = tuple(ThrustScale(0.25 + 0.2 * k, 0.9, 0.3 + 0.2 * k) for k in range(MAX_EVENTS))
+    jumps = tuple(StateJump(0.3 + 0.17 * k, (0.01, -0.02, 0.03), (0.004, -0.002, 0.01)) for k in range(MAX_EVENTS))
+    wind = Wind(steady_mps=(0.5, -0.2, 0.0), gust_amplitude_mps=(0.8, 0.4, 0.1), gust_period_s=1.5, seed=7)
+    schedule = Reference(tuple((0.05 * k, Setpoint(z=1.0 + 0.1 * (k % 5), yaw=0.01 * k))
+                               for k in range(MAX_SEGMENTS)))
+    spec = RunSpec(controller="pid", preset="default", fidelity=fidelity, rate_hz=400.0, duration_s=2.0,
+                   reference=schedule, record_every=3,
+                   disturbance=DisturbanceSpec(forces=forces, thrust=thrust, jumps=jumps, wind=wind))
+    assert kernel_supports(spec) is None
+    (got,) = fly_batch([spec], record_every=3)
+    assert_agree(got, run(spec))
+    assert got.iae != run(replace(spec, disturbance=DisturbanceSpec())).iae          # the disturbances act
+    for more in (DisturbanceSpec(forces=forces + forces[:1]), DisturbanceSpec(thrust=thrust + thrust[:1]),
+                 DisturbanceSpec(jumps=jumps + jumps[:1])):
+        assert "events" in kernel_supports(replace(spec, disturbance=more))
+    longer = Reference(schedule.segments + ((3.0, Setpoint(z=2.0)),))
+    assert "segments" in kernel_supports(replace(spec, reference=longer))

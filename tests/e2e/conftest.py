@@ -13,10 +13,14 @@ import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from hexlink.client import Vehicle
-from hexlink.launcher import Flight, Pair, PairOptions, fly, make_pair
+from hexlink.gcs.client import Vehicle
+from hexlink.sitl.launcher import fly, make_pair
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.processes import Child, Flight
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,7 +50,6 @@ def read_until(proc: subprocess.Popen, text: str, timeout: float) -> str:
 
 def assert_flown_as_in_process(flight: Flight, ref) -> None:
     """A SITL flight's state log and IAE identical, bit for bit, to the in-process wire-mode run ``ref``."""
-    import numpy as np
     states = flight.states
     np.testing.assert_array_equal(states[:, 0], ref.t)
     np.testing.assert_array_equal(states[:, 3], ref.y[:, 0])        # z
@@ -96,7 +99,7 @@ def fly_pair(tmp_path) -> Callable[..., Flight]:
 
 @pytest.fixture
 def ground_station() -> Iterator[Callable[..., Vehicle]]:
-    """``ground_station(instance)``: a pymavlink ground station (``hexlink.client.Vehicle``) on the instance's
+    """``ground_station(instance)``: a pymavlink ground station (``hexlink.gcs.client.Vehicle``) on the instance's
     UDP port, sending its 1 Hz heartbeat; closed when the test ends."""
     opened: list[Vehicle] = []
 
@@ -113,10 +116,8 @@ def ground_station() -> Iterator[Callable[..., Vehicle]]:
 @pytest.fixture
 def process():
     """``process("fc", "--instance", "160", ...)``: one process of the pair started alone (``python -m sim`` or
-    ``python -m firmware_model``) as a ``hexlink.launcher.Child``; every one started is stopped at the end."""
-    import sys
+    ``python -m firmware_model``) as a ``hexlink.sitl.launcher.Child``; every one started is stopped at the end."""
 
-    from hexlink.launcher import Child
     started: list[Child] = []
 
     def start(key: str, *args: str) -> Child:

@@ -23,10 +23,12 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from hexlink.ardupilot import ArduPilotPair, hover_throttle, isa_density_ratio, parm_files
-from hexlink.client import ClientError, Vehicle
+from hexlink.bench.ardupilot import format_rows, measure
+from hexlink.experiments.vs_ardupilot import format_vs_ardupilot, run_vs_ardupilot
+from hexlink.gcs.client import ClientError, Vehicle
 from hexlink.link.logs import load_states
-from hexlink.report import build_report
+from hexlink.sitl.ardupilot import ArduPilotPair, hover_throttle, isa_density_ratio, parm_files
+from hexlink.sitl.report import build_report
 from sim.params import load_vehicle
 from tests.e2e.conftest import gcs_tcp, gcs_udp, read_until, run_cli
 
@@ -244,7 +246,6 @@ def test_a_restarted_arducopter_resets_the_physics(arducopter_bin, tmp_path):
 
 
 def test_the_side_by_side_experiment_flies_the_step_with_arducopter_and_the_smc(arducopter_bin, tmp_path):
-    from hexlink.experiments.vs_ardupilot import format_vs_ardupilot, run_vs_ardupilot
     out = run_vs_ardupilot(str(arducopter_bin), scenarios=("step",), controllers=("arducopter", "smc"),
                            instance=127, out_dir=str(tmp_path))
     row = out["scenarios"]["step"]
@@ -259,7 +260,6 @@ def test_the_side_by_side_experiment_flies_the_step_with_arducopter_and_the_smc(
 
 
 def test_the_bench_measures_arducopter_on_hexlink_next_to_its_own_physics_and_hexlinks_pair(arducopter_bin):
-    from hexlink.bench.ardupilot import format_rows, measure
     rows = measure(str(arducopter_bin), seconds=1.0, instance=130, own=((50.0, None),), on=(50.0,), logs=False,
                    pair=True, warmup_s=0.5)
     assert [r["what"].split(" (")[0] for r in rows] == ["ArduCopter on its own physics", "ArduCopter on hexlink",

@@ -11,8 +11,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from hexlink.check_fc import Session
 from hexlink.link.endpoints import Instance
+from hexlink.testing.check_fc import Session
 
 pytestmark = pytest.mark.slow
 

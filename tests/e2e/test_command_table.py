@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m
 
 from firmware_model.gcs.commands import COMMANDS, DENIED, MESSAGES, Command, Param
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import gcs_udp
 
 INSTANCE = 175

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hexlink.launcher import Child
 from hexlink.link.logs import STATE_COLUMNS, load_states
+from hexlink.sitl.processes import Child
 
 ROOT = Path(__file__).resolve().parents[2]
 Z, ROLL, PITCH = (STATE_COLUMNS.index(c) for c in ("z", "roll", "pitch"))

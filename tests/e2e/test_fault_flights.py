@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import gcs_udp
 
 ROOT = Path(__file__).resolve().parents[2]

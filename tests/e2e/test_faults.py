@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import SmcAxis, load_preset
 from firmware_model.control.sampling_limits import smc_limit
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import ROOT
 
 pytestmark = pytest.mark.slow

@@ -1,4 +1,4 @@
-"""End-to-end with real ground-station clients: pymavlink (through hexlink.client), MAVProxy and MAVSDK
+"""End-to-end with real ground-station clients: pymavlink (through hexlink.gcs.client), MAVProxy and MAVSDK
 against the real pair on 127.0.0.1. Instances 40-59; every wait is bounded."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from hexlink.link.logs import load_states
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from firmware_model.reference import parse_reference
-from hexlink.campaign.kernel import fly_batch
-from hexlink.experiments.closed_loop import RunSpec, run
 from hexlink.experiments.sitl_paper import _esc_ceiling
+from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.flight.kernel import fly_batch
 from sim.params import load_vehicle
 
 pytestmark = pytest.mark.slow

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from hexlink.link.logs import load_states
 from tests.e2e.conftest import gcs_udp, read_until, run_cli
 
@@ -113,7 +114,6 @@ def test_the_launcher_names_a_controller_killed_mid_flight_and_flushes_the_logs(
     assert f"the flight controller (pid {fc_pid}) was killed by SIGKILL" in err
     states = load_states(log_dir / "sim_states.f64")
     assert states[-1, 0] > 2.5 and states[:, 3].max() > 1.0
-    from pymavlink import mavutil
     conn = mavutil.mavlink_connection(str(log_dir / "sim_link.tlog"))
     n = 0
     while conn.recv_match() is not None:
@@ -172,7 +172,7 @@ def test_a_ground_station_killed_and_restarted_within_fs_gcs_timeout_is_harmless
         _airborne(owner)
     finally:
         owner.close()
-    code = ("from hexlink.client import Vehicle; import time; "
+    code = ("from hexlink.gcs.client import Vehicle; import time; "
             f"v = Vehicle('{gcs_udp(169)}'); v.pump(30)")
     gcs = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT)
     time.sleep(3.0)

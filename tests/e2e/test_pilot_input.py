@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import gcs_tcp
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from firmware_model.reference import parse_reference
-from hexlink.client import Vehicle
-from hexlink.experiments.closed_loop import RunSpec, run
-from hexlink.launcher import LaunchError
+from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.gcs.client import Vehicle
+from hexlink.sitl.processes import LaunchError
 from tests.e2e.conftest import assert_flown_as_in_process, gcs_udp, run_cli
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from hexlink.bench.scenarios import measure, table
 from hexlink.scenario.spec import library, library_dir
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,7 +77,6 @@ def test_scenario_list_names_every_shipped_scenario():
 
 def test_the_scenario_bench_reports_the_pair_next_to_its_floor_and_the_harness_apart():
     """A smoke run on two scenarios (figures printed, never asserted)."""
-    from hexlink.bench.scenarios import measure, table
     m = measure(instance=73, names=("paper-step", "gcs-loss"))
     assert [r["name"] for r in m["rows"]] == ["paper-step"] and m["paced"] == ["gcs-loss"]
     r = m["rows"][0]

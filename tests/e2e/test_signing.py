@@ -16,7 +16,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m
 
 from firmware_model.gcs.signing import signing_timestamp
-from hexlink.client import Vehicle
+from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 
 ROOT = Path(__file__).resolve().parents[2]

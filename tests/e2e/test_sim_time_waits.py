@@ -1,4 +1,4 @@
-"""Waits in simulated time (hexlink.client.Vehicle.wait_*), flown through the sitl fixture of hexlink's pytest
+"""Waits in simulated time (hexlink.gcs.client.Vehicle.wait_*), flown through the sitl fixture of hexlink's pytest
 plugin: the vehicle's telemetry carries the simulator's clock, a wait's timeout counts simulated seconds at any
 speed-up, and a dead simulator ends a wait at once.
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from hexlink.client import ClientError
+from hexlink.gcs.client import ClientError
 
 pytestmark = pytest.mark.slow
 

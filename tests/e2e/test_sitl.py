@@ -17,12 +17,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.reference import parse_reference
-from hexlink.experiments.closed_loop import RunSpec, run
-from hexlink.launcher import LaunchError, PairOptions, fly
+from hexlink.bench.lockstep import bench_lockstep
+from hexlink.bench.realtime import bench_realtime
+from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
+from hexlink.flight.closed_loop import RunSpec, run
 from hexlink.link.logs import load_states
 from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_sensor_frame, encode_servo_output
+from hexlink.sitl.launcher import fly
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.processes import LaunchError
 from tests.e2e.conftest import assert_flown_as_in_process, read_until, run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -218,7 +225,6 @@ def test_sim_accepts_hil_actuator_controls_and_holds_on_silence(tmp_path):
     try:
         me = Codec(33, 1)
         asm = FrameAssembler()
-        from pymavlink.dialects.v20 import ardupilotmega as mavlink
         for _ in range(20):
             data, addr = sock.recvfrom(65535)
             frames, _ = asm.feed(me.parse(data))
@@ -272,7 +278,6 @@ def test_sim_resends_then_holds_and_counts_a_dropped_frame(tmp_path):
 # --- instances side by side --------------------------------------------------------------------------------
 
 def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair):
-    from pymavlink import mavutil
     gcs = {n: mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + 10 * n}", source_system=250) for n in (34, 35)}
     results: dict[int, object] = {}
     errors: list[BaseException] = []
@@ -310,7 +315,6 @@ def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair):
 
 @pytest.mark.slow
 def test_paper_via_sitl_matches_the_inprocess_wire_run():
-    from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
     out = run_paper_via_sitl(rate_hz=400.0, duration_s=1.0, groups=("tables",), progress=False, workers=1,
                              controllers=("smc", "pid"))
     assert len(out["runs"]) == 10
@@ -320,7 +324,6 @@ def test_paper_via_sitl_matches_the_inprocess_wire_run():
 
 def test_bench_lockstep_runs_and_reports_ratios():
     """A smoke run of the benchmark (its figures are printed, never asserted)."""
-    from hexlink.bench.lockstep import bench_lockstep
     out = bench_lockstep(seconds=0.5, repeat=1, exchanges=300, profile=True)
     for text in ("wire limit, raw", "wire limit, same frames", "lockstep pair, no logs", "vs wire", "targets:",
                  " simulator:", " flight controller:", "by part (us per tick)", "physics", "control",
@@ -330,7 +333,6 @@ def test_bench_lockstep_runs_and_reports_ratios():
 
 def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own():
     """A smoke run (figures printed, never asserted): the table, then the loop-only profile of each process."""
-    from hexlink.bench.realtime import bench_realtime
     out = bench_realtime(seconds=2.0, profile=True, instance=68, controller="pid")
     for text in ("the pair (pid step to 5 m", "controller period error p99 [ms]", "targets:", " simulator:",
                  " flight controller:", "by part (us per tick)", "ground-station side", "physics"):

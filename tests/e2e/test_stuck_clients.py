@@ -9,6 +9,7 @@ import socket
 import time
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as m
 
 from hexlink.link.wire import Codec
 from tests.e2e.conftest import gcs_tcp
@@ -17,7 +18,6 @@ FLIGHT = dict(reference="z=3", duration=8.0, clock="realtime", speedup=1.0, quie
 
 
 def _heartbeat_and_streams(codec: Codec, target: int) -> bytes:
-    from pymavlink.dialects.v20 import ardupilotmega as m
     hb = codec.pack(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
     streams = codec.pack(m.MAVLink_request_data_stream_message(target, 1, m.MAV_DATA_STREAM_ALL, 50, 1))
     return hb + streams
@@ -25,7 +25,6 @@ def _heartbeat_and_streams(codec: Codec, target: int) -> bytes:
 
 def _parameter_lists(codec: Codec, target: int, n: int) -> bytes:
     """A buggy ground station asking for the whole parameter list again and again: a few hundred kB to send."""
-    from pymavlink.dialects.v20 import ardupilotmega as m
     return b"".join(codec.pack(m.MAVLink_param_request_list_message(target, 1)) for _ in range(n))
 
 

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import pytest
 
+import firmware_model.autopilot as autopilot
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot, BlendedController, Landed, Mode, Result
 from firmware_model.control.controllers import PidController, Setpoint, SlidingModeController
@@ -19,8 +20,10 @@ from firmware_model.params import ParamError, ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.link.state import EulerState, SensorFrame
 from hexlink.link.wire import frame_time_us
+from sim.disturbances import DisturbanceSpec, ForceTorque, Wind
 from sim.params import load_vehicle
 from sim.simulator import Simulator
+from tests.states import moved
 
 RATE = 400.0
 VEHICLE = load_vehicle()             # the simulated vehicle the rig flies
@@ -435,7 +438,7 @@ def test_arm_fails_once_the_simulator_link_has_timed_out():
 def test_arm_fails_while_leaning_in_the_simulator():
     rig = Rig()
     a = math.radians(20.0)
-    rig.sim.x[6], rig.sim.x[7] = math.cos(a / 2), math.sin(a / 2)           # rolled 20 deg on the ground
+    rig.sim.x = moved(rig.sim.x, slice(6, 8), (math.cos(a / 2), math.sin(a / 2)))   # rolled 20 deg on the ground
     rig.tick()
     assert rig.ap.frame[6] > math.radians(15)
     rig.ap.set_mode(Mode.GUIDED)
@@ -707,7 +710,6 @@ def test_invalid_gain_is_refused_and_the_old_value_kept(name, value):
 
 def test_gain_the_controller_refuses_keeps_the_old_value(monkeypatch):
     """A value in range that the gains' own validation refuses: the store puts the old value back."""
-    import firmware_model.autopilot as autopilot
 
     rig = Rig("smc")
     rig.tick()
@@ -783,7 +785,6 @@ def test_smc_thrust_stays_smooth_through_the_end_of_the_climb():
 @pytest.mark.parametrize("controller", ["smc", "pid"])
 def test_position_hold_against_wind_and_a_push(controller):
     """The outer loop holds station: 3 m/s steady wind with gusts, and a 2 N sideways push for 1 s."""
-    from sim.disturbances import DisturbanceSpec, ForceTorque, Wind
     rig = Rig(controller)
     rig.sim = Simulator(VEHICLE, "rigid_body", 1 / 800, DisturbanceSpec(
         forces=(ForceTorque(12.0, 13.0, force_N=(0.0, 2.0, 0.0)),),

@@ -11,7 +11,7 @@ import pytest
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.controllers import PidController, Setpoint, SlidingModeController
 from firmware_model.control.gains import PidAxis, PidGains, load_preset
-from hexlink.experiments.closed_loop import PAPER_STEP, RunSpec, run
+from hexlink.flight.closed_loop import PAPER_STEP, RunSpec, run
 from hexlink.link.state import EulerState
 
 FIVE_DEG = math.pi / 36

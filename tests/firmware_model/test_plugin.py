@@ -5,6 +5,7 @@ that commands the motors skips the mixer, and HX_CTRL refuses to switch a plug-i
 from __future__ import annotations
 
 import math
+import sys
 import textwrap
 
 import pytest
@@ -21,7 +22,7 @@ from firmware_model.options import FcOptions
 from firmware_model.params import ParamError, ParamStore, parameter_table
 from firmware_model.reference import Reference
 from firmware_model.settings import load_flight_settings
-from hexlink.experiments.closed_loop import RunSpec, run
+from hexlink.flight.closed_loop import RunSpec, run
 from hexlink.link.state import SensorFrame
 
 AIRFRAME = load_fc_airframe()
@@ -84,7 +85,6 @@ def user_modules(tmp_path, monkeypatch):
 
     write(good=GOOD)
     yield write
-    import sys
     for name in [m for m in sys.modules if m == "userpkg" or m.startswith("userpkg.")]:
         del sys.modules[name]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import lru_cache
 
 import pytest
@@ -215,7 +216,6 @@ def test_without_reference_motors_stay_off(kind):
 
 
 def test_without_reference_uses_model_pwm_min():
-    from dataclasses import replace
 
     model = vehicle()
     model = replace(model, esc=replace(model.esc, pwm_min_us=1100))

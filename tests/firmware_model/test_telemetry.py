@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from firmware_model.autopilot import Landed, Mode, Status
 from firmware_model.control.gains import load_preset
 from firmware_model.gcs import telemetry as tm
-from firmware_model.interface import BatteryState
+from firmware_model.interface import RC_LOST, RC_NONE, RC_OK, BatteryState
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.link.airframe import Home
@@ -355,7 +355,6 @@ def test_no_believable_frame_and_no_home_makes_a_message_fail_to_pack(f, t_s, ho
 
 
 def test_sys_status_rc_receiver_bit_and_rc_channels():
-    from firmware_model.interface import RC_LOST, RC_NONE, RC_OK
     bit = m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
     none, ok, lost = (roundtrip(tm.sys_status(status(rc=rc), 0.0, 0)) for rc in (RC_NONE, RC_OK, RC_LOST))
     assert not none.onboard_control_sensors_present & bit

@@ -1,4 +1,4 @@
-"""The ArduCopter side of the launcher without ArduCopter (hexlink/ardupilot.py): the shipped parameter files agree
+"""The ArduCopter side of the launcher without ArduCopter (hexlink/sitl/ardupilot.py): the shipped parameter files agree
 with the simulator's vehicle, options that mean nothing to ArduCopter are refused, a missing binary says how to get
 one, the GCS tap forwards and logs, and the side-by-side experiment's figures of merit. Instance 131."""
 
@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from hexlink.ardupilot import (
+from hexlink.cli import main
+from hexlink.experiments.vs_ardupilot import ALT_M, EVENT_AT, Run, arducopter_params, figures
+from hexlink.sitl.ardupilot import (
     GCS_TAP_PORT,
     PARM_DIR,
     ArduPilotPair,
@@ -26,9 +28,9 @@ from hexlink.ardupilot import (
     read_parm,
     split_mavlink,
 )
-from hexlink.experiments.vs_ardupilot import ALT_M, EVENT_AT, Run, arducopter_params, figures
-from hexlink.launcher import LaunchError, PairOptions
-from hexlink.report import read_tlog
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.processes import LaunchError
+from hexlink.sitl.report import read_tlog
 from sim.ardupilot_json import motor_map
 from sim.params import load_vehicle
 
@@ -220,7 +222,6 @@ def test_blackout_runs_pace_so_that_wall_clock_failsafes_compare():
 
 def test_the_experiment_needs_a_binary_for_arducopter(monkeypatch, tmp_path):
     monkeypatch.delenv("HEXLINK_ARDUCOPTER", raising=False)
-    from hexlink.cli import main
     assert main(["experiment", "vs-ardupilot", "--scenarios", "step", "--out", str(tmp_path)]) == 2
     with pytest.raises(SystemExit):
         main(["experiment", "vs-ardupilot", "--scenarios", "nonsense"])

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from hexlink import check_fc
-from hexlink.launcher import Child
 from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_servo_output, frame_is_believable
+from hexlink.sitl.processes import Child
+from hexlink.testing import check_fc
 
 ROOT = Path(__file__).resolve().parents[2]
 CHECKS = ("link", "answers", "echo", "answer-format", "pwm-range", "duplicate", "late-frame", "gap", "junk",

@@ -1,4 +1,4 @@
-"""`run_paper` JSON layout and the figures of merit of hexlink.experiments.metrics."""
+"""`run_paper` JSON layout and the figures of merit of hexlink.flight.metrics."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hexlink.experiments.metrics import chattering_index, delta_percent, step_metrics
 from hexlink.experiments.paper import run_paper
+from hexlink.flight.metrics import chattering_index, delta_percent, step_metrics
 
 DISTURBANCES = {"none", "jump", "load", "loss", "noise"}
 TABLE_CONTROLLERS = {"smc", "pid", "pid_ff", "pid_unclipped", "pid_ff_unclipped"}

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from hexlink.launcher import LaunchError, Pair, PairOptions, make_pair
+import hexlink.sitl.processes as processes
+from hexlink.cli import build_parser
 from hexlink.link.endpoints import (
     GCS_TAP_PORT,
     MAX_INSTANCE,
@@ -25,6 +26,10 @@ from hexlink.link.endpoints import (
     InstanceClaim,
     claim_free_instance,
 )
+from hexlink.sitl.launcher import make_pair
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.pair import Pair
+from hexlink.sitl.processes import LaunchError
 
 ROOT = Path(__file__).resolve().parents[2]
 START = 230
@@ -49,7 +54,6 @@ def test_the_probed_ports_cover_every_port_the_launcher_gives_its_processes():
 
 
 def test_instance_auto_is_an_option_value_and_a_process_alone_refuses_it():
-    from hexlink.cli import build_parser
     parser = build_parser()
     assert PairOptions.from_args(parser.parse_args(["sitl", "--instance", "auto"])).instance is None
     assert PairOptions.from_args(parser.parse_args(["sitl", "--instance", "7"])).instance == 7
@@ -201,11 +205,10 @@ def test_a_bad_start_for_the_search_is_a_launch_error(monkeypatch):
 def test_a_port_taken_between_the_probe_and_the_bind_moves_the_pair_on(monkeypatch, tmp_path):
     """The residual race, forced: the chooser hands out an instance whose simulator port a stranger holds (as if
     bound just after the probe); the simulator cannot bind, and the launcher starts on the next free instance."""
-    import hexlink.launcher as launcher
     probe = claim_free_instance(START)
     n = probe.number
     probe.release()
-    real = launcher.claim_free_instance
+    real = processes.claim_free_instance
     calls = []
 
     def chooser(start, stop):
@@ -216,7 +219,7 @@ def test_a_port_taken_between_the_probe_and_the_bind_moves_the_pair_on(monkeypat
                 return c
         return real(start, stop)
 
-    monkeypatch.setattr(launcher, "claim_free_instance", chooser)
+    monkeypatch.setattr(processes, "claim_free_instance", chooser)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
         stranger.bind(Instance(n).sim_addr)
         pair = Pair(PairOptions.of(instance=None, speedup=0, quiet=True, log_dir=str(tmp_path)), instance_start=n)

@@ -1,5 +1,5 @@
 """The flight controller's sampled-control limits (firmware_model.control.sampling_limits) against the in-process
-closed loop (hexlink.experiments.closed_loop, sampled at the rate in question, paper plant): a gain set the check
+closed loop (hexlink.flight.closed_loop, sampled at the rate in question, paper plant): a gain set the check
 calls unstable at a rate misbehaves there, one it calls stable does not. A few simulated seconds each."""
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import load_preset
 from firmware_model.control.sampling_limits import broken_limits, smc_a_over_delta, smc_limit
 from firmware_model.reference import PAPER_STEP
-from hexlink.experiments.closed_loop import RunSpec, run
-from hexlink.experiments.rate import CHATTER_THRESHOLD, steady_chatter
+from hexlink.experiments.rate import CHATTER_THRESHOLD
+from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.flight.metrics import steady_chatter
 
 AIRFRAME = load_fc_airframe()
 PAPER, DEFAULT = load_preset("paper"), load_preset("default")

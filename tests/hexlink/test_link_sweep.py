@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
+from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
+from hexlink.flight.mission import fly_cell
+
 
 def test_link_sweep_flies_each_cell_and_draws_the_heat_map(tmp_path):
-    from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
     out = run_link_sweep(losses=(0.0, 0.3), delays_ms=(0.0, 25.0), controllers=("smc", "pid"), workers=2,
                          progress=False, plots_dir=str(tmp_path))
     assert len(out["cells"]) == 8
@@ -18,7 +23,6 @@ def test_link_sweep_flies_each_cell_and_draws_the_heat_map(tmp_path):
 
 
 def test_a_plug_in_controller_flies_the_sweep_through_the_same_autopilot():
-    from hexlink.experiments.link_sweep import fly_cell, format_link_sweep
     spec = "examples.my_controller:CascadedPD"
     cell = fly_cell(spec, 0.1, 0.0, seed=1)
     assert cell["controller"] == spec and cell["success"] and cell["hold_max_error_m"] < 0.05
@@ -27,8 +31,6 @@ def test_a_plug_in_controller_flies_the_sweep_through_the_same_autopilot():
 
 
 def test_link_sweep_refuses_a_controller_it_cannot_import(tmp_path):
-    import subprocess
-    import sys
     r = subprocess.run([sys.executable, "-m", "hexlink", "experiment", "link-sweep", "--controllers", "nowhere.mod:X"],
                        capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert r.returncode == 2 and "cannot import 'nowhere.mod'" in r.stderr

@@ -34,7 +34,7 @@ def test_the_plugin_is_registered_and_imports_nothing_heavy():
     code = ("import sys, importlib.metadata as md\n"
             "eps = [e.value for e in md.entry_points(group='pytest11') if e.name == 'hexlink']\n"
             "import hexlink.testing.pytest_plugin\n"
-            "print(eps, sorted(m for m in ('pymavlink', 'hexlink.launcher', 'hexlink.client', 'numpy') "
+            "print(eps, sorted(m for m in ('pymavlink', 'hexlink.sitl.launcher', 'hexlink.gcs.client', 'numpy') "
             "if m in sys.modules))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.stdout.strip() == "['hexlink.testing.pytest_plugin'] []", r.stdout + r.stderr

@@ -1,6 +1,9 @@
 """The sampled-controller study: analytic limits, the chattering it predicts, and the sampled loop."""
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,8 +12,9 @@ from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.gains import load_preset
 from firmware_model.control.sampling_limits import min_stable_rate
 from hexlink.bench.headless import flight
-from hexlink.experiments.closed_loop import RunSpec, run
-from hexlink.experiments.rate import analytic_limits, run_rate_study, steady_chatter
+from hexlink.experiments.rate import analytic_limits, run_rate_study
+from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.flight.metrics import steady_chatter
 from hexlink.link.rates import Rates, load_rates
 
 
@@ -75,9 +79,6 @@ def test_bench_flight_reaches_the_hold_altitude():
 
 def test_bench_sim_flies_a_plug_in_controller_and_refuses_a_bad_one():
     """The bench takes any controller the flight controller takes (figures printed, never asserted)."""
-    import subprocess
-    import sys
-    from pathlib import Path
     root = Path(__file__).resolve().parents[2]
     r = subprocess.run([sys.executable, "-m", "hexlink", "bench", "sim", "--seconds", "0.5", "--repeat", "1",
                         "--controller", "examples.my_controller:CascadedPD"], capture_output=True, text=True,

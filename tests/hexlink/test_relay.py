@@ -1,4 +1,4 @@
-"""The fault-injecting relay (hexlink.relay): its own accounting against what a receiver measures, and its
+"""The fault-injecting relay (hexlink.sitl.relay): its own accounting against what a receiver measures, and its
 refusals. Loopback only, every wait bounded."""
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def test_relay_counts_agree_with_the_receivers_measurement(tmp_path):
     rx.settimeout(0.2)
     relay_port = 9004 + 600
     summary = tmp_path / "relay.json"
-    relay = subprocess.Popen([sys.executable, "-m", "hexlink.relay", "--listen", f"127.0.0.1:{relay_port}",
+    relay = subprocess.Popen([sys.executable, "-m", "hexlink.sitl.relay", "--listen", f"127.0.0.1:{relay_port}",
                               "--target", f"127.0.0.1:{rx.getsockname()[1]}", "--faults", "loss=0.1,seed=11",
                               "--summary", str(summary)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True, cwd=ROOT)

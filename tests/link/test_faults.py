@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as m
 
-from hexlink.link.faults import FaultModel, FaultSpec, FaultSpecError, parse_faults
+from hexlink.link.faults import FaultModel, FaultSpec, FaultSpecError, message_ids, parse_faults
 from hexlink.link.linkstats import LinkStats, SenderSeq
 from hexlink.link.wire import Codec, encode_sensor_frame
 
@@ -122,9 +123,7 @@ def test_sequence_accounting_wraps_at_255_and_keeps_senders_apart():
 
 
 def test_only_strikes_the_datagrams_carrying_the_named_messages():
-    from pymavlink.dialects.v20 import ardupilotmega as m
 
-    from hexlink.link.faults import message_ids
     mav = m.MAVLink(None, 255, 190)
     override = mav.rc_channels_override_encode(1, 1, *([1500] * 18)).pack(mav)
     heartbeat = mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav)

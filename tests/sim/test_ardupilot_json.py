@@ -5,6 +5,7 @@ UDP driven by a stand-in for ArduPilot. Instance 121."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -36,7 +37,11 @@ from sim.ardupilot_json import (
     parse_servo_packet,
     quat_nwu_to_ned,
 )
+from sim.imu import ImuNoiseSpec
+from sim.noise import NoiseSpec
 from sim.params import load_vehicle
+from sim.plants import RigidBodyPlant
+from tests.states import moved
 
 ROOT = Path(__file__).resolve().parents[2]
 AP = ("127.0.0.1", 40000)
@@ -132,10 +137,8 @@ def _expected_signs(frame_type: int, k: int) -> tuple[int, int, int]:
 @pytest.mark.parametrize("k", range(6))
 def test_each_motor_alone_makes_the_torque_signs_arducopter_expects(frame_type, k):
     """Through the plant's own allocation (rotor_wrench), not the map's tables: output k alone at 1500 us."""
-    from sim.plants import RigidBodyPlant
     vehicle = load_vehicle()
     if frame_type == 1:
-        import dataclasses
         vehicle = dataclasses.replace(vehicle, rotors=_x_rotors())
     phys = JsonPhysics(vehicle)
     pwm = [1000] * 6
@@ -153,7 +156,7 @@ def test_through_the_json_link_each_motor_alone_turns_the_vehicle_the_way_arduco
     """In the air at hover, output k 80 us above the others: the gyro ArduCopter reads turns the expected way (an axis
     the motor has no arm on moves only by the rotors' gyroscopic coupling, a few percent of the others)."""
     phys = JsonPhysics(load_vehicle())
-    phys.sim.x[2] = 20.0                                    # airborne, away from the ground
+    phys.sim.x = moved(phys.sim.x, 2, 20.0)                 # airborne, away from the ground
     pwm = [HOVER_PWM] * 6
     pwm[k] += 80
     for n in range(40):
@@ -187,11 +190,12 @@ def test_the_state_is_json_framed_by_newlines_with_every_number_a_float():
 def test_frames_position_velocity_attitude_and_imu_are_ned_frd():
     phys = JsonPhysics(load_vehicle())
     sim = phys.sim
-    x = sim.x
+    x = list(sim.x)
     x[0], x[1], x[2] = 1.0, 2.0, 3.0                         # NWU: 1 m north, 2 m west, 3 m up
     x[3], x[4], x[5] = 0.5, 0.25, -0.125
     x[6:10] = list(euler_to_quat(0.1, 0.2, 0.3))             # FLU/NWU roll, pitch, yaw
     x[10], x[11], x[12] = 0.01, 0.02, 0.03
+    sim.x = tuple(x)
     s = state(phys.handle(packet(0, [HOVER_PWM] * 6), AP))
     assert s["timestamp"] == 1 / 800
     assert s["position"] == pytest.approx([1.0, -2.0, -3.0], abs=1e-3)
@@ -227,7 +231,7 @@ def test_a_resend_is_answered_with_the_same_bytes_and_the_physics_does_not_move(
         a = phys.handle(packet(n, [1700] * 6), AP)
     t, x = phys.sim.t, list(phys.sim.x)
     again = [phys.handle(packet(9, [1700] * 6), AP) for _ in range(3)]
-    assert again == [a, a, a] and phys.sim.t == t and phys.sim.x == x
+    assert again == [a, a, a] and phys.sim.t == t and list(phys.sim.x) == x
     assert phys.counts["duplicates"] == 3 and phys.counts["frames"] == 10
     assert state(phys.handle(packet(10, [1700] * 6), AP))["timestamp"] == 11 / 800
 
@@ -360,8 +364,6 @@ def test_the_sim_process_answers_a_stand_in_for_arducopter_and_counts_junk(tmp_p
 
 
 def test_noise_is_seeded_drawn_once_per_frame_and_repeated_by_a_resend():
-    from sim.imu import ImuNoiseSpec
-    from sim.noise import NoiseSpec
 
     def run(seed: int) -> list[bytes]:
         phys = JsonPhysics(load_vehicle(), noise=NoiseSpec(seed=seed), imu_noise=ImuNoiseSpec(seed=seed))

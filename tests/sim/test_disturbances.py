@@ -11,6 +11,7 @@ from hexlink.link.config import ConfigError
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec, paper_disturbance
 from sim.params import load_vehicle
 from sim.simulator import Simulator
+from tests.states import moved
 
 SPEC = {
     "forces": [{"t_start_s": 1.0, "t_end_s": 1.1, "force_N": [2.0, 0.0, 0.0]}],
@@ -64,7 +65,7 @@ def test_load_force_and_thrust_loss_act_on_altitude():
     for kind in ("load", "loss"):
         spec = paper_disturbance(kind, v.body.mass_kg, v.body.gravity_mps2, t_d=0.0)
         sim = Simulator(v, "paper", 1e-3, spec)
-        sim.x[2] = 10.0
+        sim.x = moved(sim.x, 2, 10.0)
         w2 = v.hover_omega_radps ** 2
         sim.set_command([w2] * 6)
         sim.advance(500)
@@ -78,9 +79,9 @@ def test_jump_moves_state_but_not_velocity():
     v = load_vehicle()
     for fidelity in ("paper", "rigid_body"):
         sim = Simulator(v, fidelity, 1e-3, paper_disturbance("jump", v.body.mass_kg, 9.8, t_d=0.0))
-        sim.x[2] = 5.0
+        sim.x = moved(sim.x, 2, 5.0)
         if fidelity == "rigid_body":
-            sim.x[13:19] = [v.hover_omega_radps] * 6
+            sim.x = moved(sim.x, slice(13, 19), [v.hover_omega_radps] * 6)
         sim.set_command([v.hover_omega_radps ** 2] * 6)
         sim.advance(1)
         s = sim.euler_state()

@@ -12,7 +12,7 @@ from firmware_model.control.control_law import measurement_from_frame
 from firmware_model.control.controllers import SlidingModeController
 from firmware_model.control.gains import load_preset
 from firmware_model.control.mixer import Mixer
-from hexlink.experiments.closed_loop import PAPER_STEP
+from hexlink.flight.closed_loop import PAPER_STEP
 from sim.disturbances import NO_DISTURBANCE
 from sim.integrator import rk4_step
 from sim.params import load_vehicle
@@ -84,7 +84,7 @@ def test_rigid_body_step_matches_solve_ivp_of_derivative():
     rb = RigidBodyPlant(v)
     h2 = v.hover_omega_radps**2
     u = rb.command([h2 * (1.0 + d) for d in (0.05, 0.03, -0.02, -0.04, 0.01, 0.0)])
-    x0 = rb.initial_state()
+    x0 = list(rb.initial_state())
     x0[2] = 5.0
     x0[3] = 1.0
     x0[13:19] = [0.9 * v.hover_omega_radps] * 6

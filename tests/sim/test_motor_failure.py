@@ -9,7 +9,7 @@ import pytest
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.mixer import Mixer
 from firmware_model.reference import parse_reference
-from hexlink.experiments.closed_loop import RunSpec, run
+from hexlink.flight.closed_loop import RunSpec, run
 from hexlink.link.config import ConfigError
 from sim.disturbances import DisturbanceSpec, MotorFailure
 from sim.params import load_vehicle

@@ -12,6 +12,7 @@ from sim.disturbances import NO_DISTURBANCE
 from sim.params import Drag, load_vehicle
 from sim.plants import PaperPlant, RigidBodyPlant, make_plant
 from sim.simulator import Simulator
+from tests.states import moved
 
 G = 9.8
 
@@ -43,7 +44,7 @@ def test_hover_equilibrium_paper():
     v = load_vehicle()
     plant = PaperPlant(v)
     w2 = [v.hover_omega_radps**2] * 6
-    x = plant.initial_state()
+    x = list(plant.initial_state())
     x[2] = 1.0
     d = plant.derivative(x, plant.command(w2), NO_DISTURBANCE)
     assert max(abs(c) for c in d) < 1e-9
@@ -56,7 +57,7 @@ def test_hover_equilibrium_rigid_body():
     v = load_vehicle()  # with drag and motor lag: at rest and at the commanded speed neither acts
     plant = RigidBodyPlant(v)
     w = v.hover_omega_radps
-    x = plant.initial_state()
+    x = list(plant.initial_state())
     x[2] = 1.0
     x[13:19] = [w] * 6
     d = plant.derivative(x, plant.command([w * w] * 6), NO_DISTURBANCE)
@@ -72,7 +73,7 @@ def test_hover_equilibrium_rigid_body():
 @pytest.mark.parametrize("fidelity", ["paper", "rigid_body"])
 def test_free_fall(fidelity):
     sim = Simulator(no_drag(), fidelity, physics_dt=1e-3)
-    sim.x[2] = 10.0
+    sim.x = moved(sim.x, 2, 10.0)
     sim.set_command([0.0] * 6)
     sim.advance(1000)
     assert sim.t == pytest.approx(1.0)
@@ -86,7 +87,7 @@ def test_free_fall(fidelity):
 def test_free_fall_with_drag_is_slower():
     """Sanity of the drag model: 0.25 N s/m on 1.83 kg; v(1) = -g tau (1 - exp(-1/tau)), tau = m / k."""
     sim = Simulator(load_vehicle(), "rigid_body", physics_dt=1e-3)
-    sim.x[2] = 10.0
+    sim.x = moved(sim.x, 2, 10.0)
     sim.advance(1000)
     tau = 1.83 / 0.25
     assert sim.x[5] == pytest.approx(-G * tau * (1.0 - math.exp(-1.0 / tau)), rel=1e-9)
@@ -111,7 +112,7 @@ def test_rigid_body_rests_on_ground():
 
 def test_rigid_body_lands_without_bounce():
     sim = Simulator(load_vehicle(), "rigid_body", physics_dt=1e-3)
-    sim.x[2] = 0.5
+    sim.x = moved(sim.x, 2, 0.5)
     zs, vzs = [], []
     for _ in range(2000):
         sim.advance(1)
@@ -143,7 +144,7 @@ def test_paper_plant_penalty_ground_holds():
 def test_paper_plant_ground_inactive_above_zero():
     v = load_vehicle()
     plant = PaperPlant(v)
-    x = plant.initial_state()
+    x = list(plant.initial_state())
     x[2] = 1e-6
     x[5] = -3.0
     assert plant.derivative(x, plant.command([0.0] * 6), NO_DISTURBANCE)[5] == pytest.approx(-G, rel=1e-12)
@@ -156,9 +157,9 @@ def test_rigid_body_and_paper_agree_for_small_angles():
     h2 = v.hover_omega_radps**2
     w2 = [h2 * (1.0 + d) for d in (0.0, 0.002, 0.001, -0.001, -0.002, 0.0005)]
     pp, rb = PaperPlant(v), RigidBodyPlant(v)
-    xp = pp.initial_state()
+    xp = list(pp.initial_state())
     xp[2] = 1.0
-    xr = rb.initial_state()
+    xr = list(rb.initial_state())
     xr[2] = 1.0
     xr[13:19] = [math.sqrt(c) for c in w2]
     up, ur = pp.command(w2), rb.command(w2)
@@ -188,7 +189,7 @@ def test_rigid_body_roll_torque_direction():
     rb = RigidBodyPlant(v)
     h2 = v.hover_omega_radps**2
     w2 = [h2, 1.01 * h2, 1.01 * h2, h2, h2, h2]
-    x = rb.initial_state()
+    x = list(rb.initial_state())
     x[2] = 1.0
     x[13:19] = [math.sqrt(c) for c in w2]
     d = rb.derivative(x, rb.command(w2), NO_DISTURBANCE)
@@ -201,7 +202,7 @@ def test_motor_lag_exact_first_order():
     """rigid_body: rotor speed w(t) = c + (w0 - c) exp(-t / tau) exactly at step ends."""
     v = load_vehicle()
     rb = RigidBodyPlant(v)
-    x = rb.initial_state()
+    x = list(rb.initial_state())
     x[2] = 50.0
     c = rb.command([1000.0**2] * 6)
     for k in range(10):
@@ -268,10 +269,10 @@ def test_rigid_body_rotational_dynamics_match_paper_when_level():
     pp, rb = PaperPlant(v), RigidBodyPlant(v)
     w = [900.0, 1100.0, 950.0, 1080.0, 1010.0, 990.0]
     w2 = [c * c for c in w]
-    xp = pp.initial_state()
+    xp = list(pp.initial_state())
     xp[2] = 3.0
     xp[9], xp[10] = 2.0, -3.0
-    xr = rb.initial_state()
+    xr = list(rb.initial_state())
     xr[2] = 3.0
     xr[10], xr[11] = 2.0, -3.0
     xr[13:19] = w
@@ -284,7 +285,7 @@ def test_rigid_body_rotational_dynamics_match_paper_when_level():
 def test_paper_disturbance_inputs():
     v = load_vehicle()
     plant = PaperPlant(v)
-    x = plant.initial_state()
+    x = list(plant.initial_state())
     x[2] = 5.0
     u = plant.command([v.hover_omega_radps**2] * 6)
     # F_z = -0.3 m g: z acceleration -0.3 g

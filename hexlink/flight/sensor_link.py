@@ -16,8 +16,9 @@ from firmware_model.flight import frame_time_s
 from hexlink.link.faults import FaultModel, FaultSpec
 from hexlink.link.wire import frame_time_us
 
-SENSOR_DIRECTION = 0
-READY_SLACK_S = 1e-12            # a frame due at the tick's time is ready at that tick
+SENSOR_DIRECTION = 0             # the fault model's direction of the sensor frames (sim -> controller)
+ANSWER_DIRECTION = 1             # ... and of the answers (controller -> sim)
+READY_SLACK_S = 1e-12            # a frame or answer due at a tick's time is there at that tick
 
 
 def sensor_deliveries(spec: FaultSpec, ticks: int, rate_hz: float) -> np.ndarray:

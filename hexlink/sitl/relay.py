@@ -1,4 +1,4 @@
-"""`hexlink relay`: a fault-injecting MAVLink/UDP relay between two endpoints (``python -m hexlink.relay``).
+"""`hexlink relay`: a fault-injecting MAVLink/UDP relay between two endpoints (``python -m hexlink.sitl.relay``).
 
     A (e.g. the simulator) --> LISTEN  [relay]  --> TARGET (e.g. the flight controller)
     A <-- (to the address A last sent from)  [relay]  <-- (from TARGET)

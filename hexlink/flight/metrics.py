@@ -7,10 +7,13 @@ import math
 
 import numpy as np
 
+from firmware_model.control.gains import ControllerPreset
+from firmware_model.reference import PAPER_STEP
 from hexlink.link.kinematics import wrap_pi
-from hexlink.link.state import EulerState
+from hexlink.link.logs import STATE_COLUMNS
 
 AXES = ("z", "roll", "pitch", "yaw")
+REF_VALUES = {"z": PAPER_STEP.z, "roll": PAPER_STEP.roll, "pitch": PAPER_STEP.pitch, "yaw": PAPER_STEP.yaw}
 
 
 def delta_percent(iae1: float, iae2: float) -> float:
@@ -86,28 +89,31 @@ def run_metrics(result, ref_values: dict[str, float], disturbance_time: float | 
     return out
 
 
-def abs_errors(sp, state: EulerState) -> tuple[float, float, float, float]:
-    """|r - y| for z and the three angles (yaw wrapped); ``state`` is a plant's euler_state."""
-    return (abs(sp.z - state.z), abs(sp.roll - state.roll), abs(sp.pitch - state.pitch),
-            abs(wrap_pi(sp.yaw - state.yaw)))
+def axis_errors(sp, z: float, roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """|r - y| for z and the three angles (yaw wrapped) of a setpoint (``Setpoint``'s order) and a true state."""
+    return (abs(sp[0] - z), abs(sp[1] - roll), abs(sp[2] - pitch), abs(wrap_pi(sp[3] - yaw)))
+
+
+def trapezoid(acc, prev, err, h: float) -> tuple[float, float, float, float]:
+    """Eq (31)'s integrals advanced by one step of h with the trapezoid rule: ``acc`` + h (prev + err) / 2."""
+    return (acc[0] + 0.5 * h * (err[0] + prev[0]), acc[1] + 0.5 * h * (err[1] + prev[1]),
+            acc[2] + 0.5 * h * (err[2] + prev[2]), acc[3] + 0.5 * h * (err[3] + prev[3]))
 
 
 class IaeAccumulator:
-    """Eq (31) by the trapezoid rule over physics steps; the in-process loop and the SITL state log both
-    feed it, state by state in time order, so the two give the same floats for the same trajectory."""
+    """Eq (31) by the trapezoid rule over physics steps; the in-process loop, the batch kernel (through the same two
+    functions) and the SITL state log all feed it, state by state in time order, so they give the same floats for
+    the same trajectory."""
 
-    def __init__(self, ref_at, t0: float, state0: EulerState):
+    def __init__(self, ref_at, t0: float, z: float, roll: float, pitch: float, yaw: float):
         self.ref_at = ref_at
         self.t_prev = t0
-        self.err_prev = abs_errors(ref_at(t0), state0)
-        self.iae = [0.0, 0.0, 0.0, 0.0]
+        self.err_prev = axis_errors(ref_at(t0), z, roll, pitch, yaw)
+        self.iae = (0.0, 0.0, 0.0, 0.0)
 
-    def add(self, t: float, state: EulerState) -> None:
-        err = abs_errors(self.ref_at(t), state)
-        h = t - self.t_prev
-        iae, prev = self.iae, self.err_prev
-        for i in range(4):
-            iae[i] += 0.5 * h * (err[i] + prev[i])
+    def add(self, t: float, z: float, roll: float, pitch: float, yaw: float) -> None:
+        err = axis_errors(self.ref_at(t), z, roll, pitch, yaw)
+        self.iae = trapezoid(self.iae, self.err_prev, err, t - self.t_prev)
         self.err_prev = err
         self.t_prev = t
 
@@ -120,7 +126,28 @@ def iae_from_states(rows, ref_at) -> dict[str, float]:
     rows = [tuple(float(v) for v in r) for r in rows]
     if not rows:
         return dict.fromkeys(AXES, math.nan)
-    acc = IaeAccumulator(ref_at, rows[0][0], EulerState._make(rows[0][1:]))
+    z, roll, pitch, yaw = (STATE_COLUMNS.index(c) for c in ("z", "roll", "pitch", "yaw"))
+    first = rows[0]
+    acc = IaeAccumulator(ref_at, first[0], first[z], first[roll], first[pitch], first[yaw])
     for r in rows[1:]:
-        acc.add(r[0], EulerState._make(r[1:]))
+        acc.add(r[0], r[z], r[roll], r[pitch], r[yaw])
     return acc.result()
+
+
+def steady_chatter(t: np.ndarray, u: np.ndarray, k_d: float, window_s: float = 2.0) -> float:
+    """Full +-k_D swings per second of u over the last window (total variation / (2 k_D) per second).
+
+    A settled, smooth controller scores about 0; one that chatters every tick at f scores about f;
+    a delay-driven limit cycle scores its frequency."""
+    sel = t >= t[-1] - window_s
+    tv = float(np.sum(np.abs(np.diff(u[sel]))))
+    span = float(t[sel][-1] - t[sel][0]) or 1.0
+    return tv / span / (2.0 * k_d) if k_d > 0 else 0.0
+
+
+def chatter_scale(preset: ControllerPreset, controller: str, axis: str) -> float:
+    """What one full swing of the command is for ``steady_chatter``: the SMC's k_D; the PID's proportional action
+    on the paper's step."""
+    if controller == "smc":
+        return preset.smc.axis(axis).k_d
+    return max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)

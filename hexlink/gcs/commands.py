@@ -6,7 +6,7 @@ import math
 import sys
 import time
 
-from hexlink.client import MODES, RESULT_NAMES, ClientError, Vehicle, default_url
+from hexlink.gcs.client import MODES, RESULT_NAMES, ClientError, Vehicle, default_url
 
 WATCH_PERIOD_S = 0.5
 PARAM_MESSAGES_S = 0.5      # after a PARAM_SET's echo: how long the vehicle's warnings about it may trail

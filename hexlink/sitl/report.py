@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+from firmware_model.reference import parse_reference
+from hexlink.flight.plots import pyplot, save_figure
 from hexlink.link.linkstats import LinkStats
-from hexlink.link.logs import load_states
+from hexlink.link.logs import load_states, write_json
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.wire import SIM_COMPONENT_ID
 
@@ -156,16 +158,14 @@ def format_report(rep: dict) -> str:
 
 
 def write_plots(rep: dict, out: Path) -> list[str]:
-    from hexlink.experiments.plots import plt, save_figure
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     st = rep.get("_states")
     if st is not None and len(st):
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = pyplot().subplots(figsize=(8, 4))
         ax.plot(st[:, 0], st[:, 3], label="altitude")
         ref = (rep.get("flight") or {}).get("reference")
         if ref:
-            from firmware_model.reference import parse_reference
             r = parse_reference(ref)
             ax.plot(st[:, 0], [r.at(t).z for t in st[:, 0]], "k--", lw=0.8, label="reference")
         ax.set_xlabel("simulated time [s]")
@@ -176,13 +176,13 @@ def write_plots(rep: dict, out: Path) -> list[str]:
     if s and s["_loss_t"]:
         t = np.array([x[0] for x in s["_loss_t"]])
         lost = np.array([x[1] for x in s["_loss_t"]])
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = pyplot().subplots(figsize=(8, 4))
         ax.plot(t - t[0], lost)
         ax.set_xlabel("wall time [s]")
         ax.set_ylabel("answers lost (cumulative, sequence gaps)")
         paths.append(str(save_figure(fig, out / "report_loss.png", "Sim link: loss over time")))
     if s and s["_rtt"]:
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = pyplot().subplots(figsize=(8, 4))
         ax.hist(np.array(s["_rtt"]) * 1e3, bins=80)
         ax.set_xlabel("frame sent -> answer received [ms]")
         ax.set_ylabel("frames")
@@ -190,7 +190,7 @@ def write_plots(rep: dict, out: Path) -> list[str]:
         paths.append(str(save_figure(fig, out / "report_latency.png", "Sim link round trip")))
     lp = rep.get("loop")
     if lp and lp["ticks"]:
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = pyplot().subplots(figsize=(8, 4))
         ax.hist(lp["_a"][:, 1] * 1e3, bins=100)
         ax.set_xlabel("period error [ms] (tick start-to-start minus the period)")
         ax.set_ylabel("ticks")
@@ -213,6 +213,5 @@ def run_report(flight_dir: str, plots_dir: str | None = None, json_path: str | N
     text = format_report(rep)
     paths = write_plots(rep, Path(plots_dir) if plots_dir else Path(flight_dir) / "report")
     if json_path:
-        from hexlink.link.logs import write_json
         write_json(json_path, public(rep))
     return text + "\n" + "\n".join(f"plot: {p}" for p in paths)

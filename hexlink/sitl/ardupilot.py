@@ -6,7 +6,7 @@ stations itself: TCP 5760 + 10 N (SERIAL0, without waiting for a client, so the 
 and UDP to 14550 + 10 N (SERIAL1, as hexlink's own controller sends), system id N + 1. docs/ardupilot.md has it
 all: the protocol, the parameters, what a ground station sees differently.
 
-``ArduPilotPair`` offers what ``hexlink.launcher.Pair`` offers (start, ready_line, poll_dead, stop, flight,
+``ArduPilotPair`` offers what ``hexlink.sitl.launcher.Pair`` offers (start, ready_line, poll_dead, stop, flight,
 children, a context manager), so ``run_sitl``, ``fly`` and the tests drive either. The simulator starts first
 (it binds the JSON port), then ArduCopter, from a working directory of its own (``LOG_DIR/ardupilot`` or a
 temporary one: it writes eeprom.bin, its DataFlash logs and terrain data there). The pair is ready when the
@@ -30,13 +30,18 @@ import threading
 from pathlib import Path
 
 from firmware_model.options import FcOptions
-from hexlink.launcher import Child, Flight, LaunchError, PairOptions, Processes
-from hexlink.link.endpoints import GCS_TAP_PORT, GCS_TCP_PORT, GCS_UDP_PORT, Instance, format_addr
+from hexlink.link.config import apply_overrides
+from hexlink.link.endpoints import GCS_RELAY_PORT, GCS_TAP_PORT, GCS_TCP_PORT, GCS_UDP_PORT, Instance, format_addr
 from hexlink.link.logs import TlogWriter, write_json
+from hexlink.link.options import to_argv
 from hexlink.link.udp import MAX_DATAGRAM
+from hexlink.sitl.options import PairOptions
+from hexlink.sitl.processes import Child, Flight, LaunchError, Processes
+from sim.ardupilot_json import motor_map
 from sim.options import SimOptions
+from sim.params import load_vehicle
 
-PARM_DIR = Path(__file__).resolve().parent / "data" / "ardupilot"
+PARM_DIR = Path(__file__).resolve().parents[1] / "data" / "ardupilot"
 PARM_FILES = ("copter.parm", "copter-hexa.parm")          # in this order; --params FILE comes after them
 FAST_SPEEDUP = 1000.0                                     # --speedup 0 (as fast as possible) for ArduCopter
 BUILD_HINT = "set HEXLINK_ARDUCOPTER or --ardupilot-bin, or build one with `python tools/build_arducopter.py`"
@@ -247,20 +252,16 @@ class ArduPilotPair(Processes):
         return dataclasses.replace(self.opts.sim, protocol="ardupilot-json", bind=None, fc=None)
 
     def sim_argv(self) -> list[str]:
-        from hexlink.link.options import to_argv
         o = self.opts
         return [sys.executable, "-m", "sim", *to_argv(self.sim_options()),
                 *o.extra_sim]
 
     def _vehicle(self):
-        from hexlink.link.config import apply_overrides
-        from sim.params import load_vehicle
         return apply_overrides(load_vehicle(self.opts.sim.vehicle), list(self.opts.sim.vehicle_set), "vehicle")
 
     def _defaults(self, run_dir: Path) -> list[str]:
         """The shipped .parm files, a file for this run (the frame type of the vehicle's rotor layout), then the
         user's --params file."""
-        from sim.ardupilot_json import motor_map
         vehicle = self._vehicle()
         try:
             self.motor_map = motor_map(vehicle.rotors)
@@ -288,7 +289,6 @@ class ArduPilotPair(Processes):
         if self.opts.log_dir:
             return ("127.0.0.1", inst.port(GCS_TAP_PORT))
         if self.opts.gcs_faults is not None:
-            from hexlink.launcher import GCS_RELAY_PORT
             return ("127.0.0.1", inst.port(GCS_RELAY_PORT))
         return inst.gcs_udp_addr
 
@@ -323,7 +323,6 @@ class ArduPilotPair(Processes):
             if o.gcs_faults is not None:
                 self._launch("gcs_relay", o.relay_argv("gcs_relay"), "relay ready", timeout)
             if o.log_dir:
-                from hexlink.launcher import GCS_RELAY_PORT
                 target = ("127.0.0.1", inst.port(GCS_RELAY_PORT)) if o.gcs_faults is not None else inst.gcs_udp_addr
                 self.tap = GcsTap(("127.0.0.1", inst.port(GCS_TAP_PORT)), target,
                                   Path(o.log_dir) / f"gcs_udp_{target[1]}.tlog")

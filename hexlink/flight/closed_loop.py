@@ -3,8 +3,8 @@
 - continuous (``rate_hz=None``): the control law is evaluated in every RK4 stage and the controller
   states are integrated with the plant, as the paper's Simulink model (docs/paper.md, section 4);
   IAE is integrated as extra ODE states.
-- sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs
-  ``substeps`` RK4 steps per tick, exactly the scheme of the SITL pair; an optional loop delay holds
+- sampled (``rate_hz=f``): the controller ticks at f with a zero-order hold; physics runs ``substeps`` RK4 steps
+  per tick, exactly the scheme of the SITL pair (``hexlink.flight.loop.SampledLoop``); an optional loop delay holds
   each command back by a whole number of physics steps. IAE is the trapezoid rule on the physics steps.
 - sampled with ``link``: faults on the sensor frames (``hexlink.link.faults.FaultSpec``: loss, delay, jitter, seeded;
   ``sensor_link``): the controller ticks on the newest frame delivered by its tick, with that frame's time, and
@@ -13,12 +13,14 @@
   is packed into the MAVLink messages of the sim link and parsed back, the flight controller's core
   (``firmware_model.flight.FlightCore``) answers with whole-microsecond PWMs in a SERVO_OUTPUT_RAW, and
   the simulator applies those PWMs. A lockstep SITL flight gives the same numbers bit for bit.
+
+The batch kernel (``hexlink.flight.kernel``) flies the sampled loop of many vehicles at once, compiled from the very
+functions of the laws this loop calls, and gives the same floats.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,30 +29,20 @@ from firmware_model.airframe import load_fc_airframe
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
 from firmware_model.control.gains import PidGains, SmcGains
 from firmware_model.control.plugin import WRENCH, ContinuousTime, Setpoint
-from firmware_model.flight import ControllerChoice, FlightCore, build_law, frame_time_s
+from firmware_model.flight import ControllerChoice, build_law
 from firmware_model.reference import PAPER_STEP, Reference
-from hexlink.experiments.metrics import IaeAccumulator, abs_errors
-from hexlink.experiments.sensor_link import READY_SLACK_S, sensor_deliveries
+from hexlink.flight.loop import LIFT_OFF_M, Answers, Frames, LawSide, SampledLoop, WireSide
+from hexlink.flight.metrics import axis_errors
+from hexlink.flight.sensor_link import frame_sources, sensor_deliveries
 from hexlink.link.airframe import Airframe
 from hexlink.link.faults import FaultSpec
-from hexlink.link.wire import (
-    FC_COMPONENT_ID,
-    SIM_COMPONENT_ID,
-    Codec,
-    FrameAssembler,
-    decode_motor_answer,
-    encode_sensor_frame,
-    encode_servo_output,
-    frame_time_us,
-)
 from sim.disturbances import DisturbanceSpec
 from sim.integrator import rk4_step
-from sim.noise import NoiseSpec
+from sim.noise import NoiseSpec, add_noise
 from sim.params import VehicleParams, load_vehicle
 from sim.simulator import Simulator
 
 AXES = ("z", "roll", "pitch", "yaw")
-LIFT_OFF_M = 0.05          # RunResult.lifted_off: the vehicle rose above this once
 
 
 @dataclass
@@ -106,12 +98,6 @@ def reference_of(spec: RunSpec) -> Reference:
     return ref if isinstance(ref, Reference) else Reference.constant(ref)
 
 
-def traced_truth(euler_state: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
-    """The row of RunResult.y: true z, roll, pitch, yaw, x, y."""
-    s = euler_state
-    return (s.z, s.roll, s.pitch, s.yaw, s.x, s.y)
-
-
 def run(spec: RunSpec) -> RunResult:
     vehicle = spec.vehicle or load_vehicle()
     model = spec.model or load_fc_airframe()
@@ -145,14 +131,14 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         x, xc = xa[:n], xa[n:n + nc]
         frame = plant.sensor_frame(x)
         if noise is not None:
-            frame = [a + b for a, b in zip(frame, held_noise)]
+            frame = add_noise(frame, held_noise)
         meas = measurement_from_frame(frame)
         u = ctrl.output(xc, meas, ref, omega_fb[0])
         last_u[0] = u
         u_plant = plant.command(mixer.rotor_speed_sq(*u))
-        truth = plant.euler_state(x)
+        z, roll, pitch, yaw = plant.truth(x)[:4]
         return [*plant.derivative(x, u_plant, dist_at(t)), *ctrl.derivative(xc, meas, ref),
-                *abs_errors(ref, truth)]
+                *axis_errors(ref, z, roll, pitch, yaw)]
 
     xa = [*plant.initial_state(), *([0.0] * nc), 0.0, 0.0, 0.0, 0.0]
     rec_t, rec_y, rec_u = [], [], []
@@ -166,12 +152,12 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         # omega of eq (12) fed back to the SMC: from the command at the start of the step.
         frame0 = plant.sensor_frame(xa[:n])
         if noise is not None:
-            frame0 = [a + b for a, b in zip(frame0, held_noise)]
+            frame0 = add_noise(frame0, held_noise)
         u0 = ctrl.output(xa[n:n + nc], measurement_from_frame(frame0), ref, omega_fb[0])
         omega_fb[0] = mixer.gyro_omega(mixer.rotor_speed_sq(*u0))
         if k % spec.record_every == 0:
             rec_t.append(t)
-            rec_y.append(traced_truth(plant.euler_state(xa[:n])))
+            rec_y.append(plant.truth(xa[:n]))
             rec_u.append(u0)
         xa = rk4_step(f, t, xa, h)
         xa[:n] = plant.post_step(xa[:n])
@@ -179,7 +165,7 @@ def _run_continuous(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> R
         if xa[2] > LIFT_OFF_M:
             lifted = True
     rec_t.append(t)
-    rec_y.append(traced_truth(plant.euler_state(xa[:n])))
+    rec_y.append(plant.truth(xa[:n]))
     rec_u.append(last_u[0])
     iae = dict(zip(AXES, xa[n + nc:n + nc + 4]))
     return RunResult(spec, iae, np.array(rec_t), np.array(rec_y), np.array(rec_u), "continuous",
@@ -198,61 +184,16 @@ def _run_sampled(spec: RunSpec, vehicle: VehicleParams, law: ControlLaw) -> RunR
         raise ValueError("wire mode has no added delay (the lockstep link answers every frame at once)")
     if spec.wire and spec.link is not None:
         raise ValueError("wire mode has no sensor-link faults (fly the SITL pair with --faults for that)")
-    deliveries = sensor_deliveries(spec.link, ticks, spec.rate_hz) if spec.link is not None else None
-    in_flight: list[tuple[float, int, tuple]] = []      # (arrival time, tick, frame) of frames on their way
-    held: tuple[int, tuple] | None = None               # (tick, frame) the controller flies on
-    wire = _Wire(law, spec.rate_hz, reference) if spec.wire else None
-    pending: deque[tuple[int, list[float], tuple]] = deque()
-    in_force = (0.0, 0.0, 0.0, 0.0)
-    detections = motor_detections(spec)
-    iae = IaeAccumulator(reference.at, sim.t, sim.euler_state())
-    rec_t, rec_y, rec_u = [], [], []
-    lifted = False
-    for tick in range(ticks):
-        t_us = frame_time_us(tick, spec.rate_hz)
-        while detections and detections[0][0] <= sim.t + 1e-12:
-            law.lose_motor(detections.pop(0)[1])
-        if wire is not None:
-            sim.set_pwm(wire.exchange(t_us, sim.sensor_frame()))
-            in_force = law.last_wrench
-        else:
-            t = frame_time_s(t_us)
-            frame = sim.sensor_frame()
-            if deliveries is not None:
-                if math.isfinite(deliveries[tick]):
-                    in_flight.append((float(deliveries[tick]), tick, frame))
-                ready = [f for f in in_flight if f[0] <= t + READY_SLACK_S]
-                if ready:
-                    in_flight = [f for f in in_flight if f[0] > t + READY_SLACK_S]
-                    newest = max(ready, key=lambda f: f[1])
-                    if held is None or newest[1] > held[0]:
-                        held = (newest[1], newest[2])
-                if held is not None:
-                    frame, t = held[1], frame_time_s(frame_time_us(held[0], spec.rate_hz))
-            if deliveries is None or held is not None:
-                w2 = law.tick(frame, reference.at(t), period, t)
-                if delay_steps == 0:
-                    sim.set_command(w2)
-                    in_force = law.last_wrench
-                else:
-                    pending.append((sim.steps + delay_steps, w2, law.last_wrench))
-        for j in range(sub):
-            while pending and pending[0][0] <= sim.steps:
-                _, cmd, in_force = pending.popleft()
-                sim.set_command(cmd)
-            if (tick * sub + j) % spec.record_every == 0:
-                rec_t.append(sim.t)
-                rec_y.append(traced_truth(sim.euler_state()))
-                rec_u.append(in_force)
-            sim.advance(1)
-            iae.add(sim.t, sim.euler_state())
-            if sim.x[2] > LIFT_OFF_M:
-                lifted = True
-    rec_t.append(sim.t)
-    rec_y.append(traced_truth(sim.euler_state()))
-    rec_u.append(in_force)
-    return RunResult(spec, iae.result(), np.array(rec_t), np.array(rec_y), np.array(rec_u),
-                     sampled_mode(spec, sub, h, delay_steps), lifted_off=lifted)
+    side = (WireSide if spec.wire else LawSide)(law, reference, spec.rate_hz, motor_detections(spec))
+    sources = None
+    if spec.link is not None:
+        sources = frame_sources(sensor_deliveries(spec.link, ticks, spec.rate_hz), spec.rate_hz)
+    loop = SampledLoop(sim, spec.rate_hz, sub, side, Frames(spec.rate_hz, sources), Answers(delay_steps),
+                       reference, spec.record_every)
+    loop.fly(ticks)
+    loop.record()
+    return RunResult(spec, loop.iae.result(), np.array(loop.rec_t), np.array(loop.rec_y), np.array(loop.rec_u),
+                     sampled_mode(spec, sub, h, delay_steps), lifted_off=loop.lifted_off)
 
 
 def sampled_mode(spec: RunSpec, sub: int, h: float, delay_steps: int) -> str:
@@ -272,22 +213,3 @@ def motor_detections(spec: RunSpec) -> list[tuple[float, int]]:
     if spec.motor_detect_s is None:
         return []
     return sorted((m.t_start_s + spec.motor_detect_s, m.motor) for m in spec.disturbance.motors if m.factor == 0.0)
-
-
-class _Wire:
-    """The lockstep sim link without sockets: the same codec, frame assembly and flight-controller core."""
-
-    def __init__(self, law: ControlLaw, rate_hz: float, reference: Reference):
-        self.sim_codec = Codec(1, SIM_COMPONENT_ID)
-        self.fc_codec = Codec(1, FC_COMPONENT_ID)
-        self.assembler = FrameAssembler()
-        self.core = FlightCore(law, rate_hz, reference)
-        esc = law.model.esc
-        self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
-
-    def exchange(self, t_us: int, frame: tuple[float, ...]) -> tuple[int, ...]:
-        datagram = b"".join(encode_sensor_frame(self.sim_codec, t_us, frame))
-        (got,), _ = self.assembler.feed(self.fc_codec.parse(datagram))
-        answer = encode_servo_output(self.fc_codec, got.t_us, self.core.step(got.t_us, got.frame))
-        (msg,) = self.sim_codec.parse(answer)
-        return decode_motor_answer(msg, *self.pwm_range).pwm_us

@@ -556,7 +556,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hexlink.check_fc", description=DESCRIPTION)
+    parser = argparse.ArgumentParser(prog="python -m hexlink.testing.check_fc", description=DESCRIPTION)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

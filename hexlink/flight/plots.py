@@ -5,16 +5,29 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from hexlink.experiments.closed_loop import PAPER_STEP  # noqa: E402
+from hexlink.flight.closed_loop import PAPER_STEP
 
 LABELS = {"smc": "SMC", "pid": "PID", "pid_ff": "PID+FF", "smc_true_mass": "SMC (true m)",
           "pid_unclipped": "PID ideal", "pid_ff_unclipped": "PID+FF ideal"}
 ANGLE_NAMES = ("roll", "pitch", "yaw")
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (files, no screen), imported when the first figure is drawn: the rest
+    of hexlink (the processes, the CLI, headless campaigns) never pays for it."""
+    import matplotlib  # noqa: PLC0415 - deferred on purpose: matplotlib takes a second to import
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def log_norm(lo: float, hi: float):
+    """A logarithmic colour scale from ``lo`` to ``hi``."""
+    from matplotlib.colors import LogNorm  # noqa: PLC0415 - as ``pyplot``
+
+    return LogNorm(lo, hi)
 
 
 def save_figure(fig, path: Path, title: str) -> Path:
@@ -22,7 +35,7 @@ def save_figure(fig, path: Path, title: str) -> Path:
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -37,7 +50,7 @@ def figure3(done, out: Path) -> list[Path]:
     """Altitude and angle responses, SMC vs PID, without and with each disturbance."""
     paths = []
     for dist in ("none", "jump", "load", "loss", "noise"):
-        fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+        fig, axes = pyplot().subplots(2, 2, figsize=(11, 7), sharex=True)
         refs = (PAPER_STEP.z, PAPER_STEP.roll, PAPER_STEP.pitch, PAPER_STEP.yaw)
         titles = ("Altitude z [m]", "Roll [deg]", "Pitch [deg]", "Yaw [deg]")
         found = False
@@ -50,7 +63,7 @@ def figure3(done, out: Path) -> list[Path]:
                 scale = 1.0 if i == 0 else 180.0 / math.pi
                 ax.plot(res.t, res.y[:, i] * scale, style, label=LABELS[c])
         if not found:
-            plt.close(fig)
+            pyplot().close(fig)
             continue
         for i, ax in enumerate(axes.flat):
             scale = 1.0 if i == 0 else 180.0 / math.pi
@@ -75,7 +88,7 @@ def figure5(done, out: Path) -> list[Path]:
         j.group == "mass" and j.controller == c for j, _ in done)]
     if not ctrls:
         return []
-    fig, axes = plt.subplots(2, len(ctrls), figsize=(4 * len(ctrls), 7), squeeze=False)
+    fig, axes = pyplot().subplots(2, len(ctrls), figsize=(4 * len(ctrls), 7), squeeze=False)
     for col, c in enumerate(ctrls):
         for job, res in done:
             if job.group != "mass" or job.controller != c:
@@ -100,7 +113,7 @@ def figure6(done, out: Path) -> list[Path]:
     runs = [(j, r) for j, r in done if j.group == "inertia"]
     if not runs:
         return []
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = pyplot().subplots(2, 2, figsize=(11, 7), sharex=True)
     titles = ("Altitude z [m]", "Roll [deg]", "Pitch [deg]", "Yaw [deg]")
     for job, res in runs:
         for i, ax in enumerate(axes.flat):
@@ -125,7 +138,7 @@ def rate_figures(out: dict, path: Path) -> list[Path]:
     rates, delays = out["rates_hz"], out["delays_ms"]
     paths = []
     for preset, per_ctrl in out["results"].items():
-        fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+        fig, axes = pyplot().subplots(2, 2, figsize=(11, 7), sharex=True)
         for col, ctrl in enumerate(("smc", "pid")):
             per_rate = per_ctrl[ctrl]
             for d in delays:
