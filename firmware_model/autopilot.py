@@ -1,4 +1,5 @@
-"""The autopilot: modes, arming, takeoff, landing, RTL, the position loop and bumpless controller switching.
+"""The autopilot: arming, takeoff, the tick, the position loop, failsafes and bumpless controller switching; the
+flight modes are in ``firmware_model.modes``.
 
 Transport-free: the flight-controller process feeds it sensor frames (``step``) and ground-station
 commands (``arm``, ``set_mode``, ``takeoff``, ...), and the GCS side (``firmware_model.gcs``) turns its
@@ -6,18 +7,14 @@ answers and ``status()`` into MAVLink. It implements ``firmware_model.interface.
 simulation time (the frames' time), so in lockstep a flight is repeatable; only the simulator-link health uses
 the wall clock.
 
-Modes (ArduCopter numbers):
-- STABILIZE 0 / ALT_HOLD 2: until pilot input arrives, attitude level and altitude held (the sticks taken as
-  centred); x/y drift. With pilot input (``rc_input``: RC_CHANNELS_OVERRIDE, MANUAL_CONTROL; firmware_model.pilot)
-  the sticks fly it: lean angles and yaw rate, and in STABILIZE the throttle is the collective thrust (it
-  replaces the controller's U1), in ALT_HOLD a climb-rate demand.
-- GUIDED 4: takeoff (NAV_TAKEOFF), then hold or fly to position targets (sticks ignored).
-- LOITER 5: hold the position and altitude where the mode was entered; the sticks move it (velocity, climb
-  rate, yaw rate).
-- RTL 6: climb to at least RTL_ALT, fly home, land there.
-- LAND 9: descend at LAND_SPEED where the mode was entered, detect touchdown, disarm.
-RTL and LAND ignore the sticks too. Once pilot input was seen, its loss (RC_FS_TIMEOUT, wall clock) is the RC
-failsafe: in a mode the sticks fly, LAND or RTL as FS_THR_ENABLE says (``rc_check``).
+Modes (ArduCopter numbers; one class each in ``firmware_model.modes``, which says what each does): STABILIZE 0,
+ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9. The autopilot asks the mode in force what differs between them
+(may it be armed in, do the sticks fly it, is the throttle the collective, does a ground station fly it, is it
+landing) and for its setpoint each tick, built from the shared steps here: the z profile (``z_to_target``,
+``descend``), the sticks' vertical and yaw (``pilot_vertical``), the position loop (``position_loop``). Pilot
+input (``rc_input``: RC_CHANNELS_OVERRIDE, MANUAL_CONTROL; firmware_model.pilot) flies only the modes the sticks
+fly. Once pilot input was seen, its loss (RC_FS_TIMEOUT, wall clock) is the RC failsafe: in a mode the sticks
+fly, LAND or RTL as FS_THR_ENABLE says (``rc_check``).
 
 The paper's laws control z and the three angles. The outer position loop here turns the horizontal
 position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
@@ -37,12 +34,14 @@ import time
 from collections.abc import Callable
 
 from firmware_model.battery import BatteryMonitor
+from firmware_model.blending import BlendedController, preload_pid
 from firmware_model.control.control_law import ControlLaw, measurement_from_frame
 from firmware_model.control.controllers import Controller, PidController, SlidingModeController
 from firmware_model.control.gains import AXES, PidGains, SmcGains
-from firmware_model.control.plugin import WRENCH, AttitudeController, Setpoint, Wrench
+from firmware_model.control.plugin import AttitudeController, Setpoint
 from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
 from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, Landed, Mode, Result, Status
+from firmware_model.modes import REGISTRY, STICK_MODES, FlightMode
 from firmware_model.params import (
     FLIGHT_PARAMS,
     ParamError,
@@ -60,8 +59,6 @@ from firmware_model.pilot import (
     Sticks,
     climb_rate,
     collective_fraction,
-    lean_angles,
-    loiter_velocity,
     sticks_from_pwm,
     yaw_rate,
 )
@@ -70,64 +67,17 @@ from hexlink.link.airframe import Airframe
 from hexlink.link.state import BatteryReport, EulerState, SensorFrame
 
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
-ARMABLE = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER)
-PILOT_MODES = (Mode.STABILIZE, Mode.ALT_HOLD, Mode.LOITER)     # the modes the sticks fly
 RC_FS_LAND = (3, 5, 7)          # FS_THR_ENABLE values whose action is LAND here (ArduCopter's 5 and 7 fall back to it)
 MAX_TAKEOFF_ALT_M = 1000.0
 MAX_TARGET_DISTANCE_M = 100_000.0   # a GUIDED target within 100 km of home (NaN fails the comparison too)
 GROUND_Z_M = 0.2               # below this (and still) is on the ground
 STILL_MPS = 0.15
-AT_TARGET_M = 0.5
 INTEGRATE_WITHIN_M = 1.0       # the position loop's integrator runs only this close to the target
 INTEGRATE_BELOW_MPS = 0.3      # and this slow: holding station, not arriving
 CRASH_ANGLE_RAD = math.radians(30.0)   # ArduCopter's crash check: this far off the attitude demand ...
 CRASH_CLIMB_MPS = 0.5                  # ... not climbing faster than this ...
 CRASH_TRIGGER_S = 2.0                  # ... for this long (simulated time): "Crash: disarming"
 ANGLE_BOOST_MIN_COS = 0.5              # STABILIZE's angle boost: thrust / cos(tilt), at most doubled
-NO_VELOCITY = (0.0, 0.0)
-
-
-class BlendedController:
-    """Cross-fade from one built-in controller to another over ``steps`` ticks: bumpless by construction (the
-    first tick's output is the old controller's, the wrench then moves linearly to the new one's)."""
-
-    commands = WRENCH
-    rotor_feedback = True             # passed on to both laws' ``update``
-
-    def __init__(self, old: Controller, new: Controller, steps: int):
-        self.old, self.new = old, new
-        self.steps = max(1, steps)
-        self.k = 0
-        self.name = new.name
-        self.n_states = new.n_states
-        self.rotor_omega = 0.0
-
-    @property
-    def done(self) -> bool:
-        return self.k >= self.steps
-
-    def control(self, t: float, state: EulerState, setpoint: Setpoint, dt: float) -> Wrench:
-        a = self.old.update(state, setpoint, dt, self.rotor_omega)
-        b = self.new.update(state, setpoint, dt, self.rotor_omega)
-        w = min(1.0, self.k / self.steps)
-        self.k += 1
-        return tuple((1.0 - w) * x + w * y for x, y in zip(a, b))
-
-    def reset(self) -> None:
-        self.old.reset()
-        self.new.reset()
-
-
-def preload_pid(pid: PidController, wrench: tuple[float, ...], meas: EulerState, sp: Setpoint) -> None:
-    """Set the PID's integrators so its output now equals ``wrench`` (and its derivative filters so the
-    derivative term starts at 0): the PID takes over where the other controller was."""
-    e = pid.errors(meas, sp)
-    ff = pid.model.m * pid.model.g / max(1e-3, math.cos(meas.roll) * math.cos(meas.pitch)) \
-        if pid.gains.hover_feedforward else 0.0
-    for i, (g, err) in enumerate(zip(pid.axes, e)):
-        pid.state[2 * i + 1] = err
-        if g.ki > 0:
-            pid.state[2 * i] = (wrench[i] - g.kp * err - (ff if i == 0 else 0.0)) / g.ki
 
 
 class Autopilot:
@@ -158,7 +108,6 @@ class Autopilot:
         self.z_ref = 0.0
         self.z_rate_ref = 0.0
         self.yaw_target = 0.0
-        self.rtl_phase = ""
         self.vel_int = [0.0, 0.0]
         self.armed_at = 0.0
         self.still_since: float | None = None
@@ -180,14 +129,25 @@ class Autopilot:
         self.rc_last_wall: float | None = None
         self.rc_lost = False                      # pilot input ran out (RC_FS_TIMEOUT), reported once
         self.rc_failsafe = False                  # ... and FS_THR_ENABLE acted on it
-        self.vel_ff: tuple[float, float] = NO_VELOCITY    # LOITER: the sticks' velocity demand, NWU
         self._manual_thrust = False                  # the last tick flew the pilot's collective (STABILIZE)
         self.thrust_n: float | None = None           # this tick's collective [N], if the pilot's
         self._pilot_landing = False                  # the pilot is asking to descend: touchdown lands the vehicle
         body, rotors = model.body, model.rotors
         self.hover_thrust_n = body.mass_kg * body.gravity_mps2
         self.max_thrust_n = 6.0 * rotors.thrust_coeff * rotors.omega_max_radps ** 2
+        # one object per registered mode, for the autopilot's life (a mode keeps its own state: RTL its phase)
+        self.modes: dict[Mode, FlightMode] = {Mode(m.number): m(self) for m in REGISTRY}
         params.listeners.append(self._on_param)
+
+    @property
+    def flight_mode(self) -> FlightMode:
+        """The mode in force."""
+        return self.modes[self.mode]
+
+    @property
+    def rtl_phase(self) -> str:
+        """RTL's phase: "" until RTL was first entered, then "climb", "return", "land" (the last RTL's)."""
+        return self.modes[Mode.RTL].phase
 
     # --- configuration -------------------------------------------------------------------------------
     def _make(self, kind: str) -> Controller:
@@ -290,7 +250,7 @@ class Autopilot:
     def arm(self, force: bool = False) -> Result:
         if self.armed:
             return ACCEPTED
-        if self.mode not in ARMABLE and not force:
+        if not self.flight_mode.armable and not force:
             return self._refuse("failed", f"Arm: mode {self.mode.name} not armable")
         if not force:
             self._warn_prearm()
@@ -317,9 +277,10 @@ class Autopilot:
         """ArduCopter's arming check with pilot input: in STABILIZE the throttle must be at zero, in ALT_HOLD and
         LOITER it must not ask for a climb (GUIDED, armed by a ground station, takes any throttle)."""
         sticks = self.sticks
-        if sticks is None or self.mode not in PILOT_MODES:
+        mode = self.flight_mode
+        if sticks is None or not mode.pilot_flown:
             return False
-        if self.mode == Mode.STABILIZE:
+        if mode.manual_throttle:
             return sticks.throttle > THROTTLE_ZERO
         return self._climb_demand(sticks) > 0.0
 
@@ -344,16 +305,8 @@ class Autopilot:
             return ACCEPTED
         self.mode = mode
         self._changed = True
-        self.vel_ff = NO_VELOCITY
-        f = self.frame
-        if f is not None:
-            if mode in (Mode.LOITER, Mode.GUIDED, Mode.LAND, Mode.STABILIZE, Mode.ALT_HOLD):
-                self.target = [f.x, f.y, max(f.z, 0.0)]
-                self.z_ref, self.z_rate_ref = f.z, f.vz
-            if mode == Mode.RTL:
-                self.rtl_phase = "climb"
-                self.target = [f.x, f.y, max(self.settings.rtl_alt_m, f.z)]
-                self.z_ref, self.z_rate_ref = f.z, f.vz
+        if self.frame is not None:
+            self.modes[mode].enter(self.frame)
         self.still_since = None
         return ACCEPTED
 
@@ -362,7 +315,7 @@ class Autopilot:
             return self._refuse("denied", f"Takeoff: altitude {alt_m!r} m is not in (0, {MAX_TAKEOFF_ALT_M:g}]")
         if not self.armed:
             return self._refuse("failed", "Takeoff: not armed")
-        if self.mode != Mode.GUIDED:
+        if not self.flight_mode.guided:
             return self._refuse("failed", f"Takeoff: needs GUIDED (mode is {self.mode.name})")
         if self.landed == Landed.TAKEOFF and abs(self.takeoff_alt - alt_m) < 1e-6:
             return ACCEPTED                                  # a retry of the takeoff in progress
@@ -390,7 +343,7 @@ class Autopilot:
         far = [v for v in (x, y) if v is not None and not -MAX_TARGET_DISTANCE_M <= v <= MAX_TARGET_DISTANCE_M]
         if far or (z is not None and not 0 <= z <= MAX_TAKEOFF_ALT_M):
             return self._refuse("denied", "Guided: target out of range")
-        if self.mode != Mode.GUIDED or not self.armed or self.landed in (Landed.ON_GROUND, Landed.LANDING):
+        if not self.flight_mode.guided or not self.armed or self.landed in (Landed.ON_GROUND, Landed.LANDING):
             return self._refuse("temporarily_rejected", "Guided: take off in GUIDED first")
         for i, v in enumerate((x, y, z)):
             if v is not None:
@@ -403,7 +356,7 @@ class Autopilot:
 
     def gcs_lost(self) -> None:
         """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): LAND if flying and FS_GCS_ENABLE."""
-        if self.settings.gcs_fs_enable and self.flying() and self.mode not in (Mode.LAND, Mode.RTL):
+        if self.settings.gcs_fs_enable and self.flying() and not self.flight_mode.lands_by_itself:
             self.notify(2, "Failsafe: GCS heartbeat lost, landing")    # MAV_SEVERITY_CRITICAL
             self.gcs_failsafe = True
             self.set_mode(Mode.LAND)
@@ -435,12 +388,11 @@ class Autopilot:
         self._changed = True
         if action is None:
             return
-        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase == "land")
         if self.landed == Landed.ON_GROUND:
             self.disarm(force=True, why="Battery Failsafe - Disarming", severity=2)
         elif action == "terminate":
             self.disarm(force=True, why="Battery Failsafe - Terminate: motors stopped", severity=2)
-        elif landing:
+        elif self.flight_mode.is_landing():
             self.notify(2, "Battery Failsafe - Continuing Landing")
         else:
             mode = Mode.LAND if action == "land" else Mode.RTL
@@ -462,7 +414,7 @@ class Autopilot:
         self.rc_last_wall = self.wall()
         if not self.rc_seen:
             self.rc_seen = True
-            self.notify(6, "RC: pilot input, the sticks fly STABILIZE, ALT_HOLD, LOITER")
+            self.notify(6, f"RC: pilot input, the sticks fly {', '.join(STICK_MODES)}")
         if self.rc_lost:
             self.rc_lost = False
             self.notify(5, "Radio Failsafe Cleared" if self.rc_failsafe else "RC: pilot input back")
@@ -486,7 +438,6 @@ class Autopilot:
             self._radio_failsafe()
         if self.sticks is not None and age > s.rc_override_time_s:
             self.sticks = None
-            self.vel_ff = NO_VELOCITY
             self.notify(4, "RC: pilot input timed out, sticks centred")
 
     def _radio_failsafe(self) -> None:
@@ -499,9 +450,10 @@ class Autopilot:
             return
         self.rc_failsafe = True
         sticks = self.sticks or CENTRED
-        if self.landed == Landed.ON_GROUND or (self.mode == Mode.STABILIZE and sticks.throttle <= THROTTLE_ZERO):
+        mode = self.flight_mode
+        if self.landed == Landed.ON_GROUND or (mode.manual_throttle and sticks.throttle <= THROTTLE_ZERO):
             self.disarm(force=True, why="Radio Failsafe: disarming", severity=2)
-        elif self.mode in PILOT_MODES:
+        elif mode.pilot_flown:
             land = action in RC_FS_LAND
             self.notify(2, "Radio Failsafe: " + ("landing" if land else "returning home"))
             self.set_mode(Mode.LAND if land else Mode.RTL)
@@ -539,8 +491,7 @@ class Autopilot:
         if not self.sensor_failsafe:
             self.sensor_failsafe = True
             self.notify(2, f"Failsafe: no sensor frames for {age_s:.2f} s, landing")
-            if self.mode != Mode.LAND:
-                self.set_mode(Mode.LAND)
+            self.set_mode(Mode.LAND)
         if self.landed == Landed.ON_GROUND:
             self.disarm(force=True, why="Failsafe: on the ground without sensors, disarmed")
             return [self.esc_min] * 6
@@ -580,11 +531,10 @@ class Autopilot:
             return list(self.pwm)
         if isinstance(self.law.controller, BlendedController) and self.law.controller.done:
             self.law.controller = self.law.controller.new
-        sticks = self.sticks
-        if sticks is not None and self.mode not in PILOT_MODES:
-            sticks = None
+        mode = self.flight_mode
+        sticks = self.sticks if mode.pilot_flown else None
         thrust = None
-        if sticks is not None and self.mode == Mode.STABILIZE and self.law.takes_thrust:
+        if sticks is not None and mode.manual_throttle and self.law.takes_thrust:
             thrust = self._collective(sticks, frame)
         elif self._manual_thrust:
             self._handover_from_thrust()
@@ -593,7 +543,7 @@ class Autopilot:
         if self.landed == Landed.ON_GROUND:
             if sticks is None or not self._pilot_takeoff(sticks, thrust, frame):
                 return list(self._on_ground_tick(thrust))
-        sp = self._setpoint(frame)
+        sp = mode.setpoint(frame, sticks)
         if self.landed == Landed.LANDING and self._touchdown(frame):
             self.landed = Landed.ON_GROUND
             self.disarm(why="Land complete: disarming")
@@ -660,7 +610,7 @@ class Autopilot:
         sticks = self.sticks
         if sticks is not None and sticks.throttle > THROTTLE_ZERO:
             self.ground_since = self.t
-        if self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase in ("", "land")):
+        if self.flight_mode.disarms_on_ground():
             self.disarm(why="Land complete: disarming")
         elif self.settings.disarm_delay_s > 0 and self.t - self.ground_since >= self.settings.disarm_delay_s:
             self.disarm(why="Disarming: armed on the ground without takeoff")
@@ -681,49 +631,44 @@ class Autopilot:
         self.still_since = None
         return False
 
-    def _setpoint(self, f: SensorFrame) -> Setpoint:
-        s, dt = self.settings, self.period_s
-        mode = self.mode
-        sticks = self.sticks
-        if sticks is not None and mode in PILOT_MODES:
-            return self._pilot_setpoint(sticks, f)
-        hold_xy = mode in (Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND)
-        landing = mode == Mode.LAND or (mode == Mode.RTL and self.rtl_phase == "land")
-        if mode == Mode.RTL:
-            self._rtl_progress(f)
+    # --- the steps a mode's setpoint is made of (firmware_model.modes.base.ModeHost) --------------------------
+    def start_from(self, f: SensorFrame, z_target: float) -> None:
+        self.target = [f.x, f.y, z_target]
+        self.z_ref, self.z_rate_ref = f.z, f.vz
+
+    def z_to_target(self, f: SensorFrame) -> None:
+        """The z reference towards the target's z: accelerate at PILOT_ACCEL_Z, cruise at WPNAV_SPEED_UP or _DN,
+        brake to arrive with zero rate; there it snaps to the target (and a takeoff is complete). Not landing."""
+        s = self.settings
         a = s.vertical_accel_mps2
-        if landing:
-            self.landed = Landed.LANDING
-            rate_d = -s.land_speed_mps
-        else:
-            if self.landed == Landed.LANDING:
-                self.landed = Landed.IN_AIR
-            self.still_since = None
-            err = self.target[2] - self.z_ref
-            cap = s.takeoff_speed_mps if err > 0 else s.descent_speed_mps
-            # trapezoidal profile: accelerate at a, cruise at the cap, brake to arrive with zero rate
-            rate_d = math.copysign(min(cap, math.sqrt(2.0 * a * abs(err))), err)
-        dv = min(max(rate_d - self.z_rate_ref, -a * dt), a * dt)
-        self.z_rate_ref += dv
-        self.z_ref += self.z_rate_ref * dt
-        if landing:
-            self.z_ref = max(self.z_ref, f.z - 1.0, -1.0)
-        elif abs(self.target[2] - self.z_ref) < 1e-3 and abs(self.z_rate_ref) <= 2 * a * dt:
+        if self.landed == Landed.LANDING:
+            self.landed = Landed.IN_AIR
+        self.still_since = None
+        err = self.target[2] - self.z_ref
+        cap = s.takeoff_speed_mps if err > 0 else s.descent_speed_mps
+        self._z_step(math.copysign(min(cap, math.sqrt(2.0 * a * abs(err))), err))
+        if abs(self.target[2] - self.z_ref) < 1e-3 and abs(self.z_rate_ref) <= 2 * a * self.period_s:
             self.z_ref, self.z_rate_ref = self.target[2], 0.0
             if self.landed == Landed.TAKEOFF:
                 self.landed = Landed.IN_AIR
-        z_rate = self.z_rate_ref
-        roll_d = pitch_d = 0.0
-        if hold_xy:
-            roll_d, pitch_d = self._position_loop(f)
-        return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=z_rate)
 
-    def _pilot_setpoint(self, sticks: Sticks, f: SensorFrame) -> Setpoint:
-        """The sticks' setpoint (STABILIZE, ALT_HOLD, LOITER with pilot input): the yaw reference turns at the yaw
-        stick's rate; STABILIZE leaves z to the pilot's collective (the reference follows the vehicle, so the
-        altitude law's state stays quiet); ALT_HOLD and LOITER move the z reference at the throttle's climb rate
-        (within PILOT_ACCEL_Z); lean angles from the sticks, or in LOITER the position loop after a target the
-        sticks move."""
+    def descend(self, f: SensorFrame) -> None:
+        """Landing: the z reference down at LAND_SPEED, at most 1 m below the vehicle and 1 m below home."""
+        self.landed = Landed.LANDING
+        self._z_step(-self.settings.land_speed_mps)
+        self.z_ref = max(self.z_ref, f.z - 1.0, -1.0)
+
+    def _z_step(self, rate_d: float) -> None:
+        """The z reference's rate one tick towards ``rate_d``, within PILOT_ACCEL_Z, and the reference on at it."""
+        a, dt = self.settings.vertical_accel_mps2, self.period_s
+        dv = min(max(rate_d - self.z_rate_ref, -a * dt), a * dt)
+        self.z_rate_ref += dv
+        self.z_ref += self.z_rate_ref * dt
+
+    def pilot_vertical(self, sticks: Sticks, f: SensorFrame) -> float:
+        """The sticks' yaw and vertical (a mode the sticks fly, with pilot input): the yaw reference turns at the yaw
+        stick's rate (returned); with the pilot's collective (STABILIZE) the z reference follows the vehicle, so the
+        altitude law's state stays quiet; otherwise it moves at the throttle's climb rate (within PILOT_ACCEL_Z)."""
         s, dt = self.settings, self.period_s
         rate = yaw_rate(sticks, math.radians(s.pilot_yaw_rate_dps))
         if rate:
@@ -743,39 +688,22 @@ class Autopilot:
             self._pilot_landing = climb < 0.0
         if not self._pilot_landing:
             self.still_since = None
-        if self.mode == Mode.LOITER:
-            vx, vy = self.vel_ff = loiter_velocity(sticks, s.loiter_speed_mps, f.yaw)
-            self.target[0] += vx * dt
-            self.target[1] += vy * dt
-            roll_d, pitch_d = self._position_loop(f)
-        else:
-            roll_d, pitch_d = lean_angles(sticks, math.radians(s.angle_max_deg))
-        return Setpoint(z=self.z_ref, roll=roll_d, pitch=pitch_d, yaw=self.yaw_target, z_rate=self.z_rate_ref,
-                        yaw_rate=rate)
+        return rate
 
-    def _rtl_progress(self, f: SensorFrame) -> None:
-        s = self.settings
-        if self.rtl_phase == "climb" and f.z >= self.target[2] - AT_TARGET_M:
-            self.rtl_phase = "return"
-            self.target[0], self.target[1] = 0.0, 0.0
-            self.notify(6, "RTL: returning home")
-        elif self.rtl_phase == "return":
-            if math.hypot(f.x, f.y) < AT_TARGET_M and math.hypot(f.vx, f.vy) < 0.5:
-                self.rtl_phase = "land"
-                self.z_ref, self.z_rate_ref = f.z, f.vz
-                self.notify(6, "RTL: landing")
-        elif self.rtl_phase == "":
-            self.rtl_phase = "climb"
-            self.target[2] = max(s.rtl_alt_m, f.z)
+    def setpoint_for(self, roll: float, pitch: float, yaw_rate: float = 0.0) -> Setpoint:
+        return Setpoint(z=self.z_ref, roll=roll, pitch=pitch, yaw=self.yaw_target, z_rate=self.z_rate_ref,
+                        yaw_rate=yaw_rate)
 
-    def _position_loop(self, f: SensorFrame) -> tuple[float, float]:
+    def position_loop(self, f: SensorFrame, velocity: tuple[float, float] | None = None) -> tuple[float, float]:
+        """Roll and pitch to the target (the module's docstring); ``velocity`` (LOITER's sticks) is fed forward and
+        may exceed WPNAV_SPEED."""
         s = self.settings
         g = self.model.body.gravity_mps2
         vx = s.pos_p * (self.target[0] - f.x)
         vy = s.pos_p * (self.target[1] - f.y)
         v_max = s.horizontal_speed_mps
-        if self.vel_ff is not NO_VELOCITY:      # LOITER's stick velocity, fed forward
-            ffx, ffy = self.vel_ff
+        if velocity is not None:
+            ffx, ffy = velocity
             vx, vy = vx + ffx, vy + ffy
             v_max = max(v_max, math.hypot(ffx, ffy))
         v = math.hypot(vx, vy)

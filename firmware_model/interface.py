@@ -1,6 +1,6 @@
-"""What the rest of the flight controller sees of its flight software: the modes, the landed states, the
-result of a command, the status record, and ``FlightSoftware``, the interface the controller process and
-the ground-station server drive.
+"""What the rest of the flight controller sees of its flight software: the modes (``Mode``, built from the mode
+registry in ``firmware_model.modes``), the landed states, the result of a command, the status record, and
+``FlightSoftware``, the interface the controller process and the ground-station server drive.
 
 Two classes implement it: ``firmware_model.autopilot.Autopilot`` (the ArduCopter-compatible autopilot) and
 ``firmware_model.flight.ScriptedFlight`` (a reference flown from start-up, refusing commands).
@@ -11,16 +11,8 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import NamedTuple, Protocol
 
+from firmware_model.modes import Mode
 from hexlink.link.state import BatteryReport, SensorFrame
-
-
-class Mode(IntEnum):             # ArduCopter's custom_mode numbers
-    STABILIZE = 0
-    ALT_HOLD = 2
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
 
 
 class Landed(IntEnum):           # MAV_LANDED_STATE

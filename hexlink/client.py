@@ -19,8 +19,10 @@ from pymavlink import mavutil
 
 from hexlink.link.endpoints import GCS_UDP_PORT, Instance
 
-MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
-MODE_NAMES = {v: k for k, v in MODES.items()}
+# ArduCopter's modes as pymavlink knows them, not only hexlink's: this client flies a real ArduCopter too, and a
+# vehicle refuses a mode it does not fly itself (hexlink's: DO_SET_MODE FAILED, with a STATUSTEXT)
+MODE_NAMES: dict[int, str] = dict(sorted(mavutil.mode_mapping_acm.items()))
+MODES: dict[str, int] = {name: number for number, name in MODE_NAMES.items()}
 RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
                 5: "IN_PROGRESS", 6: "CANCELLED"}
 CLIENT_SYSTEM_ID = 250          # not 255 (QGC) or 245 (MAVSDK), so it can run beside them

@@ -32,7 +32,7 @@ def add_client_commands(sub, url_help: str, func) -> None:
     p.add_argument("alt", type=float)
     common(p)
     common(sub.add_parser("land", help="switch to LAND: descend, touch down, disarm"))
-    p = sub.add_parser("mode", help=f"change flight mode ({', '.join(MODES)})")
+    p = sub.add_parser("mode", help=f"change flight mode, one of ArduCopter's ({', '.join(MODES)})")
     p.add_argument("name")
     common(p)
     p = sub.add_parser("param", help="parameters: get NAME | set NAME VALUE | list [PATTERN]")

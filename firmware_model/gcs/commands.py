@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_model.modes import MODE_NAMES, STICK_MODES
+
 M = mavlink
 DENIED = M.MAV_RESULT_DENIED
 FAILED = M.MAV_RESULT_FAILED
@@ -88,8 +90,7 @@ class Command:
         return None
 
 
-MODE_NAMES = {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND"}   # ArduCopter numbers
-MODES = tuple(float(m) for m in MODE_NAMES)
+MODES = tuple(float(m) for m in MODE_NAMES)        # DO_SET_MODE's p2, SET_MODE's custom_mode: the mode registry's
 REQUESTABLE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_HEARTBEAT,
                M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_VFR_HUD,
@@ -104,6 +105,10 @@ DEFAULT_STREAMS_S = {
     M.MAVLINK_MSG_ID_RC_CHANNELS: 0.5,
 }
 STREAMABLE = tuple(DEFAULT_STREAMS_S)
+
+
+def _and(names: tuple[str, ...]) -> str:
+    return "".join(names) if len(names) < 2 else f"{', '.join(names[:-1])} and {names[-1]}"
 
 
 def _message_ids(ids: tuple[int, ...]) -> dict:
@@ -211,8 +216,8 @@ MESSAGES: tuple[MessageRule, ...] = (
     MessageRule("TIMESYNC", "a request (tc1 0) is answered with the vehicle's clock", "-", guarded=False),
     MessageRule("RC_CHANNELS_OVERRIDE", f"target system this vehicle or 0; chan1-4 = roll, pitch, throttle, yaw "
                 f"(ArduCopter's channel order) {RC_PWM_MIN}..{RC_PWM_MAX} us, {RC_RELEASE} = released (centred: there "
-                f"is no radio), {RC_IGNORE} = left as it was; chan5-18 unused; the sticks fly STABILIZE, ALT_HOLD and "
-                "LOITER (docs/autopilot.md); RC_OVERRIDE_TIME 0 ignores it",
+                f"is no radio), {RC_IGNORE} = left as it was; chan5-18 unused; the sticks fly {_and(STICK_MODES)} "
+                "(docs/autopilot.md); RC_OVERRIDE_TIME 0 ignores it",
                 "a channel outside those values: the message is dropped and counted, with a STATUSTEXT to the "
                 "sender at most once a second"),
     MessageRule("MANUAL_CONTROL", "target this vehicle's system id; x pitch, y roll, r yaw -1000..1000, z throttle "

@@ -29,7 +29,7 @@ from firmware_model.gcs.commands import (
 )
 from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
 from firmware_model.gcs.signing import SigningKey, Verifier
-from firmware_model.interface import FlightSoftware
+from firmware_model.interface import FlightSoftware, Mode
 from firmware_model.params import ParamError, ParamStore
 from firmware_model.pilot import manual_control_pwm
 from hexlink.link.airframe import Home
@@ -332,7 +332,7 @@ class GcsServer:
         if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return RESULTS[fs.rtl().result], None
         if command == M.MAV_CMD_NAV_LOITER_UNLIM:
-            return RESULTS[fs.set_mode(5).result], None
+            return RESULTS[fs.set_mode(int(Mode.LOITER)).result], None
         if command == M.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 fs.notify(4, "DO_SET_MODE: only custom modes (p1 bit 0)")

@@ -11,6 +11,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.interface import RC_NONE, RC_OK, Landed, Status
+from firmware_model.modes import GUIDED_MODES
 from hexlink.link.airframe import Home
 from hexlink.link.frames import frame_to_ned
 from hexlink.link.state import ZERO_FRAME
@@ -54,7 +55,7 @@ def heartbeat(st: Status):
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
     if st.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    if int(st.mode) == 4:
+    if st.mode in GUIDED_MODES:
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
     if st.armed and (not st.sim_link_ok or st.failsafe):
         status = mavlink.MAV_STATE_CRITICAL
