@@ -20,7 +20,7 @@ CATEGORIES = (
                  "sim/noise.py")),
     ("ESC curve and kinematics", ("hexlink/link/airframe.py", "hexlink/link/kinematics.py")),
     ("control", ("firmware_model/control/", "firmware_model/flight.py", "firmware_model/autopilot.py",
-                 "firmware_model/reference.py")),
+                 "firmware_model/modes/", "firmware_model/blending.py", "firmware_model/reference.py")),
     ("ground-station side", ("firmware_model/gcs/",)),
     ("statistics and timing", ("hexlink/link/linkstats.py", "hexlink/link/stats.py", "hexlink/link/looptiming.py",
                                "hexlink/link/clock.py")),
