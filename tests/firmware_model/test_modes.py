@@ -5,6 +5,7 @@ in registry.py) is all of that, and flies, with nothing else touched."""
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import shutil
@@ -25,7 +26,7 @@ from firmware_model.gcs.commands import COMMANDS, MESSAGES
 from firmware_model.gcs.links import LinkSpec
 from firmware_model.gcs.server import GcsServer
 from firmware_model.interface import ACCEPTED, Mode
-from firmware_model.modes import MODE_NAMES, REGISTRY, FlightMode, mode_enum
+from firmware_model.modes import MODE_NAMES, REGISTRY, FlightMode, ModeHost, mode_enum
 from firmware_model.modes.stabilize import Stabilize
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
@@ -129,6 +130,19 @@ def test_a_number_or_a_name_registered_twice_is_an_error():
 def test_every_mode_has_a_number_and_a_name_and_only_the_base_is_not_registered():
     assert all(issubclass(c, FlightMode) and isinstance(c.number, int) and c.name.isupper() for c in REGISTRY)
     assert FlightMode not in REGISTRY
+
+
+def test_the_autopilot_is_the_host_modes_fly_through(server):
+    """What a mode may use of the autopilot (``ModeHost``) is there, with the same parameters."""
+    _, ap = server
+    methods = [n for n, v in vars(ModeHost).items() if callable(v) and not n.startswith("_")]
+    assert {"start_from", "z_to_target", "descend", "pilot_vertical", "position_loop", "setpoint_for"} <= set(methods)
+    for name in methods:
+        assert list(inspect.signature(getattr(ModeHost, name)).parameters)[1:] == \
+            list(inspect.signature(getattr(ap, name)).parameters), name
+    for name in inspect.get_annotations(ModeHost):
+        assert hasattr(ap, name), name
+    assert all(mode.host is ap for mode in ap.modes.values())
 
 
 # --- a mode added as docs/autopilot.md says, in a copy of firmware_model ----------------------------------------
