@@ -39,7 +39,8 @@ from sim.options import SimOptions
 PARM_DIR = Path(__file__).resolve().parent / "data" / "ardupilot"
 PARM_FILES = ("copter.parm", "copter-hexa.parm")          # in this order; --params FILE comes after them
 FAST_SPEEDUP = 1000.0                                     # --speedup 0 (as fast as possible) for ArduCopter
-BUILD_HINT = "set HEXLINK_ARDUCOPTER or --ardupilot-bin, or build one with `python tools/build_arducopter.py`"
+BUILD_HINT = ("set HEXLINK_ARDUCOPTER or --ardupilot-bin to your own arducopter SITL binary (ArduPilot's "
+              "\"Building the code\" guide and its SITL setup guide, on ardupilot.org, say how to get one)")
 
 # Started through this shim, ArduCopter runs in its own directory and dies with the launcher (PR_SET_PDEATHSIG
 # survives the exec, so the pid the launcher holds and signals is ArduCopter's own). argv: dir, launcher pid, binary,

@@ -214,8 +214,8 @@ def _run_vs_ardupilot(args) -> int:
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if "arducopter" in controllers and not binary:
         print("hexlink experiment vs-ardupilot: the arducopter runs need --ardupilot-bin PATH or HEXLINK_ARDUCOPTER "
-              "(build one with `python tools/build_arducopter.py`), or leave arducopter out of --controllers",
-              file=sys.stderr)
+              "(your own arducopter SITL binary: ArduPilot's \"Building the code\" guide and its SITL setup guide, "
+              "on ardupilot.org, say how to get one), or leave arducopter out of --controllers", file=sys.stderr)
         return 2
 
     def progress(res: dict) -> None:
@@ -327,8 +327,9 @@ def _run_bench_ardupilot(args) -> int:
     from hexlink.bench.ardupilot import bench_ardupilot
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if not binary:
-        print("hexlink bench ardupilot: needs --ardupilot-bin PATH or HEXLINK_ARDUCOPTER (build one with "
-              "`python tools/build_arducopter.py`)", file=sys.stderr)
+        print("hexlink bench ardupilot: needs --ardupilot-bin PATH or HEXLINK_ARDUCOPTER (your own arducopter SITL "
+              "binary: ArduPilot's \"Building the code\" guide and its SITL setup guide, on ardupilot.org, say how "
+              "to get one)", file=sys.stderr)
         return 2
     print(bench_ardupilot(binary, seconds=args.seconds, instance=args.instance))
     return 0

@@ -1,7 +1,7 @@
-"""What every test directory shares: finding a real ArduCopter SITL binary for the tests that fly one.
+"""What every test directory shares: the real ArduCopter SITL binary for the tests that fly one.
 
-The binary is ``$HEXLINK_ARDUCOPTER`` if set, else ``arducopter`` in the ``shared/ardupilot`` directory beside this
-checkout (where developers' and CI's machines keep one). Without it those tests skip and say how to get one.
+The binary is the user's own, named by ``$HEXLINK_ARDUCOPTER``; the project neither builds nor looks for one. Without
+it those tests skip and say where ArduPilot explains how to get one.
 """
 
 from __future__ import annotations
@@ -11,21 +11,22 @@ from pathlib import Path
 
 import pytest
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 ARDUCOPTER_ENV = "HEXLINK_ARDUCOPTER"
-SKIP_MESSAGE = ("no ArduCopter SITL binary: set HEXLINK_ARDUCOPTER=/path/to/arducopter or build one with "
-                "`python tools/build_arducopter.py` (docs/ardupilot.md)")
+SKIP_MESSAGE = ("no ArduCopter SITL binary: set HEXLINK_ARDUCOPTER=/path/to/arducopter (ArduPilot's \"Building the "
+                "code\" guide and its SITL setup guide, on ardupilot.org, say how to get one; docs/ardupilot.md)")
 
 
 def find_arducopter() -> Path | None:
     given = os.environ.get(ARDUCOPTER_ENV)
-    path = Path(given).expanduser() if given else REPO_ROOT.parent / "shared" / "ardupilot" / "arducopter"
+    if not given:
+        return None
+    path = Path(given).expanduser()
     return path if path.is_file() and os.access(path, os.X_OK) else None
 
 
 @pytest.fixture(scope="session")
 def arducopter_bin() -> Path:
-    """The ArduCopter SITL binary, or the test is skipped with how to get one."""
+    """The ArduCopter SITL binary, or the test is skipped with where to learn how to get one."""
     path = find_arducopter()
     if path is None:
         pytest.skip(SKIP_MESSAGE)

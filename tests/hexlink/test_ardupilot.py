@@ -102,7 +102,14 @@ def test_hexlink_sitl_without_a_binary_says_how_to_get_one(args, says):
     r = subprocess.run([sys.executable, "-m", "hexlink", "sitl", "--firmware", "ardupilot", "--instance", "131",
                         *args], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 1
-    assert says in r.stderr and "python tools/build_arducopter.py" in r.stderr
+    assert says in r.stderr
+    _sends_to_ardupilots_own_guides(r.stderr)
+
+
+def _sends_to_ardupilots_own_guides(text: str) -> None:
+    """The advice names ArduPilot's guides on ardupilot.org and gives no command that builds ArduPilot."""
+    assert '"Building the code" guide and its SITL setup guide, on ardupilot.org' in text, text
+    assert "waf" not in text and "git clone" not in text and "build_arducopter" not in text
 
 
 def test_split_mavlink_finds_v1_v2_and_signed_frames_and_counts_junk():
@@ -218,10 +225,13 @@ def test_blackout_runs_pace_so_that_wall_clock_failsafes_compare():
     assert Run("step", "arducopter", 0, Path(".")).speedup == 0.0
 
 
-def test_the_experiment_needs_a_binary_for_arducopter(monkeypatch, tmp_path):
+def test_the_experiment_needs_a_binary_for_arducopter(monkeypatch, tmp_path, capsys):
     monkeypatch.delenv("HEXLINK_ARDUCOPTER", raising=False)
     from hexlink.cli import main
     assert main(["experiment", "vs-ardupilot", "--scenarios", "step", "--out", str(tmp_path)]) == 2
+    _sends_to_ardupilots_own_guides(capsys.readouterr().err)
+    assert main(["bench", "ardupilot"]) == 2
+    _sends_to_ardupilots_own_guides(capsys.readouterr().err)
     with pytest.raises(SystemExit):
         main(["experiment", "vs-ardupilot", "--scenarios", "nonsense"])
     assert dataclasses.is_dataclass(Run)

@@ -23,7 +23,7 @@ def _run(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedP
 
 def test_there_are_tools():
     assert {t.name for t in TOOLS} >= {"fly_pymavlink.py", "fly_mavsdk.py", "fly_mavproxy.py", "soak.py",
-                                      "profile_tick.py", "readme_tables.py", "fuzz_link.py", "build_arducopter.py"}
+                                      "profile_tick.py", "readme_tables.py", "fuzz_link.py"}
 
 
 @pytest.mark.parametrize("tool", TOOLS, ids=lambda p: p.name)
@@ -95,15 +95,3 @@ def test_readme_tables_bench_prints_the_three_tables():
                  "| controller period error p99 [ms] |", "| sim link codec, per exchange |",
                  "| one exchange (all four) |", "| controller compute per tick p99 [ms] |", "| vs raw datagrams |"):
         assert text in r.stdout, r.stdout
-
-
-def test_build_arducopter_dry_run_prints_arducopters_own_steps(tmp_path):
-    dest = tmp_path / "ardupilot"
-    r = _run("build_arducopter.py", "--dest", str(dest), "--ref", "Copter-4.6.0", "--jobs", "2", "--dry-run")
-    assert r.returncode == 0, r.stderr
-    steps = [line for line in r.stdout.splitlines() if line.startswith("$ ")]
-    assert [s.split("&& ", 1)[1].split()[:3] for s in steps] == [
-        ["git", "clone", "--branch"], ["git", "-C", str(dest)], ["git", "-C", str(dest)],
-        [sys.executable, "waf", "configure"], [sys.executable, "waf", "copter"]]
-    assert "checkout Copter-4.6.0" in steps[1] and "-j 2" in steps[4] and "submodule update --init" in steps[2]
-    assert f"{dest}/build/sitl/bin/arducopter" in r.stdout and not dest.exists()
