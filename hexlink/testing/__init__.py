@@ -1,4 +1,5 @@
 """Testing aids that ship with hexlink: the pytest plugin with the ``sitl`` fixture (``pytest_plugin``, registered
 as a ``pytest11`` entry point: docs/testing.md); hostile traffic for the links (``junk``, ``strategies``), used by
 the test suite, the long fuzzing campaign (``tools/fuzz_link.py``) and anyone testing their own program against
-bad input."""
+bad input; ArduPilot's side of the JSON physics link (``ardupilot_peer``), which drives the simulator's JSON backend
+and stands in for the arducopter binary where there is none (docs/ardupilot.md)."""

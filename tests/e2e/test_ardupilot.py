@@ -4,8 +4,9 @@ its naming of a dead process, a restart of ArduCopter seen by the simulator as a
 the bench. Each flight waits out
 ArduCopter's EKF/GPS pre-arm checks (about 45 s of simulated time) and asks for its streams, as ground stations must.
 
-Needs the arducopter binary (``arducopter_bin`` in tests/conftest.py: $HEXLINK_ARDUCOPTER, or one beside this
-checkout); without it every test here skips and says how to get one. Instances 120-130.
+Needs the user's own arducopter binary (``arducopter_bin`` in tests/conftest.py: $HEXLINK_ARDUCOPTER); without it
+every test here skips and names ArduPilot's guides that say how to get one. tests/e2e/test_json_peer.py runs the same
+link and the launcher's ArduCopter pair without it, against a stand-in for ArduPilot. Instances 120-130.
 """
 
 from __future__ import annotations
