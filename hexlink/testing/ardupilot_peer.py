@@ -13,8 +13,8 @@ from the simulator's code, so that a test driving the simulator with it checks t
 hexlink.testing.ardupilot_peer``) it stands in for the arducopter binary: it takes the arguments the launcher
 gives ``arducopter --model JSON -I N ...`` (``hexlink.sitl.ardupilot.ArduPilotPair``), reads SIM_RATE_HZ from the
 ``--defaults`` files, starts at 1200 Hz and walks its frame rate to SIM_RATE_HZ by 1 Hz a frame as ArduCopter
-does, paces itself by ``--speedup``, and stops on SIGINT or SIGTERM with exit code 0 (3 if the simulator never answers). It flies nothing:
-its motor outputs are a constant ``--pwm``.
+does, paces itself by ``--speedup``, and stops on SIGINT or SIGTERM with exit code 0 (3 if the simulator never
+answers). It flies nothing: its motor outputs are a constant ``--pwm``.
 """
 
 from __future__ import annotations
