@@ -59,17 +59,17 @@ PAPER, RIGID = 0, 1
 SMC, PID = 0, 1
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _sensor_frame(fid, x):
     return pm.sensor_frame(x) if fid == PAPER else rb.sensor_frame(x)
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _truth(fid, x):
     return pm.truth(x) if fid == PAPER else rb.truth(x)
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _command(case, state, omega_sq):
     """``Simulator.set_command``: the command kept, the plant's input from it (each motor's share of it once a motor
     has failed)."""
@@ -89,7 +89,7 @@ def _command(case, state, omega_sq):
             state.u[k] = u_rigid[k]
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _record(state, rec_t, rec_y, rec_u, t, truth):
     n = state.rec
     rec_t[n] = t
@@ -100,7 +100,7 @@ def _record(state, rec_t, rec_y, rec_u, t, truth):
     state.rec = n + 1
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _controller_tick(case, state, frame, t_ctrl):
     """The control law on the frame of time ``t_ctrl``: the squared rotor speeds and the wrench (``LawSide.tick``)."""
     meas = ctl.euler_measurement(frame)
@@ -117,7 +117,7 @@ def _controller_tick(case, state, frame, t_ctrl):
     return w2, wrench
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def fly_vehicle(c0, c1, case, state, rec_t, rec_y, rec_u, noise_rows, sources, ring):
     """Ticks [c0, c1) of one vehicle; ``noise_rows`` are its noise draws from tick c0 on (unused without noise),
     ``sources`` and ``ring`` its link's frame sources and recent frames (unused without link faults)."""
@@ -224,7 +224,7 @@ def fly_vehicle(c0, c1, case, state, rec_t, rec_y, rec_u, noise_rows, sources, r
             _record(state, rec_t, rec_y, rec_u, state.steps * h, _truth(fid, x))
 
 
-@njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def table_setpoint(case, t):
     table = case.reference
     return table.setpoints[ref.segment_index(table.starts, table.n, t)]
@@ -240,18 +240,16 @@ def fly_all(c0, c1, cases, states, rec_t, rec_y, rec_u, noise, sources, ring):
 
 
 def _refresh_stale_cache() -> None:
-    """numba's cache of a compiled function checks only the function's own file, so a cached loop would keep an
-    older copy of a function it calls from another module. Keep a digest of this module and of every law module
-    beside the cache, and drop every cached function of the kernel when any of them has changed."""
+    """Only ``fly_all`` is cached (every function it calls is linked into it). numba's cache checks only its own
+    file, so it would keep an older copy of a law changed in another module: keep a digest of this module and of
+    every law module beside the cache, and drop the cached loop when any of them has changed."""
     sources = [sys.modules[__name__], *LAW_MODULES]
     digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in sources)).hexdigest()
     stamp = Path(fly_all._cache._cache_path) / "kernel.law-sources.sha256"
     try:
         if stamp.is_file() and stamp.read_text() == digest:
             return
-        own = [obj for obj in vars(sys.modules[__name__]).values() if hasattr(obj, "_cache")]
-        for obj in own + batch.dispatchers(LAWS):
-            obj._cache.flush()
+        fly_all._cache.flush()
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
     except (OSError, AttributeError):   # a read-only install (numba caches elsewhere), or numba's cache API moved
