@@ -1,5 +1,7 @@
-"""The simulator as ArduPilot's JSON physics backend (``hexlink sim --protocol ardupilot-json``): a real
-ArduCopter SITL (``arducopter --model JSON``) flies hexlink's physics, disturbances and noise.
+"""ArduPilot's JSON physics backend, transport-free: the servo packet, the motor map, the JSON state and the
+physics behind them (``JsonPhysics``). ``sim.links.ardupilot_json`` puts it on UDP (``hexlink sim --protocol
+ardupilot-json``), so a real ArduCopter SITL (``arducopter --model JSON``) flies hexlink's physics, disturbances
+and noise.
 
 The protocol as implemented (docs/ardupilot.md has it field by field):
 
@@ -36,9 +38,6 @@ maps to HEXA X (FRAME_TYPE 1).
 from __future__ import annotations
 
 import logging
-import math
-import os
-import select
 import struct
 import time
 from dataclasses import dataclass
@@ -46,24 +45,18 @@ from pathlib import Path
 from typing import NamedTuple
 
 from hexlink.link.airframe import Rotors
-from hexlink.link.clock import StopFlag, Stopped
-from hexlink.link.config import ConfigError, apply_overrides
-from hexlink.link.console import NOTICE
-from hexlink.link.endpoints import Instance, format_addr, parse_addr
+from hexlink.link.endpoints import format_addr
 from hexlink.link.kinematics import euler_to_quat
-from hexlink.link.logs import StateLog, write_json
+from hexlink.link.logs import StateLog
 from hexlink.link.stats import Histogram, percentiles_ms
-from hexlink.link.udp import MAX_DATAGRAM, LinkError, UdpLink
+from hexlink.link.udp import PeerLock
 from hexlink.link.wire import PWM_VALID_US
 from sim.disturbances import DisturbanceSpec
-from sim.disturbances import from_options as disturbances_from_options
 from sim.imu import Imu, ImuNoiseSpec, gyro_frd
 from sim.noise import NoiseSpec
-from sim.options import SimOptions
-from sim.params import VehicleParams, load_vehicle
+from sim.params import VehicleParams
 from sim.simulator import Simulator
 
-log = logging.getLogger("hexlink.sim")
 link_log = logging.getLogger("hexlink.sim.link")
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -207,7 +200,9 @@ def quat_nwu_to_ned(q: tuple[float, float, float, float]) -> tuple[float, float,
 
 class JsonPhysics:
     """The vehicle side of the JSON link without a socket: ``handle(datagram, sender)`` returns the answer to
-    send back (or None), and counts everything. The process (``run_json``) puts it on UDP; the tests drive it."""
+    send back (or None), and counts everything. ``sim.links.ardupilot_json`` puts it on UDP; the tests drive it.
+    The first sender of a valid packet is the peer (``PeerLock``); after ``PEER_RELEASE_S`` of its silence the
+    next one takes over."""
 
     def __init__(self, vehicle: VehicleParams, fidelity: str = "rigid_body",
                  disturbances: DisturbanceSpec | None = None, noise: NoiseSpec | None = None,
@@ -226,8 +221,7 @@ class JsonPhysics:
         self.counts = dict(frames=0, duplicates=0, gaps=0, frames_missed=0, late=0, resets=0, malformed=0,
                            rejected=0, foreign=0, peer_changes=0, rate_changes=0)
         self.malformed_reasons: dict[str, int] = {}
-        self.peer: tuple[str, int] | None = None
-        self.peer_heard = -math.inf
+        self.lock = PeerLock(PEER_RELEASE_S)
         self.last_count: int | None = None
         self.answer: bytes | None = None
         self.linked_at: float | None = None
@@ -235,6 +229,15 @@ class JsonPhysics:
         self.compute = Histogram()            # wall time from a packet's receipt to its answer (bounded: 33 KiB)
         self._last_arrival: float | None = None
         self._new_vehicle()
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        return self.lock.peer
+
+    @property
+    def peer_heard(self) -> float:
+        """When the peer last sent a valid packet (``clock`` time)."""
+        return self.lock.last_heard
 
     # --- the vehicle -------------------------------------------------------------------------------------------
     def _new_vehicle(self) -> None:
@@ -278,16 +281,14 @@ class JsonPhysics:
         if not self._valid_pwm(pkt.pwm):
             c["rejected"] += 1
             return None
-        new_peer = False
-        if sender != self.peer:
-            if self.peer is not None and received - self.peer_heard <= PEER_RELEASE_S:
-                c["foreign"] += 1
-                return None
-            if self.peer is not None:
-                c["peer_changes"] += 1
-                new_peer = True
-            self.peer = sender
-        self.peer_heard = received
+        lock = self.lock
+        if not lock.admits(sender, received):
+            c["foreign"] += 1
+            return None
+        new_peer = lock.peer is not None and sender != lock.peer
+        lock.heard(sender, received)
+        if new_peer:
+            c["peer_changes"] += 1
         last = self.last_count
         if last is not None:
             if pkt.frame_count == last:
@@ -365,148 +366,3 @@ class JsonPhysics:
                 "accel_clipped": self.imu.clipped, "frame_rate_hz": self.frame_rate,
                 "peer": format_addr(self.peer) if self.peer else None,
                 "inter_arrival_ms": percentiles_ms(self.arrivals), "compute_ms": percentiles_ms(self.compute)}
-
-
-# --- the process ------------------------------------------------------------------------------------------------
-
-class PeerSilent(RuntimeError):
-    """ArduPilot never sent a servo packet, or stopped sending."""
-
-
-def build_physics(opts: SimOptions, state_log: Path | None) -> JsonPhysics:
-    vehicle = apply_overrides(load_vehicle(opts.vehicle), list(opts.vehicle_set), "vehicle")
-    dist = disturbances_from_options(opts, vehicle.body.mass_kg, vehicle.body.gravity_mps2)
-    noise = NoiseSpec(seed=opts.seed) if opts.noise else None
-    imu_noise = ImuNoiseSpec(seed=opts.seed) if opts.noise else None
-    return JsonPhysics(vehicle, opts.plant, dist, noise, imu_noise, opts.physics_substeps or 1, state_log)
-
-
-SPIN_S = 0.0005     # at full speed ArduPilot answers within ~0.1 ms: wait for it awake rather than asleep
-
-
-def _receive(link: UdpLink, spin_s: float, timeout_s: float) -> bytes | None:
-    """One datagram: polled for ``spin_s`` first (a process woken from a blocking wait costs about as long as a
-    physics step: spinning through ArduPilot's short turn makes lockstep about 1.5x faster), then ``select``."""
-    sock = link.sock
-    end = time.perf_counter() + spin_s
-    while True:
-        try:
-            data, addr = sock.recvfrom(MAX_DATAGRAM)
-            break
-        except (BlockingIOError, ConnectionRefusedError):
-            pass
-        if time.perf_counter() >= end:
-            ready, _, _ = select.select([sock], [], [], timeout_s)
-            if not ready:
-                return None
-            try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, ConnectionRefusedError):
-                return None
-            break
-    link.last_sender = addr
-    link.datagrams_in += 1
-    link.bytes_in += len(data)
-    return data
-
-
-def _serve(phys: JsonPhysics, link: UdpLink, opts: SimOptions, stop: StopFlag) -> str:
-    """Answer servo packets until the duration, a signal or ArduPilot's silence; returns why it ended."""
-    wall0 = time.monotonic()
-    total_s = opts.duration
-    spin = 0.0                  # spin only while ArduPilot answers quickly (not when it paces, or stalls)
-    while not stop.stop:
-        stop.blocking = True
-        try:
-            sent = time.perf_counter()
-            data = _receive(link, spin, 0.5)
-            spin = SPIN_S if time.perf_counter() - sent < SPIN_S else 0.0
-        finally:
-            stop.blocking = False
-        now = time.monotonic()
-        if data is None:
-            if phys.linked_at is None and now - wall0 > opts.link_timeout:
-                raise PeerSilent(f"no servo packet from ArduPilot on {format_addr(link.local)} within "
-                                 f"{opts.link_timeout:g} s (is arducopter --model JSON running, with -I "
-                                 f"{opts.instance}, and a ground station on its TCP port if it waits for one?)")
-            if phys.linked_at is not None and now - phys.peer_heard > opts.peer_timeout:
-                raise PeerSilent(f"ArduPilot has sent nothing for {now - phys.peer_heard:.1f} s "
-                                 f"(sim time {phys.sim.t:.3f} s)")
-            stop.check_parent()
-            continue
-        was_linked = phys.linked_at is not None
-        answer = phys.handle(data, link.last_sender)
-        if answer is not None:
-            link.send(answer, link.last_sender)
-            if not was_linked and phys.linked_at is not None:
-                log.log(NOTICE, "linked: ArduPilot sending from %s at %d Hz after %.2f s; motors %s",
-                        format_addr(phys.peer), phys.frame_rate, now - wall0, phys.map.describe())
-        if total_s is not None and phys.sim.t >= total_s - 1e-9:
-            return "duration reached"
-        if phys.counts["frames"] % 256 == 0:
-            phys.flush()
-            stop.check_parent()
-    return f"signal {stop.signal}"
-
-
-def run_json(opts: SimOptions) -> int:
-    """The simulator process on ArduPilot's JSON link; returns its exit code (0 done, 2 bad option, 3 silent)."""
-    if opts.clock != "lockstep":
-        log.error("--protocol ardupilot-json is lockstepped by ArduPilot's frame_count: --clock %s does not apply",
-                  opts.clock)
-        return 2
-    stop = StopFlag()
-    log_dir = Path(opts.log_dir) if opts.log_dir else None
-    try:
-        if log_dir:
-            log_dir.mkdir(parents=True, exist_ok=True)
-        phys = build_physics(opts, log_dir / "sim_states.f64" if log_dir else None)
-        bind = parse_addr(opts.bind) if opts.bind else Instance(opts.instance).fc_sim_addr
-        link = UdpLink(bind, None, what="ArduPilot JSON link")
-        link.sock.setblocking(False)
-    except (ConfigError, ValueError, LinkError, OSError) as exc:
-        log.error("%s", exc)
-        return 2
-    wall0 = time.monotonic()
-    log.log(NOTICE, "ready: %s, ArduPilot JSON physics backend, plant %s, %d physics step(s) per frame, motors %s",
-            format_addr(link.local), opts.plant, phys.substeps, phys.map.describe())
-    rc = 0
-    reason = "stopped"
-    try:
-        reason = _serve(phys, link, opts, stop)
-    except Stopped as exc:
-        reason = f"stopped by {exc}"
-    except PeerSilent as exc:
-        reason = f"error: {exc}"
-        log.error("%s", exc)
-        rc = 3
-    except ValueError as exc:                     # the physics diverged (a non-finite state)
-        reason = f"error: {exc}"
-        log.error("%s at sim time %.3f s", exc, phys.sim.t)
-        rc = 3
-    finally:
-        phys.close()
-        wall = time.monotonic() - wall0
-        summary = _summary(phys, opts, link, wall, reason)
-        if log_dir:
-            write_json(log_dir / "sim_summary.json", summary)
-        link.close()
-    c = phys.counts
-    log.log(NOTICE, "done: %d ticks, %.3f s simulated in %.2f s, %d duplicates, %d gaps, %d resets, %d malformed "
-                    "(%s)", c["frames"], phys.sim.t, wall, c["duplicates"], c["gaps"], c["resets"], c["malformed"],
-            reason)
-    return rc
-
-
-def _summary(phys: JsonPhysics, opts: SimOptions, link: UdpLink, wall: float, reason: str) -> dict:
-    out = {"process": "sim", "protocol": "ardupilot-json", "clock": "lockstep", "plant": opts.plant,
-           "sim_link": {"bind": format_addr(link.local), "peer": format_addr(phys.peer) if phys.peer else None},
-           "ticks": phys.counts["frames"], "sim_time_s": phys.sim.t, "wall_time_s": wall,
-           "real_time_factor": phys.sim.t / wall if wall > 0 else None, "physics_substeps": phys.substeps,
-           "frames_sent": phys.counts["frames"] + phys.counts["duplicates"], "answers": phys.counts["frames"],
-           "resends": phys.counts["duplicates"], "dropped_frames": phys.counts["frames_missed"],
-           "datagrams_in": link.datagrams_in, "datagrams_out": link.datagrams_out, "send_errors": link.send_errors,
-           "motor_map": phys.map.describe(), "json_link": phys.link_summary(), "exit": reason, "pid": os.getpid()}
-    if phys.states is not None:
-        out["state_log"] = {"file": phys.states.path.name, "rows": phys.states.rows}
-    return out

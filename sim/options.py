@@ -7,16 +7,16 @@ import math
 from dataclasses import dataclass
 
 from hexlink.link.options import ProcessOptions, option, positive
+from sim.links import LINKS, protocols_help
 
 PLANTS = ("rigid_body", "paper")
-PROTOCOLS = ("mavlink", "ardupilot-json")   # the sim link of docs/sitl.md, or ArduPilot's JSON physics backend
+PROTOCOLS = tuple(LINKS)          # the physics links registered in sim.links
 PAPER_DISTURBANCES = ("none", "jump", "load", "loss")
 
 
 @dataclass(frozen=True)
 class SimOptions(ProcessOptions):
-    protocol: str = option("mavlink", "the sim link: mavlink (hexlink's flight controller, docs/sitl.md) or "
-                                      "ardupilot-json (a real ArduPilot SITL, docs/ardupilot.md)", choices=PROTOCOLS)
+    protocol: str = option("mavlink", protocols_help(), choices=PROTOCOLS)
     fc: str | None = option(None, "the flight controller's sim-link address (default 127.0.0.1:9002+10N)",
                             metavar="HOST:PORT")
     bind: str | None = option(None, "this process's sim-link address (default 127.0.0.1:9003+10N)",
@@ -57,7 +57,7 @@ class SimOptions(ProcessOptions):
             raise ValueError(f"--retries must be >= 0, got {self.retries}")
         if self.physics_substeps is not None and not 1 <= self.physics_substeps <= 100:
             raise ValueError(f"--physics-substeps must be in 1..100, got {self.physics_substeps}")
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"--protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if self.protocol not in LINKS:
+            raise ValueError(f"--protocol must be one of {tuple(LINKS)}, got {self.protocol!r}")
         if self.plant not in PLANTS:
             raise ValueError(f"--plant must be one of {PLANTS}, got {self.plant!r}")
