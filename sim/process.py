@@ -11,11 +11,11 @@ import argparse
 
 from hexlink.link.clock import StopFlag
 from hexlink.link.options import add_options, parse_options
-from sim.links.mavlink import MavlinkLink
+from sim.links.mavlink import BATTERY_REPORT_HZ, MavlinkLink
 from sim.options import SimOptions
 from sim.serve import Session, run
 
-__all__ = ["SimProcess", "build_parser", "main", "run"]
+__all__ = ["BATTERY_REPORT_HZ", "SimProcess", "build_parser", "main", "run"]
 
 
 def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
