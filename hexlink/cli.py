@@ -31,6 +31,7 @@ from hexlink.link.logs import write_json
 from hexlink.link.options import add_options, options_or_usage
 from hexlink.scenario.command import add_parser as add_scenario_parser
 from hexlink.sitl import relay
+from hexlink.sitl.firmwares import FIRMWARES
 from hexlink.sitl.launcher import run_sitl
 from hexlink.sitl.options import PAIR_MANAGED, PairOptions
 from hexlink.sitl.report import run_report
@@ -92,11 +93,12 @@ def _add_processes(sub) -> None:
                        description="Start the SITL pair (simulator + flight controller over MAVLink/UDP on "
                                    "127.0.0.1). Prints a line containing 'ready' once both talk; Ctrl-C stops both. "
                                    "--quiet also stops echoing the processes' output.")
-    add_options(p, SimOptions, FcOptions, PairOptions, skip=PAIR_MANAGED)
+    add_options(p, SimOptions, FcOptions, PairOptions, skip=PAIR_MANAGED,
+                choices={**sim_process.option_choices(), "firmware": tuple(FIRMWARES)})
     p.set_defaults(func=_run_sitl, parser=p)
     p = sub.add_parser("sim", help="the simulator process alone", description="The simulator process (the "
                                                                               "vehicle side of the sim link).")
-    add_options(p, SimOptions)
+    add_options(p, SimOptions, choices=sim_process.option_choices())
     p.set_defaults(func=_run_sim, parser=p)
     p = sub.add_parser("fc", help="the flight-controller process alone", description="The flight-controller "
                                                                                      "process.")
