@@ -155,15 +155,24 @@ def _packages() -> list[str]:
     return out
 
 
-def test_every_package_says_what_it_is_and_the_readme_places_it():
+def test_every_package_says_what_it_is_and_the_architecture_places_it():
     readme = (ROOT / "README.md").read_text()
-    table = readme.split("## Where things live", 1)[1].split("\n## ", 1)[0]
+    plan = (ROOT / "docs" / "architecture.md").read_text()
+    table = plan.split("## Where things live", 1)[1].split("\n## ", 1)[0]
     for name in _packages():
         module = __import__(name, fromlist=["_"])
         assert module.__doc__ and len(module.__doc__.strip()) > 40, f"{name} has no docstring worth reading"
-        assert f"`{name.replace('.', '/')}/`" in table, f"the README's architecture table does not place {name}"
+        assert f"`{name.replace('.', '/')}/`" in table, f"docs/architecture.md's table does not place {name}"
     for tool in sorted((ROOT / "tools").glob("*.py")):
         assert f"`tools/{tool.name}`" in readme, f"the README does not mention tools/{tool.name}"
+
+
+def test_the_readme_is_short():
+    """A newcomer reads it in minutes: what it is, the two commands, the picture, the ways in, each with a link."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 160, len(lines)
+    prose = [line for line in lines if not line.startswith(("python3 -m venv", "```"))]
+    assert max(len(line) for line in prose) <= 120
 
 
 def test_the_controller_knows_the_vehicle_only_through_its_own_airframe_which_matches_by_default():

@@ -1,15 +1,16 @@
 #!/usr/bin/env python3
 """Regenerate the documentation's tables from their sources: the parameter table from the flight controller's
 own parameter definitions, the command and message table from the rules the vehicle checks commands against,
-and the benchmark tables from fresh runs of the benchmarks.
+the `hexlink` command reference from its parser, and the benchmark tables from fresh runs of the benchmarks.
 
-    python tools/readme_tables.py params                   # print the parameter table (Markdown)
-    python tools/readme_tables.py params --check README.md # exit 1 if the README's copy is out of date
-    python tools/readme_tables.py params --write README.md # replace the README's copy
-    python tools/readme_tables.py commands --check docs/security.md
-    python tools/readme_tables.py bench --seconds 20       # run the benchmarks, print their tables
+    python tools/readme_tables.py params                          # print the parameter table (Markdown)
+    python tools/readme_tables.py params --check docs/reference.md # exit 1 if the page's copy is out of date
+    python tools/readme_tables.py params --write docs/reference.md # replace the page's copy
+    python tools/readme_tables.py commands --write docs/reference.md
+    python tools/readme_tables.py cli --write docs/reference.md
+    python tools/readme_tables.py bench --seconds 20              # run the benchmarks, print their tables
 
-A table sits in its file between `<!-- NAME:begin -->` and `<!-- NAME:end -->` (NAME: params, commands).
+A table sits in its file between `<!-- NAME:begin -->` and `<!-- NAME:end -->` (NAME: params, commands, cli).
 Benchmark figures depend on the machine and the moment, so they are printed to paste, never written
 automatically.
 """
@@ -28,6 +29,7 @@ from firmware_model.gcs.commands import COMMANDS, MESSAGES
 from firmware_model.params import parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.bench import headless, kernel, lockstep, realtime
+from hexlink.cli import build_parser
 
 
 def _num(v: float) -> str:
@@ -62,7 +64,38 @@ def _mavlink():
     return ardupilotmega
 
 
-TABLES = {"params": param_table, "commands": command_table}
+CLI_WIDTH = 110          # the usage lines' width, fixed so the page does not depend on the terminal
+
+
+def _commands(parser: argparse.ArgumentParser, path: str) -> list[tuple[str, str, argparse.ArgumentParser]]:
+    """(command, its help, its parser) for every subcommand of ``parser``, depth first, in the parser's order."""
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help or "" for a in action._choices_actions}
+            for name, child in action.choices.items():
+                out.append((f"{path} {name}", helps.get(name, ""), child))
+                out += _commands(child, f"{path} {name}")
+    return out
+
+
+def cli_table() -> str:
+    """Every `hexlink` command: what it does and its usage, from the parser itself."""
+    parser = build_parser()
+    rows = ["| command | what it does |", "|---|---|"]
+    usages = []
+    for name, text, child in _commands(parser, "hexlink"):
+        text = text.replace("|", "\\|")
+        if any(isinstance(a, argparse._SubParsersAction) for a in child._actions):
+            rows.append(f"| `{name} ...` | {text} |")
+            continue
+        rows.append(f"| `{name}` | {text} |")
+        child.formatter_class = lambda prog: argparse.HelpFormatter(prog, width=CLI_WIDTH)
+        usages.append(child.format_usage().removeprefix("usage: ").rstrip())
+    return "\n".join(rows + ["", "```", *usages, "```"])
+
+
+TABLES = {"params": param_table, "commands": command_table, "cli": cli_table}
 
 
 def file_block(text: str, name: str) -> re.Match:
@@ -134,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="table", required=True)
     for name, what in (("params", "the parameter table, from the controller's parameter definitions"),
-                       ("commands", "the command and message table, from the rules commands are checked against")):
+                       ("commands", "the command and message table, from the rules commands are checked against"),
+                       ("cli", "every hexlink command and its usage, from its parser")):
         pp = sub.add_parser(name, help=what)
         g = pp.add_mutually_exclusive_group()
         g.add_argument("--check", metavar="FILE", help="exit 1 if this file's table differs")

@@ -6,7 +6,8 @@ import math
 import sys
 import time
 
-from hexlink.gcs.client import MODES, RESULT_NAMES, ClientError, Vehicle, default_url
+from firmware_model.modes import Mode
+from hexlink.gcs.client import RESULT_NAMES, ClientError, Vehicle, default_url
 
 WATCH_PERIOD_S = 0.5
 PARAM_MESSAGES_S = 0.5      # after a PARAM_SET's echo: how long the vehicle's warnings about it may trail
@@ -32,7 +33,8 @@ def add_client_commands(sub, url_help: str, func) -> None:
     p.add_argument("alt", type=float)
     common(p)
     common(sub.add_parser("land", help="switch to LAND: descend, touch down, disarm"))
-    p = sub.add_parser("mode", help=f"change flight mode, one of ArduCopter's ({', '.join(MODES)})")
+    p = sub.add_parser("mode", help=f"change flight mode by ArduCopter's name (hexlink's own vehicle flies "
+                                    f"{', '.join(m.name for m in Mode)})")
     p.add_argument("name")
     common(p)
     p = sub.add_parser("param", help="parameters: get NAME | set NAME VALUE | list [PATTERN]")

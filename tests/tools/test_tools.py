@@ -35,13 +35,9 @@ def test_each_tool_has_a_docstring_and_answers_help(tool):
     assert doc.split("\n\n")[0].split()[0] in r.stdout and "usage:" in r.stdout
 
 
-def test_readme_parameter_table_is_current():
-    r = _run("readme_tables.py", "params", "--check", "README.md")
-    assert r.returncode == 0, r.stdout + r.stderr
-
-
-def test_the_security_docs_command_table_is_current():
-    r = _run("readme_tables.py", "commands", "--check", "docs/security.md")
+@pytest.mark.parametrize("table", ["cli", "params", "commands"])
+def test_the_reference_pages_tables_are_current(table):
+    r = _run("readme_tables.py", table, "--check", "docs/reference.md")
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -57,8 +53,8 @@ def test_a_short_fuzz_campaign_finds_nothing_and_counts_the_junk(tmp_path):
 
 
 def test_readme_tables_notices_a_stale_table(tmp_path):
-    stale = tmp_path / "README.md"
-    text = (ROOT / "README.md").read_text()
+    stale = tmp_path / "reference.md"
+    text = (ROOT / "docs" / "reference.md").read_text()
     stale.write_text(text.replace("| `LAND_SPEED` | 50 |", "| `LAND_SPEED` | 55 |"))
     r = _run("readme_tables.py", "params", "--check", str(stale))
     assert r.returncode == 1 and "out of date" in r.stdout
