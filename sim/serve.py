@@ -85,8 +85,9 @@ class SummaryParts(NamedTuple):
 
 
 class PhysicsLink(Protocol):
-    """One physics link, built as ``LinkClass(session)`` (``sim.links.LINKS``); it raises ``ConfigError``, ``ValueError``, ``LinkError`` or
-    ``OSError`` for an option it cannot serve or an address it cannot open (exit 2). The transport is the link's
+    """One physics link, built as ``LinkClass(session)`` (a class of ``sim.links.LINKS``); it raises
+    ``ConfigError``, ``ValueError``, ``LinkError`` or ``OSError`` for an option it cannot serve or an address it
+    cannot open (exit 2). The transport is the link's
     own (a UDP socket, or a listening socket its peer connects to): the loop never sees it."""
 
     flush_every: int                      # ticks between flushes of the logs
