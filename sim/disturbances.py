@@ -10,6 +10,7 @@ motor makes of its command (``motor_health``).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -109,6 +110,7 @@ class DisturbanceTable(NamedTuple):
     gust_phases: tuple[tuple[float, float], ...]     # per axis, the phases of its two sines [rad]
 
     @classmethod
+    @functools.lru_cache(maxsize=256)
     def of(cls, spec: DisturbanceSpec) -> DisturbanceTable:
         w = spec.wind
         steady = tuple(float(v) for v in w.steady_mps) if w else (0.0, 0.0, 0.0)

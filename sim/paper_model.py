@@ -49,22 +49,13 @@ def command(P: PaperModel, omega_sq) -> tuple[float, float, float, float, float]
     """(U1, U2, U3, U4, omega) for six squared rotor speed commands: negative omega^2 (an ideal, unclipped actuator)
     passes through into U; omega of eq (12) counts only the rotors that turn."""
     hi = P.omega_sq_max
-    w1, w2, w3 = min(omega_sq[0], hi), min(omega_sq[1], hi), min(omega_sq[2], hi)
-    w4, w5, w6 = min(omega_sq[3], hi), min(omega_sq[4], hi), min(omega_sq[5], hi)
-    s = P.spin
+    w = (min(omega_sq[0], hi), min(omega_sq[1], hi), min(omega_sq[2], hi), min(omega_sq[3], hi),
+         min(omega_sq[4], hi), min(omega_sq[5], hi))
     omega = 0.0
-    if w1 > 0.0:
-        omega += s[0] * math.sqrt(w1)
-    if w2 > 0.0:
-        omega += s[1] * math.sqrt(w2)
-    if w3 > 0.0:
-        omega += s[2] * math.sqrt(w3)
-    if w4 > 0.0:
-        omega += s[3] * math.sqrt(w4)
-    if w5 > 0.0:
-        omega += s[4] * math.sqrt(w5)
-    if w6 > 0.0:
-        omega += s[5] * math.sqrt(w6)
+    for k in range(6):
+        if w[k] > 0.0:
+            omega += P.spin[k] * math.sqrt(w[k])
+    w1, w2, w3, w4, w5, w6 = w
     m1, m2, m3, m4 = P.matrix[0], P.matrix[1], P.matrix[2], P.matrix[3]
     return (m1[0] * w1 + m1[1] * w2 + m1[2] * w3 + m1[3] * w4 + m1[4] * w5 + m1[5] * w6,
             m2[0] * w1 + m2[1] * w2 + m2[2] * w3 + m2[3] * w4 + m2[4] * w5 + m2[5] * w6,

@@ -21,25 +21,20 @@ class SmcLaw(NamedTuple):
     lam: tuple[float, float, float, float]
     k_d: tuple[float, float, float, float]
     delta: tuple[float, float, float, float]
-    m: float
-    g: float
-    ix: float
-    iy: float
-    iz: float
-    l: float
-    jr: float
+    model: ModelConstants
 
     @classmethod
     def of(cls, gains: SmcGains, model: ModelConstants) -> SmcLaw:
         axes = (gains.z, gains.roll, gains.pitch, gains.yaw)
-        return cls(tuple(a.lam for a in axes), tuple(a.k_d for a in axes), tuple(a.delta for a in axes), *model)
+        return cls(tuple(a.lam for a in axes), tuple(a.k_d for a in axes), tuple(a.delta for a in axes), model)
 
 
 def smc_wrench(L: SmcLaw, meas, sp, rotor_omega: float) -> tuple[float, float, float, float]:
     """U = u_eq + k_D s / (|s| + delta) with s = e_dot + lambda e, per axis, for the measurement ``meas`` (the paper's
     state s), the setpoint ``sp`` (z, roll, pitch, yaw, their rates, their accelerations: ``Setpoint``'s order) and
     the rotor speed of eq (12)."""
-    m, g, ix, iy, iz, l, jr = L.m, L.g, L.ix, L.iy, L.iz, L.l, L.jr
+    mdl = L.model
+    m, g, ix, iy, iz, l, jr = mdl.m, mdl.g, mdl.ix, mdl.iy, mdl.iz, mdl.l, mdl.jr
     z, vz, phi, theta, psi = meas[2], meas[5], meas[6], meas[7], meas[8]
     dphi, dtheta, dpsi = meas[9], meas[10], meas[11]
     z_d, roll_d, pitch_d, yaw_d = sp[0], sp[1], sp[2], sp[3]

@@ -164,7 +164,8 @@ class Batch:
         default_vehicle, default_model = load_vehicle(), load_fc_airframe()
         laws: dict = {}
         presets: dict = {}
-        cases, x0s, f0s = [], [], []
+        idle_rigid, idle_paper = RigidBody.of(default_vehicle), PaperModel.of(default_vehicle)
+        cases, x0s, u0s, f0s, err0s = [], [], [], [], []
         self.noises: list[tuple[int, SensorNoise]] = []
         links: list[np.ndarray] = []
         self.sub_h: list[tuple[int, float, int]] = []
@@ -187,7 +188,9 @@ class Batch:
             self.sub_h.append((sub, h, delay))
             steps_of.append(ticks * sub)
             plant = make_plant(spec.fidelity, vehicle)
-            rigid, paper = RigidBody.of(vehicle), PaperModel.of(vehicle)
+            # the plant that does not fly keeps the default vehicle's numbers, made once: the loop never reads them
+            rigid = plant.params if spec.fidelity == "rigid_body" else idle_rigid
+            paper = plant.params if spec.fidelity == "paper" else idle_paper
             ctrl = law.controller
             noise_row = link_row = -1
             if spec.noise is not None:
@@ -198,9 +201,13 @@ class Batch:
                 links.append(frame_sources(sensor_deliveries(spec.link, ticks, spec.rate_hz), spec.rate_hz))
             schedule = DisturbanceSchedule(spec.disturbance)
             fail_s, health, detect_s, lost = self._motor_failure(spec, schedule, law.mixer)
+            reference = reference_of(spec)
             x0 = plant.initial_state()
             x0s.append(x0)
+            u0s.append(plant.command((0.0,) * 6))
             f0s.append(start_wrench(rigid, x0) if spec.fidelity == "rigid_body" else (0.0,) * 5)
+            truth = plant.truth(x0)
+            err0s.append(axis_errors(reference.at(0.0), truth[0], truth[1], truth[2], truth[3]))
             gains = presets[choice.preset]
             smc = ctrl.law if type(ctrl) is SlidingModeController else SmcLaw.of(gains.smc, ctrl.model)
             pid = ctrl.gains if type(ctrl) is PidController else gains.pid
@@ -210,7 +217,7 @@ class Batch:
                 ticks=ticks, substeps=sub, record_every=0, delay_steps=delay, noise=noise_row >= 0,
                 noise_row=noise_row, link=link_row >= 0, link_row=link_row, rate_hz=spec.rate_hz, period=period, h=h,
                 rigid=rigid, lag=motor_lag(rigid, h), paper=paper, smc=smc, pid=PidLaw.of(pid, ctrl.model, period),
-                mixer=law.mixer.table, mixer_lost=lost.table, reference=reference_of(spec).table(),
+                mixer=law.mixer.table, mixer_lost=lost.table, reference=reference.table(),
                 disturbance=schedule.table,
                 jumps=tuple((j.t_s, *j.position_m, *j.euler_rad) for j in sorted(spec.disturbance.jumps,
                                                                                   key=lambda j: j.t_s)),
@@ -231,23 +238,20 @@ class Batch:
             if len(changed):
                 depth = max(depth, int((ticks_idx[changed] - sources[changed]).max()) + 1)
         self.ring = np.zeros((max(1, len(links)), depth, 12))
-        self.states = np.zeros(len(specs), dtype=_state_dtype(MAX_PENDING))
+        n = len(specs)
+        self.states = np.zeros(n, dtype=_state_dtype(MAX_PENDING))
         self.states["src"] = -1
-        for i, (spec, x0, f0) in enumerate(zip(specs, x0s, f0s)):
-            st = self.states[i]
-            st["x"][:len(x0)] = x0
-            st["f_end"] = f0
-            plant = make_plant(spec.fidelity, spec.vehicle or default_vehicle)
-            u0 = plant.command([0.0] * 6)
-            st["u"][:len(u0)] = u0
-            truth = plant.truth(x0)
-            st["err_prev"] = axis_errors(reference_of(spec).at(0.0), truth[0], truth[1], truth[2], truth[3])
+        self.states["x"] = [x + (0.0,) * (19 - len(x)) for x in x0s]
+        self.states["u"] = [u + (0.0,) * (6 - len(u)) for u in u0s]
+        self.states["f_end"] = f0s
+        self.states["err_prev"] = err0s
         self.rows = [_record_rows(steps, self.every) for steps in steps_of]
-        self.rec_t = np.zeros((len(specs), max(self.rows)))
-        self.rec_y = np.zeros((len(specs), max(self.rows), 6))
-        self.rec_u = np.zeros((len(specs), max(self.rows), 4))
+        self.rec_t = np.zeros((n, max(self.rows)))
+        self.rec_y = np.zeros((n, max(self.rows), 6))
+        self.rec_u = np.zeros((n, max(self.rows), 4))
         for i in np.nonzero(self.cases["ticks"] == 0)[0]:       # no tick: the trace is the initial state
-            self.rec_y[i, 0] = make_plant(specs[i].fidelity, specs[i].vehicle or default_vehicle).truth(x0s[i])
+            vehicle = specs[i].vehicle or default_vehicle
+            self.rec_y[i, 0] = make_plant(specs[i].fidelity, vehicle).truth(x0s[i])
             self.states[i]["rec"] = 1
 
     @staticmethod

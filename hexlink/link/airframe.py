@@ -20,6 +20,7 @@ The simulator applies it to the PWM it receives; the flight controller inverts i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,8 +139,9 @@ def _clean(v: float) -> float:
     return 0.0 if abs(v) < 1e-15 else v
 
 
+@functools.lru_cache(maxsize=64)
 def allocation_matrix(rotors: Rotors) -> Matrix:
-    """The 4 x 6 matrix M with U = M (w_1^2 ... w_6^2)."""
+    """The 4 x 6 matrix M with U = M (w_1^2 ... w_6^2) (one per rotor table: a batch of vehicles shares it)."""
     b, d = rotors.thrust_coeff, rotors.yaw_drag_coeff
     az = [math.radians(a) for a in rotors.azimuth_deg]
     return (

@@ -9,6 +9,7 @@ layout, and a compiled loop one signature); shorter values are padded with zeros
 
 from __future__ import annotations
 
+import functools
 import typing
 from collections.abc import Sequence
 
@@ -19,81 +20,103 @@ def _is_record(value) -> bool:
     return isinstance(value, tuple) and hasattr(value, "_fields")
 
 
-def _rank(cls: type, name: str) -> int:
-    """0 for a number, 1 for a tuple of numbers, 2 for a tuple of rows, from the field's annotation."""
+@functools.cache
+def _hints(cls: type) -> dict:
     try:
-        hint = typing.get_type_hints(cls).get(name)
+        return typing.get_type_hints(cls)
     except (NameError, TypeError):
-        hint = None
-    if typing.get_origin(hint) is not tuple:
-        return 0
-    inner = typing.get_args(hint)[0]
-    return 2 if typing.get_origin(inner) is tuple else 1
+        return {}
 
 
-def _shape(value, rank: int) -> tuple[int, ...]:
-    if rank == 2:
-        return (len(value), max((len(row) for row in value), default=0))
-    return (len(value),) if rank == 1 else ()
+def _kind(cls: type, name: str) -> str | int:
+    """A field's form from its annotation: its scalar type (f8, i8, ?), 1 for a tuple of numbers, 2 for a tuple of
+    rows."""
+    hint = _hints(cls).get(name)
+    if typing.get_origin(hint) is tuple:
+        return 2 if typing.get_origin(typing.get_args(hint)[0]) is tuple else 1
+    return {bool: "?", int: "i8"}.get(hint, "f8")
 
 
-def _scalar(values: list) -> str:
-    if all(isinstance(v, (bool, np.bool_)) for v in values):
-        return "?"
-    if all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in values):
-        return "i8"
-    return "f8"
+def _size(values: list, rank: int) -> tuple[int, ...]:
+    """The shape that holds every one of ``values`` (tuples of numbers, or of rows), at least one row."""
+    if rank == 1:
+        return (max(1, max(len(v) for v in values)),)
+    return (max(1, max(len(v) for v in values)), max(1, max((len(row) for v in values for row in v), default=0)))
 
 
 def record_dtype(records: Sequence, shapes: dict[str, tuple[int, ...]] | None = None) -> np.dtype:
     """The structured dtype that holds every one of ``records`` (records of one NamedTuple type, None for a record
-    left at zero): numbers as bools, ints or floats, tuples of numbers as float arrays of the longest one's length,
-    tuples of rows as float tables of the longest one's shape (at least one row), records as nested records;
-    ``shapes`` fixes the shape of the fields it names (at any depth)."""
-    sample = next((r for r in records if r is not None), None)
-    if sample is None:
+    left at zero): numbers as their annotation says (float, int, bool), tuples of numbers as float arrays of the
+    longest one's length, tuples of rows as float tables of the longest one's shape (at least one row), records as
+    nested records; ``shapes`` fixes the shape of the fields it names (at any depth)."""
+    present = [r for r in records if r is not None]
+    if not present:
         raise ValueError("no record to take the layout from")
+    cls = type(present[0])
     fields = []
-    for k, name in enumerate(sample._fields):
-        values = [r[k] for r in records if r is not None]
-        if _is_record(values[0]):
-            fields.append((name, record_dtype(values, shapes)))
+    for k, name in enumerate(cls._fields):
+        first = present[0][k]
+        if _is_record(first):
+            fields.append((name, record_dtype([r[k] for r in present], shapes)))
             continue
-        rank = _rank(type(sample), name)
-        if rank == 0:
-            fields.append((name, _scalar(values)))
+        kind = _kind(cls, name)
+        if isinstance(kind, str):
+            fields.append((name, kind))
             continue
-        if shapes and name in shapes:
-            shape = shapes[name]
-            if any(any(a > b for a, b in zip(_shape(v, rank), shape)) for v in values):
-                raise ValueError(f"{name}: a value is larger than the fixed shape {shape}")
-        else:
-            sizes = [_shape(v, rank) for v in values]
-            shape = tuple(max(1, max(s[i] for s in sizes)) for i in range(rank))
+        shape = shapes[name] if shapes and name in shapes else _size([r[k] for r in present], kind)
         fields.append((name, "f8", shape))
     return np.dtype(fields)
 
 
-def _fill(target, record, dtype: np.dtype) -> None:
+def _put(column: np.ndarray, values: list, name: str) -> None:
+    """Array fields' values into their (zeroed) column, each padded with zeros to the field's shape; a value too
+    large for it is refused."""
+    shape = column.shape[1:]
+    if len(shape) == 1:
+        lengths = {len(v) for v in values}
+        if lengths == {shape[0]}:
+            column[:] = values
+            return
+        if max(lengths) > shape[0]:
+            raise ValueError(f"{name}: more than {shape[0]} values for its field")
+        for i, v in enumerate(values):
+            column[i, :len(v)] = v
+        return
+    n, width = shape
+    if all(len(v) == n and all(len(r) == width for r in v) for v in values):
+        column[:] = values
+        return
+    for i, v in enumerate(values):
+        if not v:
+            continue
+        if len(v) > n or any(len(r) > width for r in v):
+            raise ValueError(f"{name}: a table larger than its field's {n} x {width}")
+        for r, row in enumerate(v):
+            column[i, r, :len(row)] = row
+
+
+def _fill(target: np.ndarray, records: list, dtype: np.dtype) -> None:
+    """Field by field, every record at once (a column assignment each) into a zeroed array."""
     for k, name in enumerate(dtype.names):
-        value = record[k]
         sub = dtype.fields[name][0]
+        values = [r[k] for r in records]
         if sub.names is not None:
-            _fill(target[name], value, sub)
-        elif len(sub.shape) == 2:
-            for r, row in enumerate(value):
-                target[name][r, :len(row)] = row
-        elif len(sub.shape) == 1:
-            target[name][:len(value)] = value
+            _fill(target[name], values, sub)
+        elif sub.shape:
+            _put(target[name], values, name)
         else:
-            target[name] = value
+            target[name] = values
 
 
 def records_array(records: Sequence, shapes: dict[str, tuple[int, ...]] | None = None) -> np.ndarray:
     """One structured array of ``records`` (``record_dtype``), zeros where a record is None."""
     dtype = record_dtype(records, shapes)
     out = np.zeros(len(records), dtype=dtype)
-    for i, record in enumerate(records):
-        if record is not None:
-            _fill(out[i], record, dtype)
+    present = [i for i, r in enumerate(records) if r is not None]
+    if len(present) == len(records):
+        _fill(out, list(records), dtype)
+    else:
+        part = np.zeros(len(present), dtype=dtype)
+        _fill(part, [records[i] for i in present], dtype)
+        out[present] = part
     return out
