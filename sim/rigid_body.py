@@ -64,16 +64,20 @@ class RigidBody(NamedTuple):
                    2.0 * PENETRATION_OMEGA)
 
 
-def _target(v: float, lo: float, hi: float) -> float:
-    w = math.sqrt(v) if v > 0.0 else 0.0
-    return hi if w > hi else (lo if w < lo else w)
-
-
 def command(P: RigidBody, omega_sq) -> tuple[float, float, float, float, float, float]:
-    """Rotor speed targets for six squared rotor speed commands, limited to [w_min, w_max]."""
+    """Rotor speed targets for six squared rotor speed commands, limited to [w_min, w_max]. (Written out motor by
+    motor: it runs every controller tick.)"""
     lo, hi = P.w_min, P.w_max
-    return (_target(omega_sq[0], lo, hi), _target(omega_sq[1], lo, hi), _target(omega_sq[2], lo, hi),
-            _target(omega_sq[3], lo, hi), _target(omega_sq[4], lo, hi), _target(omega_sq[5], lo, hi))
+    v1, v2, v3, v4, v5, v6 = omega_sq[0], omega_sq[1], omega_sq[2], omega_sq[3], omega_sq[4], omega_sq[5]
+    w1 = math.sqrt(v1) if v1 > 0.0 else 0.0
+    w2 = math.sqrt(v2) if v2 > 0.0 else 0.0
+    w3 = math.sqrt(v3) if v3 > 0.0 else 0.0
+    w4 = math.sqrt(v4) if v4 > 0.0 else 0.0
+    w5 = math.sqrt(v5) if v5 > 0.0 else 0.0
+    w6 = math.sqrt(v6) if v6 > 0.0 else 0.0
+    return (hi if w1 > hi else (lo if w1 < lo else w1), hi if w2 > hi else (lo if w2 < lo else w2),
+            hi if w3 > hi else (lo if w3 < lo else w3), hi if w4 > hi else (lo if w4 < lo else w4),
+            hi if w5 > hi else (lo if w5 < lo else w5), hi if w6 > hi else (lo if w6 < lo else w6))
 
 
 def motor_lag(P: RigidBody, h: float) -> tuple[float, float]:

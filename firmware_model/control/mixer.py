@@ -24,25 +24,25 @@ class MixerTable(NamedTuple):
     spin: tuple[float, ...]                                 # +1 counter-clockwise seen from above, -1 clockwise
 
 
-def _clipped(w2: float, clip: bool, hi: float) -> float:
-    if clip:
-        if w2 < 0.0:
-            return 0.0
-        if w2 > hi:
-            return hi
-    return w2
-
-
-def _row(r, u1: float, u2: float, u3: float, u4: float) -> float:
-    return r[0] * u1 + r[1] * u2 + r[2] * u3 + r[3] * u4
-
-
 def mix(T: MixerTable, u1: float, u2: float, u3: float, u4: float) -> tuple[float, ...]:
-    """Squared rotor speeds for a wrench command; clipped unless the mixer is the ideal one."""
-    p, clip, hi = T.pinv, T.clip, T.omega_sq_max
-    return (_clipped(_row(p[0], u1, u2, u3, u4), clip, hi), _clipped(_row(p[1], u1, u2, u3, u4), clip, hi),
-            _clipped(_row(p[2], u1, u2, u3, u4), clip, hi), _clipped(_row(p[3], u1, u2, u3, u4), clip, hi),
-            _clipped(_row(p[4], u1, u2, u3, u4), clip, hi), _clipped(_row(p[5], u1, u2, u3, u4), clip, hi))
+    """Squared rotor speeds for a wrench command, M+ U; clipped to [0, omega_sq_max] unless the mixer is the ideal
+    one. (Written out row by row: it runs every controller tick.)"""
+    p0, p1, p2, p3, p4, p5 = T.pinv[0], T.pinv[1], T.pinv[2], T.pinv[3], T.pinv[4], T.pinv[5]
+    w1 = p0[0] * u1 + p0[1] * u2 + p0[2] * u3 + p0[3] * u4
+    w2 = p1[0] * u1 + p1[1] * u2 + p1[2] * u3 + p1[3] * u4
+    w3 = p2[0] * u1 + p2[1] * u2 + p2[2] * u3 + p2[3] * u4
+    w4 = p3[0] * u1 + p3[1] * u2 + p3[2] * u3 + p3[3] * u4
+    w5 = p4[0] * u1 + p4[1] * u2 + p4[2] * u3 + p4[3] * u4
+    w6 = p5[0] * u1 + p5[1] * u2 + p5[2] * u3 + p5[3] * u4
+    if T.clip:
+        hi = T.omega_sq_max
+        w1 = 0.0 if w1 < 0.0 else (hi if w1 > hi else w1)
+        w2 = 0.0 if w2 < 0.0 else (hi if w2 > hi else w2)
+        w3 = 0.0 if w3 < 0.0 else (hi if w3 > hi else w3)
+        w4 = 0.0 if w4 < 0.0 else (hi if w4 > hi else w4)
+        w5 = 0.0 if w5 < 0.0 else (hi if w5 > hi else w5)
+        w6 = 0.0 if w6 < 0.0 else (hi if w6 > hi else w6)
+    return (w1, w2, w3, w4, w5, w6)
 
 
 def gyro_omega(T: MixerTable, omega_sq) -> float:
