@@ -25,7 +25,7 @@ from hexlink.link.config import dump_toml
 from hexlink.link.endpoints import Instance
 from hexlink.scenario.expectations import Check, judge
 from hexlink.scenario.spec import Scenario, Step
-from hexlink.sitl.pair import Pair
+from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.processes import LaunchError
 
 START_WALL_S = 60.0                 # the most the pair and the ground station's first heartbeat may take
@@ -177,7 +177,7 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
     t0 = time.monotonic()
     start_wall = flight_wall = math.nan
     error: str | None = None
-    pair = Pair(opts, instance_start=instance_start)
+    pair = make_pair(opts, instance_start=instance_start)
     v: _Station | None = None
     # The ground station connects while the pair starts (the controller's heartbeat comes before the simulator's
     # first frame), so at --speedup 0 the timeline starts with the flight rather than seconds into it.

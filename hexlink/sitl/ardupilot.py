@@ -6,7 +6,7 @@ stations itself: TCP 5760 + 10 N (SERIAL0, without waiting for a client, so the 
 and UDP to 14550 + 10 N (SERIAL1, as hexlink's own controller sends), system id N + 1. docs/ardupilot.md has it
 all: the protocol, the parameters, what a ground station sees differently.
 
-``ArduPilotPair`` offers what ``hexlink.sitl.launcher.Pair`` offers (start, ready_line, poll_dead, stop, flight,
+``ArduPilotPair`` offers what ``hexlink.sitl.pair.Pair`` offers (start, ready_line, poll_dead, stop, flight,
 children, a context manager), so ``run_sitl``, ``fly`` and the tests drive either. The simulator starts first
 (it binds the JSON port), then ArduCopter, from a working directory of its own (``LOG_DIR/ardupilot`` or a
 temporary one: it writes eeprom.bin, its DataFlash logs and terrain data there). The pair is ready when the

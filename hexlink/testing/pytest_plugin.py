@@ -52,7 +52,7 @@ def _instance_start(config: pytest.Config) -> int:
 
 class SitlRun:
     """One pair started by the ``sitl`` fixture: ``vehicle`` (a connected ``hexlink.gcs.client.Vehicle`` whose
-    ``wait_*`` methods count simulated seconds), ``pair`` (``hexlink.sitl.launcher.Pair``), ``options``, ``instance``,
+    ``wait_*`` methods count simulated seconds), ``pair`` (``hexlink.sitl.pair.Pair``), ``options``, ``instance``,
     ``log_dir``; after ``stop()`` (or the test) ``flight`` (``Pair.flight()``), ``summary`` and ``link_stats``."""
 
     def __init__(self, pair: Pair):

@@ -116,7 +116,7 @@ def ground_station() -> Iterator[Callable[..., Vehicle]]:
 @pytest.fixture
 def process():
     """``process("fc", "--instance", "160", ...)``: one process of the pair started alone (``python -m sim`` or
-    ``python -m firmware_model``) as a ``hexlink.sitl.launcher.Child``; every one started is stopped at the end."""
+    ``python -m firmware_model``) as a ``hexlink.sitl.processes.Child``; every one started is stopped at the end."""
 
     started: list[Child] = []
 
