@@ -49,6 +49,10 @@ class Vehicle:
         self.conn = mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID,
                                                source_component=CLIENT_COMPONENT_ID, autoreconnect=True)
         if signing_passphrase:
+            # Signing is MAVLink 2's: switch the connection to it first. pymavlink switches on the first MAVLink 2
+            # frame by replacing its MAVLink object, which drops the signing state (then unsigned frames are taken
+            # and sent), unless an earlier connection in this process already switched it.
+            self.conn.auto_mavlink_version(b"\xfd")
             # MAVLink 2 signing with SHA-256 of the passphrase, as MAVProxy's `signing setup` derives the key; an
             # unsigned frame from the vehicle is then refused too (RADIO_STATUS excepted, as MAVProxy does)
             self.conn.setup_signing(hashlib.sha256(signing_passphrase.encode("utf-8")).digest(), sign_outgoing=True,

@@ -138,3 +138,46 @@ def test_an_open_ground_station_link_without_signing_is_warned_about():
         _, err = proc.communicate(timeout=15)
     assert "fc ready" in line and "signing off" in line
     assert "udpin:0.0.0.0:17554 is open beyond this machine without signing" in err
+
+
+FIRST_CONNECTION = """
+import hashlib, json, socket, sys, threading, time
+from pymavlink.dialects.v20 import ardupilotmega as m
+from hexlink.gcs.client import Vehicle
+port, key = int(sys.argv[1]), hashlib.sha256(sys.argv[2].encode()).digest()
+vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+vehicle.bind(("127.0.0.1", 0))
+vehicle.settimeout(0.05)
+mav = m.MAVLink(None, 7, 1)
+mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+heard = []
+def run():
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not heard:
+        vehicle.sendto(m.MAVLink_heartbeat_message(2, 3, 0, 0, 0, 3).pack(mav), ("127.0.0.1", port))
+        try:
+            heard.append(vehicle.recv(300))
+        except TimeoutError:
+            pass
+threading.Thread(target=run, daemon=True).start()
+v = Vehicle(f"udpin:127.0.0.1:{port}", signing_passphrase=sys.argv[2], timeout_s=10)
+v.pump(1.0, until=lambda v: heard)
+s = v.conn.mav.signing
+print(json.dumps({"good": s.goodsig_count, "bad": s.badsig_count, "key_kept": s.secret_key is not None,
+                  "sent_signed": bool(heard) and heard[0][0] == 0xFD and bool(heard[0][2] & 1)}))
+"""
+
+
+def test_a_signing_ground_station_verifies_and_signs_even_as_the_first_connection_of_its_process(free_instance):
+    """A fresh interpreter whose first connection is a signing ``Vehicle``: the vehicle's signed frames are checked
+    (good signatures counted) and the ground station's own frames go out signed. pymavlink switches a connection
+    to MAVLink 2 on its first MAVLink 2 frame by replacing its MAVLink object, which dropped the key: every frame
+    was then taken unchecked and sent unsigned (the lockstep test above failed whenever it ran first in its
+    process)."""
+    port = 14550 + 10 * free_instance()
+    r = subprocess.run([sys.executable, "-c", FIRST_CONNECTION, str(port), PASS], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got == {"good": got["good"], "bad": 0, "key_kept": True, "sent_signed": True} and got["good"] > 0, got
