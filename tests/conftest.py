@@ -1,4 +1,5 @@
-"""What every test directory shares: the real ArduCopter SITL binary for the tests that fly one.
+"""What every test directory shares: the real ArduCopter SITL binary for the tests that fly one, and free instances
+for processes a test starts on its own.
 
 The binary is the user's own, named by ``$HEXLINK_ARDUCOPTER``; the project neither builds nor looks for one. Without
 it those tests skip and say where ArduPilot explains how to get one.
@@ -7,9 +8,13 @@ it those tests skip and say where ArduPilot explains how to get one.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+
+from hexlink.link.endpoints import MAX_INSTANCE, InstanceClaim, claim_free_instance
+from hexlink.testing.pytest_plugin import _instance_start
 
 ARDUCOPTER_ENV = "HEXLINK_ARDUCOPTER"
 SKIP_MESSAGE = ("no ArduCopter SITL binary: set HEXLINK_ARDUCOPTER=/path/to/arducopter (ArduPilot's \"Building the "
@@ -31,3 +36,20 @@ def arducopter_bin() -> Path:
     if path is None:
         pytest.skip(SKIP_MESSAGE)
     return path
+
+
+@pytest.fixture
+def free_instance(request) -> Iterator[Callable[[], int]]:
+    """``free_instance()``: an instance whose ports are free, claimed until the test ends (as ``--instance auto``
+    claims one), for processes the test starts itself on ``--instance N``; each call gives another one."""
+    claims: list[InstanceClaim] = []
+    first = _instance_start(request.config)
+
+    def claim() -> int:
+        c = claim_free_instance(first, MAX_INSTANCE)
+        claims.append(c)
+        return c.number
+
+    yield claim
+    for c in claims:
+        c.release()

@@ -1,8 +1,9 @@
 """What the end-to-end tests share: starting the real pair (two OS processes on 127.0.0.1) and stopping it
 whatever happens, and connecting a ground station to it.
 
-Every test uses its own ``--instance`` (ports + 10 N), so tests run side by side (pytest -n) without
-sharing a port; the module docstrings say which instances each file takes. Every wait is bounded.
+Every pair runs on an instance (ports + 10 N) chosen free and claimed for it (``--instance auto``: the
+fixtures pass ``instance=None``), and a process started alone on one claimed by ``free_instance`` (tests/conftest.py),
+so tests run side by side (pytest -n) without sharing a port. Every wait is bounded.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from hexlink.sitl.launcher import fly, make_pair
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.pair import Pair
 from hexlink.sitl.processes import Child, Flight
+from hexlink.testing.pytest_plugin import _instance_start
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,15 +68,17 @@ def gcs_tcp(instance: int) -> str:
 
 
 @pytest.fixture
-def start_pair(tmp_path) -> Iterator[Callable[..., Pair]]:
-    """``start_pair(instance=40, controller="pid", ...)``: the pair started with ``PairOptions.of(...)`` (logs in
-    the test's tmp_path unless ``log_dir`` is given), running; every pair a test starts is stopped when it ends,
-    passed or failed."""
+def start_pair(tmp_path, request) -> Iterator[Callable[..., Pair]]:
+    """``start_pair(controller="pid", ...)``: the pair started with ``PairOptions.of(...)`` on a free instance
+    (``instance=None`` unless given; the instance chosen is ``pair.opts.instance``), logs in the test's tmp_path
+    unless ``log_dir`` is given, running; every pair a test starts is stopped when it ends, passed or failed."""
     started: list[Pair] = []
+    first = _instance_start(request.config)
 
     def start(**options) -> Pair:
-        options.setdefault("log_dir", str(tmp_path / f"logs{options.get('instance', 0)}-{len(started)}"))
-        pair = make_pair(PairOptions.of(**options))
+        options.setdefault("instance", None)
+        options.setdefault("log_dir", str(tmp_path / f"logs{len(started)}"))
+        pair = make_pair(PairOptions.of(**options), instance_start=first)
         started.append(pair)
         pair.start()
         return pair
@@ -85,14 +89,18 @@ def start_pair(tmp_path) -> Iterator[Callable[..., Pair]]:
 
 
 @pytest.fixture
-def fly_pair(tmp_path) -> Callable[..., Flight]:
-    """``fly_pair(instance=20, reference="z=5", duration=4)``: a whole lockstep flight (as fast as possible
-    unless ``speedup`` is given) of ``duration`` simulated seconds; returns what it left (summaries, states)."""
+def fly_pair(tmp_path, request) -> Callable[..., Flight]:
+    """``fly_pair(reference="z=5", duration=4)``: a whole lockstep flight (as fast as possible unless ``speedup`` is
+    given) of ``duration`` simulated seconds on a free instance; returns what it left (summaries, states)."""
+    first = _instance_start(request.config)
+    flown = [0]
 
     def run(timeout_s: float = 120.0, **options) -> Flight:
         options.setdefault("speedup", 0.0)
-        options.setdefault("log_dir", str(tmp_path / f"i{options.get('instance', 0)}"))
-        return fly(PairOptions.of(**options), timeout_s=timeout_s)
+        options.setdefault("instance", None)
+        options.setdefault("log_dir", str(tmp_path / f"flight{flown[0]}"))
+        flown[0] += 1
+        return fly(PairOptions.of(**options), timeout_s=timeout_s, instance_start=first)
 
     return run
 
@@ -115,8 +123,9 @@ def ground_station() -> Iterator[Callable[..., Vehicle]]:
 
 @pytest.fixture
 def process():
-    """``process("fc", "--instance", "160", ...)``: one process of the pair started alone (``python -m sim`` or
-    ``python -m firmware_model``) as a ``hexlink.sitl.launcher.Child``; every one started is stopped at the end."""
+    """``process("fc", "--instance", str(free_instance()), ...)``: one process of the pair started alone (``python -m
+    sim`` or ``python -m firmware_model``) as a ``hexlink.sitl.processes.Child``; every one started is stopped at the
+    end."""
 
     started: list[Child] = []
 
