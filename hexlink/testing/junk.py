@@ -24,7 +24,9 @@ From the peer's own address (``spray``'s ``spoof``, a forged UDP source) only wh
 even from its peer is sent: ``KINDS``, their damaged copies made from another system's frames, and, once the
 flight's simulation time is known (read from the vehicle's telemetry), ``TIMED_KINDS``: ``stale_answer`` (an
 older frame's time), ``future_answer`` (a time seconds ahead), ``duplicated_answer`` (a stale answer twice) and
-``foreign_system_answer_now`` (another system's answer to about the frame the simulator is waiting for).
+``foreign_system_answer_now`` (another system's answer to about the frame the simulator is waiting for). With
+the time known, every fourth datagram from the sprayer's own address is ``own_answer_now``: the pair's own answer
+to about that frame, which only the simulator's peer lock refuses.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ BELIEVABLE_KINDS = ("own_frame", "foreign_component_frame", "own_answer", "forei
                     "foreign_component_answer")
 COMMAND_KINDS = ("unsigned_command", "wrongly_signed_command")
 TIMED_KINDS = ("stale_answer", "future_answer", "duplicated_answer", "foreign_system_answer_now")
+OWN_ANSWER_NOW = "own_answer_now"  # from the sprayer's own address: only the simulator's peer lock refuses it
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e38, -1e38, 1e20, -3e9, 7e6)
 YAW = 8                           # SensorFrame's yaw field
 OTHER_COMPONENT = 42
@@ -77,7 +80,7 @@ class Junk:
         self.wrong_key = Codec(other, 190)
         self.wrong_key.sign_outgoing(WRONG_KEY, 0, lambda: 0)
         self.rate_hz = rate_hz or load_rates().controller_hz
-        self.counts = dict.fromkeys(KINDS + BELIEVABLE_KINDS + COMMAND_KINDS + TIMED_KINDS, 0)
+        self.counts = dict.fromkeys(KINDS + BELIEVABLE_KINDS + COMMAND_KINDS + TIMED_KINDS + (OWN_ANSWER_NOW,), 0)
 
     def _frame(self) -> SensorFrame:
         r = self.rng
@@ -187,8 +190,9 @@ class Junk:
         """Datagrams of a ``TIMED_KINDS`` kind for a flight whose telemetry last showed controller tick ``tick``."""
         r = self.rng
         self.counts[kind] += 1
-        if kind == "foreign_system_answer_now":
-            return [self.answer(self.foreign_fc, frame_time_us(tick + r.randint(*NOW_TICKS), self.rate_hz))]
+        if kind in ("foreign_system_answer_now", OWN_ANSWER_NOW):
+            codec = self.foreign_fc if kind == "foreign_system_answer_now" else self.own_fc
+            return [self.answer(codec, frame_time_us(tick + r.randint(*NOW_TICKS), self.rate_hz))]
         if kind == "future_answer":
             return [self.answer(self.own_fc, frame_time_us(tick + r.randint(*FUTURE_TICKS), self.rate_hz))]
         stale = self.answer(self.own_fc, frame_time_us(max(0, tick - r.randint(*STALE_TICKS)), self.rate_hz))
@@ -257,7 +261,8 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
     a byte stream to each TCP address in ``tcp``: ``KINDS``, ``BELIEVABLE_KINDS`` and (``commands``)
     ``COMMAND_KINDS``. To each ``(source, target)`` of ``spoof``, at ``spoof_rate_hz`` in all, datagrams that seem
     to come from ``source``: peer-safe ``KINDS`` and, while ``clock`` (the UDP address the vehicle's telemetry
-    goes to) shows the flight's time, ``TIMED_KINDS``. Returns what was sent."""
+    goes to) shows the flight's time, ``TIMED_KINDS`` (and every fourth datagram to ``targets`` is then
+    ``own_answer_now``). Returns what was sent."""
     junk = Junk(system_id, seed)
     pool = junk.batch(4096, KINDS + BELIEVABLE_KINDS + (COMMAND_KINDS if commands else ()))
     peer_pool = junk.batch(1024, KINDS, peer_safe=True) if spoof else []
@@ -277,14 +282,16 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
     while time.monotonic() - t0 < seconds:
         if sim_clock is not None:
             sim_clock.poll()
+        tick = sim_clock.tick(junk.rate_hz) if sim_clock is not None else None
         for _ in range(batch if targets else 0):
             data = pool[sent % len(pool)]
+            if tick is not None and sent % 4 == 0:
+                data = junk.timed(OWN_ANSWER_NOW, tick)[0]
             try:
                 udp.sendto(data, targets[sent % len(targets)])
             except OSError:
                 errors += 1
             sent += 1
-        tick = sim_clock.tick(junk.rate_hz) if sim_clock is not None else None
         for i in range(spoof_batch):
             src, dst = spoof[(spoofed + i) % len(spoof)]
             if tick is not None and junk.rng.random() < 0.5:
