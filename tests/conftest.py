@@ -8,6 +8,9 @@ it those tests skip and say where ArduPilot explains how to get one.
 from __future__ import annotations
 
 import os
+import queue
+import subprocess
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -36,6 +39,17 @@ def arducopter_bin() -> Path:
     if path is None:
         pytest.skip(SKIP_MESSAGE)
     return path
+
+
+def readline_within(proc: subprocess.Popen, timeout: float) -> str:
+    """The next line of ``proc``'s stdout (text mode), waiting at most ``timeout`` seconds: an AssertionError naming
+    the wait when none came (a process that never prints must not hang the test)."""
+    got: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: got.put(proc.stdout.readline()), daemon=True).start()
+    try:
+        return got.get(timeout=timeout)
+    except queue.Empty:
+        raise AssertionError(f"no line from pid {proc.pid} within {timeout:g} s") from None
 
 
 @pytest.fixture

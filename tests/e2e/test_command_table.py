@@ -8,6 +8,7 @@ Instance 175; every wait bounded."""
 from __future__ import annotations
 
 import math
+import statistics
 import time
 
 import pytest
@@ -207,10 +208,15 @@ def walk_param_read(v: Vehicle) -> int:
 def walk_data_stream(v: Vehicle) -> int:
     v.conn.mav.request_data_stream_send(SYSTEM, 1, m.MAV_DATA_STREAM_EXTRA1, 1000, 1)    # asks for 1 kHz ...
     v.pump(0.5)
-    n0, t0 = _count(v, "ATTITUDE"), time.monotonic()
-    v.pump(2.0)
-    rate = (_count(v, "ATTITUDE") - n0) / (time.monotonic() - t0)
-    assert 30 < rate < 60, rate                                                         # ... gets at most 50 Hz
+    arrivals, end = [], time.monotonic() + 2.0
+    while time.monotonic() < end:
+        msg = v.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.1)
+        if msg is not None:
+            arrivals.append(time.monotonic())
+    # ... gets 50 Hz: the median gap, which a stall of the machine (one long gap, then a burst) barely moves, is
+    # 20 ms within 20% below (bursts) and 100% above (the 10 Hz default would be 100 ms, 1 kHz 1 ms)
+    gap = statistics.median(b - a for a, b in zip(arrivals, arrivals[1:]))
+    assert 0.016 <= gap <= 0.040, gap
     v.conn.mav.request_data_stream_send(SYSTEM, 1, m.MAV_DATA_STREAM_EXTRA1, 10, 1)
     return 1
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -54,7 +55,10 @@ def test_a_killed_simulator_is_reported_failsafed_and_a_new_one_resynchronises(p
         t0 = time.monotonic()
         _said(v, "Sim link: no sensor frames", 5)
         reported = time.monotonic() - t0
-        assert reported < 3.0                                  # HX_SIM_TIMEOUT 0.5 s, and the GCS service period
+        # the vehicle's own measure of the silence when it told: HX_SIM_TIMEOUT 0.5 s, plus the 20 ms between its
+        # checks, with 0.5 s for the machine's stalls
+        age = float(re.search(r"no sensor frames for ([0-9.]+) s", "".join(v.statustexts)).group(1))
+        assert 0.5 <= age < 1.0, age
         v.wait(lambda v: v.heartbeat.system_status == 5, 5, "MAV_STATE_CRITICAL")
         v.wait(lambda v: v.mode == "LAND", 5, "the sensor failsafe's LAND")
         again = process("sim", "--instance", str(instance), "--clock", clock, "--speedup", "1")
@@ -145,8 +149,9 @@ def test_a_process_frozen_for_2_s_recovers_without_a_crash_a_reset_or_a_runaway(
         print(f"{clock}: {victim} frozen 2 s -> recovered {time.monotonic() - t0:.2f} s after SIGCONT")
         v.wait(lambda v: not v.armed, 60, "the vehicle on the ground, disarmed")
         assert fc.proc.poll() is None and sim.proc.poll() is None        # no crash
+        heard = v.received
         v.pump(1.0)
-        assert time.monotonic() - v.first_rx > 0 and v.heartbeat is not None
+        assert v.received > heard and v.heartbeat is not None          # still talking
     finally:
         v.close()
     sim.stop()

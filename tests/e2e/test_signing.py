@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 
 from firmware_model.gcs.signing import signing_timestamp
 from hexlink.gcs.client import Vehicle
+from tests.conftest import readline_within
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -132,7 +133,7 @@ def test_an_open_ground_station_link_without_signing_is_warned_about():
         end = time.monotonic() + 30
         line = ""
         while time.monotonic() < end and "fc ready" not in line:
-            line = proc.stdout.readline()
+            line = readline_within(proc, max(0.1, end - time.monotonic()))
     finally:
         proc.terminate()
         _, err = proc.communicate(timeout=15)

@@ -79,10 +79,15 @@ def test_realtime_flight_reaches_the_reference(fly_pair):
     assert s["sim"]["clock"] == "realtime" and s["fc"]["clock"] == "realtime"
     z = flight.states[:, 3]
     assert abs(z[-1] - 5.0) < 0.5
-    # the wall clock really paced it: 10 s simulated took about 10 s
+    # the wall clock really paced it: ticks are never early, so 10 s simulated take at least 9 s; a stall beyond
+    # the 5 s the physics catches up pauses simulated time, so the bound above is 3x the flight
     assert 9.0 < s["sim"]["wall_time_s"] < 30.0
     for proc in ("sim", "fc"):
-        assert s[proc]["overruns"] >= 0 and s[proc]["tick_lateness_ms"]["n"] > 3000
+        late, overruns, skipped = s[proc]["tick_lateness_ms"]["n"], s[proc]["overruns"], s[proc]["skipped_ticks"]
+        assert late > 3000
+        # every overrun skips the ticks it missed, and only an overrun does; a loop that missed a tenth of its
+        # deadlines is broken (this machine's stalls miss well under 1%: docs/faults.md)
+        assert overruns <= skipped and (overruns == 0) == (skipped == 0) and skipped < 0.1 * late
     # the controller ticked on its own clock, mostly with fresh frames
     assert s["fc"]["ticks"] > 3000
     assert s["fc"]["stale_ticks"] < 0.5 * s["fc"]["ticks"]

@@ -13,6 +13,7 @@ from pathlib import Path
 from firmware_model.control.gains import load_preset
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
+from tests.conftest import readline_within
 
 ROOT = Path(__file__).resolve().parents[2]
 SAVER = """
@@ -51,7 +52,7 @@ def test_a_save_killed_at_any_moment_leaves_the_old_or_the_new_set(tmp_path):
         saver = subprocess.Popen([sys.executable, "-c", SAVER, str(path)], stdout=subprocess.PIPE, text=True,
                                  cwd=ROOT)
         try:
-            assert saver.stdout.readline().strip() == "saving"
+            assert readline_within(saver, 30).strip() == "saving"
             time.sleep(rng.uniform(0.0, 0.05))
             saver.send_signal(signal.SIGKILL)
             saver.wait(10)

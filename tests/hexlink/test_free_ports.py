@@ -30,6 +30,7 @@ from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.pair import Pair
 from hexlink.sitl.processes import LaunchError
+from tests.conftest import readline_within
 
 ROOT = Path(__file__).resolve().parents[2]
 START = 230
@@ -118,7 +119,7 @@ def test_an_instance_another_process_holds_is_skipped_until_that_process_dies():
     probe.release()
     holder = _holder(n)
     try:
-        line = holder.stdout.readline().strip()
+        line = readline_within(holder, 30).strip()
         if line != "held":
             pytest.skip(f"instance {n} was taken by a concurrent test before the holder ({line})")
         c = claim_free_instance(n)

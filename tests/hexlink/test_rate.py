@@ -72,8 +72,7 @@ def test_rates_file_and_validation():
 
 
 def test_bench_flight_reaches_the_hold_altitude():
-    wall, z = flight(4.0, load_rates())
-    assert wall > 0
+    _, z = flight(4.0, load_rates())           # the wall time it returns is the bench's measurement, not checked
     assert z == pytest.approx(5.0, abs=0.05)
 
 

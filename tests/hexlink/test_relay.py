@@ -15,6 +15,7 @@ import pytest
 from hexlink.link.linkstats import LinkStats
 from hexlink.link.logs import load_states
 from hexlink.link.wire import Codec, encode_sensor_frame
+from tests.conftest import readline_within
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,7 +40,7 @@ def test_relay_counts_agree_with_the_receivers_measurement(tmp_path):
     parser = Codec(200, 1)
     datagrams = []
     try:
-        assert "relay ready" in relay.stdout.readline()
+        assert "relay ready" in readline_within(relay, 30)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         senders = [Codec(1, 25), Codec(2, 25)]
         for i in range(2500):

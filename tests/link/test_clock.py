@@ -110,7 +110,9 @@ def test_deadline_loop_overrun_real_clock():
     period = 0.01
     loop = clock.DeadlineLoop(period)
     ticks = [loop.wait() for _ in range(3)]
-    assert ticks == [0, 1, 2] or loop.overruns > 0          # a noisy VM may itself overrun
+    # a noisy VM may itself overrun: whatever it did, every deadline was either waited for or skipped, in order
+    assert ticks[0] == 0 and ticks == sorted(set(ticks)) and ticks[-1] == len(ticks) - 1 + loop.skipped
+    assert loop.overruns <= loop.skipped and (loop.overruns == 0) == (loop.skipped == 0)
     before = loop.overruns, loop.skipped
     k_before = ticks[-1]
     time.sleep(6 * period)                   # work longer than a period inside the loop

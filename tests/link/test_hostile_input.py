@@ -63,7 +63,14 @@ def test_any_dialect_message_with_a_valid_crc_is_a_believable_frame_of_ours_or_n
     codec, asm = Codec(7, FC_COMPONENT_ID, mavlink2_only=True), FrameAssembler()
     for f in _receive(data, codec, asm):
         assert isinstance(f.frame, SensorFrame) and frame_is_believable(f.frame)
-    assert codec.rejected >= 0
+
+
+@FAST
+@given(st.one_of(datagrams(7, SIM_LINK_TO_FC, sensor_frames(7)), st.binary(max_size=600)))
+def test_a_datagram_that_yields_no_message_is_counted_as_rejected(data):
+    """Nothing vanishes uncounted: a non-empty datagram the parser takes no message from is in ``rejected``."""
+    codec = Codec(7, FC_COMPONENT_ID, mavlink2_only=True)
+    assert not data or codec.parse(data) or codec.rejected > 0
 
 
 @FAST
