@@ -1,7 +1,7 @@
 """The battery over real MAVLink, lockstep: the simulator's pack reaches the controller on the sim link, ground
 stations read it in SYS_STATUS and BATTERY_STATUS (pymavlink), a small pack runs low in a hover and the
 low-battery failsafe lands the vehicle, which disarms; and a simulator that sends no battery messages leaves the
-pack unknown. Instances 195-196; every wait bounded."""
+pack unknown. Instances: free ones, chosen by the fixtures; every wait bounded."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ SMALL_PACK = {"BATT_CAPACITY": 100, "BATT_LOW_MAH": 60, "BATT_CRT_MAH": 0, "BATT
 def test_a_small_pack_runs_low_in_a_hover_and_the_failsafe_lands_and_disarms(start_pair, ground_station, tmp_path):
     parm = tmp_path / "battery.parm"
     parm.write_text("".join(f"{name} {value}\n" for name, value in SMALL_PACK.items()))
-    pair = start_pair(instance=195, speedup=2.0, vehicle_set=("battery.capacity_mah=100",), params=str(parm))
+    pair = start_pair(speedup=2.0, vehicle_set=("battery.capacity_mah=100",), params=str(parm))
     v = ground_station(195)
     v.wait(lambda v: v.prearm_ok and "BATTERY_STATUS" in v.latest, 20, "pre-arm ok and a BATTERY_STATUS")
     ss, bs = v.latest["SYS_STATUS"], v.latest["BATTERY_STATUS"]
@@ -58,14 +58,15 @@ def test_a_small_pack_runs_low_in_a_hover_and_the_failsafe_lands_and_disarms(sta
     assert json.loads((flight.log_dir / "sim_summary.json").read_text())["battery"]["consumed_mah"] > used
 
 
-def test_a_simulator_without_battery_messages_leaves_the_pack_unknown(process, ground_station):
+def test_a_simulator_without_battery_messages_leaves_the_pack_unknown(process, ground_station, free_instance):
     """An older simulator (here the contract checker's, which sends frames only): the controller flies on, and
     ground stations see the battery as ArduPilot shows it with no monitor."""
-    fc = process("fc", "--instance", "196", "--quiet")
+    n = free_instance()
+    fc = process("fc", "--instance", str(n), "--quiet")
     assert fc.wait_for("fc ready", 30), fc.last_error()
-    v = ground_station(196)
+    v = ground_station(n)
     v.wait(lambda v: "SYS_STATUS" in v.latest, 20, "SYS_STATUS")
-    sim = Session(Instance(196).fc_sim_addr, 197, 400.0, 0.5, 0.2)
+    sim = Session(Instance(n).fc_sim_addr, Instance(n).system_id, 400.0, 0.5, 0.2)
     try:
         end = time.monotonic() + 3.0
         while time.monotonic() < end:                          # 3 s of frames, answered one by one

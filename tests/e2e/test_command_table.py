@@ -18,8 +18,6 @@ from firmware_model.gcs.commands import COMMANDS, DENIED, MESSAGES, Command, Par
 from hexlink.gcs.client import Vehicle
 from tests.e2e.conftest import gcs_udp
 
-INSTANCE = 175
-SYSTEM = INSTANCE + 1
 UNKNOWN_COMMAND = 31010                  # MAV_CMD_USER_1: nobody's command here
 
 
@@ -82,33 +80,34 @@ def walk_command_long(v: Vehicle) -> int:
         for rule in command.params:
             for value, result, why in violations(rule):
                 _fresh(v)
-                v.conn.mav.command_long_send(SYSTEM, 1, command.id, 0, *_params(command, rule.index, value))
+                v.conn.mav.command_long_send(v.target_system, 1, command.id, 0, *_params(command, rule.index, value))
                 ack = _ack(v, command.id)
                 assert ack.result == result, (command.name, rule.index, value, ack.result)
                 _said(v, f"{command.name} p{rule.index} {why}")
                 sent += 1
     _fresh(v)
-    v.conn.mav.command_long_send(SYSTEM, 1, UNKNOWN_COMMAND, 0, 0, 0, 0, 0, 0, 0, 0)
+    v.conn.mav.command_long_send(v.target_system, 1, UNKNOWN_COMMAND, 0, 0, 0, 0, 0, 0, 0, 0)
     assert _ack(v, UNKNOWN_COMMAND).result == m.MAV_RESULT_UNSUPPORTED
-    for system, component in ((SYSTEM + 1, 1), (SYSTEM, 42)):      # for another vehicle, or another component
+    own = v.target_system
+    for system, component in ((own + 1, 1), (own, 42)):      # for another vehicle, or another component
         v.conn.mav.command_long_send(system, component, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         _nothing_answers(v, "COMMAND_ACK")
     return sent
 
 
 def walk_command_int(v: Vehicle) -> int:
-    takeoff = COMMANDS[m.MAV_CMD_NAV_TAKEOFF]
+    takeoff, own = COMMANDS[m.MAV_CMD_NAV_TAKEOFF], v.target_system
     _fresh(v)
-    v.conn.mav.command_int_send(SYSTEM, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, takeoff.id, 0, 0, 0, 0, 0, 0, 0, 0,
+    v.conn.mav.command_int_send(own, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, takeoff.id, 0, 0, 0, 0, 0, 0, 0, 0,
                                 math.nan)
     assert _ack(v, takeoff.id).result == DENIED
     _said(v, "NAV_TAKEOFF p7 not finite")
     _fresh(v)
-    v.conn.mav.command_int_send(SYSTEM, 1, m.MAV_FRAME_GLOBAL, takeoff.id, 0, 0, 0, 0, 0, 0, 0, 0, 5.0)
+    v.conn.mav.command_int_send(own, 1, m.MAV_FRAME_GLOBAL, takeoff.id, 0, 0, 0, 0, 0, 0, 0, 0, 5.0)
     assert _ack(v, takeoff.id).result == DENIED
     _said(v, f"NAV_TAKEOFF frame {m.MAV_FRAME_GLOBAL} not accepted")
     _fresh(v)
-    v.conn.mav.command_int_send(SYSTEM + 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, takeoff.id, 0, 0, 0, 0, 0, 0, 0,
+    v.conn.mav.command_int_send(own + 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, takeoff.id, 0, 0, 0, 0, 0, 0, 0,
                                 0, 5.0)
     _nothing_answers(v, "COMMAND_ACK")
     return 3
@@ -116,15 +115,15 @@ def walk_command_int(v: Vehicle) -> int:
 
 def walk_set_mode(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.set_mode_send(SYSTEM, 0, 4)
+    v.conn.mav.set_mode_send(v.target_system, 0, 4)
     assert _ack(v, m.MAVLINK_MSG_ID_SET_MODE).result == m.MAV_RESULT_UNSUPPORTED
     _said(v, "SET_MODE: only custom modes")
     _fresh(v)
-    v.conn.mav.set_mode_send(SYSTEM, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+    v.conn.mav.set_mode_send(v.target_system, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
     assert _ack(v, m.MAVLINK_MSG_ID_SET_MODE).result == m.MAV_RESULT_FAILED
     _said(v, "Mode change: unknown mode 3")
     _fresh(v)
-    v.conn.mav.set_mode_send(SYSTEM + 1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
+    v.conn.mav.set_mode_send(v.target_system + 1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
     _nothing_answers(v, "COMMAND_ACK")
     return 3
 
@@ -133,7 +132,8 @@ POSITION_ONLY = 0b110111111000
 
 
 def _local_target(v: Vehicle, frame: int, x: float, y: float, z: float, mask: int = POSITION_ONLY,
-                  system: int = SYSTEM) -> None:
+                  system: int | None = None) -> None:
+    system = v.target_system if system is None else system
     v.conn.mav.set_position_target_local_ned_send(0, system, 1, frame, mask, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
@@ -153,7 +153,7 @@ def walk_local_target(v: Vehicle) -> int:
 
 
 def _global_target(v: Vehicle, frame: int, lat: float, lon: float, alt: float) -> None:
-    v.conn.mav.set_position_target_global_int_send(0, SYSTEM, 1, frame, POSITION_ONLY, int(lat * 1e7),
+    v.conn.mav.set_position_target_global_int_send(0, v.target_system, 1, frame, POSITION_ONLY, int(lat * 1e7),
                                                    int(lon * 1e7), alt, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
@@ -177,15 +177,15 @@ def walk_param_set(v: Vehicle) -> int:
     before = v.param_get("LAND_SPEED")
     for value in (5.0, 500.0, math.nan, math.inf):
         _fresh(v)
-        v.conn.mav.param_set_send(SYSTEM, 1, b"LAND_SPEED", value, m.MAV_PARAM_TYPE_REAL32)
+        v.conn.mav.param_set_send(v.target_system, 1, b"LAND_SPEED", value, m.MAV_PARAM_TYPE_REAL32)
         echo = v.wait(lambda v: v.latest.get("PARAM_VALUE"), 3.0, "the PARAM_VALUE echo")
         assert echo.param_id == "LAND_SPEED" and echo.param_value == before
         _said(v, "Param refused")
     _fresh(v)
-    v.conn.mav.param_set_send(SYSTEM, 1, b"NO_SUCH_PARAM", 1.0, m.MAV_PARAM_TYPE_REAL32)
+    v.conn.mav.param_set_send(v.target_system, 1, b"NO_SUCH_PARAM", 1.0, m.MAV_PARAM_TYPE_REAL32)
     _said(v, "Param: no parameter NO_SUCH_PARAM")
     assert "PARAM_VALUE" not in v.latest
-    v.conn.mav.param_set_send(SYSTEM + 1, 1, b"LAND_SPEED", 60.0, m.MAV_PARAM_TYPE_REAL32)
+    v.conn.mav.param_set_send(v.target_system + 1, 1, b"LAND_SPEED", 60.0, m.MAV_PARAM_TYPE_REAL32)
     _nothing_answers(v, "PARAM_VALUE")
     assert v.param_get("LAND_SPEED") == before
     return 6
@@ -198,15 +198,15 @@ def walk_param_list(v: Vehicle) -> int:
 
 
 def walk_param_read(v: Vehicle) -> int:
-    v.conn.mav.param_request_read_send(SYSTEM, 1, b"", 9999)
+    v.conn.mav.param_request_read_send(v.target_system, 1, b"", 9999)
     _nothing_answers(v, "PARAM_VALUE")
-    v.conn.mav.param_request_read_send(SYSTEM, 1, b"NO_SUCH_PARAM", -1)
+    v.conn.mav.param_request_read_send(v.target_system, 1, b"NO_SUCH_PARAM", -1)
     _nothing_answers(v, "PARAM_VALUE")
     return 2
 
 
 def walk_data_stream(v: Vehicle) -> int:
-    v.conn.mav.request_data_stream_send(SYSTEM, 1, m.MAV_DATA_STREAM_EXTRA1, 1000, 1)    # asks for 1 kHz ...
+    v.conn.mav.request_data_stream_send(v.target_system, 1, m.MAV_DATA_STREAM_EXTRA1, 1000, 1)    # asks for 1 kHz ...
     v.pump(0.5)
     arrivals, end = [], time.monotonic() + 2.0
     while time.monotonic() < end:
@@ -217,7 +217,7 @@ def walk_data_stream(v: Vehicle) -> int:
     # 20 ms within 20% below (bursts) and 100% above (the 10 Hz default would be 100 ms, 1 kHz 1 ms)
     gap = statistics.median(b - a for a, b in zip(arrivals, arrivals[1:]))
     assert 0.016 <= gap <= 0.040, gap
-    v.conn.mav.request_data_stream_send(SYSTEM, 1, m.MAV_DATA_STREAM_EXTRA1, 10, 1)
+    v.conn.mav.request_data_stream_send(v.target_system, 1, m.MAV_DATA_STREAM_EXTRA1, 10, 1)
     return 1
 
 
@@ -226,21 +226,21 @@ def _count(v: Vehicle, kind: str) -> int:
 
 
 def walk_mission_list(v: Vehicle) -> int:
-    v.conn.mav.mission_request_list_send(SYSTEM, 1, 0)
+    v.conn.mav.mission_request_list_send(v.target_system, 1, 0)
     assert v.wait(lambda v: v.latest.get("MISSION_COUNT"), 3.0, "MISSION_COUNT").count == 0
     return 1
 
 
 def walk_mission_count(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.mission_count_send(SYSTEM, 1, 3, 0)
+    v.conn.mav.mission_count_send(v.target_system, 1, 3, 0)
     assert v.wait(lambda v: v.latest.get("MISSION_ACK"), 3.0, "MISSION_ACK").type == m.MAV_MISSION_UNSUPPORTED
     return 1
 
 
 def walk_mission_clear(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.mission_clear_all_send(SYSTEM, 1, 0)
+    v.conn.mav.mission_clear_all_send(v.target_system, 1, 0)
     assert v.wait(lambda v: v.latest.get("MISSION_ACK"), 3.0, "MISSION_ACK").type == m.MAV_MISSION_ACCEPTED
     return 1
 
@@ -249,7 +249,7 @@ def walk_ftp(v: Vehicle) -> int:
     for opcode, reply, error in ((4, 129, 10), (1, 128, None)):        # OpenFileRO: NAK FileNotFound; Terminate
         _fresh(v)
         payload = [7, 0, 0, opcode] + [0] * 247
-        v.conn.mav.file_transfer_protocol_send(0, SYSTEM, 1, payload)
+        v.conn.mav.file_transfer_protocol_send(0, v.target_system, 1, payload)
         got = bytes(v.wait(lambda v: v.latest.get("FILE_TRANSFER_PROTOCOL"), 3.0, "an FTP reply").payload)
         assert got[0] == 8 and got[3] == reply and got[5] == opcode
         if error is not None:
@@ -265,7 +265,7 @@ def walk_timesync(v: Vehicle) -> int:
 
 def walk_setup_signing(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.setup_signing_send(SYSTEM, 1, bytes(32), 0)
+    v.conn.mav.setup_signing_send(v.target_system, 1, bytes(32), 0)
     _said(v, "Signing: off here")
     return 1
 
@@ -285,9 +285,9 @@ def walk_rc_override(v: Vehicle) -> int:
     for chans, why in cases:
         _fresh(v)
         v.pump(1.1)                              # a refusal is told at most once a second
-        v.conn.mav.rc_channels_override_send(SYSTEM, 1, *chans, *([0] * 14))
+        v.conn.mav.rc_channels_override_send(v.target_system, 1, *chans, *([0] * 14))
         _said(v, why)
-    v.conn.mav.rc_channels_override_send(SYSTEM + 1, 1, 1500, 1500, 1000, 1500, *([0] * 14))   # another vehicle's
+    v.conn.mav.rc_channels_override_send(v.target_system + 1, 1, 1500, 1500, 1000, 1500, *([0] * 14))   # another's
     _no_pilot_input(v)
     return len(cases) + 1
 
@@ -298,9 +298,9 @@ def walk_manual_control(v: Vehicle) -> int:
     for (x, y, z, r), why in cases:
         _fresh(v)
         v.pump(1.1)
-        v.conn.mav.manual_control_send(SYSTEM, x, y, z, r, 0)
+        v.conn.mav.manual_control_send(v.target_system, x, y, z, r, 0)
         _said(v, why)
-    for target in (SYSTEM + 1, 0):               # another vehicle's, or no vehicle's: ArduPilot wants its own id
+    for target in (v.target_system + 1, 0):         # another vehicle's, or no vehicle's: ArduPilot wants its own id
         v.conn.mav.manual_control_send(target, 0, 0, 0, 0, 0)
     _no_pilot_input(v)
     return len(cases) + 2
@@ -339,8 +339,8 @@ def test_every_message_of_the_table_has_a_walker():
 
 @pytest.mark.slow
 def test_the_whole_command_table_over_real_mavlink(start_pair):
-    start_pair(instance=INSTANCE, speedup=2.0)
-    v = Vehicle(gcs_udp(INSTANCE))
+    pair = start_pair(speedup=2.0)
+    v = Vehicle(gcs_udp(pair.opts.instance))
     try:
         v.wait(lambda v: v.prearm_ok and "HOME_POSITION" in v.latest, 20, "pre-arm ok and a home")
         mode, armed = v.mode, v.armed

@@ -1,6 +1,6 @@
 """Every fault model flown: corrupt, dup, reorder, burst and rate on the sim link in realtime, and the GCS-link
 relay flown by MAVProxy and MAVSDK at 15% loss and at 100 ms delay. Each flight takes off, holds and lands, and
-the link statistics at the receiving end match what the relay says it did. Instances 180-199; every wait
+the link statistics at the receiving end match what the relay says it did. Instances: chosen free; every wait
 bounded."""
 
 from __future__ import annotations
@@ -36,12 +36,11 @@ def _between(value: float, expected: float, rel: float, floor: float) -> bool:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("faults, instance", [("corrupt=0.05,seed=1", 180), ("dup=0.1,seed=2", 181),
-                                              ("reorder=0.1,seed=3", 182), ("burst=0.02:0.3:0.9,seed=4", 183),
-                                              ("rate=600000,seed=5", 184)])
-def test_each_sim_link_fault_model_is_flown_and_measured(start_pair, faults, instance):
-    pair = start_pair(instance=instance, clock="realtime", faults=faults)
-    v = Vehicle(gcs_udp(instance))
+@pytest.mark.parametrize("faults", ["corrupt=0.05,seed=1", "dup=0.1,seed=2", "reorder=0.1,seed=3",
+                                    "burst=0.02:0.3:0.9,seed=4", "rate=600000,seed=5"])
+def test_each_sim_link_fault_model_is_flown_and_measured(start_pair, faults):
+    pair = start_pair(clock="realtime", faults=faults)
+    v = Vehicle(gcs_udp(pair.opts.instance))
     try:
         _fly(v)
     finally:
@@ -80,12 +79,12 @@ def _tool(name: str, *args: str) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("tool, faults, instance", [
-    ("fly_mavproxy.py", "loss=0.15,seed=6", 185), ("fly_mavproxy.py", "delay=100ms,seed=7", 186),
-    ("fly_mavsdk.py", "loss=0.15,seed=8", 187), ("fly_mavsdk.py", "delay=100ms,seed=9", 188)])
-def test_ground_stations_fly_through_the_gcs_link_relay(start_pair, tool, faults, instance):
-    pair = start_pair(instance=instance, speedup=2.0, gcs_faults=faults)
-    url = gcs_udp(instance)
+@pytest.mark.parametrize("tool, faults", [
+    ("fly_mavproxy.py", "loss=0.15,seed=6"), ("fly_mavproxy.py", "delay=100ms,seed=7"),
+    ("fly_mavsdk.py", "loss=0.15,seed=8"), ("fly_mavsdk.py", "delay=100ms,seed=9")])
+def test_ground_stations_fly_through_the_gcs_link_relay(start_pair, tool, faults):
+    pair = start_pair(speedup=2.0, gcs_faults=faults)
+    url = gcs_udp(pair.opts.instance)
     _tool(tool, *(["--master", url] if tool == "fly_mavproxy.py" else ["--connect", url.replace("udpin:", "udpin://")]),
           "--alt", "3", "--timeout", "60")
     pair.stop()

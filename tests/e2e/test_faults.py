@@ -22,20 +22,20 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_pair):
     """With resends a lost frame is only late, so the flight is the loss-free one; without them (--retries 0)
     each loss is a dropped frame with the PWMs held, and the same seed still gives the same flight."""
-    def run(instance: int, seed: int, sub: str, retries: int):
+    def run(seed: int, sub: str, retries: int):
         # Without resends an answer later than the answer timeout (a machine stalled by the other workers) is a
         # drop too, and the flight differs: a generous timeout, and few enough relay drops to wait it out.
-        return fly_pair(instance=instance, reference="z=5", duration=1.5, log_dir=str(tmp_path / sub),
+        return fly_pair(reference="z=5", duration=1.5, log_dir=str(tmp_path / sub),
                         faults=f"loss=0.02,jitter=1ms,seed={seed}", retries=retries, answer_timeout=0.3)
 
     blob = lambda f: (f.log_dir / "sim_states.f64").read_bytes()  # noqa: E731
-    a, b, c = run(60, 3, "a", 0), run(61, 3, "b", 0), run(60, 4, "c", 0)
+    a, b, c = run(3, "a", 0), run(3, "b", 0), run(4, "c", 0)
     assert blob(a) == blob(b) and blob(a) != blob(c)
     ra, rb = a.summary["relay"], b.summary["relay"]
     assert ra["forward"] == rb["forward"] and ra["backward"] == rb["backward"]
     assert a.summary["sim"]["dropped_frames"] > 10 and a.summary["sim"]["resends"] <= 1   # frame 0 waits for the link
     assert abs(a.states[-1, 3] - 5.0) < 1.5
-    clean = fly_pair(instance=60, reference="z=5", duration=1.5, log_dir=str(tmp_path / "clean"))
+    clean = fly_pair(reference="z=5", duration=1.5, log_dir=str(tmp_path / "clean"))
     resent = run(61, 3, "d", 3)
     assert resent.summary["sim"]["resends"] > 10 and resent.summary["sim"]["dropped_frames"] == 0
     assert blob(resent) == blob(clean)
@@ -53,7 +53,7 @@ def _take_off(v: Vehicle, alt: float = 5.0, timeout: float = 20.0) -> None:
 
 @pytest.mark.slow
 def test_gcs_heartbeat_loss_lands_the_vehicle(start_pair, ground_station):
-    start_pair(instance=62, speedup=2.0)
+    start_pair(speedup=2.0)
     v = _ready(ground_station(62))
     assert v.param_set("FS_GCS_TIMEOUT", 2) == 2
     _take_off(v)
@@ -69,12 +69,12 @@ def test_gcs_heartbeat_loss_lands_the_vehicle(start_pair, ground_station):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller, instance", [("smc", 63), ("pid", 66)])
+@pytest.mark.parametrize("controller", ["smc", "pid"])
 def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands(start_pair, ground_station,
-                                                                                  controller, instance):
-    pair = start_pair(instance=instance, clock="realtime", controller=controller,
+                                                                                  controller):
+    pair = start_pair(clock="realtime", controller=controller,
                       faults="loss=0.1,delay=5ms,jitter=3ms,seed=8")
-    v = _ready(ground_station(instance))
+    v = _ready(ground_station(pair.opts.instance))
     _take_off(v)
     v.pump(5.0)
     assert v.set_mode("LAND") == 0
@@ -96,14 +96,14 @@ def test_realtime_flight_through_10pct_loss_and_jitter_takes_off_holds_and_lands
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller, instance", [("smc", 64), ("pid", 67)])
+@pytest.mark.parametrize("controller", ["smc", "pid"])
 def test_a_1s_sim_link_blackout_while_hovering_trips_the_failsafe_and_the_vehicle_recovers(start_pair,
                                                                                           ground_station,
-                                                                                          controller, instance):
+                                                                                          controller):
     blackout = (14.0, 15.0)                                    # simulation time: after the climb, while hovering
-    pair = start_pair(instance=instance, clock="realtime", controller=controller,
+    pair = start_pair(clock="realtime", controller=controller,
                       faults=f"blackout={blackout[0]:g}-{blackout[1]:g}")
-    v = _ready(ground_station(instance))
+    v = _ready(ground_station(pair.opts.instance))
     _take_off(v)
     v.wait(lambda v: any("no sensor frames" in t for t in v.statustexts), 25, "the sensor failsafe")
     v.wait(lambda v: any("ESC: motor signal back" in t for t in v.statustexts), 10, "the ESCs' report")
@@ -127,7 +127,7 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     """A realtime flight through 10% loss; `hexlink report` re-reads the .tlogs and finds the loss the relay
     injected on the answers, the round trip, the loop timing, and writes its plots."""
     log_dir = tmp_path / "flight"
-    flight = fly_pair(instance=65, clock="realtime", speedup=1.0, reference="z=5", duration=4.0,
+    flight = fly_pair(clock="realtime", speedup=1.0, reference="z=5", duration=4.0,
                       log_dir=str(log_dir), faults="loss=0.1,seed=9")
     r = subprocess.run([sys.executable, "-m", "hexlink", "report", str(log_dir), "--json", str(tmp_path / "r.json")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)

@@ -53,7 +53,7 @@ def _hexlink(*args: str, instance: int) -> subprocess.CompletedProcess:
 
 
 def test_a_gain_beyond_the_limit_warns_on_write_and_before_arming_and_arming_succeeds(start_pair, ground_station):
-    start_pair(instance=82, speedup=2.0)
+    n = start_pair(speedup=2.0).opts.instance
     v = ground_station(82)
     got = _collect_statustexts(v)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
@@ -88,15 +88,15 @@ def test_a_gain_beyond_the_limit_warns_on_write_and_before_arming_and_arming_suc
     v.close()
 
     # `hexlink param set` prints the vehicle's warning; a value within the limit prints none
-    r = _hexlink("param", "set", "SMC_RLL_DELTA", "0.02", instance=82)
+    r = _hexlink("param", "set", "SMC_RLL_DELTA", "0.02", instance=n)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == ["SMC_RLL_DELTA 0.02", f"warning: {_expected(0.02)}"]
-    r = _hexlink("param", "set", "SMC_RLL_DELTA", "1", instance=82)
+    r = _hexlink("param", "set", "SMC_RLL_DELTA", "1", instance=n)
     assert r.returncode == 0 and r.stdout.splitlines() == ["SMC_RLL_DELTA 1"], r.stdout
 
 
 def test_the_paper_gains_warn_before_arming_at_400hz(start_pair, ground_station):
-    start_pair(instance=83, speedup=2.0, preset="paper")
+    start_pair(speedup=2.0, preset="paper")
     v = ground_station(83)
     got = _collect_statustexts(v)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")

@@ -1,5 +1,5 @@
 """End-to-end with real ground-station clients: pymavlink (through hexlink.gcs.client), MAVProxy and MAVSDK
-against the real pair on 127.0.0.1. Instances 40-59; every wait is bounded."""
+against the real pair on 127.0.0.1. Instances: chosen free; every wait is bounded."""
 
 from __future__ import annotations
 
@@ -28,9 +28,9 @@ def _ready(v: Vehicle) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller, instance", [("smc", 40), ("pid", 41)])
-def test_pymavlink_arm_takeoff_hold_land(tmp_path, controller, instance, start_pair):
-    with start_pair(instance=instance, speedup=5.0, controller=controller) as run:
+@pytest.mark.parametrize("controller", ["smc", "pid"])
+def test_pymavlink_arm_takeoff_hold_land(tmp_path, controller, start_pair):
+    with start_pair(speedup=5.0, controller=controller) as run:
         v = Vehicle(gcs_udp(run.opts.instance))
         try:
             _ready(v)
@@ -70,7 +70,7 @@ def test_pymavlink_arm_takeoff_hold_land(tmp_path, controller, instance, start_p
 
 
 def test_bad_commands_are_refused_and_change_nothing(tmp_path, start_pair):
-    with start_pair(instance=42, speedup=1.0) as run:
+    with start_pair(speedup=1.0) as run:
         v = Vehicle(gcs_udp(run.opts.instance))
         try:
             _ready(v)
@@ -106,11 +106,12 @@ def test_bad_commands_are_refused_and_change_nothing(tmp_path, start_pair):
             v.close()
 
 
-def test_arm_is_refused_with_the_simulator_stopped():
-    fc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", "43"], stdout=subprocess.PIPE,
+def test_arm_is_refused_with_the_simulator_stopped(free_instance):
+    n = free_instance()
+    fc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", str(n)], stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        v = Vehicle("udpin:127.0.0.1:14980")
+        v = Vehicle(gcs_udp(n))
         try:
             v.wait(lambda v: "SYS_STATUS" in v.latest, 5, "SYS_STATUS")
             assert not v.prearm_ok
@@ -129,7 +130,7 @@ def test_arm_is_refused_with_the_simulator_stopped():
 
 def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair):
     parm = tmp_path / "vehicle.parm"
-    with start_pair(instance=44, speedup=1.0, params=str(parm)) as run:
+    with start_pair(speedup=1.0, params=str(parm)) as run:
         a = Vehicle(gcs_udp(run.opts.instance))
         b = Vehicle(gcs_tcp(run.opts.instance))
         try:
@@ -148,7 +149,7 @@ def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair)
     text = parm.read_text()
     assert re.search(r"^SMC_Z_LAMBDA\s+2\.25$", text, re.M) and re.search(r"^LAND_SPEED\s+70$", text, re.M)
     assert not (tmp_path / "vehicle.parm.tmp").exists()
-    with start_pair(instance=44, speedup=1.0, params=str(parm)) as run:
+    with start_pair(speedup=1.0, params=str(parm)) as run:
         c = Vehicle(gcs_udp(run.opts.instance))
         try:
             assert c.param_get("SMC_Z_LAMBDA") == 2.25 and c.param_get("LAND_SPEED") == 70
@@ -171,8 +172,8 @@ def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
     takeoff to 5 m, a .parm file in our format loaded by MAVProxy reaching the vehicle, LAND, disarmed."""
     parm = tmp_path / "tuned.parm"
     parm.write_text("SMC_Z_LAMBDA 1.75\nLAND_SPEED 60\n")
-    with start_pair(instance=45, speedup=2.0):
-        seen = _tool("fly_mavproxy.py", "--master", gcs_udp(45), "--param-file", str(parm))
+    with start_pair(speedup=2.0) as run:
+        seen = _tool("fly_mavproxy.py", "--master", gcs_udp(run.opts.instance), "--param-file", str(parm))
     assert seen["online_system"] == 46 and seen["parameters"] > 50
     assert 4800 <= seen["relative_alt_mm"] <= 5500
     assert seen["params_shown"] == {"SMC_Z_LAMBDA": 1.75, "LAND_SPEED": 60.0}
@@ -183,7 +184,7 @@ def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
 def test_mavsdk_arm_takeoff_land(start_pair):
     """MAVSDK-Python (tools/fly_mavsdk.py): arm, takeoff to 5 m, land, on the ground and disarmed."""
     pytest.importorskip("mavsdk.asyncio")
-    with start_pair(instance=46, speedup=2.0):
+    with start_pair(speedup=2.0):
         seen = _tool("fly_mavsdk.py", "--connect", "udpin://127.0.0.1:15010")
     assert seen["armed"] and seen["in_air"] and 4.8 < seen["altitude_m"] < 5.6
     assert seen["mode_flying"] == "OFFBOARD"                    # MAVSDK's name for ArduCopter's GUIDED
@@ -193,18 +194,19 @@ def test_mavsdk_arm_takeoff_land(start_pair):
 @pytest.mark.slow
 def test_plain_pymavlink_script_flies_it(start_pair):
     """The raw pymavlink script (tools/fly_pymavlink.py), written as a user would, with no hexlink imports."""
-    with start_pair(instance=51, speedup=4.0):
-        seen = _tool("fly_pymavlink.py", "--connect", gcs_udp(51), "--hold", "1")
+    with start_pair(speedup=4.0) as run:
+        seen = _tool("fly_pymavlink.py", "--connect", gcs_udp(run.opts.instance), "--hold", "1")
     assert seen["system"] == 52 and abs(seen["hold_altitude_m"] - 5.0) < 0.2 and seen["max_altitude_m"] < 5.5
     assert seen["modes_seen"][-2:] == [4, 9] and seen["final_altitude_m"] < 0.1
     assert "Land complete: disarming" in seen["messages"]
 
 
 @pytest.mark.slow
-def test_demo_command_flies_and_reports(tmp_path):
+def test_demo_command_flies_and_reports(tmp_path, free_instance):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "hexlink", "demo", "--speedup", "8", "--instance", "47",
-                           "--out", str(out)], capture_output=True, text=True, timeout=180, cwd=ROOT)
+    proc = subprocess.run([sys.executable, "-m", "hexlink", "demo", "--speedup", "8", "--instance",
+                           str(free_instance()), "--out", str(out)], capture_output=True, text=True, timeout=180,
+                          cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((out / "demo.json").read_text())
     assert summary["result"] == "ok"
@@ -215,12 +217,14 @@ def test_demo_command_flies_and_reports(tmp_path):
 
 
 @pytest.mark.slow
-def test_hexlink_client_commands(tmp_path, start_pair):
-    def hexlink(*args, timeout=60):
-        return subprocess.run([sys.executable, "-m", "hexlink", *args, "--instance", "48"], capture_output=True,
-                              text=True, timeout=timeout, cwd=ROOT)
+def test_hexlink_client_commands(tmp_path, start_pair, free_instance):
+    pair = start_pair(speedup=4.0)
 
-    with start_pair(instance=48, speedup=4.0):
+    def hexlink(*args, timeout=60, instance=pair.opts.instance):
+        return subprocess.run([sys.executable, "-m", "hexlink", *args, "--instance", str(instance)],
+                              capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+    with pair:
         time.sleep(1.0)                              # the pre-arm checks need a few frames
         assert "ACCEPTED" in hexlink("mode", "guided").stdout
         r = hexlink("arm")
@@ -238,7 +242,7 @@ def test_hexlink_client_commands(tmp_path, start_pair):
         r = hexlink("mode", "NOSUCH")
         assert r.returncode == 1 and "unknown mode" in r.stderr
         assert "ACCEPTED" in hexlink("land").stdout
-    r = subprocess.run([sys.executable, "-m", "hexlink", "arm", "--instance", "49", "--timeout", "1"],
+    r = subprocess.run([sys.executable, "-m", "hexlink", "arm", "--instance", str(free_instance()), "--timeout", "1"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 1 and "no vehicle heartbeat" in r.stderr
 
@@ -248,7 +252,7 @@ def test_qgroundcontrol_connect_sequence_gets_prompt_answers(tmp_path, start_pai
     """QGroundControl cannot run here (no display): replay what it sends on connect (client-requirements.md
     section 5) and check each answer it waits for."""
     m = mavutil.mavlink
-    with start_pair(instance=50, speedup=2.0) as run:
+    with start_pair(speedup=2.0) as run:
         v = Vehicle(gcs_udp(run.opts.instance))
         try:
             mav, sysid = v.conn.mav, v.target_system

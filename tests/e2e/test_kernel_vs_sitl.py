@@ -20,9 +20,9 @@ from sim.params import load_vehicle
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("controller, instance", [("smc", 158), ("pid", 159)])
-def test_the_kernel_flies_the_lockstep_sitl_trajectory_to_the_links_quantisation(fly_pair, controller, instance):
-    flight = fly_pair(instance=instance, clock="lockstep", rate=400, physics_substeps=2, controller=controller,
+@pytest.mark.parametrize("controller", ["smc", "pid"])
+def test_the_kernel_flies_the_lockstep_sitl_trajectory_to_the_links_quantisation(fly_pair, controller):
+    flight = fly_pair(clock="lockstep", rate=400, physics_substeps=2, controller=controller,
                       preset="default", reference="paper", duration=4.0, plant="rigid_body")
     states = flight.states
     spec = RunSpec(controller=controller, preset="default", fidelity="rigid_body", rate_hz=400, substeps=2,

@@ -1,7 +1,8 @@
 """Flying by hand over real MAVLink: MAVProxy's `rc` commands typed at its console, pymavlink's MANUAL_CONTROL (as
 QGroundControl's joystick sends it), the arming check with the throttle up, and the RC failsafe when the
 GCS-link fault relay drops the overrides. Lockstep at real time (the sticks are sent on the wall clock, as a
-ground station does). Instances 190-194; every wait bounded, in simulated time where it is the vehicle's."""
+ground station does). Instances: free ones, chosen by the fixtures; every wait bounded, in simulated time where
+it is the vehicle's."""
 
 from __future__ import annotations
 
@@ -58,14 +59,14 @@ def test_mavproxy_rc_commands_fly_a_climb_a_hover_and_a_landing(start_pair, grou
     """MAVProxy (over TCP) typed at: `rc 3 1300` and `arm throttle` in STABILIZE is refused ("Throttle too high");
     `rc 3 1000`, ALT_HOLD, armed; `rc 3 1800` climbs, `rc 3 1500` holds, `rc 3 1000` lands; DISARM_DELAY then
     disarms. A pymavlink ground station on UDP watches the altitude, the RC bit and RC_CHANNELS."""
-    start_pair(instance=190, speedup=1.0)
-    watch = ground_station(190)
+    n = start_pair(speedup=1.0).opts.instance
+    watch = ground_station(n)
     _ready(watch)
     assert watch.param_set("DISARM_DELAY", 2) == 2
     with tempfile.TemporaryDirectory(prefix="mavproxy-") as cwd:
-        con = Console(gcs_tcp(190), cwd)
+        con = Console(gcs_tcp(n), cwd)
         try:
-            con.expect(r"online system 191", 30)
+            con.expect(rf"online system {n + 1}", 30)
             con.send("rc 3 1300")
             con.retry("arm throttle", r"Arm: Throttle too high", 20)
             watch.wait(lambda v: v.latest.get("SYS_STATUS") and v.latest["SYS_STATUS"].onboard_control_sensors_health
@@ -117,8 +118,8 @@ def _fly_by_hand(v: Vehicle, climb, until, timeout: float, what: str) -> None:
 
 @pytest.mark.slow
 def test_manual_control_flies_stabilize_by_hand_and_refuses_to_arm_with_the_throttle_up(start_pair, ground_station):
-    start_pair(instance=191, speedup=1.0)
-    v = ground_station(191)
+    n = start_pair(speedup=1.0).opts.instance
+    v = ground_station(n)
     _ready(v)
     assert v.param_set("DISARM_DELAY", 2) == 2
     v.sticks_manual(z=300)
@@ -147,15 +148,15 @@ def test_manual_control_flies_stabilize_by_hand_and_refuses_to_arm_with_the_thro
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("fs_thr_enable, mode, instance", [(3, "LAND", 192), (1, "RTL", 193)])
-def test_rc_failsafe_when_the_relay_drops_the_overrides(start_pair, ground_station, fs_thr_enable, mode, instance):
+@pytest.mark.parametrize("fs_thr_enable, mode", [(3, "LAND"), (1, "RTL")])
+def test_rc_failsafe_when_the_relay_drops_the_overrides(start_pair, ground_station, fs_thr_enable, mode):
     """The GCS-link relay passes everything but, from 20 s of its wall clock on, RC_CHANNELS_OVERRIDE (id 70):
     the heartbeat goes on (no GCS failsafe) while the sticks stop. RC_FS_TIMEOUT later: the RC failsafe, its
     STATUSTEXT, the RC bit unhealthy in SYS_STATUS, the mode FS_THR_ENABLE asks for."""
     drop_from_s = 20.0
     started = time.monotonic()                   # no later than the relay's own clock starts
-    pair = start_pair(instance=instance, speedup=1.0, gcs_faults=f"blackout={drop_from_s:g}-600,only=70")
-    v = ground_station(instance)
+    pair = start_pair(speedup=1.0, gcs_faults=f"blackout={drop_from_s:g}-600,only=70")
+    v = ground_station(pair.opts.instance)
     _ready(v)
     assert v.param_set("FS_THR_ENABLE", fs_thr_enable) == fs_thr_enable
     assert v.param_set("RTL_ALT", 500) == 500

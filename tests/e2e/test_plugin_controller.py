@@ -1,6 +1,6 @@
 """End-to-end: a user's controller (``examples/my_controller.py``) loaded by the real flight-controller
 process, flown in lockstep and by a ground station through the autopilot, identical to the in-process run,
-and refused with a reason when it cannot be loaded. Instances 200-209; every wait bounded."""
+and refused with a reason when it cannot be loaded. Instances: free ones, chosen by the fixtures; every wait bounded."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ ENV = {"PYTHONPATH": str(ROOT)}
 
 
 def test_the_example_flies_to_5_m_in_lockstep_bit_for_bit_as_in_process(fly_pair):
-    flight = fly_pair(instance=200, controller=SPEC, reference="z=5", duration=5.0, env=ENV)
+    flight = fly_pair(controller=SPEC, reference="z=5", duration=5.0, env=ENV)
     ref = run(RunSpec(controller=SPEC, preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
                       duration_s=5.0, wire=True, reference=parse_reference("z=5"), record_every=1))
     states = flight.states
@@ -36,10 +36,10 @@ def test_the_example_flies_to_5_m_in_lockstep_bit_for_bit_as_in_process(fly_pair
 
 @pytest.mark.slow
 def test_a_ground_station_flies_the_plug_in_through_the_autopilot_and_hx_ctrl_stays(start_pair):
-    pair = start_pair(instance=201, controller=SPEC, speedup=5.0, env=ENV)
+    pair = start_pair(controller=SPEC, speedup=5.0, env=ENV)
     ready = [line for line in pair.children["fc"].lines if "ready:" in line]
     assert ready and SPEC in ready[0], ready
-    v = Vehicle(gcs_udp(201))
+    v = Vehicle(gcs_udp(pair.opts.instance))
     try:
         v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
         assert v.set_mode("GUIDED") == 0 and v.arm() == 0 and v.takeoff(5.0) == 0
@@ -58,7 +58,7 @@ def test_a_ground_station_flies_the_plug_in_through_the_autopilot_and_hx_ctrl_st
 
 def test_the_launcher_refuses_a_controller_it_cannot_import(start_pair):
     with pytest.raises(LaunchError, match="cannot import 'nosuch_pkg.ctrl'"):
-        start_pair(instance=202, controller="nosuch_pkg.ctrl:Controller")
+        start_pair(controller="nosuch_pkg.ctrl:Controller")
 
 
 @pytest.mark.parametrize("command, spec, why", [
@@ -67,8 +67,8 @@ def test_the_launcher_refuses_a_controller_it_cannot_import(start_pair):
     ("fc", "examples.my_controller:MAX_CLIMB_MPS", "'MAX_CLIMB_MPS' is a float, not a class"),
     ("sitl", "examples.my_controller", "--controller must be one of"),
 ])
-def test_the_command_line_refuses_with_a_reason_and_a_non_zero_exit(command, spec, why):
-    proc = run_cli([command, "--instance", "203", "--controller", spec], env={**os.environ, **ENV})
+def test_the_command_line_refuses_with_a_reason_and_a_non_zero_exit(command, spec, why, free_instance):
+    proc = run_cli([command, "--instance", str(free_instance()), "--controller", spec], env={**os.environ, **ENV})
     try:
         out, err = proc.communicate(timeout=60)
     finally:

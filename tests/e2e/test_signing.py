@@ -1,6 +1,6 @@
 """MAVLink 2 signing against the real pair: only signed commands are obeyed, telemetry reaches everyone, replays
 and stale timestamps are refused, MAVLink 1 cannot go around it, and the timestamps stay valid in lockstep at
-any speed-up. Instances 150-154; every wait bounded."""
+any speed-up. Instances: free ones, chosen by the fixtures; every wait bounded."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 
 from firmware_model.gcs.signing import signing_timestamp
 from hexlink.gcs.client import Vehicle
+from hexlink.link.endpoints import GCS_RELAY_PORT, Instance
 from tests.conftest import readline_within
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 
@@ -42,9 +43,9 @@ def _signed_packet(msg, timestamp: int, link_id: int, system: int = 251) -> byte
 def test_unsigned_commands_are_refused_while_signed_ones_fly(start_pair):
     """Two ground stations on one vehicle: the unsigned one gets telemetry and a DENIED for arming, with a
     STATUSTEXT saying why; the signed one (pymavlink's setup_signing) arms, takes off and lands it."""
-    start_pair(instance=150, speedup=4.0, signing_passphrase=PASS)
-    stranger = _ready(Vehicle(gcs_tcp(150)))
-    owner = _ready(Vehicle(gcs_udp(150), signing_passphrase=PASS))
+    n = start_pair(speedup=4.0, signing_passphrase=PASS).opts.instance
+    stranger = _ready(Vehicle(gcs_tcp(n)))
+    owner = _ready(Vehicle(gcs_udp(n), signing_passphrase=PASS))
     try:
         assert stranger.heartbeat is not None and "ATTITUDE" in stranger.latest       # telemetry for everyone
         assert stranger.command(ARM, 1) == m.MAV_RESULT_DENIED
@@ -68,13 +69,15 @@ def test_unsigned_commands_are_refused_while_signed_ones_fly(start_pair):
 def test_replays_stale_timestamps_forgeries_and_mavlink1_are_refused(start_pair, tmp_path):
     """Forged or replayed frames never arm the vehicle: the arm command sent again with the same signed bytes,
     a new stream with a timestamp two minutes old, a wrong key, and an unsigned MAVLink 1 frame."""
-    pair = start_pair(instance=151, speedup=2.0, signing_passphrase=PASS, log_dir=str(tmp_path / "logs"))
-    watcher = _ready(Vehicle(gcs_udp(151)))
-    tcp = socket.create_connection(("127.0.0.1", 5760 + 1510), timeout=5)
+    pair = start_pair(speedup=2.0, signing_passphrase=PASS, log_dir=str(tmp_path / "logs"))
+    n = pair.opts.instance
+    watcher = _ready(Vehicle(gcs_udp(n)))
+    tcp = socket.create_connection(Instance(n).gcs_tcp_addr, timeout=5)
     try:
         now = signing_timestamp()
-        disarm = m.MAVLink_command_long_message(152, 1, ARM, 0, 0, 0, 0, 0, 0, 0, 0)
-        arm = m.MAVLink_command_long_message(152, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        system = Instance(n).system_id
+        disarm = m.MAVLink_command_long_message(system, 1, ARM, 0, 0, 0, 0, 0, 0, 0, 0)
+        arm = m.MAVLink_command_long_message(system, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0)
         fresh = _signed_packet(disarm, now, link_id=7)
         tcp.sendall(fresh)                                       # valid: a disarm (already disarmed) is accepted
         tcp.sendall(fresh)                                       # the same bytes again: a replay
@@ -99,8 +102,8 @@ def test_signed_timestamps_stay_valid_in_lockstep_as_fast_as_possible(start_pair
     """Simulated time runs several times the wall clock; the signing timestamps follow the wall clock, so a
     signed ground station keeps accepting the vehicle's frames and the vehicle keeps obeying it a simulated
     minute later."""
-    start_pair(instance=152, speedup=0.0, signing_passphrase=PASS)
-    owner = _ready(Vehicle(gcs_udp(152), signing_passphrase=PASS))
+    n = start_pair(speedup=0.0, signing_passphrase=PASS).opts.instance
+    owner = _ready(Vehicle(gcs_udp(n), signing_passphrase=PASS))
     try:
         first = owner.latest["GLOBAL_POSITION_INT"].time_boot_ms
         owner.wait(lambda v: v.latest["GLOBAL_POSITION_INT"].time_boot_ms - first > 60_000, 40,
@@ -116,8 +119,8 @@ def test_signed_timestamps_stay_valid_in_lockstep_as_fast_as_possible(start_pair
 @pytest.mark.slow
 def test_mavproxy_signing_setup_drives_a_flight(start_pair):
     """MAVProxy's own `signing setup PASSPHRASE`, typed at its console, then a whole flight (tools/fly_mavproxy.py)."""
-    start_pair(instance=153, speedup=2.0, signing_passphrase=PASS)
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fly_mavproxy.py"), "--master", gcs_udp(153),
+    n = start_pair(speedup=2.0, signing_passphrase=PASS).opts.instance
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fly_mavproxy.py"), "--master", gcs_udp(n),
                            "--signing-passphrase", PASS, "--alt", "3"], capture_output=True, text=True, timeout=150,
                           cwd=ROOT)
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -125,10 +128,11 @@ def test_mavproxy_signing_setup_drives_a_flight(start_pair):
     assert seen["relative_alt_mm"] >= 2800 and seen["disarmed"]
 
 
-def test_an_open_ground_station_link_without_signing_is_warned_about():
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", "154", "--gcs",
-                             "udpin:0.0.0.0:17554"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT)
+def test_an_open_ground_station_link_without_signing_is_warned_about(free_instance):
+    open_port = Instance(free_instance()).port(GCS_RELAY_PORT)      # the instance's, free: no relay here
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", str(free_instance()), "--gcs",
+                             f"udpin:0.0.0.0:{open_port}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT)
     try:
         end = time.monotonic() + 30
         line = ""
@@ -138,13 +142,14 @@ def test_an_open_ground_station_link_without_signing_is_warned_about():
         proc.terminate()
         _, err = proc.communicate(timeout=15)
     assert "fc ready" in line and "signing off" in line
-    assert "udpin:0.0.0.0:17554 is open beyond this machine without signing" in err
+    assert f"udpin:0.0.0.0:{open_port} is open beyond this machine without signing" in err
 
 
 FIRST_CONNECTION = """
 import hashlib, json, socket, sys, threading, time
 from pymavlink.dialects.v20 import ardupilotmega as m
 from hexlink.gcs.client import Vehicle
+from hexlink.link.endpoints import GCS_RELAY_PORT, Instance
 port, key = int(sys.argv[1]), hashlib.sha256(sys.argv[2].encode()).digest()
 vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 vehicle.bind(("127.0.0.1", 0))
@@ -176,7 +181,7 @@ def test_a_signing_ground_station_verifies_and_signs_even_as_the_first_connectio
     to MAVLink 2 on its first MAVLink 2 frame by replacing its MAVLink object, which dropped the key: every frame
     was then taken unchecked and sent unsigned (the lockstep test above failed whenever it ran first in its
     process)."""
-    port = 14550 + 10 * free_instance()
+    port = Instance(free_instance()).gcs_udp_addr[1]
     r = subprocess.run([sys.executable, "-c", FIRST_CONNECTION, str(port), PASS], capture_output=True, text=True,
                        timeout=60, cwd=ROOT)
     assert r.returncode == 0, r.stderr

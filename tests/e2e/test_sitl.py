@@ -45,7 +45,7 @@ def _inprocess(controller: str, reference: str, seconds: float, **kw):
 
 @pytest.mark.parametrize("controller", ["smc", "pid"])
 def test_sitl_step_matches_inprocess_bit_for_bit(fly_pair, controller):
-    flight = fly_pair(instance=20 if controller == "smc" else 21, controller=controller, reference="z=5", duration=4.0)
+    flight = fly_pair(controller=controller, reference="z=5", duration=4.0)
     ref = _inprocess(controller, "z=5", 4.0)
     states = flight.states
     assert states.shape == (3201, 13)
@@ -60,21 +60,21 @@ def test_sitl_step_matches_inprocess_bit_for_bit(fly_pair, controller):
 
 def test_lockstep_is_deterministic_across_runs_and_speedups(tmp_path, fly_pair):
     kw = dict(reference="z=5", duration=1.5, noise=True, seed=7, paper_disturbance="loss", disturbance_time=0.5)
-    fast = fly_pair(instance=22, log_dir=str(tmp_path / "a"), speedup=0.0, **kw)
-    paced = fly_pair(instance=22, log_dir=str(tmp_path / "b"), speedup=3.0, **kw)
-    again = fly_pair(instance=23, log_dir=str(tmp_path / "c"), speedup=0.0, **kw)
+    fast = fly_pair(log_dir=str(tmp_path / "a"), speedup=0.0, **kw)
+    paced = fly_pair(log_dir=str(tmp_path / "b"), speedup=3.0, **kw)
+    again = fly_pair(log_dir=str(tmp_path / "c"), speedup=0.0, **kw)
     blobs = [(f.log_dir / "sim_states.f64").read_bytes() for f in (fast, paced, again)]
     assert len(blobs[0]) == 1201 * 13 * 8
     assert blobs[0] == blobs[1] == blobs[2]
     # paced at 3x: 1.5 s simulated takes at least ~0.5 s of wall clock inside the simulator's loop
     assert paced.summary["sim"]["wall_time_s"] >= 0.45
-    other_seed = fly_pair(instance=22, log_dir=str(tmp_path / "d"), speedup=0.0, **{**kw, "seed": 8})
+    other_seed = fly_pair(log_dir=str(tmp_path / "d"), speedup=0.0, **{**kw, "seed": 8})
     assert (other_seed.log_dir / "sim_states.f64").read_bytes() != blobs[0]
 
 
 @pytest.mark.slow
 def test_realtime_flight_reaches_the_reference(fly_pair):
-    flight = fly_pair(instance=24, reference="z=5", duration=10.0, clock="realtime", speedup=1.0)
+    flight = fly_pair(reference="z=5", duration=10.0, clock="realtime", speedup=1.0)
     s = flight.summary
     assert s["sim"]["clock"] == "realtime" and s["fc"]["clock"] == "realtime"
     z = flight.states[:, 3]

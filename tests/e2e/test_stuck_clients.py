@@ -1,7 +1,7 @@
 """Resource bounds: a ground station that stops reading (a TCP client with a full receive window) or that
 vanished (a UDP peer whose socket is gone) never blocks or slows the realtime control loop (compared with the
 same flight flown alone at the same time); the vehicle's outgoing backlog to it stays bounded and is counted as
-dropped. Instances 173-174; every wait bounded."""
+dropped. Instances: free ones, chosen by the fixtures; every wait bounded."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m
 
+from hexlink.link.endpoints import GCS_RELAY_PORT, Instance
 from hexlink.link.wire import Codec
 from tests.e2e.conftest import gcs_tcp
 
@@ -33,12 +34,13 @@ def _loop(flight) -> dict:
 
 
 @pytest.mark.slow
-def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start_pair):
+def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start_pair, free_instance):
     # The same flight alone, at the same time: both see the same load from the rest of the machine.
-    baseline = start_pair(instance=173, **FLIGHT)
-    udp_port = 16000 + 10 * 174
-    tcp_addr = gcs_tcp(174).removeprefix("tcp:").split(":")
-    pair = start_pair(instance=174, gcs=(f"udpin:127.0.0.1:{udp_port}",),
+    baseline = start_pair(**FLIGHT)
+    n = free_instance()
+    udp_port = Instance(n).port(GCS_RELAY_PORT)           # the instance's, free: its ground-station link has no relay
+    tcp_addr = gcs_tcp(n).removeprefix("tcp:").split(":")
+    pair = start_pair(instance=n, gcs=(f"udpin:127.0.0.1:{udp_port}",),
                       **FLIGHT)
     codec = Codec(255, 190)
     stuck = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
