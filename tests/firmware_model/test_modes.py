@@ -30,7 +30,7 @@ from firmware_model.modes import MODE_NAMES, REGISTRY, FlightMode, ModeHost, mod
 from firmware_model.modes.stabilize import Stabilize
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
-from hexlink import client
+from hexlink.gcs import client
 from hexlink.link.airframe import Home
 from hexlink.link.state import ZERO_FRAME
 from hexlink.link.wire import Codec
