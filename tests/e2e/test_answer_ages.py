@@ -2,7 +2,7 @@
 wire codec) answers some frames first with a stale answer (an older frame's time) or a future one (a newer time),
 at full throttle, then with the right one. The simulator counts them (late_answers, future_answers), applies
 none, and the right answer completes the tick: the trajectory is bit for bit that of a clean flight.
-Instances 231-232."""
+Instances: claimed free ones."""
 
 from __future__ import annotations
 
@@ -95,9 +95,10 @@ def _fly(tmp: Path, instance: int, wrong: bool) -> tuple[np.ndarray, dict, tuple
     return load_states(tmp / "sim_states.f64"), json.loads((tmp / "sim_summary.json").read_text()), (stale, future)
 
 
-def test_stale_and_future_answers_are_counted_never_applied_and_the_right_one_completes_the_tick(tmp_path):
-    clean_states, clean, _ = _fly(tmp_path / "clean", 231, wrong=False)
-    states, s, (stale, future) = _fly(tmp_path / "wrong", 232, wrong=True)
+def test_stale_and_future_answers_are_counted_never_applied_and_the_right_one_completes_the_tick(tmp_path,
+                                                                                                   free_instance):
+    clean_states, clean, _ = _fly(tmp_path / "clean", free_instance(), wrong=False)
+    states, s, (stale, future) = _fly(tmp_path / "wrong", free_instance(), wrong=True)
     assert clean_states[-1, 3] > 0.1                          # it climbed: the right PWMs were applied
     np.testing.assert_array_equal(states, clean_states)       # and only they
     assert stale > 50 and future > 50

@@ -23,7 +23,7 @@ def test_a_small_pack_runs_low_in_a_hover_and_the_failsafe_lands_and_disarms(sta
     parm = tmp_path / "battery.parm"
     parm.write_text("".join(f"{name} {value}\n" for name, value in SMALL_PACK.items()))
     pair = start_pair(speedup=2.0, vehicle_set=("battery.capacity_mah=100",), params=str(parm))
-    v = ground_station(195)
+    v = ground_station(pair.opts.instance)
     v.wait(lambda v: v.prearm_ok and "BATTERY_STATUS" in v.latest, 20, "pre-arm ok and a BATTERY_STATUS")
     ss, bs = v.latest["SYS_STATUS"], v.latest["BATTERY_STATUS"]
     battery = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY

@@ -11,7 +11,7 @@ pytestmark = pytest.mark.slow
 
 def test_absurd_gains_set_by_a_ground_station_end_in_crash_disarming(start_pair, ground_station):
     pair = start_pair(speedup=2.0)
-    v = ground_station(189)
+    v = ground_station(pair.opts.instance)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
     assert v.set_mode("GUIDED") == 0 and v.arm() == 0 and v.takeoff(5) == 0
     v.wait(lambda v: v.altitude_m > 4.8, 30, "5 m")
@@ -32,7 +32,7 @@ def test_a_motor_whose_signal_is_lost_tips_the_pid_over_and_the_crash_check_disa
     failure = tmp_path / "motor.toml"
     failure.write_text("motors = [{t_start_s = 14.0, motor = 1}]\n")
     pair = start_pair(speedup=2.0, controller="pid", disturbances=str(failure))
-    v = ground_station(157)
+    v = ground_station(pair.opts.instance)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
     assert v.set_mode("GUIDED") == 0 and v.arm() == 0 and v.takeoff(5) == 0
     v.wait(lambda v: v.altitude_m > 4.5, 30, "5 m")

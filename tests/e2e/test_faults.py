@@ -36,7 +36,7 @@ def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_p
     assert a.summary["sim"]["dropped_frames"] > 10 and a.summary["sim"]["resends"] <= 1   # frame 0 waits for the link
     assert abs(a.states[-1, 3] - 5.0) < 1.5
     clean = fly_pair(reference="z=5", duration=1.5, log_dir=str(tmp_path / "clean"))
-    resent = run(61, 3, "d", 3)
+    resent = run(3, "d", 3)
     assert resent.summary["sim"]["resends"] > 10 and resent.summary["sim"]["dropped_frames"] == 0
     assert blob(resent) == blob(clean)
 
@@ -53,8 +53,8 @@ def _take_off(v: Vehicle, alt: float = 5.0, timeout: float = 20.0) -> None:
 
 @pytest.mark.slow
 def test_gcs_heartbeat_loss_lands_the_vehicle(start_pair, ground_station):
-    start_pair(speedup=2.0)
-    v = _ready(ground_station(62))
+    pair = start_pair(speedup=2.0)
+    v = _ready(ground_station(pair.opts.instance))
     assert v.param_set("FS_GCS_TIMEOUT", 2) == 2
     _take_off(v)
     v.pump(1.0)

@@ -54,7 +54,7 @@ def _hexlink(*args: str, instance: int) -> subprocess.CompletedProcess:
 
 def test_a_gain_beyond_the_limit_warns_on_write_and_before_arming_and_arming_succeeds(start_pair, ground_station):
     n = start_pair(speedup=2.0).opts.instance
-    v = ground_station(82)
+    v = ground_station(n)
     got = _collect_statustexts(v)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
     system = v.target_system
@@ -96,8 +96,8 @@ def test_a_gain_beyond_the_limit_warns_on_write_and_before_arming_and_arming_suc
 
 
 def test_the_paper_gains_warn_before_arming_at_400hz(start_pair, ground_station):
-    start_pair(speedup=2.0, preset="paper")
-    v = ground_station(83)
+    pair = start_pair(speedup=2.0, preset="paper")
+    v = ground_station(pair.opts.instance)
     got = _collect_statustexts(v)
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 20, "pre-arm ok")
     assert v.arm() == m.MAV_RESULT_ACCEPTED and v.armed

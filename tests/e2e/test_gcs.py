@@ -16,6 +16,7 @@ import pytest
 from pymavlink import mavutil
 
 from hexlink.gcs.client import Vehicle
+from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 
@@ -141,7 +142,7 @@ def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair)
             for bad in (math.nan, math.inf, 1e9, -1.0):
                 assert a.param_set("SMC_Z_LAMBDA", bad) == 2.25, bad          # refused: the old value echoed
             assert "refused" in a.statustexts[-1].lower()
-            assert a.param_set("SYSID_THISMAV", 9) == 45                        # read-only
+            assert a.param_set("SYSID_THISMAV", 9) == run.opts.instance + 1    # read-only
             assert a.param_set("LAND_SPEED", 70) == 70
         finally:
             a.close()
@@ -174,7 +175,7 @@ def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
     parm.write_text("SMC_Z_LAMBDA 1.75\nLAND_SPEED 60\n")
     with start_pair(speedup=2.0) as run:
         seen = _tool("fly_mavproxy.py", "--master", gcs_udp(run.opts.instance), "--param-file", str(parm))
-    assert seen["online_system"] == 46 and seen["parameters"] > 50
+    assert seen["online_system"] == run.opts.instance + 1 and seen["parameters"] > 50
     assert 4800 <= seen["relative_alt_mm"] <= 5500
     assert seen["params_shown"] == {"SMC_Z_LAMBDA": 1.75, "LAND_SPEED": 60.0}
     assert seen["disarmed"]
@@ -184,8 +185,8 @@ def test_mavproxy_flies_it_and_reads_our_parm_file(tmp_path, start_pair):
 def test_mavsdk_arm_takeoff_land(start_pair):
     """MAVSDK-Python (tools/fly_mavsdk.py): arm, takeoff to 5 m, land, on the ground and disarmed."""
     pytest.importorskip("mavsdk.asyncio")
-    with start_pair(speedup=2.0):
-        seen = _tool("fly_mavsdk.py", "--connect", "udpin://127.0.0.1:15010")
+    with start_pair(speedup=2.0) as run:
+        seen = _tool("fly_mavsdk.py", "--connect", f"udpin://127.0.0.1:{Instance(run.opts.instance).gcs_udp_addr[1]}")
     assert seen["armed"] and seen["in_air"] and 4.8 < seen["altitude_m"] < 5.6
     assert seen["mode_flying"] == "OFFBOARD"                    # MAVSDK's name for ArduCopter's GUIDED
     assert seen["landed_state"] == "ON_GROUND"
@@ -196,7 +197,8 @@ def test_plain_pymavlink_script_flies_it(start_pair):
     """The raw pymavlink script (tools/fly_pymavlink.py), written as a user would, with no hexlink imports."""
     with start_pair(speedup=4.0) as run:
         seen = _tool("fly_pymavlink.py", "--connect", gcs_udp(run.opts.instance), "--hold", "1")
-    assert seen["system"] == 52 and abs(seen["hold_altitude_m"] - 5.0) < 0.2 and seen["max_altitude_m"] < 5.5
+    assert seen["system"] == run.opts.instance + 1
+    assert abs(seen["hold_altitude_m"] - 5.0) < 0.2 and seen["max_altitude_m"] < 5.5
     assert seen["modes_seen"][-2:] == [4, 9] and seen["final_altitude_m"] < 0.1
     assert "Land complete: disarming" in seen["messages"]
 
@@ -226,6 +228,9 @@ def test_hexlink_client_commands(tmp_path, start_pair, free_instance):
 
     with pair:
         time.sleep(1.0)                              # the pre-arm checks need a few frames
+        # Armed on the ground the vehicle disarms itself after DISARM_DELAY (10 s of its time: 2.5 s at x4, less
+        # than two of these commands take to start on a loaded machine): off, so the commands are what is tested.
+        assert hexlink("param", "set", "DISARM_DELAY", "0").stdout.strip() == "DISARM_DELAY 0"
         assert "ACCEPTED" in hexlink("mode", "guided").stdout
         r = hexlink("arm")
         assert r.returncode == 0 and "arm: ACCEPTED" in r.stdout

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -161,8 +162,19 @@ def test_a_flood_of_10000_datagrams_a_second_for_10_s_is_survived_in_bounded_mem
     pids = {k: pair.children[k].proc.pid for k in ("sim", "fc")}
     before = {k: rss_kib(p) for k, p in pids.items()}
     sprayer = _sprayer(n, rate=10_000, seconds=10.0, udp_gcs=udp_gcs)
+    # The peak while the flood lasts, sampled: on a loaded machine the sprayer may outlast the flight.
+    after, samples = dict(before), 0
+    deadline = time.monotonic() + 60
+    while sprayer.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.25)
+        try:
+            now = {k: rss_kib(p) for k, p in pids.items()}
+        except (OSError, RuntimeError):      # a process that finished its flight has no memory left to read
+            break
+        after = {k: max(after[k], now[k]) for k in pids}
+        samples += 1
     sent = _sprayed(sprayer, timeout=60)
-    after = {k: rss_kib(p) for k, p in pids.items()}
+    assert samples >= 8, samples                  # two seconds of the flood at least, read while it lasted
     pair.children["sim"].proc.wait(timeout=60)
     pair.stop()
     flight = pair.flight()

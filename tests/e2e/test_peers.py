@@ -45,8 +45,9 @@ def _pair(process, instance: int, clock: str, log_dir: Path, **sim_extra: str):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clock, instance", [("lockstep", 160), ("realtime", 161)])
-def test_a_killed_simulator_is_reported_failsafed_and_a_new_one_resynchronises(process, tmp_path, clock, instance):
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_killed_simulator_is_reported_failsafed_and_a_new_one_resynchronises(process, tmp_path, clock, free_instance):
+    instance = free_instance()
     fc, sim = _pair(process, instance, clock, tmp_path)
     v = Vehicle(gcs_udp(instance))
     try:
@@ -79,10 +80,11 @@ def test_a_killed_simulator_is_reported_failsafed_and_a_new_one_resynchronises(p
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clock, instance", [("lockstep", 162), ("realtime", 163)])
-def test_a_killed_controller_stops_the_motors_and_the_vehicle_falls(process, tmp_path, clock, instance):
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_killed_controller_stops_the_motors_and_the_vehicle_falls(process, tmp_path, clock, free_instance):
     """Without its controller the simulator's ESCs stop the motors after --pwm-timeout; the vehicle falls to
     the ground as physics says; the simulator gives up after --peer-timeout with its logs whole."""
+    instance = free_instance()
     fc, sim = _pair(process, instance, clock, tmp_path, **{"--peer-timeout": "4"})
     v = Vehicle(gcs_udp(instance))
     try:
@@ -104,7 +106,7 @@ def test_a_killed_controller_stops_the_motors_and_the_vehicle_falls(process, tmp
 @pytest.mark.slow
 def test_the_launcher_names_a_controller_killed_mid_flight_and_flushes_the_logs(tmp_path):
     log_dir = tmp_path / "logs"
-    proc = run_cli(["sitl", "--instance", "164", "--reference", "z=3", "--quiet", "--log-dir", str(log_dir)])
+    proc = run_cli(["sitl", "--instance", "auto", "--reference", "z=3", "--quiet", "--log-dir", str(log_dir)])
     try:
         line = read_until(proc, "ready", 30).splitlines()[-1]
         fc_pid = int(line.split("fc ")[-1].split(";")[0].split()[0])
@@ -126,10 +128,11 @@ def test_the_launcher_names_a_controller_killed_mid_flight_and_flushes_the_logs(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clock, victim, instance", [("lockstep", "sim", 165), ("lockstep", "fc", 166),
-                                                     ("realtime", "sim", 167), ("realtime", "fc", 168)])
+@pytest.mark.parametrize("clock, victim", [("lockstep", "sim"), ("lockstep", "fc"), ("realtime", "sim"),
+                                           ("realtime", "fc")])
 def test_a_process_frozen_for_2_s_recovers_without_a_crash_a_reset_or_a_runaway(process, tmp_path, clock, victim,
-                                                                                 instance):
+                                                                                 free_instance):
+    instance = free_instance()
     fc, sim = _pair(process, instance, clock, tmp_path)
     v = Vehicle(gcs_udp(instance))
     try:
@@ -171,19 +174,19 @@ def test_a_process_frozen_for_2_s_recovers_without_a_crash_a_reset_or_a_runaway(
 
 @pytest.mark.slow
 def test_a_ground_station_killed_and_restarted_within_fs_gcs_timeout_is_harmless(start_pair):
-    start_pair(instance=169, speedup=1.0)
-    owner = Vehicle(gcs_udp(169))
+    n = start_pair(speedup=1.0).opts.instance
+    owner = Vehicle(gcs_udp(n))
     try:
         _airborne(owner)
     finally:
         owner.close()
     code = ("from hexlink.gcs.client import Vehicle; import time; "
-            f"v = Vehicle('{gcs_udp(169)}'); v.pump(30)")
+            f"v = Vehicle('{gcs_udp(n)}'); v.pump(30)")
     gcs = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT)
     time.sleep(3.0)
     gcs.kill()                                                 # the ground station dies mid-flight ...
     gcs.wait(10)
-    back = Vehicle(gcs_udp(169))                               # ... and is back within FS_GCS_TIMEOUT (5 s)
+    back = Vehicle(gcs_udp(n))                                 # ... and is back within FS_GCS_TIMEOUT (5 s)
     try:
         back.pump(6.0)
         assert back.mode == "GUIDED" and back.armed               # no failsafe: it came back in time
@@ -195,10 +198,11 @@ def test_a_ground_station_killed_and_restarted_within_fs_gcs_timeout_is_harmless
 
 
 @pytest.mark.slow
-def test_a_short_run_then_a_new_simulator_after_a_silence_is_a_reset_not_a_late_frame(process, tmp_path):
+def test_a_short_run_then_a_new_simulator_after_a_silence_is_a_reset_not_a_late_frame(process, tmp_path,
+                                                                                        free_instance):
     """A simulator that ran for less than the 1 s a late copy may lag, then a new one after the peer's release
     (2 s of silence), from the same port: its frames start at 0 again and must be answered, as a reset."""
-    instance = 179
+    instance = free_instance()
     fc = process("fc", "--instance", str(instance), "--log-dir", str(tmp_path))
     assert fc.wait_for("fc ready", 30), fc.last_error()
     for run in range(2):

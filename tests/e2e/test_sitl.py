@@ -1,6 +1,6 @@
 """End-to-end: the real simulator and flight-controller processes on real UDP sockets on 127.0.0.1.
 
-Every wait is bounded. Instances 20-39 and 172 keep these flights off the default ports (instance 0).
+Every wait is bounded. Every flight takes a free instance (claimed), off the default ports (instance 0).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from hexlink.bench.lockstep import bench_lockstep
 from hexlink.bench.realtime import bench_realtime
 from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
 from hexlink.flight.closed_loop import RunSpec, run
+from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
 from hexlink.link.wire import FC_COMPONENT_ID, Codec, FrameAssembler, encode_sensor_frame, encode_servo_output
 from hexlink.sitl.launcher import fly
@@ -97,8 +98,7 @@ def test_realtime_flight_reaches_the_reference(fly_pair):
 
 @pytest.mark.parametrize("victim", ["sim", "fc"])
 def test_killing_either_process_makes_the_launcher_exit_nonzero_naming_it(tmp_path, victim):
-    instance = 25 if victim == "sim" else 26
-    proc = run_cli(["sitl", "--reference", "z=5", "--instance", str(instance), "--quiet"], start_new_session=True)
+    proc = run_cli(["sitl", "--reference", "z=5", "--instance", "auto", "--quiet"], start_new_session=True)
     try:
         out = read_until(proc, "ready", 60)
         assert "ready" in out, out + proc.stderr.read()
@@ -117,10 +117,10 @@ def test_killing_either_process_makes_the_launcher_exit_nonzero_naming_it(tmp_pa
         os.kill(other, 0)
 
 
-@pytest.mark.parametrize("signum, instance", [(signal.SIGTERM, 27), (signal.SIGINT, 172)], ids=["SIGTERM", "SIGINT"])
-def test_a_stop_signal_stops_the_pair_cleanly_with_every_log_and_summary_complete(tmp_path, signum, instance):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_stop_signal_stops_the_pair_cleanly_with_every_log_and_summary_complete(tmp_path, signum):
     log_dir = tmp_path / "logs"
-    proc = run_cli(["sitl", "--reference", "z=5", "--instance", str(instance), "--quiet", "--log-dir", str(log_dir)])
+    proc = run_cli(["sitl", "--reference", "z=5", "--instance", "auto", "--quiet", "--log-dir", str(log_dir)])
     try:
         assert "ready" in read_until(proc, "ready", 60)
         time.sleep(1.0)
@@ -144,31 +144,35 @@ def test_a_stop_signal_stops_the_pair_cleanly_with_every_log_and_summary_complet
     assert dump.stdout.count("SERVO_OUTPUT_RAW") == ticks
 
 
-def test_a_process_alone_says_why_it_fails(tmp_path):
-    lonely = subprocess.run([sys.executable, "-m", "sim", "--instance", "28", "--link-timeout", "0.5"],
+def test_a_process_alone_says_why_it_fails(tmp_path, free_instance):
+    n = free_instance()
+    lonely = subprocess.run([sys.executable, "-m", "sim", "--instance", str(n), "--link-timeout", "0.5"],
                             capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert lonely.returncode == 3
     assert "no answer from the flight controller" in lonely.stderr
-    bad = subprocess.run([sys.executable, "-m", "firmware_model", "--instance", "28", "--reference", "z=nan"],
+    bad = subprocess.run([sys.executable, "-m", "firmware_model", "--instance", str(n), "--reference", "z=nan"],
                          capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert bad.returncode == 2 and "must be finite" in bad.stderr
+    held = free_instance()
+    port = Instance(held).fc_sim_addr[1]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
-        taken.bind(("127.0.0.1", 9002 + 290))
-        busy = subprocess.run([sys.executable, "-m", "firmware_model", "--instance", "29"],
+        taken.bind(("127.0.0.1", port))
+        busy = subprocess.run([sys.executable, "-m", "firmware_model", "--instance", str(held)],
                               capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert busy.returncode == 2 and "cannot bind 127.0.0.1:9292" in busy.stderr and "--instance" in busy.stderr
+    assert busy.returncode == 2 and f"cannot bind 127.0.0.1:{port}" in busy.stderr and "--instance" in busy.stderr
 
 
 def test_launcher_reports_a_process_that_cannot_start():
     with pytest.raises(LaunchError, match="flight controller .* exited with code 2: .*must be finite"):
-        fly(PairOptions.of(instance=30, reference="z=inf", duration=1.0), timeout_s=60)
+        fly(PairOptions.of(instance=None, reference="z=inf", duration=1.0), timeout_s=60)
 
 
 # --- the handshake rules, played against the real flight controller -----------------------------------
 
-def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_time(tmp_path):
+def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_time(tmp_path, free_instance):
     log_dir = tmp_path / "fc"
-    fc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", "31", "--reference", "z=5",
+    inst = Instance(free_instance())
+    fc = subprocess.Popen([sys.executable, "-m", "firmware_model", "--instance", str(inst.number), "--reference", "z=5",
                            "--log-dir", str(log_dir), "--gcs", "none"], stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True, cwd=ROOT)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -176,8 +180,8 @@ def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_ti
         assert "fc ready" in read_until(fc, "fc ready", 60)
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(5.0)
-        sim = Codec(32, 25)               # instance 31 = system 32
-        fc_addr = ("127.0.0.1", 9002 + 310)
+        sim = Codec(inst.system_id, 25)
+        fc_addr = inst.fc_sim_addr
         answers = Codec(99, 1)
 
         def exchange(t_us: int) -> tuple[bytes, object]:
@@ -218,17 +222,18 @@ def test_fc_answers_duplicates_from_cache_counts_gaps_and_resets_on_backwards_ti
     assert s["frames_missed"] >= 2 and s["foreign_messages"] == 3 and s["late_frames"] == 1
 
 
-def test_sim_accepts_hil_actuator_controls_and_holds_on_silence(tmp_path):
+def test_sim_accepts_hil_actuator_controls_and_holds_on_silence(tmp_path, free_instance):
     """Play the flight controller with PX4-style HIL_ACTUATOR_CONTROLS: full thrust for 20 ticks."""
     log_dir = tmp_path / "sim"
+    inst = Instance(free_instance())
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 9002 + 320))
+    sock.bind(inst.fc_sim_addr)
     sock.settimeout(10.0)
-    sim = subprocess.Popen([sys.executable, "-m", "sim", "--instance", "32", "--speedup", "0", "--duration", "0.05",
-                            "--log-dir", str(log_dir), "--answer-timeout", "0.05"], stdout=subprocess.PIPE,
+    sim = subprocess.Popen([sys.executable, "-m", "sim", "--instance", str(inst.number), "--speedup", "0", "--duration",
+                            "0.05", "--log-dir", str(log_dir), "--answer-timeout", "0.05"], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        me = Codec(33, 1)
+        me = Codec(inst.system_id, 1)
         asm = FrameAssembler()
         for _ in range(20):
             data, addr = sock.recvfrom(65535)
@@ -247,24 +252,26 @@ def test_sim_accepts_hil_actuator_controls_and_holds_on_silence(tmp_path):
     assert states[-1, 6] > 0.05           # full thrust: climbing (vz up, NWU)
 
 
-def test_sim_resends_then_holds_and_counts_a_dropped_frame(tmp_path):
+def test_sim_resends_then_holds_and_counts_a_dropped_frame(tmp_path, free_instance):
     """Answer the first frame, ignore one frame (every resend of it too), then answer again."""
     log_dir = tmp_path / "sim"
+    inst = Instance(free_instance())
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 9002 + 330))
-    sock.settimeout(2.0)
-    sim = subprocess.Popen([sys.executable, "-m", "sim", "--instance", "33", "--speedup", "0", "--duration",
+    sock.bind(inst.fc_sim_addr)
+    sock.settimeout(0.2)
+    sim = subprocess.Popen([sys.executable, "-m", "sim", "--instance", str(inst.number), "--speedup", "0", "--duration",
                             "0.0075", "--log-dir", str(log_dir), "--answer-timeout", "0.05", "--retries", "2"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        me = Codec(34, 1)
+        me = Codec(inst.system_id, 1)
         asm = FrameAssembler()
         seen = []
-        while sim.poll() is None and len(seen) < 10:
+        deadline = time.monotonic() + 30          # a loaded machine may take seconds to start the simulator
+        while sim.poll() is None and len(seen) < 10 and time.monotonic() < deadline:
             try:
                 data, addr = sock.recvfrom(65535)
             except TimeoutError:
-                break
+                continue
             frames, _ = asm.feed(me.parse(data))
             for f in frames:
                 seen.append(f.t_us)
@@ -282,8 +289,9 @@ def test_sim_resends_then_holds_and_counts_a_dropped_frame(tmp_path):
 
 # --- instances side by side --------------------------------------------------------------------------------
 
-def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair):
-    gcs = {n: mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + 10 * n}", source_system=250) for n in (34, 35)}
+def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair, free_instance):
+    a, b = free_instance(), free_instance()
+    gcs = {n: mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + 10 * n}", source_system=250) for n in (a, b)}
     results: dict[int, object] = {}
     errors: list[BaseException] = []
 
@@ -294,8 +302,8 @@ def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair):
         except BaseException as exc:   # reported below
             errors.append(exc)
 
-    threads = [threading.Thread(target=go, args=(34, "smc", "z=5")),
-               threading.Thread(target=go, args=(35, "pid", "z=3"))]
+    threads = [threading.Thread(target=go, args=(a, "smc", "z=5")),
+               threading.Thread(target=go, args=(b, "pid", "z=3"))]
     for t in threads:
         t.start()
     heartbeats: dict[int, int] = {}
@@ -310,8 +318,8 @@ def test_two_instances_side_by_side_do_not_disturb_each_other(fly_pair):
     for conn in gcs.values():
         conn.close()
     assert not errors, errors
-    assert heartbeats == {34: 35, 35: 36}                   # system id = instance + 1, each on its own port
-    for n, controller, reference in ((34, "smc", "z=5"), (35, "pid", "z=3")):
+    assert heartbeats == {a: a + 1, b: b + 1}               # system id = instance + 1, each on its own port
+    for n, controller, reference in ((a, "smc", "z=5"), (b, "pid", "z=3")):
         flight = results[n]
         solo = _inprocess(controller, reference, 3.0)
         np.testing.assert_array_equal(flight.states[:, 3], solo.y[:, 0])
@@ -336,9 +344,9 @@ def test_bench_lockstep_runs_and_reports_ratios():
         assert text in out, out
 
 
-def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own():
+def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own(free_instance):
     """A smoke run (figures printed, never asserted): the table, then the loop-only profile of each process."""
-    out = bench_realtime(seconds=2.0, profile=True, instance=68, controller="pid")
+    out = bench_realtime(seconds=2.0, profile=True, instance=free_instance(), controller="pid")
     for text in ("the pair (pid step to 5 m", "controller period error p99 [ms]", "targets:", " simulator:",
                  " flight controller:", "by part (us per tick)", "ground-station side", "physics"):
         assert text in out, out

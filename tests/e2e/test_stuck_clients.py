@@ -55,8 +55,9 @@ def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start
             except ConnectionRefusedError:
                 assert time.monotonic() < deadline, "the TCP ground-station port never opened"
                 time.sleep(0.1)
-        stuck.sendall(_heartbeat_and_streams(codec, 175) + _parameter_lists(codec, 175, 100))
-        gone.sendto(_heartbeat_and_streams(codec, 175), ("127.0.0.1", udp_port))
+        sysid = n + 1                                                # the vehicle's SYSID_THISMAV: instance + 1
+        stuck.sendall(_heartbeat_and_streams(codec, sysid) + _parameter_lists(codec, sysid, 100))
+        gone.sendto(_heartbeat_and_streams(codec, sysid), ("127.0.0.1", udp_port))
         gone.close()                                                 # it vanished: sends to it are refused
         pair.children["sim"].proc.wait(timeout=60)                   # never read from `stuck`
         baseline.children["sim"].proc.wait(timeout=60)
@@ -71,8 +72,11 @@ def test_a_ground_station_that_stops_reading_never_slows_the_realtime_loop(start
     tcp = fc["gcs_links"][f"tcpin:{tcp_addr[0]}:{tcp_addr[1]}"]
     assert tcp["peers_seen"] == 1 and tcp["sent_dropped"] > 100, tcp       # it filled, and the excess was dropped
     assert fc["gcs_links"][f"udpin:127.0.0.1:{udp_port}"]["peers_seen"] == 1
-    # (the tick counts differ by the two pairs' start-up and stop under load: a blocked loop would lose most of them)
-    assert flight.summary["sim"]["exit"] == "duration reached" and loop["ticks"] >= 0.75 * calm["ticks"]
+    # Ticks per second of each controller's life (the two start and stop at different times under load): a loop
+    # blocked on the client would lose most of them.
+    rate, calm_rate = (f.summary["fc"]["loop"]["ticks"] / f.summary["fc"]["wall_time_s"]
+                       for f in (flight, baseline.flight()))
+    assert flight.summary["sim"]["exit"] == "duration reached" and rate >= 0.75 * calm_rate, (rate, calm_rate)
     print(f"stuck client: {tcp['sent_dropped']} messages dropped; loop p99 period error "
           f"{loop['period_error_ms']['p99']:.3f} ms (alone {calm['period_error_ms']['p99']:.3f} ms), late by a period "
           f"{loop['late_by_a_period_pct']:.2f}% (alone {calm['late_by_a_period_pct']:.2f}%)")
