@@ -14,6 +14,7 @@ noise) or fated (the link's deliveries) comes in as arrays made by the per-vehic
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import sys
@@ -259,10 +260,29 @@ def _refresh_stale_cache() -> None:
 _refresh_stale_cache()
 
 
+def _compile_once(args: tuple) -> None:
+    """Compile ``fly_all`` for these arguments' types, or load it from the cache, one process at a time: processes
+    started together on a cold cache (a test suite's workers, a campaign's) would otherwise each compile it, for tens
+    of seconds of CPU each; the first writes the cache and the others load it."""
+    signature = tuple(numba.typeof(a) for a in args)
+    try:
+        lock_path = Path(fly_all._cache._cache_path) / "kernel.compile.lock"
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(lock_path, "a")
+    except (OSError, AttributeError):   # no writable cache directory: nothing to share, compile alone
+        fly_all.compile(signature)
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        fly_all.compile(signature)
+
+
 def fly(c0: int, c1: int, cases: np.ndarray, states: np.ndarray, rec_t: np.ndarray, rec_y: np.ndarray,
         rec_u: np.ndarray, noise: np.ndarray, sources: np.ndarray, ring: np.ndarray, threads: int) -> None:
     """``fly_all`` on ``threads`` of numba's threads (never more than it has), one parallel loop at a time."""
     with LOOP_LOCK:
+        if not fly_all.signatures:
+            _compile_once((c0, c1, cases, states, rec_t, rec_y, rec_u, noise, sources, ring))
         before = numba.get_num_threads()
         numba.set_num_threads(max(1, min(before, threads)))
         try:

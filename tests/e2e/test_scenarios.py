@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from hexlink.bench.scenarios import measure, table
+from hexlink.scenario.command import expand
 from hexlink.scenario.spec import library, library_dir
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,15 +25,16 @@ def scenario_run(*args: str, timeout: float = 400.0) -> subprocess.CompletedProc
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
-def test_the_shipped_library_passes_with_smc_and_pid_or_fails_only_where_it_says_why(tmp_path):
-    r = scenario_run("--library", "--controllers", "smc,pid", "--workers", "2", "--instance-start", "240",
+@pytest.mark.parametrize("path", library(), ids=lambda p: p.stem)
+def test_each_shipped_scenario_passes_with_smc_and_pid_or_fails_only_where_it_says_why(tmp_path, path):
+    # One scenario file a test, so the suite's workers share the library.
+    r = scenario_run(str(path), "--controllers", "smc,pid", "--workers", "2", "--instance-start", "240",
                      "--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml"))
     out = json.loads((tmp_path / "r.json").read_text())
     verdicts = {s["name"]: s["verdict"] for s in out["scenarios"]}
     failed = [s for s in out["scenarios"] if s["verdict"] not in ("PASS", "XFAIL")]
     assert r.returncode == 0 and not failed, json.dumps(failed, indent=1)[-6000:] + r.stderr[-2000:]
-    assert len(verdicts) == 2 * len(library())
-    assert all(v in ("PASS", "XFAIL") for v in verdicts.values()), verdicts
+    assert len(verdicts) == 2
     assert all(v == "PASS" for name, v in verdicts.items() if "controller=smc" in name), verdicts
     for s in out["scenarios"]:
         if s["verdict"] == "XFAIL":
@@ -41,6 +43,12 @@ def test_the_shipped_library_passes_with_smc_and_pid_or_fails_only_where_it_says
     suite = ET.parse(tmp_path / "r.xml").getroot()
     assert int(suite.get("tests")) == len(verdicts) and suite.get("failures") == "0" and suite.get("errors") == "0"
     assert "scenarios passed" in r.stdout and "simulated s in" in r.stdout
+
+
+def test_library_selects_every_shipped_scenario_once_per_controller():
+    scenarios = expand([], True, "smc,pid")
+    assert len(scenarios) == 2 * len(library())
+    assert {s.name for s in scenarios} == {s.name for s in expand([str(p) for p in library()], False, "smc,pid")}
 
 
 def test_a_failed_expectation_exits_1_with_what_was_measured(tmp_path):
