@@ -65,6 +65,10 @@ async def fly(url: str, alt: float, hold: float, timeout: float) -> dict:
             await asyncio.wait_for(action.takeoff(), 10)
             break
         except Exception as exc:            # ActionError while the pre-arm checks fail (an EKF settling)
+            # A takeoff whose acknowledgements were all lost on a lossy link still flew: the next attempt is
+            # refused as "already flying", so the vehicle in the air ends the retries.
+            if await asyncio.wait_for(tel.in_air(), 5):
+                break
             if time.monotonic() > end:
                 raise RuntimeError(f"arming or takeoff refused: {exc}") from None
             await asyncio.sleep(1.0)

@@ -36,8 +36,10 @@ import json
 import math
 import random
 import select
+import signal
 import socket
 import struct
+import threading
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -256,13 +258,14 @@ class Spoofer:
 
 def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system_id: int, seed: int = 0,
           tcp: list[tuple[str, int]] = (), spoof: list[tuple[tuple[str, int], tuple[str, int]]] = (),
-          spoof_rate_hz: float = 0.0, clock: tuple[str, int] | None = None, commands: bool = False) -> dict:
+          spoof_rate_hz: float = 0.0, clock: tuple[str, int] | None = None, commands: bool = False,
+          stop: threading.Event | None = None) -> dict:
     """Send junk datagrams round-robin to ``targets`` at ``rate_hz`` in all for ``seconds``, and the same junk as
     a byte stream to each TCP address in ``tcp``: ``KINDS``, ``BELIEVABLE_KINDS`` and (``commands``)
     ``COMMAND_KINDS``. To each ``(source, target)`` of ``spoof``, at ``spoof_rate_hz`` in all, datagrams that seem
     to come from ``source``: peer-safe ``KINDS`` and, while ``clock`` (the UDP address the vehicle's telemetry
     goes to) shows the flight's time, ``TIMED_KINDS`` (and every fourth datagram to ``targets`` is then
-    ``own_answer_now``). Returns what was sent."""
+    ``own_answer_now``). Ends early once ``stop`` is set. Returns what was sent."""
     junk = Junk(system_id, seed)
     pool = junk.batch(4096, KINDS + BELIEVABLE_KINDS + (COMMAND_KINDS if commands else ()))
     peer_pool = junk.batch(1024, KINDS, peer_safe=True) if spoof else []
@@ -279,7 +282,7 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
     t0 = time.monotonic()
     batch = max(1, int(rate_hz / 200))                # pace in 5 ms batches
     spoof_batch = int(spoof_rate_hz / 200) if spoof else 0
-    while time.monotonic() - t0 < seconds:
+    while time.monotonic() - t0 < seconds and not (stop is not None and stop.is_set()):
         if sim_clock is not None:
             sim_clock.poll()
         tick = sim_clock.tick(junk.rate_hz) if sim_clock is not None else None
@@ -313,6 +316,8 @@ def spray(targets: list[tuple[str, int]], rate_hz: float, seconds: float, system
         if lag > 0:
             if sim_clock is not None:
                 select.select([sim_clock.sock], [], [], lag)
+            elif stop is not None:
+                stop.wait(lag)
             else:
                 time.sleep(lag)
     udp.close()
@@ -363,8 +368,11 @@ def main(argv: list[str] | None = None) -> int:
     every = targets + tcp + [a for pair in spoof for a in pair] + ([clock] if clock else [])
     if not all(t[0].startswith("127.") for t in every):
         p.error("loopback addresses only")
+    # SIGTERM ends the spray early and still prints what was sent (a test stops it when its flight ends)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print(json.dumps(spray(targets, args.rate, args.seconds, args.system, args.seed, tcp, spoof, args.spoof_rate,
-                           clock, args.commands)), flush=True)
+                           clock, args.commands, stop)), flush=True)
     return 0
 
 

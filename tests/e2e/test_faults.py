@@ -137,7 +137,9 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     injected = back["dropped_loss"] / back["packets"]
     measured = rep["sim_link"]["received"]["loss_fraction"]
     assert abs(measured - injected) < 0.01 and abs(measured - 0.1) < 0.04
-    assert rep["sim_link"]["round_trip_ms"]["n"] > 1000
+    # Round trips matched from the two .tlogs: 0.81 of the frames survive 10 % loss both ways; a loaded machine
+    # makes the realtime controller skip some (0.62 of the frames measured in a loaded suite run)
+    assert rep["sim_link"]["round_trip_ms"]["n"] > 0.4 * flight.summary["sim"]["ticks"]
     assert rep["loop"]["ticks"] > 1200 and rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
     for name in ("altitude", "loss", "latency", "loop"):
         assert (log_dir / "report" / f"report_{name}.png").stat().st_size > 5000

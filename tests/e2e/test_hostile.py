@@ -14,6 +14,7 @@ bounded.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -77,6 +78,10 @@ def clean(tmp_path_factory, request):
 def _fly_under(pair, sprayer) -> tuple:
     sim = pair.children["sim"]
     sim.proc.wait(timeout=90)
+    # The flight is over: the junk stops with it. A controller whose simulator has been silent for 2 s takes the
+    # next sender of a valid frame for a new simulator (docs/sitl.md), as it should, which junk outlasting a slow
+    # flight on a loaded machine would otherwise count as resets.
+    sprayer.send_signal(signal.SIGTERM)
     sent = _sprayed(sprayer)
     dead = pair.poll_dead()
     assert dead is None or dead.key == "sim" and dead.proc.returncode == 0, dead and dead.describe_exit()

@@ -47,7 +47,8 @@ def test_unsigned_commands_are_refused_while_signed_ones_fly(start_pair):
     stranger = _ready(Vehicle(gcs_tcp(n)))
     owner = _ready(Vehicle(gcs_udp(n), signing_passphrase=PASS))
     try:
-        assert stranger.heartbeat is not None and "ATTITUDE" in stranger.latest       # telemetry for everyone
+        stranger.wait(lambda v: "ATTITUDE" in v.latest, 20, "ATTITUDE")                # telemetry for everyone
+        assert stranger.heartbeat is not None
         assert stranger.command(ARM, 1) == m.MAV_RESULT_DENIED
         stranger.pump(0.5)
         assert any("Signing: unsigned COMMAND_LONG refused" in t for t in stranger.statustexts)
