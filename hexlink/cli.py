@@ -20,6 +20,7 @@ from hexlink.bench.realtime import bench_realtime
 from hexlink.bench.scenarios import bench_scenarios
 from hexlink.campaign.command import add_parser as add_campaign_parser
 from hexlink.campaign.command import add_tune_parser
+from hexlink.campaign.optional import MissingExtra
 from hexlink.demo import run_demo
 from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
 from hexlink.experiments.paper import format_report, run_paper
@@ -418,7 +419,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except MissingExtra as exc:
+        print(f"hexlink: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:          # Ctrl-C: what was kept, if the command says, and no traceback
+        print(f"\nhexlink: {exc or 'interrupted'}", file=sys.stderr)
+        return 130
+    except BrokenPipeError:                   # `hexlink watch | head`: the reader left; nothing more to say
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush of stdout cannot fail again
+        return 141
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from firmware_model.params import ParamError, ParamStore
 from firmware_model.pilot import manual_control_pwm
 from hexlink.link.airframe import Home
 from hexlink.link.udp import LinkError
-from hexlink.link.wire import FC_COMPONENT_ID, statustext
+from hexlink.link.wire import FC_COMPONENT_ID, statustexts
 
 SERVICE_PERIOD_S = 0.005
 MAX_OUTBOX = 4096                 # messages waiting to be packed and sent, over all links
@@ -90,6 +90,7 @@ class GcsServer:
         self._next_service = 0.0
         self._next_heartbeat = 0.0
         self._recent: dict[tuple, tuple[float, int]] = {}
+        self._text_id = 0                          # the last chunked STATUSTEXT's id
         self._outbox: deque[tuple[GcsLink, Peer, object]] = deque()
         self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
                        "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0,
@@ -159,7 +160,13 @@ class GcsServer:
     def _flush_messages(self) -> None:
         """STATUSTEXTs now: a refusal's reason reaches the client before the COMMAND_ACK, as ArduPilot does."""
         for severity, text in self.flight.drain_messages():
-            self._broadcast(statustext(severity, text))
+            for msg in self._texts(severity, text):
+                self._broadcast(msg)
+
+    def _texts(self, severity: int, text: str) -> list:
+        """``text`` whole: one STATUSTEXT, or chunks under a new id (1..65535) when longer than 50 bytes."""
+        self._text_id = self._text_id % 65535 + 1
+        return statustexts(severity, text, self._text_id)
 
     def _broadcast(self, msg) -> None:
         for link in self.links:
@@ -252,7 +259,8 @@ class GcsServer:
         now = time.monotonic()
         if now >= peer.next_refusal_text:
             peer.next_refusal_text = now + 1.0
-            self._send(link, peer, statustext(4, f"Signing: {verdict} {msg.get_type()} refused"[:50]))
+            for text in self._texts(4, f"Signing: {verdict} {msg.get_type()} refused"):
+                self._send(link, peer, text)
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self._ack(link, peer, msg, msg.command, M.MAV_RESULT_DENIED)
         elif msg.get_type() == "PARAM_SET" and _param_name(msg.param_id) in self.params.defs:
@@ -313,7 +321,7 @@ class GcsServer:
         if refusal is not None:
             result, why = refusal
             self.counts["refused"] += 1
-            self.flight.notify(4, why[:50])
+            self.flight.notify(4, why)
             return result, None
         return self._execute(peer, command, p)
 
@@ -394,7 +402,8 @@ class GcsServer:
             now = time.monotonic()
             if now >= peer.next_refusal_text:
                 peer.next_refusal_text = now + 1.0
-                self._send(link, peer, statustext(4, why[:50]))
+                for text in self._texts(4, why):
+                    self._send(link, peer, text)
             return
         self.counts["rc_inputs"] += 1
         self.flight.rc_input(pwm)
@@ -428,7 +437,7 @@ class GcsServer:
             self.counts["param_sets"] += 1
         except (ParamError, ValueError) as exc:
             self.counts["param_refused"] += 1
-            self.flight.notify(4, f"Param refused: {exc}"[:50])
+            self.flight.notify(4, f"Param refused: {exc}")
         self._flush_messages()
         self._broadcast(self._param_msg(name))      # the echo: the new value, or the old one kept
 

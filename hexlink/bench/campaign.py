@@ -15,6 +15,7 @@ import tempfile
 import time
 
 from hexlink.campaign.flights import run_spec
+from hexlink.campaign.optional import dask_distributed
 from hexlink.campaign.runner import run_campaign
 from hexlink.campaign.spec import from_dict
 
@@ -45,6 +46,8 @@ def _time(data: dict, workers: int | None = None, dask: str | None = None) -> tu
 
 def measure(seconds: float = 5.0, workers: int | None = None, with_sitl: bool = True,
             with_dask: bool = True) -> dict:
+    # a missing extra is said before anything flies
+    distributed = dask_distributed("bench campaign's Dask row (or --no-dask)") if with_dask else None
     workers = workers or os.cpu_count() or 1
     first = from_dict(campaign(4, seconds, "probe", "inprocess")).flights()[0].inputs
     steps_per_flight = seconds * RATE_HZ * run_spec(first).resolved_substeps()
@@ -58,7 +61,7 @@ def measure(seconds: float = 5.0, workers: int | None = None, with_sitl: bool = 
                      "vehicle_steps_per_s": flown * steps_per_flight / wall, "executor": where})
     out = {"seconds": seconds, "workers": workers, "engines": rows}
     if with_dask:
-        from distributed import Client, LocalCluster  # noqa: PLC0415 - Dask is an optional extra, imported when a cluster is asked for
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
         same = campaign(32, seconds, "bench-overhead", "inprocess")
         pool_wall, n, pool_where = _time(same, workers=workers)
         t0 = time.perf_counter()

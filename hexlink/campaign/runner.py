@@ -23,6 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from hexlink.campaign import engines
+from hexlink.campaign.optional import dask_distributed
 from hexlink.campaign.spec import CampaignSpec, Flight
 from hexlink.campaign.table import ResultStore
 
@@ -72,6 +73,24 @@ def chunks(flights: list[Flight], size: int) -> list[list[tuple[str, int, dict]]
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
+class CampaignInterrupted(KeyboardInterrupt):
+    """Ctrl-C: the flights whose chunks were written are kept, and the same command flies the rest."""
+
+    def __init__(self, kept: int, total: int, directory: Path):
+        super().__init__(f"interrupted: {kept} of {total} flights kept in {directory}; the same command resumes")
+
+
+def _abandon(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool at once: no more tasks, and its workers ended rather than waited for (a chunk can take
+    minutes). The pool's own list of its processes is the only handle on them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())     # shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=5)
+
+
 @contextmanager
 def make_executor(workers: int | None = None, dask: str | None = None):
     """(executor, description, rebuild): a process pool, or a Dask cluster's executor (``local:N`` starts one)."""
@@ -85,10 +104,13 @@ def make_executor(workers: int | None = None, dask: str | None = None):
             return holder["pool"]
         try:
             yield holder["pool"], f"a local pool of {n} process(es)", rebuild
-        finally:
-            holder["pool"].shutdown(wait=True, cancel_futures=True)
+        except BaseException:
+            _abandon(holder["pool"])             # Ctrl-C or a failure: the chunks in flight are not waited for
+            raise
+        holder["pool"].shutdown(wait=True, cancel_futures=True)
         return
-    from distributed import Client, LocalCluster  # noqa: PLC0415 - Dask is an optional extra, imported when a cluster is asked for
+    distributed = dask_distributed("--dask")
+    Client, LocalCluster = distributed.Client, distributed.LocalCluster
     if dask.startswith("local:"):
         n = int(dask.split(":", 1)[1])
         if n < 1:
@@ -129,10 +151,15 @@ def run_campaign(spec: CampaignSpec, directory: str | Path, engine: str | None =
     if progress and todo:
         bar = tqdm(total=len(todo), desc=spec.name, unit="flight", dynamic_ncols=True, file=sys.stderr)
     t0 = time.perf_counter()
-    with make_executor(workers, dask) as (executor, where, rebuild):
-        out.executor = where
-        _fly_chunks(executor, rebuild, engine, pending, store, out, bar, window=WINDOW_PER_WORKER * (workers or
-                    os.cpu_count() or 1) if dask is None else DASK_WINDOW)
+    try:
+        with make_executor(workers, dask) as (executor, where, rebuild):
+            out.executor = where
+            _fly_chunks(executor, rebuild, engine, pending, store, out, bar, window=WINDOW_PER_WORKER * (workers or
+                        os.cpu_count() or 1) if dask is None else DASK_WINDOW)
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        raise CampaignInterrupted(len(store.row_keys()), len(all_flights), store.dir) from None
     if bar:
         bar.close()
     out.wall_s = time.perf_counter() - t0

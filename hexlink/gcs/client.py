@@ -18,6 +18,7 @@ from collections import deque
 from pymavlink import mavutil
 
 from hexlink.link.endpoints import GCS_UDP_PORT, Instance
+from hexlink.link.wire import TextAssembler
 
 # ArduCopter's modes as pymavlink knows them, not only hexlink's: this client flies a real ArduCopter too, and a
 # vehicle refuses a mode it does not fly itself (hexlink's: DO_SET_MODE FAILED, with a STATUSTEXT)
@@ -62,6 +63,7 @@ class Vehicle:
         self.latest: dict[str, object] = {}
         self.counts: dict[str, int] = {}                 # messages received, by type
         self.statustexts: deque[str] = deque(maxlen=50)
+        self._texts = TextAssembler()
         self.received = 0
         self.first_rx: float | None = None
         self._sim_ms: int | None = None
@@ -105,7 +107,9 @@ class Vehicle:
             if self._sim_ms is None or t >= self._sim_ms or t < self._sim_ms - SIM_RESET_BACK_MS:
                 self._sim_ms = t
         if kind == "STATUSTEXT":
-            self.statustexts.append(m.text)
+            text = self._texts.feed(m)             # a long text comes in chunks: kept once whole
+            if text is not None:
+                self.statustexts.append(text)
         elif kind == "NAMED_VALUE_FLOAT":
             self.latest["NAMED:" + m.name] = m
 

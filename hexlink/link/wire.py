@@ -340,10 +340,52 @@ def echo_age_us(sent_t_us: int, answer: MotorAnswer) -> int:
     return d if d < ECHO_MODULUS // 2 else d - ECHO_MODULUS
 
 
+STATUSTEXT_BYTES = 50          # STATUSTEXT's text field
+MAX_CHUNKS = 256               # chunk_seq is a uint8
+
+
 def statustext(severity: int, text: str):
-    """A STATUSTEXT (MAV_SEVERITY, at most 50 ASCII bytes): the simulator's hardware faults on the sim link and
-    the autopilot's messages to ground stations."""
-    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
+    """One STATUSTEXT (MAV_SEVERITY, at most 50 ASCII bytes, longer text cut): the simulator's hardware faults on
+    the sim link, which are short."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:STATUSTEXT_BYTES], 0, 0)
+
+
+def statustexts(severity: int, text: str, chunk_id: int) -> list:
+    """``text`` whole, as STATUSTEXTs: one (``id`` 0) when it fits in 50 bytes, else MAVLink 2 chunks of 50 bytes
+    sharing ``chunk_id`` (1..65535) with ``chunk_seq`` 0, 1, ..., as MAVProxy and QGroundControl reassemble them.
+    A chunk shorter than 50 bytes ends the text, so one that fills its last chunk is followed by an empty one."""
+    data = text.encode("ascii", "replace")
+    if len(data) <= STATUSTEXT_BYTES:
+        return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
+    chunks = [data[i:i + STATUSTEXT_BYTES] for i in range(0, len(data), STATUSTEXT_BYTES)][:MAX_CHUNKS]
+    if len(chunks[-1]) == STATUSTEXT_BYTES and len(chunks) < MAX_CHUNKS:
+        chunks.append(b"")
+    return [mavlink.MAVLink_statustext_message(severity, c, chunk_id, seq) for seq, c in enumerate(chunks)]
+
+
+class TextAssembler:
+    """Whole texts from STATUSTEXTs, chunked ones (``id`` != 0) joined in ``chunk_seq`` order once their last
+    chunk (shorter than 50 bytes) arrives; a chunk lost on the way leaves its place out. Bounded: at most
+    ``pending`` unfinished texts are kept, the oldest dropped first."""
+
+    def __init__(self, pending: int = 16):
+        self.pending = pending
+        self.parts: dict[tuple[int, int, int], dict[int, str]] = {}
+
+    def feed(self, msg) -> str | None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+        chunk_id = getattr(msg, "id", 0)
+        if not chunk_id:
+            return text
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), chunk_id)
+        parts = self.parts.setdefault(key, {})
+        parts[msg.chunk_seq] = text
+        if len(text.encode("ascii", "replace")) < STATUSTEXT_BYTES:
+            del self.parts[key]
+            return "".join(parts[i] for i in sorted(parts))
+        while len(self.parts) > self.pending:
+            del self.parts[next(iter(self.parts))]
+        return None
 
 
 # --- ids -----------------------------------------------------------------------------------------------

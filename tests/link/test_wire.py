@@ -16,10 +16,12 @@ from hexlink.link.wire import (
     ECHO_MODULUS,
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
+    STATUSTEXT_BYTES,
     Codec,
     FrameAssembler,
     MotorAnswer,
     StampedFrame,
+    TextAssembler,
     decode_motor_answer,
     echo_age_us,
     encode_sensor_frame,
@@ -27,6 +29,7 @@ from hexlink.link.wire import (
     frame_is_finite,
     frame_time_us,
     sender,
+    statustexts,
 )
 
 FRAME = (1.5, 2.25, 3.0, -0.5, 0.75, 1.25, 0.1, 0.2, 0.3, 0.01, -0.02, 0.03)   # NWU / FLU
@@ -436,3 +439,32 @@ def test_frame_time_us_300_hz_monotonic():
 def test_property_frame_time_monotonic(k, rate):
     assert frame_time_us(k + 1, rate) > frame_time_us(k, rate)
     assert abs(frame_time_us(k, rate) - k * 1_000_000 / rate) <= 1
+
+
+# --- long STATUSTEXTs: chunks ----------------------------------------------------------------------------
+
+def _through_the_wire(msgs) -> list:
+    tx, rx = Codec(7, FC_COMPONENT_ID), Codec(255, 190)
+    return [m for msg in msgs for m in rx.parse(tx.pack(msg))]
+
+
+@pytest.mark.parametrize("n", [0, 1, 49, 50, 51, 99, 100, 101, 150, 333])
+def test_a_text_of_any_length_arrives_whole(n):
+    text = "".join(chr(ord("a") + i % 26) for i in range(n))
+    msgs = _through_the_wire(statustexts(4, text, 77))
+    if n <= STATUSTEXT_BYTES:
+        assert len(msgs) == 1 and msgs[0].id == 0
+    else:
+        assert {m.id for m in msgs} == {77} and [m.chunk_seq for m in msgs] == list(range(len(msgs)))
+        assert all(len(m.text) == STATUSTEXT_BYTES for m in msgs[:-1]) and len(msgs[-1].text) < STATUSTEXT_BYTES
+    asm = TextAssembler()
+    assert [t for t in map(asm.feed, msgs) if t is not None] == [text] and not asm.parts
+
+
+def test_a_lost_chunk_leaves_its_place_out_and_unfinished_texts_are_bounded():
+    msgs = _through_the_wire(statustexts(4, "x" * 50 + "y" * 50 + "z" * 10, 5))
+    asm = TextAssembler(pending=3)
+    assert [asm.feed(m) for m in (msgs[0], msgs[2])] == [None, "x" * 50 + "z" * 10]
+    for i in range(10):                                   # first chunks whose ends never come
+        asm.feed(_through_the_wire(statustexts(4, "w" * 60, 100 + i))[0])
+    assert len(asm.parts) == 3
