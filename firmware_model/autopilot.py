@@ -67,6 +67,7 @@ from hexlink.link.airframe import Airframe
 from hexlink.link.state import BatteryReport, EulerState, SensorFrame
 
 FLIGHT_PARAM_NAMES = frozenset(p[0] for p in FLIGHT_PARAMS)
+GCS_FS_LAND = (4, 5, 7)         # FS_GCS_ENABLE values whose action is LAND here (ArduCopter's 4 and 7 fall back to it)
 RC_FS_LAND = (3, 5, 7)          # FS_THR_ENABLE values whose action is LAND here (ArduCopter's 5 and 7 fall back to it)
 MAX_TAKEOFF_ALT_M = 1000.0
 MAX_TARGET_DISTANCE_M = 100_000.0   # a GUIDED target within 100 km of home (NaN fails the comparison too)
@@ -355,11 +356,14 @@ class Autopilot:
         return self.armed and self.landed != Landed.ON_GROUND
 
     def gcs_lost(self) -> None:
-        """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): LAND if flying and FS_GCS_ENABLE."""
-        if self.settings.gcs_fs_enable and self.flying() and not self.flight_mode.lands_by_itself:
-            self.notify(2, "Failsafe: GCS heartbeat lost, landing")    # MAV_SEVERITY_CRITICAL
+        """The ground station's heartbeat stopped (FS_GCS_TIMEOUT): if flying, RTL or LAND as FS_GCS_ENABLE says
+        (ArduCopter's numbers; 0, its default, is off)."""
+        action = int(self.settings.gcs_fs_enable)
+        if action and self.flying() and not self.flight_mode.lands_by_itself:
+            land = action in GCS_FS_LAND
+            self.notify(2, "Failsafe: GCS heartbeat lost, " + ("landing" if land else "returning home"))
             self.gcs_failsafe = True
-            self.set_mode(Mode.LAND)
+            self.set_mode(Mode.LAND if land else Mode.RTL)
 
     def hardware_fault(self, severity: int, text: str) -> None:
         """A fault the hardware reports (the simulator's ESCs), passed on to ground stations; while it is critical

@@ -62,7 +62,8 @@ FLIGHT_PARAMS = (
     ("HX_BLEND_S", "blend_s", 1.0, "s", 0, 5, "SMC <-> PID switch cross-fade time"),
     ("HX_FS_SENS_S", "sensor_fs_s", 1.0, "s", 0.05, 10, "realtime: no sensor frame this long = LAND failsafe"),
     ("HX_FS_SENS_THR", "sensor_fs_throttle", 1.0, "", 0.5, 1.0, "blind descent thrust / hover thrust"),
-    ("FS_GCS_ENABLE", "gcs_fs_enable", 1.0, "", 0, 1, "1: LAND when the GCS heartbeat is lost in flight"),
+    ("FS_GCS_ENABLE", "gcs_fs_enable", 1.0, "", 0, 7, "GCS failsafe: 0 off, 1 RTL, 5 LAND (2, 3, 6: RTL; 4, 7: "
+                                                       "LAND)"),
     ("FS_GCS_TIMEOUT", "gcs_fs_timeout_s", 1.0, "s", 1, 120, "seconds without a GCS heartbeat = GCS lost"),
     ("FS_CRASH_CHECK", "crash_check", 1.0, "", 0, 1, "1: disarm after 2 s tilted 30 deg off the demand, not climbing"),
     ("FS_THR_ENABLE", "thr_fs_enable", 1.0, "", 0, 7, "RC failsafe: 0 off, 1 RTL, 3 LAND (2, 4, 6: RTL; 5, 7: LAND)"),

@@ -30,7 +30,7 @@ class FlightSettings:
     blend_s: float = 0.5
     sensor_fs_s: float = 0.5
     sensor_fs_throttle: float = 0.9
-    gcs_fs_enable: float = 1.0
+    gcs_fs_enable: float = 0.0
     gcs_fs_timeout_s: float = 5.0
     crash_check: float = 1.0
     thr_fs_enable: float = 1.0

@@ -74,6 +74,9 @@ HEARTBEAT_EVERY_S = 0.03           # wall: at 10x that is still 3 heartbeats per
 WALL_S = 120.0                     # the most any one step may take
 
 
+GCS_FS_LAND = 5                    # FS_GCS_ENABLE, the same number on both autopilots: LAND (both default to 0, off)
+
+
 def arducopter_params() -> dict[str, float]:
     """ArduCopter set to fly hexlink's flight settings (firmware_model/data/flight.toml) and its GCS failsafe."""
     s = load_flight_settings()
@@ -81,7 +84,7 @@ def arducopter_params() -> dict[str, float]:
             "LAND_SPEED": 100 * s.land_speed_mps, "PILOT_ACCEL_Z": 100 * s.vertical_accel_mps2,
             "WPNAV_SPEED": 100 * s.horizontal_speed_mps, "ANGLE_MAX": 100 * s.angle_max_deg,
             "DISARM_DELAY": s.disarm_delay_s,
-            "FS_GCS_ENABLE": 5 if s.gcs_fs_enable else 0,        # 5 = LAND, as hexlink's FS_GCS_ENABLE 1
+            "FS_GCS_ENABLE": GCS_FS_LAND,                        # both land on a lost GCS (the blackout)
             "FS_GCS_TIMEOUT": s.gcs_fs_timeout_s,
             "MAV_GCS_SYSID": CLIENT_SYSTEM_ID}                   # whose heartbeats count (hexlink.gcs.client's)
 
@@ -218,6 +221,9 @@ def _fly(gs: GroundStation, run: Run) -> dict:
         gs.pump(0.5, lambda v: "GLOBAL_POSITION_INT" in v.latest)
         if time.monotonic() > end:
             raise ClientError("no position stream")
+    if run.kind != "arducopter":                    # ArduCopter has it from its parameter file
+        if gs.command(lambda: v.param_set("FS_GCS_ENABLE", GCS_FS_LAND)) != GCS_FS_LAND:
+            raise ClientError("hexlink's vehicle refused FS_GCS_ENABLE 5")
     end = time.monotonic() + WALL_S
     out: dict = {}
     while True:

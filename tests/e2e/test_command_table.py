@@ -309,7 +309,7 @@ def walk_manual_control(v: Vehicle) -> int:
 def walk_heartbeat(v: Vehicle) -> int:
     """The accepted side, in flight: a position target flies the vehicle, then the ground station's heartbeat
     stops for longer than FS_GCS_TIMEOUT and the vehicle lands."""
-    assert v.param_set("FS_GCS_TIMEOUT", 2) == 2
+    assert v.param_set("FS_GCS_TIMEOUT", 2) == 2 and v.param_set("FS_GCS_ENABLE", 5) == 5    # off by default
     assert v.set_mode("GUIDED") == 0 and v.arm() == 0 and v.takeoff(3.0) == 0
     v.wait(lambda v: v.altitude_m > 2.7, 30, "3 m")
     _local_target(v, m.MAV_FRAME_LOCAL_NED, 2.0, 0.0, -3.0)

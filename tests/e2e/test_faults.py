@@ -55,7 +55,7 @@ def _take_off(v: Vehicle, alt: float = 5.0, timeout: float = 20.0) -> None:
 def test_gcs_heartbeat_loss_lands_the_vehicle(start_pair, ground_station):
     pair = start_pair(speedup=2.0)
     v = _ready(ground_station(pair.opts.instance))
-    assert v.param_set("FS_GCS_TIMEOUT", 2) == 2
+    assert v.param_set("FS_GCS_TIMEOUT", 2) == 2 and v.param_set("FS_GCS_ENABLE", 5) == 5    # off by default
     _take_off(v)
     v.pump(1.0)
     assert v.mode == "GUIDED"

@@ -177,6 +177,7 @@ def test_a_ground_station_killed_and_restarted_within_fs_gcs_timeout_is_harmless
     n = start_pair(speedup=1.0).opts.instance
     owner = Vehicle(gcs_udp(n))
     try:
+        assert owner.param_set("FS_GCS_ENABLE", 5) == 5            # the failsafe on (ArduCopter's default: off)
         _airborne(owner)
     finally:
         owner.close()

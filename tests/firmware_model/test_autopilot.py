@@ -851,3 +851,25 @@ def test_a_motor_signal_blackout_that_drops_the_vehicle_level_is_no_crash():
     rig.run(8.0)
     assert lowest == 0.0 and rig.ap.armed and rig.ap.crashes == 0
     assert abs(rig.f[2] - 2.0) < 0.05 and not any("Crash" in t for _, t in _texts(rig.ap))
+
+
+# --- the GCS failsafe: ArduCopter's numbers and default ----------------------------------------------------------
+
+def test_the_gcs_failsafe_is_off_by_default_as_in_arducopter():
+    rig = Rig()
+    assert rig.store.get("FS_GCS_ENABLE") == 0
+    rig.take_off()
+    rig.ap.gcs_lost()                                   # `hexlink watch` closed in flight: nothing happens
+    assert rig.ap.mode == Mode.GUIDED and rig.ap.armed
+    assert not any("GCS" in text for _, text in rig.ap.drain_messages())
+
+
+@pytest.mark.parametrize("action, mode", [(1, Mode.RTL), (2, Mode.RTL), (3, Mode.RTL), (6, Mode.RTL),
+                                          (4, Mode.LAND), (5, Mode.LAND), (7, Mode.LAND)])
+def test_a_lost_ground_station_does_what_fs_gcs_enable_says(action, mode):
+    rig = Rig(FS_GCS_ENABLE=action)
+    rig.take_off()
+    rig.ap.gcs_lost()
+    assert rig.ap.mode == mode
+    said = "landing" if mode == Mode.LAND else "returning home"
+    assert f"Failsafe: GCS heartbeat lost, {said}" in [text for _, text in rig.ap.drain_messages()]
