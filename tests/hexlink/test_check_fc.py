@@ -5,6 +5,7 @@ stopped at the end."""
 
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -196,3 +197,13 @@ def test_the_system_id_follows_the_instance_port():
     assert check_fc.default_system_id(9002) == 1
     assert check_fc.default_system_id(9002 + 10 * 37) == 38
     assert check_fc.default_system_id(9005) == 1
+
+
+def test_the_testing_guide_names_every_check_the_program_runs():
+    """docs/testing.md lists check-fc's checks by name: the list and the program's Result names are the same."""
+    source = Path(check_fc.__file__).read_text()
+    program = set(re.findall(r'(?:Result\(|check_ignored\(s, )"([a-z0-9-]+)"', source))
+    text = (Path(__file__).resolve().parents[2] / "docs" / "testing.md").read_text()
+    listed = re.search(r"\(one line each: ([^)]*)\)", text, re.S)
+    assert listed, "docs/testing.md no longer lists the checks"
+    assert {n.strip() for n in listed.group(1).split(",")} == program
