@@ -102,16 +102,11 @@ def isa_density_ratio(altitude_m: float) -> float:
 class ArduCopterChild(Child):
     """ArduCopter as a ``Child``: stopped with SIGINT (it has ignored SIGTERM), then SIGKILL by ``join``."""
 
+    STOP_SIGNAL = signal.SIGINT
+
     def __init__(self, key: str, argv: list[str], echo: bool, env: dict[str, str] | None = None):
         super().__init__(key, argv, echo, env)
         self.name = "ArduCopter"
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
 
 
 # --- the ground-station tap -----------------------------------------------------------------------------------

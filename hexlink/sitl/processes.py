@@ -50,6 +50,8 @@ class Child:
     """One process, its output read by threads: lines are kept (the last error line names a failure)
     and optionally echoed with a prefix."""
 
+    STOP_SIGNAL = signal.SIGTERM           # what ``stop`` sends first (``join`` kills what outlives it)
+
     def __init__(self, key: str, argv: list[str], echo: bool, env: dict[str, str] | None = None):
         self.key = key
         self.name = NAMES[key]
@@ -103,7 +105,7 @@ class Child:
     def stop(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.proc.send_signal(signal.SIGTERM)
+                self.proc.send_signal(self.STOP_SIGNAL)
             except ProcessLookupError:
                 pass
 

@@ -23,7 +23,6 @@ from firmware_model.autopilot import Autopilot, Result
 from firmware_model.control.gains import load_preset
 from firmware_model.gcs import telemetry as tm
 from firmware_model.gcs.commands import COMMANDS, MESSAGES
-from firmware_model.gcs.links import LinkSpec
 from firmware_model.gcs.server import GcsServer
 from firmware_model.interface import ACCEPTED, Mode
 from firmware_model.modes import MODE_NAMES, REGISTRY, FlightMode, ModeHost, mode_enum
@@ -31,17 +30,13 @@ from firmware_model.modes.stabilize import Stabilize
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.gcs import client
-from hexlink.link.airframe import Home
 from hexlink.link.state import ZERO_FRAME
 from hexlink.link.wire import Codec
 from tests.firmware_model.test_autopilot import Rig, xy_dist
+from tests.firmware_model.test_gcs_server import make_server
 
 ROOT = Path(__file__).resolve().parents[2]
 SET_MODE_RULE = next(r for r in MESSAGES if r.name == "SET_MODE")
-
-
-def make_server(ap: Autopilot, store: ParamStore) -> GcsServer:
-    return GcsServer([LinkSpec("udpin", ("127.0.0.1", 0))], ap, store, Home(), 1, (1000, 2000))
 
 
 @pytest.fixture
