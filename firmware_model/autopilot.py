@@ -111,6 +111,7 @@ class Autopilot:
         self.yaw_target = 0.0
         self.vel_int = [0.0, 0.0]
         self.armed_at = 0.0
+        self.flown = False                        # left the ground since arming (the auto-disarm's message says)
         self.still_since: float | None = None
         self.crash_s = 0.0                        # the crash check's leaky sum of seconds off and not climbing
         self.crashes = 0
@@ -266,6 +267,7 @@ class Autopilot:
         self._changed = True
         self.armed_at = self.ground_since = self.t
         self.landed = Landed.ON_GROUND if self._on_ground() else Landed.IN_AIR
+        self.flown = self.landed != Landed.ON_GROUND
         f = self.frame
         self.target = [f.x, f.y, f.z]
         self.z_ref, self.z_rate_ref = f.z, 0.0
@@ -547,6 +549,7 @@ class Autopilot:
         if self.landed == Landed.ON_GROUND:
             if sticks is None or not self._pilot_takeoff(sticks, thrust, frame):
                 return list(self._on_ground_tick(thrust))
+        self.flown = True
         sp = mode.setpoint(frame, sticks)
         if self.landed == Landed.LANDING and self._touchdown(frame):
             self.landed = Landed.ON_GROUND
@@ -617,7 +620,7 @@ class Autopilot:
         if self.flight_mode.disarms_on_ground():
             self.disarm(why="Land complete: disarming")
         elif self.settings.disarm_delay_s > 0 and self.t - self.ground_since >= self.settings.disarm_delay_s:
-            self.disarm(why="Disarming: armed on the ground without takeoff")
+            self.disarm(why="Disarming: landed" if self.flown else "Disarming: armed on the ground without takeoff")
         if not self.armed:
             self.pwm = (self.esc_min,) * 6
         elif thrust is not None:

@@ -34,8 +34,11 @@ class FcOptions(ProcessOptions):
     gcs: tuple[str, ...] = option((), "another ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or "
                                       "tcpin:HOST:PORT (repeatable; defaults udpout:127.0.0.1:14550+10N and "
                                       "tcpin:127.0.0.1:5760+10N; 'none' drops the defaults)", metavar="URL")
-    params: str | None = option(None, "parameter file: loaded at start if it exists, saved (atomically) on every "
-                                      "change", metavar="FILE.parm")
+    params: str | None = option(None, "parameter file (NAME VALUE lines) loaded at start; never written "
+                                      "(--params-save keeps changes)", metavar="FILE.parm")
+    params_save: str | None = option(None, "parameter store: loaded at start if it exists (after --params), "
+                                           "then written as the whole list, atomically, at start and on every "
+                                           "change", metavar="FILE.parm")
     signing_passphrase: str | None = option(None, "MAVLink 2 signing: the key is SHA-256 of TEXT (as MAVProxy's "
                                                   "`signing setup TEXT`); commands are then obeyed only when signed "
                                                   "(docs/security.md)", metavar="TEXT")

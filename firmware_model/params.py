@@ -15,8 +15,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from firmware_model.control.gains import PidAxis, PidGains, SmcAxis, SmcGains
-from firmware_model.settings import FlightSettings
+from firmware_model.control.gains import ControllerPreset, PidAxis, PidGains, SmcAxis, SmcGains
+from firmware_model.control.loader import is_plugin_spec
+from firmware_model.options import FcOptions
+from firmware_model.settings import FlightSettings, load_flight_settings
 
 AXIS_CODES = (("z", "Z"), ("roll", "RLL"), ("pitch", "PIT"), ("yaw", "YAW"))
 CONTROLLERS = ("smc", "pid")
@@ -272,3 +274,49 @@ def gain_channel(name: str) -> tuple[str, str] | None:
 
 def controller_kind(store: ParamStore) -> str:
     return CONTROLLERS[int(store.get("HX_CTRL"))]
+
+
+# --- the parameters a flight controller starts with ----------------------------------------------------------
+
+def start_parameters(opts: FcOptions, preset: ControllerPreset, rate_hz: float, system_id: int
+                     ) -> tuple[ParamStore, list[str], str]:
+    """The parameters the controller starts with, the warnings loading them gave, and what flies (the ready line's
+    words): the preset's gains (HX_PID_FF as --feedforward says), then --params FILE, then --params-save FILE if
+    it exists. Nothing is written here."""
+    builtin = opts.controller if opts.controller in CONTROLLERS else "smc"   # HX_CTRL's value; inert with a plug-in
+    settings = load_flight_settings()
+    ff = opts.feedforward
+    pid0 = preset.pid if ff is None else replace(preset.pid, hover_feedforward=ff)
+    store = ParamStore(parameter_table(preset.smc, pid0, settings, builtin, rate_hz, system_id))
+    baseline = ParamStore(parameter_table(preset.smc, preset.pid, settings, builtin, rate_hz, system_id)).values
+    origin = {"HX_PID_FF": f"--feedforward {'on' if ff else 'off'}"}    # what last changed each parameter
+    files = [opts.params] if opts.params else []
+    if opts.params and not Path(opts.params).is_file():
+        raise ParamError(f"--params {opts.params}: no such file")
+    if opts.params_save and Path(opts.params_save).exists():
+        files.append(opts.params_save)
+    warnings: list[str] = []
+    for path in files:
+        before = dict(store.values)
+        warnings += store.load(path)
+        origin.update({name: path for name, v in store.values.items() if v != before[name]})
+    kind = opts.controller if is_plugin_spec(opts.controller) else controller_kind(store)
+    changed = {name: origin[name] for name in law_gains(kind, store) if store.get(name) != baseline[name]}
+    return store, warnings, describe_controller(kind, opts.preset, changed)
+
+
+def law_gains(kind: str, store: ParamStore) -> list[str]:
+    """The parameters that hold built-in law ``kind``'s gains (a plug-in has none)."""
+    flags = ("HX_PID_FF", "HX_PID_AW") if kind == "pid" else ()
+    return [name for name in store.names if name in flags or (gain_channel(name) or ("",))[0] == kind]
+
+
+def describe_controller(kind: str, preset: str, changed: dict[str, str]) -> str:
+    """What flies, for the ready line: a plug-in by its class path; a built-in law by its preset, and how many of
+    the law's gains differ from the preset's and what set them (``changed``: gain parameter -> file or option)."""
+    if is_plugin_spec(kind):
+        return f"plug-in {kind}"
+    if not changed:
+        return f"{kind} (preset {preset})"
+    n = len(changed)
+    return f"{kind} (preset {preset} with {n} gain{'s' * (n != 1)} from {', '.join(dict.fromkeys(changed.values()))})"

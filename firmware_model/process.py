@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import logging
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from firmware_model.airframe import load_fc_airframe
@@ -31,9 +30,8 @@ from firmware_model.gcs.server import GcsServer
 from firmware_model.gcs.signing import SigningKey
 from firmware_model.interface import FlightSoftware
 from firmware_model.options import FcOptions
-from firmware_model.params import ParamError, ParamStore, controller_kind, gains_from, parameter_table
+from firmware_model.params import ParamError, controller_kind, gains_from, start_parameters
 from firmware_model.reference import ReferenceError, parse_reference
-from firmware_model.settings import load_flight_settings
 from hexlink.link.clock import DeadlineLoop, StopFlag, Stopped, freeze_startup_objects, loop_profile
 from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE, process_logger
@@ -90,15 +88,9 @@ class FcProcess:
         self.choice = ControllerChoice(args.controller, args.preset, ff, args.ideal_actuator)
         self.reference = parse_reference(args.reference) if args.reference else None
         self.preset = load_preset(args.preset)
-        pid0 = self.preset.pid if ff is None else replace(self.preset.pid, hover_feedforward=ff)
-        builtin = "smc" if self.choice.plugin else args.controller     # HX_CTRL's value; inert with a plug-in
-        self.params = ParamStore(parameter_table(self.preset.smc, pid0, load_flight_settings(), builtin, rate,
-                                                 inst.system_id))
-        self.param_warnings: list[str] = []
-        if args.params and Path(args.params).exists():
-            self.param_warnings = self.params.load(args.params)
-        if args.params:
-            self.params.path = Path(args.params)
+        self.params, self.param_warnings, self.flies = start_parameters(args, self.preset, rate, inst.system_id)
+        if args.params_save:
+            self.params.path = Path(args.params_save)
             self.params.save(self.params.path)
         self.flight: FlightSoftware = self._new_flight()
         self.codec = Codec(inst.system_id, FC_COMPONENT_ID, mavlink2_only=True)
@@ -390,9 +382,9 @@ def run(opts: FcOptions) -> int:
         return 2
     for w in proc.param_warnings + proc.open_warnings:
         log.warning("%s", w)
-    log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s (%s), system %d, reference %s, signing %s",
-            format_addr(proc.link.local), proc.gcs.describe(), opts.clock, proc.rate_hz, proc.choice.kind,
-            proc.choice.preset, proc.codec.system_id,
+    log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s, system %d, reference %s, signing %s",
+            format_addr(proc.link.local), proc.gcs.describe(), opts.clock, proc.rate_hz, proc.flies,
+            proc.codec.system_id,
             proc.reference.describe() if proc.reference else "none (motors stopped)",
             "on" if proc.signing else "off")
     freeze_startup_objects()

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hexlink.flight.plots import pyplot, save_figure
+from hexlink.flight.plots import legend, pyplot, save_figure
 from hexlink.gcs.client import ClientError, Vehicle, default_url
-from hexlink.link.endpoints import Instance
 from hexlink.link.logs import write_json
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.pair import Pair
@@ -25,6 +24,8 @@ TAKEOFF_ALT_M = 5.0
 MOVE_NORTH_M = 5.0
 HOLD_S = 5.0
 SETTLE_BAND_M = 0.1
+SETTLE_HOLD_S = 1.0        # settled: inside the band and still inside it this long after
+LIFTOFF_M = 0.2            # the true altitude above this: off the ground (the settle time's start)
 
 
 def _log(msg: str) -> None:
@@ -36,8 +37,8 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
     out = Path(out_dir)
     log_dir = out / "logs"
     opts = PairOptions.of(instance=instance, speedup=speedup, controller=controller, log_dir=str(log_dir))
-    pair = Pair(opts)
     try:
+        pair = Pair(opts)
         pair.start()
     except LaunchError as exc:
         _log(f"FAILED to start: {exc}")
@@ -49,11 +50,7 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
     pace = max(speedup, 1e-9) if speedup > 0 else 20.0       # wall seconds per simulated second, roughly 1/pace
     wall = lambda sim_s: timeout_scale * (5.0 + sim_s / pace)  # noqa: E731 - a bound for a step of sim_s seconds
     try:
-        try:
-            vehicle = Vehicle(default_url(instance), timeout_s=20)
-        except OSError:                  # another ground station (QGroundControl?) holds UDP 14550: use TCP
-            tcp = Instance(instance).gcs_tcp_addr
-            vehicle = Vehicle(f"tcp:{tcp[0]}:{tcp[1]}", timeout_s=20)
+        vehicle = Vehicle(default_url(instance), timeout_s=20)      # TCP: a station on UDP 14550 keeps its telemetry
         _log(f"connected to system {vehicle.target_system} on {vehicle.url}: {vehicle.mode}, "
              f"{'armed' if vehicle.armed else 'disarmed'}")
         vehicle.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, wall(10),
@@ -67,7 +64,7 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
         t0 = _sim_time(vehicle)
         vehicle.wait(lambda v: v.altitude_m > TAKEOFF_ALT_M - SETTLE_BAND_M, wall(15), "the takeoff altitude")
         steps["reached_s"] = _sim_time(vehicle) - t0
-        _log(f"reached {vehicle.altitude_m:.2f} m after {steps['reached_s']:.1f} s (simulated)")
+        _log(reached_line(vehicle.altitude_m, steps["reached_s"]))
         vehicle.pump(HOLD_S / pace if speedup > 0 else 0.5)
         vehicle.goto_local(MOVE_NORTH_M, 0.0, TAKEOFF_ALT_M)
         _log(f"GUIDED target {MOVE_NORTH_M:g} m north")
@@ -116,12 +113,13 @@ def _summary(flight, steps: dict, gcs_rx: int, gcs_rate: float) -> dict:
     if s is None or len(s) < 2:
         return out
     t, x, y, z, vz = s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 6]
-    airborne = np.nonzero(z > 0.2)[0]
+    airborne = np.nonzero(z > LIFTOFF_M)[0]
     if len(airborne):
         start = airborne[0]
         hold = (t > t[start] + 6.0) & (t < t[start] + 9.0) & (np.abs(x) < 0.5)
         near = np.abs(z - TAKEOFF_ALT_M) <= SETTLE_BAND_M
-        settled = next((i for i in range(start, len(z)) if near[i:i + int(1.0 / (t[1] - t[0]))].all()), None)
+        run = int(SETTLE_HOLD_S / (t[1] - t[0]))
+        settled = next((i for i in range(start, len(z)) if near[i:i + run].all()), None)
         touch = airborne[-1]
         window = (t > t[touch] - 0.5) & (t <= t[touch] + 0.05)
         out["altitude_error_hold_m"] = {"mean": float(np.mean(np.abs(z[hold] - TAKEOFF_ALT_M))) if hold.any() else None,
@@ -143,12 +141,26 @@ def _plots(states: np.ndarray, out: Path) -> list[str]:
     axes[0].axhline(TAKEOFF_ALT_M, color="k", lw=0.6, alpha=0.5)
     axes[0].set_xlabel("simulated time [s]")
     axes[0].set_ylabel("m")
-    axes[0].legend()
+    legend(axes[0])
     axes[1].plot(x, z)
     axes[1].set_xlabel("north [m]")
     axes[1].set_ylabel("up [m]")
     axes[1].set_title("path (north-up plane)")
     return [str(save_figure(fig, out / "demo_flight.png", "hexlink demo: takeoff, hold, move, land"))]
+
+
+def reached_line(altitude_m: float, after_s: float) -> str:
+    """The takeoff's first mark, as the ground station saw it (GLOBAL_POSITION_INT, the vehicle's telemetry)."""
+    return (f"reached {altitude_m:.2f} m (the first telemetry above {TAKEOFF_ALT_M - SETTLE_BAND_M:g} m = "
+            f"{TAKEOFF_ALT_M:g} m - {SETTLE_BAND_M:g} m) {after_s:.1f} s after the takeoff was accepted "
+            "(simulated time)")
+
+
+def settle_text(settle_s: float | None) -> str:
+    """The settle time and what it measures: in the simulator's true state, from lift-off until the altitude is
+    within the band and stays there for SETTLE_HOLD_S."""
+    return (f"settle time {_fmt(settle_s, ' s')} (from lift-off above {LIFTOFF_M:g} m until the true altitude is "
+            f"within {SETTLE_BAND_M:g} m of {TAKEOFF_ALT_M:g} m and stays there {SETTLE_HOLD_S:g} s)")
 
 
 def _fmt(v, unit: str = "", digits: int = 3) -> str:
@@ -159,8 +171,8 @@ def _print_summary(s: dict, out: Path) -> None:
     lines = [f"demo: {s['result']}  (controller {s.get('controller')})"]
     if "max_altitude_m" in s:
         e = s["altitude_error_hold_m"]
-        lines += [f"  takeoff to {TAKEOFF_ALT_M:g} m: settle time (within {SETTLE_BAND_M:g} m) "
-                  f"{_fmt(s['settle_time_s'], ' s')}, max altitude {_fmt(s['max_altitude_m'], ' m')}",
+        lines += [f"  takeoff to {TAKEOFF_ALT_M:g} m: {settle_text(s['settle_time_s'])}, max altitude "
+                  f"{_fmt(s['max_altitude_m'], ' m')}",
                   f"  hold: altitude error mean {_fmt(e['mean'], ' m')}, max {_fmt(e['max'], ' m')}",
                   f"  final position: north {s['final_position_m']['north']:.2f} m, east "
                   f"{s['final_position_m']['east']:.2f} m, up {s['final_position_m']['up']:.2f} m",

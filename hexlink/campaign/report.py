@@ -13,7 +13,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from hexlink.campaign.spec import CampaignSpec
-from hexlink.flight.plots import log_norm, pyplot
+from hexlink.flight.plots import legend, log_norm, pyplot
 
 IAE = ("iae_z", "iae_roll", "iae_pitch", "iae_yaw")
 
@@ -177,7 +177,7 @@ def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Pat
             ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
             ax.set_xlabel(f"{m}, smc")
             ax.set_ylabel(f"{m}, other")
-            ax.legend(fontsize=7)
+            legend(ax, fontsize=7)
         fig.suptitle(f"{spec.name}: SMC against the others, flight by flight (above the line: SMC better)")
         fig.tight_layout()
         path = out_dir / "smc_vs_others.png"

@@ -44,7 +44,7 @@ from pymavlink import mavutil
 
 from firmware_model.settings import load_flight_settings
 from hexlink.flight.metrics import touchdown_speed
-from hexlink.flight.plots import pyplot, save_figure
+from hexlink.flight.plots import legend, pyplot, save_figure
 from hexlink.gcs.client import CLIENT_SYSTEM_ID, ClientError, Vehicle
 from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
@@ -398,7 +398,7 @@ def plot(results: dict, root: Path, controllers) -> list[str]:
             ax.set_ylabel("z up [m]")
         ax.set_xlabel("s after the event" if scenario in EVENTS else "s after the takeoff command", fontsize=8)
         ax.set_title(scenario, fontsize=9)
-        ax.legend(fontsize=8, loc="lower right")
+        legend(ax, fontsize=8, loc="lower right")
     return [str(save_figure(fig, root / "vs_ardupilot.png", "ArduCopter vs the paper's SMC and PID on hexlink"))]
 
 

@@ -30,6 +30,13 @@ def log_norm(lo: float, hi: float):
     return LogNorm(lo, hi)
 
 
+def legend(ax, **kwargs) -> None:
+    """``ax.legend(**kwargs)`` when something on ``ax`` has a label: with nothing to list, matplotlib warns "No
+    artists with labels found to put in legend" (an empty campaign panel, a scenario nobody flew)."""
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(**kwargs)
+
+
 def save_figure(fig, path: Path, title: str) -> Path:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.suptitle(title)
@@ -76,7 +83,7 @@ def figure3(done, out: Path) -> list[Path]:
                 ax.set_ylim(-2, 15)
         for ax in axes[1]:
             ax.set_xlabel("time [s]")
-        axes[0, 0].legend()
+        legend(axes[0, 0])
         paths.append(save_figure(fig, out / f"fig3_responses_{dist}.png",
                            f"Figure 3 redone: responses, disturbance '{dist}'"))
     return paths
@@ -103,7 +110,7 @@ def figure5(done, out: Path) -> list[Path]:
         axes[1, col].set_xlabel("time [s]")
         for ax in axes[:, col]:
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+    legend(axes[0, 0], fontsize=8)
     return [save_figure(fig, out / "fig5_mass_sweep.png",
                   "Figure 5 redone: mass sweep (U1 clipped to 200 N in view; PID's t = 0 kick is larger)")]
 
@@ -123,7 +130,7 @@ def figure6(done, out: Path) -> list[Path]:
         ax.set_title(titles[i])
         ax.grid(alpha=0.3)
         ax.set_ylim(*((-1, 3 * PAPER_STEP.z) if i == 0 else (-2, 15)))
-    axes[0, 0].legend(fontsize=7)
+    legend(axes[0, 0], fontsize=7)
     return [save_figure(fig, out / "fig6_inertia.png", "Figure 6 redone: inertia errors")]
 
 
@@ -158,7 +165,7 @@ def rate_figures(out: dict, path: Path) -> list[Path]:
                             ax.axvline(f_min, color="gray", lw=0.6, ls="--")
             for ax in axes[:, col]:
                 ax.grid(alpha=0.3, which="both")
-        axes[0, 0].legend(fontsize=8)
+        legend(axes[0, 0], fontsize=8)
         paths.append(save_figure(fig, path / f"rate_{preset}.png", f"Sampled controllers, preset '{preset}' "
                            "(dashed: analytic SMC roll stability limit per delay)"))
     return paths

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from firmware_model.control.gains import load_preset
+from firmware_model.params import start_parameters
 from firmware_model.reference import parse_reference
 from hexlink.flight.metrics import iae_from_states
 from hexlink.link.endpoints import Instance, format_addr
@@ -51,9 +53,10 @@ class Pair(Processes):
         clock = f"lockstep x{sim.speedup:g}" if sim.clock == "lockstep" else "realtime"
         if sim.clock == "lockstep" and sim.speedup == 0:
             clock = "lockstep, as fast as possible"
+        flies = start_parameters(fc, load_preset(fc.preset), rate, inst.system_id)[2]     # as the fc says it
         return (f"hexlink sitl ready: instance {o.instance} (system {inst.system_id}); "
                 f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS {gcs}; "
-                f"{clock}; {fc.controller} ({fc.preset}) at {rate:g} Hz, physics {rate * sub:g} Hz; "
+                f"{clock}; {flies} at {rate:g} Hz, physics {rate * sub:g} Hz; "
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
 

@@ -4,8 +4,8 @@ Reads what `hexlink sitl --log-dir` (or `hexlink demo`) left: the .tlog files (r
 so a log from any MAVLink program with the same messages works), the state log and the controller's loop
 log. Prints per link and direction the messages, sequence-gap loss, duplicates and out-of-order arrivals,
 the sim link's round trip (frame sent -> its answer received) and loss over time, the controller's period
-error, compute time and sensor age, and writes PNG plots (altitude vs reference, loss over time, latency
-histogram, loop-period histogram).
+error, compute time and sensor age, and writes PNG plots (altitude, with the reference if one was flown, loss over
+time, latency histogram, loop-period histogram).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from firmware_model.reference import parse_reference
-from hexlink.flight.plots import pyplot, save_figure
+from hexlink.flight.plots import legend, pyplot, save_figure
 from hexlink.link.linkstats import LinkStats
 from hexlink.link.logs import load_states, write_json
 from hexlink.link.stats import percentiles_ms
@@ -167,11 +167,12 @@ def write_plots(rep: dict, out: Path) -> list[str]:
         ref = (rep.get("flight") or {}).get("reference")
         if ref:
             r = parse_reference(ref)
-            ax.plot(st[:, 0], [r.at(t).z for t in st[:, 0]], "k--", lw=0.8, label="reference")
+            ax.plot(st[:, 0], [r.at(t).z for t in st[:, 0]], "k--", lw=0.8, label=f"reference ({ref})")
+            legend(ax)
         ax.set_xlabel("simulated time [s]")
         ax.set_ylabel("z up [m]")
-        ax.legend()
-        paths.append(str(save_figure(fig, out / "report_altitude.png", "Altitude vs reference")))
+        title = "Altitude vs reference" if ref else "Altitude (no reference flown)"
+        paths.append(str(save_figure(fig, out / "report_altitude.png", title)))
     s = rep.get("sim_link")
     if s and s["_loss_t"]:
         t = np.array([x[0] for x in s["_loss_t"]])

@@ -91,7 +91,7 @@ def test_mavproxy_rc_commands_fly_a_climb_a_hover_and_a_landing(start_pair, grou
             watch.wait_landed(timeout=20)
             watch.wait_disarmed(timeout=10)
             con.expect(r"DISARMED", 10, mark)
-            assert any("Disarming: armed on the ground" in t for t in watch.statustexts)
+            assert "Disarming: landed" in watch.statustexts
             assert watch.altitude_m < 0.1
         finally:
             con.close()

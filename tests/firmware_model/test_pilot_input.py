@@ -142,8 +142,7 @@ def test_stabilize_climb_hover_and_land_by_hand(controller):
     assert p.ap.landed == Landed.ON_GROUND and p.ap.armed
     p.hand(throttle=1000)
     p.fly(3.0)
-    assert not p.ap.armed and "Disarming: armed on the ground without takeoff" in [t for _, t in
-                                                                                    p.ap.drain_messages()]
+    assert not p.ap.armed and "Disarming: landed" in [t for _, t in p.ap.drain_messages()]
 
 
 def test_stabilize_roll_stick_leans_the_vehicle():
@@ -170,6 +169,25 @@ def test_alt_hold_throttle_is_a_climb_rate_and_mid_stick_holds():
     p.hand(throttle=1000)                                                   # down at PILOT_SPEED_DN (= UP)
     p.fly(30.0, until=lambda s: s.landed == Landed.ON_GROUND)
     assert p.ap.landed == Landed.ON_GROUND and p.ap.armed
+
+
+def test_alt_hold_flown_up_and_landed_by_stick_disarms_saying_it_landed():
+    """DISARM_DELAY after a stick landing: the text says it landed, not that it never took off (which it says
+    only when the vehicle stayed on the ground since arming)."""
+    p = Pilot(DISARM_DELAY=2)
+    _armed(p, Mode.ALT_HOLD)
+    p.hand(throttle=2000)
+    assert p.fly(6.0, until=lambda s: s.f[2] > 2.0)[-1].f[2] > 2.0
+    p.hand(throttle=1000)
+    p.fly(30.0, until=lambda s: s.landed == Landed.ON_GROUND)
+    assert p.ap.landed == Landed.ON_GROUND and p.ap.armed
+    p.ap.drain_messages()
+    p.fly(3.0)
+    assert not p.ap.armed and [t for _, t in p.ap.drain_messages()] == ["Disarming: landed"]
+    assert p.ap.arm() == ACCEPTED                                          # armed again and left on the ground
+    p.fly(3.0)
+    assert not p.ap.armed and "Disarming: armed on the ground without takeoff" in [t for _, t in
+                                                                                    p.ap.drain_messages()]
 
 
 def test_loiter_sticks_move_it_and_it_holds_when_released():
