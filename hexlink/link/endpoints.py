@@ -10,6 +10,7 @@ import socket
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 LOOPBACK = "127.0.0.1"
 FC_SIM_PORT = 9002        # the flight controller listens here for sensor frames
@@ -68,23 +69,27 @@ class Instance:
         return {"udp": tuple(self.port(p) for p in UDP_PORTS), "tcp": tuple(self.port(p) for p in TCP_PORTS)}
 
     def busy_ports(self, host: str = LOOPBACK) -> list[str]:
-        """The ports of this instance something holds on ``host`` right now ('udp 9002', ...); [] when all are free.
-        UDP is probed without SO_REUSEADDR, so a ground station bound with it (pymavlink's udpin) still counts as
-        busy; TCP with it, as the controller's server binds, so a closed connection in TIME_WAIT does not."""
-        busy = []
-        for proto, ports in self.ports().items():
-            for port in ports:
-                kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
-                with socket.socket(socket.AF_INET, kind) as s:
-                    if proto == "tcp":
-                        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                    try:
-                        s.bind((host, port))
-                    except OSError as exc:
-                        if exc.errno not in (errno.EADDRINUSE, errno.EACCES):
-                            raise
-                        busy.append(f"{proto} {port}")
-        return busy
+        """The ports of this instance something holds on ``host`` right now ('udp 9002', ...); [] when all are free
+        (``port_held``)."""
+        return [f"{proto} {port}" for proto, ports in self.ports().items() for port in ports
+                if port_held(proto, host, port)]
+
+
+def port_held(proto: str, host: str, port: int) -> bool:
+    """Whether another socket holds ``proto`` ('udp' or 'tcp') ``host:port`` now. UDP is probed without
+    SO_REUSEADDR, so a ground station bound with it (pymavlink's udpin, QGroundControl) counts as holding it;
+    TCP with it, as the controller's server binds, so a closed connection in TIME_WAIT does not."""
+    kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as s:
+        if proto == "tcp":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            if exc.errno not in (errno.EADDRINUSE, errno.EACCES):
+                raise
+            return True
+    return False
 
 
 def lock_dir() -> Path:
@@ -98,38 +103,59 @@ class InstanceClaim:
     """An instance this process holds: an exclusive ``flock`` on ``<lock dir>/<N>.lock``. Launchers that choose an
     instance skip every one another process holds, so two of them never take the same one whatever their timing.
     The kernel drops the lock when the file is closed: on ``release()``, or when the process dies in any way, so
-    a crash leaves no stale claim (the file stays, unlocked, and means nothing)."""
+    a crash leaves no stale claim (the file stays, unlocked, and means nothing). The holder writes its pid in the
+    file, for the messages of those refused."""
+
+    SUFFIX = ".lock"
 
     def __init__(self, number: int, fd: int):
         self.number = number
         self._fd: int | None = fd
+        self.pair_lock: PairLock | None = None      # claim_free_instance(running=True): held with the claim
 
     @classmethod
-    def take(cls, number: int, directory: Path | None = None) -> InstanceClaim | None:
-        """The claim of ``number``, or None if another process (or another claim in this one) holds it."""
+    def take(cls, number: int, directory: Path | None = None) -> Self | None:
+        """The lock of ``number``, or None if another process (or another lock in this one) holds it."""
         Instance(number)
-        d = directory or lock_dir()
-        d.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if d.stat().st_uid != os.getuid():      # someone else's directory could hold every lock forever
-            raise PermissionError(f"the instance lock directory {d} is not this user's (set ${LOCK_DIR_ENV})")
-        fd = os.open(d / f"{number}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        fd = os.open(cls._path(number, directory), os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
             return None
+        stamp = f"{os.getpid()}\n".encode()
+        os.pwrite(fd, stamp, 0)
+        os.ftruncate(fd, len(stamp))
         return cls(number, fd)
+
+    @classmethod
+    def holder(cls, number: int, directory: Path | None = None) -> int | None:
+        """The pid written by the process that holds (or last held) the lock of ``number``; None if unknown."""
+        try:
+            return int(cls._path(number, directory).read_text().strip())
+        except (OSError, ValueError):
+            return None
+
+    @classmethod
+    def _path(cls, number: int, directory: Path | None) -> Path:
+        d = directory or lock_dir()
+        d.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if d.stat().st_uid != os.getuid():      # someone else's directory could hold every lock forever
+            raise PermissionError(f"the instance lock directory {d} is not this user's (set ${LOCK_DIR_ENV})")
+        return d / f"{number}{cls.SUFFIX}"
 
     @property
     def held(self) -> bool:
         return self._fd is not None
 
     def release(self) -> None:
+        if self.pair_lock is not None:
+            self.pair_lock.release()
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
 
-    def __enter__(self) -> InstanceClaim:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -142,18 +168,28 @@ class InstanceClaim:
             pass
 
     def __repr__(self) -> str:
-        return f"InstanceClaim({self.number}, {'held' if self.held else 'released'})"
+        return f"{type(self).__name__}({self.number}, {'held' if self.held else 'released'})"
+
+
+class PairLock(InstanceClaim):
+    """The instance a running pair uses: ``<lock dir>/<N>.pair.lock``, held by its launcher while the pair runs, on
+    ``--instance auto`` and a fixed ``--instance N`` alike, so a second pair on N is refused before it binds a
+    port. It is apart from the claim because a test's ``free_instance`` claims N for the pair it then starts on
+    ``--instance N`` itself: the claim keeps choosers away, this lock keeps pairs apart."""
+
+    SUFFIX = ".pair.lock"
 
 
 def claim_free_instance(start: int = 0, stop: int = MAX_INSTANCE, directory: Path | None = None,
-                        skip: tuple[int, ...] = ()) -> InstanceClaim:
-    """The first instance in ``start..stop`` (both included) that no other process claims and whose every port
-    (``Instance.ports``) is free on 127.0.0.1, claimed. The claim is taken before the ports are probed, so of two
-    launchers racing for one instance only one probes it and the other moves on; hold the claim until the pair's
-    processes have bound their ports (the launcher holds it until the pair stops). What it cannot exclude: a
-    program that does not take these claims (a pair on a fixed --instance whose claim was already taken, a ground
-    station, anything else) binding one of the ports between the probe and the processes' own binds; the launcher
-    then retries on the next free instance. A ``RuntimeError`` when none is free."""
+                        skip: tuple[int, ...] = (), running: bool = False) -> InstanceClaim:
+    """The first instance in ``start..stop`` (both included) that no other process claims or runs a pair on and
+    whose every port (``Instance.ports``) is free on 127.0.0.1, claimed; with ``running``, its ``PairLock`` is
+    held with the claim (a launcher's choice) and released with it. The claim is taken before the ports are
+    probed, so of two launchers racing for one instance only one probes it and the other moves on; hold the claim
+    until the pair's processes have bound their ports (the launcher holds it until the pair stops). What it cannot
+    exclude: a program that does not take these locks (a ground station, anything else) binding one of the ports
+    between the probe and the processes' own binds; the launcher then retries on the next free instance. A
+    ``RuntimeError`` when none is free."""
     if not (0 <= start <= stop <= MAX_INSTANCE):
         raise ValueError(f"instances {start}..{stop}: must be within 0..{MAX_INSTANCE}, start <= stop")
     tried = []
@@ -164,9 +200,19 @@ def claim_free_instance(start: int = 0, stop: int = MAX_INSTANCE, directory: Pat
         if claim is None:
             tried.append(f"{n} claimed")
             continue
+        pair = PairLock.take(n, directory)
+        if pair is None:
+            claim.release()
+            tried.append(f"{n} running a pair")
+            continue
         busy = Instance(n).busy_ports()
         if not busy:
+            if running:
+                claim.pair_lock = pair
+            else:
+                pair.release()
             return claim
+        pair.release()
         claim.release()
         tried.append(f"{n} ({busy[0]} in use)")
     raise RuntimeError(f"no free instance in {start}..{stop}: " + ", ".join(tried[-5:]))

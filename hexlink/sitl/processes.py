@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from hexlink.link.clock import StopFlag
-from hexlink.link.endpoints import MAX_INSTANCE, InstanceClaim, claim_free_instance
+from hexlink.link.endpoints import MAX_INSTANCE, InstanceClaim, PairLock, claim_free_instance
 from hexlink.link.logs import load_states
 from hexlink.sitl.options import PairOptions
 
@@ -145,15 +145,11 @@ class Processes(abc.ABC):
         self.started_wall = time.monotonic()
         self.auto = opts.instance is None
         self.claim: InstanceClaim | None = None
+        self.pair_lock: PairLock | None = None
         if self.auto:
             self._claim_free(self._auto_start(instance_start))
         else:
-            try:
-                # held while the pair runs, so launchers choosing an instance skip this one; held elsewhere (or
-                # no lock directory), the pair starts as it always has and its processes' binds decide
-                self.claim = InstanceClaim.take(opts.instance)
-            except OSError:
-                self.claim = None
+            self._claim_fixed(opts.instance)
 
     @staticmethod
     def _auto_start(given: int | None) -> int:
@@ -167,9 +163,26 @@ class Processes(abc.ABC):
                               f"got {text!r} (${INSTANCE_START_ENV})")
         return start
 
-    def _claim_free(self, start: int) -> None:
+    def _claim_fixed(self, number: int) -> None:
+        """A fixed ``--instance N``: refused while another pair runs on N; N's claim is taken too when free, so
+        choosers skip it (a test's ``free_instance`` that started this pair may hold it). No lock directory: the
+        pair starts as it always has and its processes' binds decide."""
         try:
-            claim = claim_free_instance(start, MAX_INSTANCE)
+            self.pair_lock = PairLock.take(number)
+            if self.pair_lock is None:
+                holder = PairLock.holder(number)
+                raise LaunchError(f"instance {number} is in use by another hexlink pair"
+                                  + (f" (its launcher is pid {holder})" if holder else "")
+                                  + ": stop it, or choose another --instance (--instance auto takes a free one)")
+            self.claim = InstanceClaim.take(number)
+        except OSError:
+            pass
+
+    def _claim_free(self, start: int) -> None:
+        if self.claim is not None:
+            self.claim.release()
+        try:
+            claim = claim_free_instance(start, MAX_INSTANCE, running=True)
         except (RuntimeError, OSError, ValueError) as exc:
             raise LaunchError(f"--instance auto: {exc}") from None
         self.claim = claim
@@ -246,6 +259,8 @@ class Processes(abc.ABC):
                 self.children[key].join(STOP_GRACE_S)
         if self.claim is not None:
             self.claim.release()
+        if self.pair_lock is not None:
+            self.pair_lock.release()
 
     def _summary(self, **fields: Any) -> dict:
         o = self.opts

@@ -24,6 +24,7 @@ from hexlink.link.endpoints import (
     MAX_INSTANCE,
     Instance,
     InstanceClaim,
+    PairLock,
     claim_free_instance,
 )
 from hexlink.sitl.launcher import make_pair
@@ -34,8 +35,11 @@ from tests.conftest import readline_within
 
 ROOT = Path(__file__).resolve().parents[2]
 START = 230
-HOLD = ("import sys\nfrom hexlink.link.endpoints import InstanceClaim\n"
-        "c = InstanceClaim.take(int(sys.argv[1]))\nprint('held' if c else 'refused', flush=True)\nsys.stdin.read()\n")
+# a holder that chooses its instance itself (so a concurrent test cannot take it between a probe and the hold), as
+# a chooser (argv "claim") or a launcher with its pair lock (argv "pair") holds it, until its stdin closes
+HOLD = ("import sys\nfrom hexlink.link.endpoints import claim_free_instance\n"
+        "c = claim_free_instance(int(sys.argv[1]), running=sys.argv[2] == 'pair')\n"
+        "print(c.number, flush=True)\nsys.stdin.read()\n")
 
 
 def _ports_in(argv: list[str]) -> set[int]:
@@ -107,21 +111,15 @@ def test_racing_choosers_get_distinct_instances():
             c.release()
 
 
-def _holder(n: int) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-c", HOLD, str(n)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                         text=True, cwd=ROOT)
-    return p
+def _holder(kind: str = "claim") -> tuple[subprocess.Popen, int]:
+    p = subprocess.Popen([sys.executable, "-c", HOLD, str(START), kind], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    return p, int(readline_within(p, 30))
 
 
 def test_an_instance_another_process_holds_is_skipped_until_that_process_dies():
-    probe = claim_free_instance(START)
-    n = probe.number
-    probe.release()
-    holder = _holder(n)
+    holder, n = _holder()
     try:
-        line = readline_within(holder, 30).strip()
-        if line != "held":
-            pytest.skip(f"instance {n} was taken by a concurrent test before the holder ({line})")
         c = claim_free_instance(n)
         assert c.number != n
         c.release()
@@ -186,15 +184,65 @@ def test_a_pair_claims_its_instance_until_it_stops():
     try:
         n = auto.opts.instance
         assert isinstance(n, int) and n >= START and auto.opts.sim.instance == auto.opts.fc.instance == n
-        assert InstanceClaim.take(n) is None
-        fixed = make_pair(PairOptions.of(instance=n))          # held elsewhere: it goes on unclaimed, as ever
-        assert fixed.claim is None and fixed.opts.instance == n
+        assert InstanceClaim.take(n) is None and PairLock.take(n) is None
+        with pytest.raises(LaunchError, match=f"instance {n} is in use by another hexlink pair "
+                                              f"\\(its launcher is pid {os.getpid()}\\)"):
+            make_pair(PairOptions.of(instance=n))                # a second pair on it, on a fixed --instance
     finally:
         auto.stop()
-    assert not auto.claim.held
-    again = InstanceClaim.take(n)
-    assert again is not None
-    again.release()
+    assert not auto.claim.held and not auto.claim.pair_lock.held
+    again = make_pair(PairOptions.of(instance=n))
+    assert again.claim.held and again.pair_lock.held
+    again.stop()
+
+
+def test_a_fixed_instance_claimed_by_the_process_that_starts_it_is_handed_over(free_instance):
+    """A test's ``free_instance`` claims N and starts the pair on ``--instance N`` itself: the pair runs, takes
+    N's pair lock (so a second pair on N is refused) and leaves the claim to its holder."""
+    n = free_instance()
+    first = make_pair(PairOptions.of(instance=n))
+    try:
+        assert first.claim is None and first.pair_lock.held
+        with pytest.raises(LaunchError, match=f"instance {n} is in use by another hexlink pair"):
+            make_pair(PairOptions.of(instance=n))
+        other = claim_free_instance(n)
+        assert other.number != n                                # choosers skip it too
+        other.release()
+    finally:
+        first.stop()
+    second = make_pair(PairOptions.of(instance=n))
+    second.stop()
+
+
+# a launcher's locks, as `--instance auto` holds them while its pair runs
+def test_a_chooser_skips_an_instance_running_a_pair_it_does_not_claim():
+    c = claim_free_instance(START)
+    n = c.number
+    running = PairLock.take(n)
+    c.release()                                 # only the pair lock is left, as a pair handed its claim over holds
+    try:
+        assert running is not None
+        other = claim_free_instance(n)
+        assert other.number != n
+        other.release()
+    finally:
+        running.release()
+
+
+def test_a_running_pair_on_a_fixed_instance_refuses_another_launcher_by_name():
+    """The real command: a second ``hexlink sitl --instance N`` while a pair (here its locks' holder, another
+    process) runs on N exits 1 at once, saying so, before it binds a port."""
+    holder, n = _holder("pair")
+    try:
+        r = subprocess.run([sys.executable, "-m", "hexlink", "sitl", "--instance", str(n), "--quiet"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert f"hexlink sitl: instance {n} is in use by another hexlink pair (its launcher is pid {holder.pid})" \
+            in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr and "ready" not in r.stdout
+    finally:
+        holder.kill()
+        holder.wait(10)
 
 
 def test_a_bad_start_for_the_search_is_a_launch_error(monkeypatch):
@@ -212,13 +260,13 @@ def test_a_port_taken_between_the_probe_and_the_bind_moves_the_pair_on(monkeypat
     real = processes.claim_free_instance
     calls = []
 
-    def chooser(start, stop):
+    def chooser(start, stop, running=False):
         calls.append(start)
         if len(calls) == 1:
             c = InstanceClaim.take(n)
             if c is not None:
                 return c
-        return real(start, stop)
+        return real(start, stop, running=running)
 
     monkeypatch.setattr(processes, "claim_free_instance", chooser)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
