@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import hashlib
 import math
+import socket
 import time
 from collections import deque
 
 from pymavlink import mavutil
 
-from hexlink.link.endpoints import GCS_UDP_PORT, Instance
+from hexlink.link.endpoints import GCS_UDP_PORT, Instance, format_addr, parse_addr, port_held
 from hexlink.link.wire import TextAssembler
 
 # ArduCopter's modes as pymavlink knows them, not only hexlink's: this client flies a real ArduCopter too, and a
@@ -41,14 +42,51 @@ class ClientError(RuntimeError):
 
 
 def default_url(instance: int = 0) -> str:
+    """Where hexlink's own commands connect: the vehicle's TCP server (5760 + 10 N), which serves several clients,
+    never the ground stations' UDP port (14550 + 10 N), where a second socket would take the telemetry of a
+    MAVProxy or QGroundControl already listening there."""
+    host, port = Instance(instance).gcs_tcp_addr
+    return f"tcp:{host}:{port}"
+
+
+def udp_url(instance: int = 0) -> str:
+    """The ground stations' UDP port of an instance, as a listening URL (``udpin:127.0.0.1:14550 + 10 N``)."""
     return f"udpin:127.0.0.1:{Instance(instance).port(GCS_UDP_PORT)}"
 
 
+def _open(url: str, timeout_s: float):
+    """The pymavlink connection of ``url``, refusing what would hurt another ground station or hang: a ``udpin``
+    port another program holds (a second socket there takes its datagrams), a TCP server that does not answer
+    within ``timeout_s`` (pymavlink would retry, printing to stdout)."""
+    scheme, _, rest = url.replace("://", ":").partition(":")
+    scheme = scheme.lower()
+    if scheme in ("udpin", "udp"):
+        host, port = parse_addr(rest, default_host="0.0.0.0")
+        if port_held("udp", host, port):
+            raise ClientError(f"UDP {host}:{port} is held by another program (a ground station such as MAVProxy or "
+                              f"QGroundControl?): listening there too would take its telemetry. Connect over TCP "
+                              f"(tcp:127.0.0.1:5760 + 10 N, the default) or give the vehicle another output "
+                              f"(hexlink sitl --gcs udpout:127.0.0.1:PORT) and listen on that")
+    elif scheme == "tcp":
+        addr = parse_addr(rest)
+        end = time.monotonic() + timeout_s
+        while True:
+            try:
+                socket.create_connection(addr, timeout=max(0.1, min(1.0, end - time.monotonic()))).close()
+                break
+            except OSError as exc:
+                if time.monotonic() >= end:
+                    raise ClientError(f"nothing answers on TCP {format_addr(addr)} within {timeout_s:g} s ({exc}): "
+                                      f"is hexlink sitl running, on this --instance?") from None
+                time.sleep(0.2)
+    return mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID, source_component=CLIENT_COMPONENT_ID,
+                                      autoreconnect=True, retries=1)
+
+
 class Vehicle:
-    def __init__(self, url: str = "udpin:127.0.0.1:14550", timeout_s: float = 20.0, send_heartbeats: bool = True,
+    def __init__(self, url: str = "tcp:127.0.0.1:5760", timeout_s: float = 20.0, send_heartbeats: bool = True,
                  signing_passphrase: str | None = None, signing_link_id: int = 0):
-        self.conn = mavutil.mavlink_connection(url, source_system=CLIENT_SYSTEM_ID,
-                                               source_component=CLIENT_COMPONENT_ID, autoreconnect=True)
+        self.conn = _open(url, timeout_s)
         if signing_passphrase:
             # Signing is MAVLink 2's: switch the connection to it first. pymavlink switches on the first MAVLink 2
             # frame by replacing its MAVLink object, which drops the signing state (then unsigned frames are taken
@@ -63,6 +101,7 @@ class Vehicle:
         self.latest: dict[str, object] = {}
         self.counts: dict[str, int] = {}                 # messages received, by type
         self.statustexts: deque[str] = deque(maxlen=50)
+        self.texts_received = 0                          # whole STATUSTEXTs so far (statustexts keeps the last 50)
         self._texts = TextAssembler()
         self.received = 0
         self.first_rx: float | None = None
@@ -88,8 +127,11 @@ class Vehicle:
                 break
         else:
             self.conn.close()
-            raise ClientError(f"no vehicle heartbeat on {url} within {timeout_s:g} s (is hexlink sitl running, "
-                              f"on this --instance?)")
+            hint = "is hexlink sitl running, on this --instance?"
+            if url.lower().startswith("tcp"):
+                hint += (" A real ArduCopter's SERIAL0 (TCP 5760 + 10 N) serves one client at a time: with another "
+                         "on it, connect to its SERIAL2, tcp:127.0.0.1:5763 + 10 N")
+            raise ClientError(f"no vehicle heartbeat on {url} within {timeout_s:g} s ({hint})")
         self.conn.target_system, self.conn.target_component = self.target_system, 1
 
     # --- receiving -----------------------------------------------------------------------------------
@@ -110,6 +152,7 @@ class Vehicle:
             text = self._texts.feed(m)             # a long text comes in chunks: kept once whole
             if text is not None:
                 self.statustexts.append(text)
+                self.texts_received += 1
         elif kind == "NAMED_VALUE_FLOAT":
             self.latest["NAMED:" + m.name] = m
 

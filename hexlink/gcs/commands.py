@@ -12,6 +12,8 @@ from hexlink.gcs.client import RESULT_NAMES, ClientError, Vehicle, default_url
 WATCH_PERIOD_S = 0.5
 PARAM_MESSAGES_S = 0.5      # after a PARAM_SET's echo: how long the vehicle's warnings about it may trail
 MAV_SEVERITY_WARNING = 4
+MAV_CMD_RUN_PREARM_CHECKS = 401
+PREARM_ASK_S = 5.0          # hexlink watch: how often it asks a vehicle failing its pre-arm checks why
 
 
 def add_client_commands(sub, url_help: str, func) -> None:
@@ -133,7 +135,7 @@ def _vehicle_warnings(v: Vehicle) -> list[str]:
     return said
 
 
-def status_lines(v: Vehicle) -> list[str]:
+def status_lines(v: Vehicle, prearm_why: str | None = None) -> list[str]:
     hb = v.heartbeat
     att = v.latest.get("ATTITUDE")
     sys_st = v.latest.get("SYS_STATUS")
@@ -142,7 +144,7 @@ def status_lines(v: Vehicle) -> list[str]:
     hb_age = time.monotonic() - v._hb_wall if getattr(v, "_hb_wall", None) else math.nan
     lines = [f"vehicle system {v.target_system} on {v.url}",
              f"mode {v.mode:<10} {'ARMED' if v.armed else 'disarmed':<9} {landed:<11} "
-             f"pre-arm {'ok' if v.prearm_ok else 'FAIL'}",
+             f"pre-arm {'ok' if v.prearm_ok else 'FAIL: ' + (prearm_why or 'asking the vehicle why')}",
              f"altitude {v.altitude_m:7.2f} m   north {n:7.2f} m   east {e:7.2f} m"]
     if att:
         lines.append(f"attitude roll {math.degrees(att.roll):6.1f}  pitch {math.degrees(att.pitch):6.1f}  "
@@ -163,16 +165,45 @@ def status_lines(v: Vehicle) -> list[str]:
     return lines
 
 
+class PrearmReason:
+    """Why the vehicle's pre-arm checks fail, as a ground station learns it: while SYS_STATUS says they fail and
+    the vehicle is disarmed, ask with RUN_PREARM_CHECKS every ``PREARM_ASK_S`` (ArduCopter and hexlink then say
+    each failure in a "PreArm: ..." STATUSTEXT) and keep the latest such text."""
+
+    def __init__(self, v: Vehicle):
+        self.v = v
+        self.why: str | None = None
+        self.next_ask = 0.0
+        self.seen = v.texts_received
+
+    def update(self) -> str | None:
+        v = self.v
+        new = min(v.texts_received - self.seen, len(v.statustexts))
+        self.seen = v.texts_received
+        for text in list(v.statustexts)[len(v.statustexts) - new:]:
+            if text.startswith("PreArm:"):
+                self.why = text[len("PreArm:"):].strip()
+        if v.prearm_ok or v.armed or "SYS_STATUS" not in v.latest:
+            self.why = None
+            return None
+        now = time.monotonic()
+        if now >= self.next_ask:
+            self.next_ask = now + PREARM_ASK_S
+            v.conn.mav.command_long_send(v.target_system, 1, MAV_CMD_RUN_PREARM_CHECKS, 0, 0, 0, 0, 0, 0, 0, 0)
+        return self.why
+
+
 def watch(v: Vehicle, seconds: float | None) -> int:
     end = None if seconds is None else time.monotonic() + seconds
     tty = sys.stdout.isatty()
+    prearm = PrearmReason(v)
     try:
         while end is None or time.monotonic() < end:
             before = v.heartbeat
             v.pump(WATCH_PERIOD_S)
             if v.heartbeat is not before:
                 v._hb_wall = time.monotonic()
-            text = "\n".join(status_lines(v))
+            text = "\n".join(status_lines(v, prearm.update()))
             print(("\x1b[H\x1b[J" if tty else "") + text + ("" if tty else "\n---"), flush=True)
     except KeyboardInterrupt:
         pass

@@ -131,7 +131,7 @@ def test_arm_is_refused_with_the_simulator_stopped(free_instance):
 
 def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair):
     parm = tmp_path / "vehicle.parm"
-    with start_pair(speedup=1.0, params=str(parm)) as run:
+    with start_pair(speedup=1.0, params_save=str(parm)) as run:
         a = Vehicle(gcs_udp(run.opts.instance))
         b = Vehicle(gcs_tcp(run.opts.instance))
         try:
@@ -150,7 +150,7 @@ def test_parameters_round_trip_across_clients_and_restarts(tmp_path, start_pair)
     text = parm.read_text()
     assert re.search(r"^SMC_Z_LAMBDA\s+2\.25$", text, re.M) and re.search(r"^LAND_SPEED\s+70$", text, re.M)
     assert not (tmp_path / "vehicle.parm.tmp").exists()
-    with start_pair(speedup=1.0, params=str(parm)) as run:
+    with start_pair(speedup=1.0, params_save=str(parm)) as run:
         c = Vehicle(gcs_udp(run.opts.instance))
         try:
             assert c.param_get("SMC_Z_LAMBDA") == 2.25 and c.param_get("LAND_SPEED") == 70
@@ -249,7 +249,7 @@ def test_hexlink_client_commands(tmp_path, start_pair, free_instance):
         assert "ACCEPTED" in hexlink("land").stdout
     r = subprocess.run([sys.executable, "-m", "hexlink", "arm", "--instance", str(free_instance()), "--timeout", "1"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert r.returncode == 1 and "no vehicle heartbeat" in r.stderr
+    assert r.returncode == 1 and "nothing answers on TCP" in r.stderr and "is hexlink sitl running" in r.stderr
 
 
 @pytest.mark.slow
