@@ -82,18 +82,18 @@ FLIGHT_PARAMS = (
 
 
 # The battery monitor and its failsafes (firmware_model/battery.py): ArduCopter's names, units and action numbers.
-# The defaults are set for the simulated 4S 5000 mAh pack (ArduCopter ships the failsafes off: docs/autopilot.md).
+# ArduCopter's defaults (every battery failsafe off) but the capacity, the simulated pack's: docs/autopilot.md.
 BATT_ACTIONS = "0 none, 1 LAND, 2 RTL, 3 SmartRTL/RTL, 4 SmartRTL/LAND, 5 terminate, 6 RTL, 7 LAND"
 BATTERY_PARAMS = (
     ParamDef("BATT_MONITOR", 4, 0, 30, "", "0: no monitor (pack unknown); else the sim link's BATTERY_STATUS",
              integer=True),
     ParamDef("BATT_CAPACITY", 5000, 0, 1_000_000, "mAh", "capacity of the full pack"),
-    ParamDef("BATT_LOW_VOLT", 14.0, 0, 100, "V", "below this for BATT_LOW_TIMER: low failsafe (0: off)"),
-    ParamDef("BATT_LOW_MAH", 1000, 0, 1_000_000, "mAh", "remaining below this: low failsafe (0: off)"),
-    ParamDef("BATT_CRT_VOLT", 13.2, 0, 100, "V", "below this for BATT_LOW_TIMER: critical failsafe (0: off)"),
-    ParamDef("BATT_CRT_MAH", 500, 0, 1_000_000, "mAh", "remaining below this: critical failsafe (0: off)"),
-    ParamDef("BATT_FS_LOW_ACT", 2, 0, 7, "", f"low failsafe action: {BATT_ACTIONS}", integer=True),
-    ParamDef("BATT_FS_CRT_ACT", 1, 0, 7, "", f"critical failsafe action: {BATT_ACTIONS}", integer=True),
+    ParamDef("BATT_LOW_VOLT", 10.5, 0, 100, "V", "below this for BATT_LOW_TIMER: low failsafe (0: off)"),
+    ParamDef("BATT_LOW_MAH", 0, 0, 1_000_000, "mAh", "remaining below this: low failsafe (0: off)"),
+    ParamDef("BATT_CRT_VOLT", 0, 0, 100, "V", "below this for BATT_LOW_TIMER: critical failsafe (0: off)"),
+    ParamDef("BATT_CRT_MAH", 0, 0, 1_000_000, "mAh", "remaining below this: critical failsafe (0: off)"),
+    ParamDef("BATT_FS_LOW_ACT", 0, 0, 7, "", f"low failsafe action: {BATT_ACTIONS}", integer=True),
+    ParamDef("BATT_FS_CRT_ACT", 0, 0, 7, "", f"critical failsafe action: {BATT_ACTIONS}", integer=True),
     ParamDef("BATT_LOW_TIMER", 10, 0, 120, "s", "seconds below a voltage threshold before it fires (0: voltage "
                                                 "failsafes off)", integer=True),
 )

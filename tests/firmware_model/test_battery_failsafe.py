@@ -12,9 +12,22 @@ from hexlink.link.config import apply_overrides
 from hexlink.link.state import BatteryReport
 from hexlink.link.wire import SIM_COMPONENT_ID, Codec, decode_battery_status, encode_battery_status, frame_time_us
 from sim.simulator import Simulator
-from tests.firmware_model.test_autopilot import RATE, VEHICLE, Rig
+from tests.firmware_model.test_autopilot import RATE, VEHICLE
+from tests.firmware_model.test_autopilot import Rig as FlightRig
+
+# The failsafes as a setup guide sets them for the shipped 4S 5000 mAh pack (ArduCopter's defaults, hexlink's too,
+# have them all off): low at 3.5 V a cell or 1000 mAh left (RTL), critical at 3.3 V a cell or 500 mAh (LAND).
+SET_UP = {"BATT_LOW_VOLT": 14.0, "BATT_LOW_MAH": 1000, "BATT_CRT_VOLT": 13.2, "BATT_CRT_MAH": 500,
+          "BATT_FS_LOW_ACT": 2, "BATT_FS_CRT_ACT": 1}
 
 EVERY = 40                     # ticks between reports: sim.process.BATTERY_REPORT_HZ at 400 Hz
+
+
+class Rig(FlightRig):
+    """The autopilot rig with the failsafes set up (``SET_UP``; ``set_up=False``: the defaults), ``params`` over them."""
+
+    def __init__(self, controller: str = "smc", set_up: bool = True, **params: float):
+        super().__init__(controller, **({**SET_UP, **params} if set_up else params))
 
 
 class PackRig(Rig):
@@ -178,3 +191,12 @@ def test_a_monitor_that_measures_only_the_current_integrates_it_and_telemetry_fo
     assert not m.state(9.0).healthy                                      # reports stopped 6 s ago
     m.update(4.0, BatteryReport(15.8, None, None, 42))
     assert m.state(4.0).remaining_pct == 100                             # BATT_CAPACITY and the charge drawn first
+
+
+def test_at_the_defaults_a_pack_run_down_sets_off_nothing_as_on_arducopter():
+    """ArduCopter's defaults: no failsafe, no pre-arm refusal, however low the pack (a 100 mAh pack emptied)."""
+    rig = _flying(PackRig(capacity_mah=100, set_up=False, BATT_CAPACITY=100))
+    rig.run(20.0)
+    assert rig.sim.battery.remaining_pct() < 5
+    assert rig.ap.mode == Mode.GUIDED and rig.ap.armed and rig.ap.battery.level == 0
+    assert rig.ap.battery.prearm_failure() is None and not any("Battery" in t for t in rig.texts)
