@@ -8,9 +8,11 @@ the `hexlink` command reference from its parser, and the benchmark tables from f
     python tools/readme_tables.py params --write docs/reference.md # replace the page's copy
     python tools/readme_tables.py commands --write docs/reference.md
     python tools/readme_tables.py cli --write docs/reference.md
+    python tools/readme_tables.py client --write docs/client.md  # the ground-station client's API, from its docstrings
     python tools/readme_tables.py bench --seconds 20              # run the benchmarks, print their tables
 
-A table sits in its file between `<!-- NAME:begin -->` and `<!-- NAME:end -->` (NAME: params, commands, cli).
+A table sits in its file between `<!-- NAME:begin -->` and `<!-- NAME:end -->` (NAME: params, commands, cli,
+client).
 Benchmark figures depend on the machine and the moment, so they are printed to paste, never written
 automatically.
 """
@@ -18,6 +20,7 @@ automatically.
 from __future__ import annotations
 
 import argparse
+import inspect
 import re
 import sys
 from pathlib import Path
@@ -30,6 +33,7 @@ from firmware_model.params import parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.bench import headless, kernel, lockstep, realtime
 from hexlink.cli import build_parser
+from hexlink.gcs import client
 
 
 def _num(v: float) -> str:
@@ -95,7 +99,41 @@ def cli_table() -> str:
     return "\n".join(rows + ["", "```", *usages, "```"])
 
 
-TABLES = {"params": param_table, "commands": command_table, "cli": cli_table}
+def public_api(module) -> list[tuple[str, object]]:
+    """A module's public functions and classes, and each class's public methods and properties, in source order,
+    as (qualified name, object)."""
+    out = []
+    for name, obj in vars(module).items():
+        if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+            continue
+        if inspect.isfunction(obj):
+            out.append((name, obj))
+        elif inspect.isclass(obj):
+            out.append((name, obj))
+            out += [(f"{name}.{attr}", member) for attr, member in vars(obj).items()
+                    if not attr.startswith("_") and (inspect.isfunction(member) or isinstance(member, property))]
+    return out
+
+
+def client_reference() -> str:
+    """``hexlink.gcs.client``'s public API from its docstrings: signatures, then what each does."""
+    out = []
+    for name, obj in public_api(client):
+        if isinstance(obj, property):
+            ret = inspect.signature(obj.fget, eval_str=True).return_annotation
+            title = f"{name}" + ("" if ret is inspect.Signature.empty else f" -> {inspect.formatannotation(ret)}")
+            title += " (property)"
+        elif inspect.isclass(obj):
+            sig = str(inspect.signature(obj.__init__, eval_str=True)).replace("(self, ", "(").replace("(self)", "()")
+            title = f"class {name}" if issubclass(obj, Exception) else f"class {name}{sig}"
+        else:
+            sig = str(inspect.signature(obj, eval_str=True)).replace("(self, ", "(").replace("(self)", "()")
+            title = f"{name}{sig}"
+        out += [f"#### `{title}`", "", inspect.cleandoc(obj.__doc__ or "(undocumented)"), ""]
+    return "\n".join(out).rstrip()
+
+
+TABLES = {"params": param_table, "commands": command_table, "cli": cli_table, "client": client_reference}
 
 
 def file_block(text: str, name: str) -> re.Match:
@@ -168,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="table", required=True)
     for name, what in (("params", "the parameter table, from the controller's parameter definitions"),
                        ("commands", "the command and message table, from the rules commands are checked against"),
-                       ("cli", "every hexlink command and its usage, from its parser")):
+                       ("cli", "every hexlink command and its usage, from its parser"),
+                       ("client", "the ground-station client's public API, from its docstrings")):
         pp = sub.add_parser(name, help=what)
         g = pp.add_mutually_exclusive_group()
         g.add_argument("--check", metavar="FILE", help="exit 1 if this file's table differs")

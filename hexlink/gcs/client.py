@@ -38,7 +38,7 @@ WALL_BACKSTOP_S = (60.0, 10.0)  # a sim-time wait of T simulated seconds gives u
 
 
 class ClientError(RuntimeError):
-    pass
+    """What went wrong talking to the vehicle (no heartbeat, no ack, a wait that timed out), said in words."""
 
 
 def default_url(instance: int = 0) -> str:
@@ -84,6 +84,13 @@ def _open(url: str, timeout_s: float):
 
 
 class Vehicle:
+    """One vehicle, as a ground station sees it: connects to ``url`` (pymavlink's URL: ``tcp:HOST:PORT``,
+    ``udpin:HOST:PORT``, ...) and waits up to ``timeout_s`` for the autopilot's heartbeat (ClientError
+    otherwise); ``send_heartbeats`` sends a GCS heartbeat at 1 Hz while pumping; ``signing_passphrase`` signs
+    with SHA-256 of it (MAVLink 2). Attributes: ``latest`` (the last message of each type, by name; the last
+    NAMED_VALUE_FLOAT of each name as ``"NAMED:" + name``), ``counts`` (messages by type), ``statustexts`` (the
+    last 50 whole texts), ``received``, ``target_system``, ``url``, ``conn`` (the pymavlink connection)."""
+
     def __init__(self, url: str = "tcp:127.0.0.1:5760", timeout_s: float = 20.0, send_heartbeats: bool = True,
                  signing_passphrase: str | None = None, signing_link_id: int = 0):
         self.conn = _open(url, timeout_s)
@@ -157,7 +164,9 @@ class Vehicle:
             self.latest["NAMED:" + m.name] = m
 
     def pump(self, duration_s: float = 0.0, until=None):
-        """Read for up to ``duration_s``; stop early when ``until(self)`` is true (returns its value)."""
+        """Read for up to ``duration_s`` of wall clock, storing every message (``latest``, ``counts``,
+        ``statustexts``) and sending the heartbeat and sticks when due; stop early when ``until(self)`` is true
+        (returns its value; None otherwise)."""
         end = time.monotonic() + duration_s
         while True:
             if until is not None:
@@ -265,6 +274,7 @@ class Vehicle:
         return name.upper()
 
     def wait_armed(self, timeout: float = 10.0, wall_timeout_s: float | None = None) -> None:
+        """Wait for the heartbeat to report armed, within ``timeout`` simulated seconds."""
         self.wait_sim_until(lambda v: v.armed, timeout, "armed in the heartbeat", wall_timeout_s)
 
     def wait_disarmed(self, timeout: float = 60.0, wall_timeout_s: float | None = None) -> None:
@@ -295,40 +305,50 @@ class Vehicle:
     # --- state ---------------------------------------------------------------------------------------
     @property
     def heartbeat(self):
+        """The vehicle's last HEARTBEAT (a pymavlink message), or None before any."""
         return self.latest.get("HEARTBEAT")
 
     @property
     def armed(self) -> bool:
+        """Armed, as the last heartbeat says (MAV_MODE_FLAG_SAFETY_ARMED)."""
         hb = self.heartbeat
         return bool(hb and hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
     @property
     def mode(self) -> str:
+        """The flight mode's ArduCopter name from the last heartbeat (\"GUIDED\"); \"?\" before any."""
         hb = self.heartbeat
         return MODE_NAMES.get(hb.custom_mode, str(hb.custom_mode)) if hb else "?"
 
     @property
     def altitude_m(self) -> float:
+        """Height above home [m] from GLOBAL_POSITION_INT's relative_alt; NaN before any."""
         g = self.latest.get("GLOBAL_POSITION_INT")
         return g.relative_alt / 1000.0 if g else math.nan
 
     @property
     def local_ned(self) -> tuple[float, float, float]:
+        """(north, east, down) [m] from home, from LOCAL_POSITION_NED; NaNs before any."""
         p = self.latest.get("LOCAL_POSITION_NED")
         return (p.x, p.y, p.z) if p else (math.nan,) * 3
 
     @property
     def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE's MAV_LANDED_STATE (1 on the ground, 2 in the air, 3 taking off, 4 landing; 0
+        unknown)."""
         e = self.latest.get("EXTENDED_SYS_STATE")
         return e.landed_state if e else 0
 
     @property
     def prearm_ok(self) -> bool:
+        """The pre-arm checks pass, as SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit says."""
         s = self.latest.get("SYS_STATUS")
         return bool(s and s.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 
     # --- commands ------------------------------------------------------------------------------------
     def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
+        """Send COMMAND_LONG ``command`` with up to seven ``params`` (the confirmation field counts the retries) and
+        return the COMMAND_ACK's MAV_RESULT (0 ACCEPTED; ``RESULT_NAMES``); ClientError if no ack comes."""
         p = list(params) + [0.0] * (7 - len(params))
         self.latest.pop("COMMAND_ACK", None)         # an old ack must not answer this command
         for attempt in range(retries + 1):
@@ -340,6 +360,8 @@ class Vehicle:
         raise ClientError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
 
     def set_mode(self, name: str, timeout_s: float = 5.0) -> int:
+        """Change mode by ArduCopter's name (DO_SET_MODE); once accepted, wait for the heartbeat to show it. The
+        MAV_RESULT."""
         number = MODES.get(name.upper())
         if number is None:
             raise ClientError(f"unknown mode {name!r}; known: {', '.join(MODES)}")
@@ -349,22 +371,28 @@ class Vehicle:
         return result
 
     def arm(self, force: bool = False, timeout_s: float = 5.0) -> int:
+        """Arm (``force``: past the pre-arm checks, p2 = 2989); once accepted, wait for the heartbeat. The MAV_RESULT
+        (FAILED with a \"PreArm: ...\" text in ``statustexts`` when a check fails)."""
         result = self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989 if force else 0)
         if result == 0:
             self.wait(lambda v: v.armed, timeout_s, "armed in the heartbeat")
         return result
 
     def disarm(self, force: bool = False, timeout_s: float = 5.0) -> int:
+        """Disarm (``force``: even in the air, p2 = 21196); once accepted, wait for the heartbeat. The MAV_RESULT."""
         result = self.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
         if result == 0:
             self.wait(lambda v: not v.armed, timeout_s, "disarmed in the heartbeat")
         return result
 
     def takeoff(self, alt_m: float) -> int:
+        """NAV_TAKEOFF to ``alt_m`` above home (armed, in GUIDED, on the ground). The MAV_RESULT; the climb is not
+        waited for (``wait_altitude``)."""
         return self.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
 
     def goto_local(self, north_m: float, east_m: float, up_m: float) -> None:
-        """A GUIDED position target in the home-relative local NED frame."""
+        """Send a GUIDED position target (SET_POSITION_TARGET_LOCAL_NED, position only): ``north_m``, ``east_m``
+        from home and ``up_m`` above it. Not acknowledged: watch ``local_ned`` and ``altitude_m``."""
         ignore_all_but_position = 0b0000_1111_1111_1000
         self.conn.mav.set_position_target_local_ned_send(0, self.target_system, 1,
                                                          mavutil.mavlink.MAV_FRAME_LOCAL_NED,
@@ -397,6 +425,7 @@ class Vehicle:
 
     # --- parameters ----------------------------------------------------------------------------------
     def param_get(self, name: str, timeout_s: float = 3.0) -> float:
+        """The value of parameter ``name`` (PARAM_REQUEST_READ, up to three tries); ClientError if none comes."""
         for _ in range(3):
             self.conn.mav.param_request_read_send(self.target_system, 1, name.encode(), -1)
             m = self.pump(timeout_s / 3, lambda v: _param_named(v, name))
@@ -416,6 +445,7 @@ class Vehicle:
         raise ClientError(f"no PARAM_VALUE echo for {name}")
 
     def param_list(self, timeout_s: float = 10.0) -> dict[str, float]:
+        """Every parameter, by name (PARAM_REQUEST_LIST); ClientError if the list is incomplete after ``timeout_s``."""
         got: dict[str, float] = {}
         count = [None]
 
@@ -437,6 +467,7 @@ class Vehicle:
         return got
 
     def close(self) -> None:
+        """Close the connection (the vehicle sees a TCP client leave; a UDP one just falls silent)."""
         self.conn.close()
 
 
