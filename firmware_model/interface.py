@@ -11,6 +11,7 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import NamedTuple, Protocol
 
+from firmware_model.mission.items import PlanItem
 from firmware_model.modes import Mode
 from hexlink.link.state import BatteryReport, SensorFrame
 
@@ -42,6 +43,14 @@ class BatteryState(NamedTuple):
     healthy: bool                       # reports arriving and no failsafe
 
 
+class FenceState(NamedTuple):
+    """The geofence as FENCE_STATUS reports it."""
+    breached: bool
+    breach_count: int
+    breach_type: int                    # FENCE_BREACH: 0 none, 1 minimum altitude, 2 maximum altitude, 3 boundary
+    breach_time_s: float                # simulation time of the last breach (0: never)
+
+
 class Status(NamedTuple):
     armed: bool
     mode: Mode
@@ -57,6 +66,8 @@ class Status(NamedTuple):
     rc: int = RC_NONE                   # pilot input (SYS_STATUS's RC receiver bit)
     rc_pwm: tuple[int, ...] = ()        # the sticks in use: roll, pitch, throttle, yaw [us] (RC_CHANNELS)
     battery: BatteryState | None = None  # None: the pack is unknown (no monitor, or no reports from the simulator)
+    mission_seq: int = 0                # the mission item AUTO flies or will fly first (MISSION_CURRENT.seq)
+    fence: FenceState | None = None     # None: no fence enabled
 
 
 class FlightSoftware(Protocol):
@@ -102,6 +113,24 @@ class FlightSoftware(Protocol):
     def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result: ...
     def gcs_lost(self) -> None: ...
     def gcs_back(self) -> None: ...
+
+    # --- plans (firmware_model.mission) ---------------------------------------------------------------
+    def set_plan(self, mission_type: int, items: tuple[PlanItem, ...]) -> None:
+        """A whole, checked plan of ``mission_type`` (MISSION, FENCE, RALLY) is now the one in use: an upload
+        completed, a clear (no items), or the stored plan at start. MISSION's item 0 is home."""
+        ...
+
+    def set_mission_current(self, seq: int) -> Result:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: the item AUTO flies next (now, if in AUTO)."""
+        ...
+
+    def start_mission(self, first: int = 0, last: int = 0) -> Result:
+        """MAV_CMD_MISSION_START: AUTO from item ``first`` (0: the current one), as ArduCopter starts it."""
+        ...
+
+    def drain_reached(self) -> list[int]:
+        """The mission items reached since the last call (MISSION_ITEM_REACHED), in order."""
+        ...
 
     def rc_input(self, pwm: tuple[int, int, int, int]) -> None:
         """Checked pilot input: roll, pitch, throttle, yaw [us] (``firmware_model.pilot``)."""
