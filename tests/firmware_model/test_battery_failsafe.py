@@ -24,7 +24,8 @@ EVERY = 40                     # ticks between reports: sim.process.BATTERY_REPO
 
 
 class Rig(FlightRig):
-    """The autopilot rig with the failsafes set up (``SET_UP``; ``set_up=False``: the defaults), ``params`` over them."""
+    """The autopilot rig with the failsafes set up (``SET_UP``; ``set_up=False``: the defaults), ``params`` over
+    them."""
 
     def __init__(self, controller: str = "smc", set_up: bool = True, **params: float):
         super().__init__(controller, **({**SET_UP, **params} if set_up else params))
