@@ -151,8 +151,8 @@ def _add_flying(sub) -> None:
     demo.add_argument("--instance", type=int, default=0)
     demo.add_argument("--out", default="out/demo", help="where the summary, plots and logs go (default out/demo)")
     demo.set_defaults(func=_run_demo)
-    add_client_commands(sub, "the vehicle's GCS link (default udpin:127.0.0.1:14550+10N; "
-                             "tcp:127.0.0.1:5760 if another ground station holds 14550)", run_client_command)
+    add_client_commands(sub, "the vehicle's GCS link (default tcp:127.0.0.1:5760+10N, the vehicle's TCP server, so "
+                             "a ground station listening on UDP 14550+10N keeps its telemetry)", run_client_command)
     rep = sub.add_parser("report", help="a timing-and-loss report of a flight from its logs, with plots")
     rep.add_argument("flight_dir", help="a --log-dir of hexlink sitl (or out/demo/logs)")
     rep.add_argument("--plots", metavar="DIR", help="where the PNGs go (default FLIGHT_DIR/report)")
@@ -425,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hexlink: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:          # Ctrl-C: what was kept, if the command says, and no traceback
-        print(f"\nhexlink: {exc or 'interrupted'}", file=sys.stderr)
+        print(f"\nhexlink: {str(exc) or 'interrupted'}", file=sys.stderr)
         return 130
     except BrokenPipeError:                   # `hexlink watch | head`: the reader left; nothing more to say
         devnull = os.open(os.devnull, os.O_WRONLY)

@@ -8,7 +8,8 @@ for `DISARMED`. It prints one JSON line with what MAVProxy printed at each step 
 succeeded. Nothing from hexlink is imported.
 
     hexlink sitl --speedup 2 &
-    python tools/fly_mavproxy.py --master udpin:127.0.0.1:14550 --param-file tuned.parm
+    python tools/fly_mavproxy.py --param-file tuned.parm   # udpin:127.0.0.1:14550; any URL with --master
+    python tools/fly_mavproxy.py --instance 2              # the pair of `hexlink sitl --instance 2`: UDP 14570
 """
 
 from __future__ import annotations
@@ -138,9 +139,28 @@ def fly(args) -> dict:
     return seen
 
 
-def main(argv: list[str] | None = None) -> int:
+def instance(text: str) -> int:
+    """``--instance N``: hexlink's instance N has every port shifted by 10 N (GCS UDP 14550 + 10 N)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 0 <= n <= 254:
+        raise argparse.ArgumentTypeError(f"must be in 0..254, got {n}")
+    return n
+
+
+def default_url(n: int) -> str:
+    """Where the vehicle of instance ``n`` sends its ground-station telemetry: UDP 14550 + 10 n on 127.0.0.1."""
+    return f"udpin:127.0.0.1:{14550 + 10 * n}"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, with ``master`` filled in for the ``--instance`` when not given."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--master", default="udpin:127.0.0.1:14550", help="the vehicle's link, as mavproxy.py --master")
+    p.add_argument("--master", metavar="URL", help="the vehicle's link, as mavproxy.py --master (default "
+                                                   "udpin:127.0.0.1:14550+10N, N the --instance)")
+    p.add_argument("--instance", type=instance, default=0, metavar="N", help="the hexlink instance (default 0)")
     p.add_argument("--alt", type=float, default=5.0, help="takeoff altitude above home [m]")
     p.add_argument("--hold", type=float, default=1.0, help="seconds of wall clock to hold before landing")
     p.add_argument("--param-file", metavar="FILE.parm", help="load this file with `param load` while flying and "
@@ -148,6 +168,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--signing-passphrase", metavar="TEXT", help="`signing setup TEXT` first: MAVLink 2 signing")
     p.add_argument("--timeout", type=float, default=40.0, help="the most any one step may take [s of wall clock]")
     args = p.parse_args(argv)
+    args.master = args.master or default_url(args.instance)
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     try:
         out = fly(args)
     except (RuntimeError, OSError) as exc:

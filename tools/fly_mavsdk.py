@@ -8,7 +8,8 @@ prints one JSON line with what MAVSDK reported at each step (armed, in air, the 
 altitude reached, the landed state) and exits 0 only if every step succeeded. Nothing from hexlink is imported.
 
     hexlink sitl --speedup 2 &
-    python tools/fly_mavsdk.py --connect udpin://127.0.0.1:14550
+    python tools/fly_mavsdk.py                       # udpin://127.0.0.1:14550; any URL with --connect
+    python tools/fly_mavsdk.py --instance 2          # the pair of `hexlink sitl --instance 2`: UDP 14570
 """
 
 from __future__ import annotations
@@ -85,13 +86,38 @@ async def fly(url: str, alt: float, hold: float, timeout: float) -> dict:
     return seen
 
 
-def main(argv: list[str] | None = None) -> int:
+def instance(text: str) -> int:
+    """``--instance N``: hexlink's instance N has every port shifted by 10 N (GCS UDP 14550 + 10 N)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 0 <= n <= 254:
+        raise argparse.ArgumentTypeError(f"must be in 0..254, got {n}")
+    return n
+
+
+def default_url(n: int) -> str:
+    """Where the vehicle of instance ``n`` sends its ground-station telemetry: UDP 14550 + 10 n on 127.0.0.1."""
+    return f"udpin://127.0.0.1:{14550 + 10 * n}"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, with ``connect`` filled in for the ``--instance`` when not given."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--connect", default="udpin://127.0.0.1:14550", help="MAVSDK connection URL")
+    p.add_argument("--connect", metavar="URL", help="MAVSDK connection URL (default udpin://127.0.0.1:14550+10N, "
+                                                    "N the --instance)")
+    p.add_argument("--instance", type=instance, default=0, metavar="N", help="the hexlink instance (default 0)")
     p.add_argument("--alt", type=float, default=5.0, help="takeoff altitude above home [m]")
     p.add_argument("--hold", type=float, default=2.0, help="seconds of wall clock to hold before landing")
     p.add_argument("--timeout", type=float, default=60.0, help="the most any one step may take [s of wall clock]")
     args = p.parse_args(argv)
+    args.connect = args.connect or default_url(args.instance)
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     try:
         out = asyncio.run(asyncio.wait_for(fly(args.connect, args.alt, args.hold, args.timeout),
                                            6 * args.timeout + args.hold))

@@ -8,7 +8,8 @@ line (mode changes, the highest altitude, touchdown, the vehicle's messages) and
 succeeded. It imports nothing from hexlink, so it is also a template for your own scripts.
 
     hexlink sitl &                                   # or: hexlink sitl --speedup 5
-    python tools/fly_pymavlink.py --connect udpin:127.0.0.1:14550 --alt 5 --hold 5
+    python tools/fly_pymavlink.py --alt 5 --hold 5   # udpin:127.0.0.1:14550; any URL with --connect
+    python tools/fly_pymavlink.py --instance 2       # the pair of `hexlink sitl --instance 2`: UDP 14570
 """
 
 from __future__ import annotations
@@ -124,13 +125,38 @@ def fly(args) -> dict:
             "messages": f.texts[-10:]}
 
 
-def main(argv: list[str] | None = None) -> int:
+def instance(text: str) -> int:
+    """``--instance N``: hexlink's instance N has every port shifted by 10 N (GCS UDP 14550 + 10 N)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 0 <= n <= 254:
+        raise argparse.ArgumentTypeError(f"must be in 0..254, got {n}")
+    return n
+
+
+def default_url(n: int) -> str:
+    """Where the vehicle of instance ``n`` sends its ground-station telemetry: UDP 14550 + 10 n on 127.0.0.1."""
+    return f"udpin:127.0.0.1:{14550 + 10 * n}"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, with ``connect`` filled in for the ``--instance`` when not given."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="the vehicle's link (pymavlink URL)")
+    p.add_argument("--connect", metavar="URL", help="the vehicle's link (pymavlink URL; default "
+                                                    "udpin:127.0.0.1:14550+10N, N the --instance)")
+    p.add_argument("--instance", type=instance, default=0, metavar="N", help="the hexlink instance (default 0)")
     p.add_argument("--alt", type=float, default=5.0, help="takeoff altitude above home [m]")
     p.add_argument("--hold", type=float, default=5.0, help="seconds of wall clock to hold before landing")
     p.add_argument("--timeout", type=float, default=60.0, help="the most any one step may take [s of wall clock]")
     args = p.parse_args(argv)
+    args.connect = args.connect or default_url(args.instance)
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     try:
         out = fly(args)
     except (RuntimeError, OSError) as exc:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import pstats
 import re
+import signal
 import socket
 import tempfile
 import time
@@ -42,6 +43,7 @@ DONE = re.compile(r"sim done: (\d+) ticks, ([\d.]+) s simulated in ([\d.]+) s")
 
 
 def _echo(port_q, n: int, codec_on: bool) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # a terminal's Ctrl-C reaches it too: the parent ends it
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((LOOPBACK, 0))
     port_q.put(sock.getsockname()[1])

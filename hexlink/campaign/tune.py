@@ -62,6 +62,17 @@ class TuneResult:
     robust_costs: dict[str, float] = field(default_factory=dict)  # gain set name -> cost over the robustness set
 
 
+class TuneInterrupted(KeyboardInterrupt):
+    """Ctrl-C on `hexlink tune`: how far the search got and the best cost it had flown; nothing is written."""
+
+    def __init__(self, problem: Problem, done: int, generations: int):
+        text = f"interrupted after {done} of {generations} generations ({problem.evaluations} gain sets flown)"
+        if problem.best_x is not None:
+            text += (f": the best so far costs {problem.best_cost:.4g} over the robustness set (the default gains "
+                     f"{problem.default_cost:.4g})")
+        super().__init__(text + "; not judged on the held-out set, nothing written (fewer --generations end sooner)")
+
+
 def _flights(spec: CampaignSpec) -> list[dict]:
     return [f.inputs for f in spec.flights()]
 
@@ -98,6 +109,8 @@ class Problem:
         self.h = h
         self.evaluations = 0
         self.flown = 0
+        self.best_x: np.ndarray | None = None          # the best candidate the search has flown, and its cost
+        self.best_cost = math.inf
         default = self.fly_gains(self._preset_gains(load_preset("default")), count=False)
         nominal = default[0]
         if nominal.get("error") or nominal.get("iae_z") is None:
@@ -205,6 +218,9 @@ class Problem:
             for i, rows in zip(fly, self.fly_population([pop[i] for i in fly])):
                 out[i] = self.cost(rows)
         self.evaluations += len(pop) - len(fly)
+        i = int(np.argmin(out))
+        if out[i] < self.best_cost:
+            self.best_x, self.best_cost = xs[:, i].copy(), float(out[i])
         return out
 
 
@@ -220,22 +236,35 @@ def tune(controller: str, robust: CampaignSpec, held_out: CampaignSpec, generati
     if progress:
         bar = tqdm(total=generations, desc=f"tune {controller}", unit="gen", dynamic_ncols=True, file=sys.stderr)
 
+    done = [0]
+
     def step(*_args, **_kw) -> bool:
+        done[0] += 1
         if bar:
             bar.update()
         return False
-    res = differential_evolution(problem.population_cost, problem.bounds, maxiter=generations, popsize=popsize,
-                                 seed=seed, x0=start, vectorized=True, updating="deferred", polish=False, tol=1e-6,
-                                 callback=step)
-    if bar:
-        bar.close()
-    best, cost = problem.gains_of(res.x), float(res.fun)
-    start_cost = problem.cost(problem.fly_gains(start_gains, count=False))
-    if start_cost <= cost:          # nothing beat the start (whose round trip through the search space is inexact)
-        best, cost = start_gains, start_cost
-    out = TuneResult(controller, problem.rate_hz, best, cost, problem.evaluations, problem.flown, int(res.nit))
-    held = _flights(held_out)
-    sets = {"tuned": best, "default": problem._preset_gains(load_preset("default")),
+    try:
+        res = differential_evolution(problem.population_cost, problem.bounds, maxiter=generations, popsize=popsize,
+                                     seed=seed, x0=start, vectorized=True, updating="deferred", polish=False,
+                                     tol=1e-6, callback=step)
+        if bar:
+            bar.close()
+        best, cost = problem.gains_of(res.x), float(res.fun)
+        start_cost = problem.cost(problem.fly_gains(start_gains, count=False))
+        if start_cost <= cost:      # nothing beat the start (whose round trip through the search space is inexact)
+            best, cost = start_gains, start_cost
+        out = TuneResult(controller, problem.rate_hz, best, cost, problem.evaluations, problem.flown, int(res.nit))
+        _judge(problem, out, _flights(held_out))
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        raise TuneInterrupted(problem, done[0], generations) from None
+    return out
+
+
+def _judge(problem: Problem, out: TuneResult, held: list[dict]) -> None:
+    """The tuned, default and paper gains flown over the robustness and the held-out sets, into ``out``."""
+    sets = {"tuned": out.gains, "default": problem._preset_gains(load_preset("default")),
             "paper": problem._preset_gains(load_preset("paper"))}
     for name, gains in sets.items():
         out.robust_costs[name] = out.cost if name == "tuned" else problem.cost(problem.fly_gains(gains, count=False))
@@ -247,7 +276,6 @@ def tune(controller: str, robust: CampaignSpec, held_out: CampaignSpec, generati
             **{f"iae_{a}": float(np.median([r[f"iae_{a}"] for r in ok])) if ok else math.nan for a in AXES},
             "steady_chatter": float(np.median([sum(r.get(f"steady_chatter_{a}") or 0 for a in AXES) for r in ok]))
             if ok else math.nan}
-    return out
 
 
 def parm_text(result: TuneResult) -> str:

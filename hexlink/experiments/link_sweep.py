@@ -23,6 +23,7 @@ import numpy as np
 from hexlink.campaign.runner import run_campaign
 from hexlink.campaign.spec import from_dict
 from hexlink.campaign.table import ResultStore
+from hexlink.experiments.paper import ExperimentInterrupted
 from hexlink.flight.plots import pyplot, save_figure
 
 CELL_METRICS = ("hold_iae", "hold_max_error_m", "reached", "landed", "touchdown_speed_mps", "success",
@@ -39,7 +40,10 @@ def run_link_sweep(losses=(0.0, 0.1, 0.2, 0.3), delays_ms=(0.0, 10.0, 25.0, 50.0
                       "grid": {"controller": list(controllers), "loss": [float(v) for v in losses],
                                "link_delay_ms": [float(v) for v in delays_ms]}})
     with tempfile.TemporaryDirectory(prefix="hexlink-link-sweep-") as tmp:
-        run = run_campaign(spec, tmp, workers=workers, progress=progress)
+        try:
+            run = run_campaign(spec, tmp, workers=workers, progress=progress)
+        except KeyboardInterrupt:                # the campaign's own message would name this temporary directory
+            raise ExperimentInterrupted(len(ResultStore(tmp).row_keys()), len(spec.flights()), "cells") from None
         rows = ResultStore(tmp).rows({f.key: f.index for f in spec.flights()})
     failed = [r for r in rows if r.get("error")]
     if run.lost_chunks or failed or len(rows) != run.flights:

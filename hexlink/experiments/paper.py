@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -18,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from firmware_model.airframe import load_fc_airframe
+from hexlink.campaign.runner import _abandon as abandon_pool
 from hexlink.flight.closed_loop import AXES, RunResult, RunSpec, run
 from hexlink.flight.kernel import fly_batch, kernel_supports
 from hexlink.flight.metrics import REF_VALUES, delta_percent, run_metrics
@@ -41,6 +43,14 @@ PAPER_TABLE4 = {"smc": {"z": 3.95, "roll": 1.54e-4, "pitch": 1.54e-4, "yaw": 7.8
                 "pid": {"z": 4.26, "roll": 8.19e-5, "pitch": 8.19e-5, "yaw": 1.6e-4}}
 PAPER_TABLE5 = {"smc": {"z": 4.18, "roll": 1.59e-4, "pitch": 1.59e-4, "yaw": 8.20e-4},
                 "pid": {"z": 4.26, "roll": 8.51e-4, "pitch": 3.04e-2, "yaw": 1.6e-4}}
+
+
+class ExperimentInterrupted(KeyboardInterrupt):
+    """Ctrl-C on an experiment: how many of its runs were done. Nothing is written: the results come at the end."""
+
+    def __init__(self, done: int, total: int, what: str = "runs"):
+        super().__init__(f"interrupted: {done} of {total} {what} done; nothing written (the results are written "
+                         f"once all {total} are done)")
 
 
 @dataclass(frozen=True)
@@ -90,38 +100,48 @@ def _execute(job: Job) -> tuple[Job, RunResult]:
     return _finish(job, run(job.spec))
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # a terminal's Ctrl-C reaches the workers too: the parent ends them
+
+
 def run_jobs(jobs: list[Job], workers: int | None = None, progress: bool = True) -> list[tuple[Job, RunResult]]:
     """Every job's result, in order: the sampled runs through the batch kernel (``hexlink.flight.kernel``, which
     gives the per-vehicle loop's numbers to the last bit), the rest (continuous-time, wire mode, plug-ins) one by one
-    on a process pool of ``workers``."""
+    on a process pool of ``workers``. Ctrl-C raises ``ExperimentInterrupted`` at once (the pool's workers ended)."""
     bar = None
     if progress:
         bar = tqdm(total=len(jobs), desc="runs", unit="run", dynamic_ncols=True)
     done: dict[int, tuple[Job, RunResult]] = {}
-    by_every: dict[int, list[int]] = {}
-    for i, job in enumerate(jobs):
-        if kernel_supports(job.spec) is None:
-            by_every.setdefault(job.spec.record_every, []).append(i)
-    for every, idx in by_every.items():
-        for i, res in zip(idx, fly_batch([jobs[i].spec for i in idx], record_every=every)):
-            done[i] = _finish(jobs[i], res)
-        if bar:
-            bar.update(len(idx))
-    rest = [i for i in range(len(jobs)) if i not in done]
-    workers = workers or min(max(1, len(rest)), os.cpu_count() or 1)
-    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 and len(rest) > 1 else None
+    pool = None
     try:
+        by_every: dict[int, list[int]] = {}
+        for i, job in enumerate(jobs):
+            if kernel_supports(job.spec) is None:
+                by_every.setdefault(job.spec.record_every, []).append(i)
+        for every, idx in by_every.items():
+            for i, res in zip(idx, fly_batch([jobs[i].spec for i in idx], record_every=every)):
+                done[i] = _finish(jobs[i], res)
+            if bar:
+                bar.update(len(idx))
+        rest = [i for i in range(len(jobs)) if i not in done]
+        workers = workers or min(max(1, len(rest)), os.cpu_count() or 1)
+        if workers > 1 and len(rest) > 1:
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
         todo = (jobs[i] for i in rest)
         results = pool.map(_execute, todo, chunksize=1) if pool else map(_execute, todo)
         for i, item in zip(rest, results):
             done[i] = item
             if bar:
                 bar.update()
+    except KeyboardInterrupt:
+        if pool:
+            abandon_pool(pool)                       # the runs in flight are not waited for
+        raise ExperimentInterrupted(len(done), len(jobs)) from None
     finally:
         if pool:
             pool.shutdown()
-    if bar:
-        bar.close()
+        if bar:
+            bar.close()
     return [done[i] for i in range(len(jobs))]
 
 

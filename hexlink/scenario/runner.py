@@ -76,6 +76,28 @@ class Result:
         return self.verdict != "FAIL"
 
 
+class Stopped(Exception):
+    """The flight was asked to stop (Ctrl-C): how far it got."""
+
+    def __init__(self, sc: Scenario, sim_t: float, steps: int):
+        super().__init__(f"{sc.name} stopped at {sim_t:.1f} s of {sc.duration_s:g} s simulated, after "
+                         f"{steps} of {len(sc.timeline)} steps")
+
+
+class ScenarioInterrupted(KeyboardInterrupt):
+    """Ctrl-C on `hexlink scenario run`: which scenarios finished, and how far the ones in the air got."""
+
+    def __init__(self, finished: list[Result], stopped: list[Stopped], total: int, out_dir: str | Path | None):
+        verdicts = ", ".join(f"{sum(r.verdict == v for r in finished)} {v}" for v in ("PASS", "FAIL", "XFAIL", "XPASS")
+                             if any(r.verdict == v for r in finished))
+        text = f"interrupted: {len(finished)} of {total} scenarios finished" + (f" ({verdicts})" if verdicts else "")
+        text += "".join(f"; {s}" for s in stopped)
+        if out_dir is not None:
+            text += f"; logs kept in {out_dir}"
+        super().__init__(text)
+        self.finished, self.stopped = finished, stopped
+
+
 class _Station(Vehicle):
     """A ground station that writes down, in simulated time, every mode and arming change and STATUSTEXT."""
 
@@ -144,11 +166,12 @@ def _send(v: _Station, step: Step) -> str:
     raise ClientError(f"{step.do!r}: no acknowledgement after {COMMAND_ROUNDS} rounds of retries")
 
 
-def _wait_sim(v: _Station, t_sim: float, sim_proc, bound_wall_s: float) -> bool:
-    """Pump until the vehicle's clock reads ``t_sim``; False if the simulator ended first (bounded)."""
-    v.wait_sim_until(lambda v: v.sim_t >= t_sim or sim_proc.poll() is not None, None,
+def _wait_sim(v: _Station, t_sim: float, sim_proc, bound_wall_s: float, stop: threading.Event) -> bool:
+    """Pump until the vehicle's clock reads ``t_sim``; False if the simulator ended first or ``stop`` was set
+    (bounded)."""
+    v.wait_sim_until(lambda v: v.sim_t >= t_sim or sim_proc.poll() is not None or stop.is_set(), None,
                      f"simulated time {t_sim:.1f} s", bound_wall_s)
-    return v.sim_t >= t_sim
+    return v.sim_t >= t_sim and not stop.is_set()
 
 
 def wall_bound_s(sc: Scenario) -> float:
@@ -159,12 +182,14 @@ def wall_bound_s(sc: Scenario) -> float:
 
 
 def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = None,
-        instance_start: int | None = None) -> Result:
+        instance_start: int | None = None, stop: threading.Event | None = None) -> Result:
     """Fly ``sc`` on ``instance`` (None: a free one from ``instance_start``, as ``--instance auto``); logs in
-    ``log_dir`` (a temporary directory, removed, if None)."""
+    ``log_dir`` (a temporary directory, removed, if None). ``stop`` set while it flies: the pair is stopped and
+    ``Stopped`` raised."""
     if log_dir is None:
         with tempfile.TemporaryDirectory(prefix="hexlink-scenario-") as tmp:
-            return run(sc, instance, tmp, instance_start)
+            return run(sc, instance, tmp, instance_start, stop)
+    stop = stop or threading.Event()
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     extra = {}
@@ -177,6 +202,7 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
     t0 = time.monotonic()
     start_wall = flight_wall = math.nan
     error: str | None = None
+    stopped: Stopped | None = None
     pair = make_pair(opts, instance_start=instance_start)
     v: _Station | None = None
     # The ground station connects while the pair starts (the controller's heartbeat comes before the simulator's
@@ -199,7 +225,9 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         bound = wall_bound_s(sc)
         for step in sc.timeline:
             at = step.at_s + (flown.step_times[step.after] if step.after else 0.0)
-            if not _wait_sim(v, at, sim.proc, bound):
+            if not _wait_sim(v, at, sim.proc, bound, stop):
+                if stop.is_set():
+                    break
                 error = f"the flight ended at {sc.duration_s:g} s before {step.do!r} (due at {at:.1f} s)"
                 break
             outcome = _send(v, step)
@@ -207,9 +235,12 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
             if step.id:
                 flown.step_times[step.id] = v.sim_t
         # the simulator stops itself at duration_s
-        v.wait(lambda v: sim.proc.poll() is not None, bound, f"the simulator to finish {sc.duration_s:g} s")
+        v.wait(lambda v: sim.proc.poll() is not None or stop.is_set(), bound,
+               f"the simulator to finish {sc.duration_s:g} s")
         flight_wall = time.monotonic() - t0 - start_wall
-        if sim.proc.returncode != 0:
+        if stop.is_set():
+            stopped = Stopped(sc, v.sim_t, len(flown.steps))
+        elif sim.proc.returncode != 0:
             error = sim.describe_exit()
     except (ClientError, LaunchError, OSError) as exc:
         error = str(exc)
@@ -221,6 +252,8 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         if v is not None:
             v.close()
     flight = pair.flight()
+    if stopped is not None:
+        raise stopped
     states = flight.states if flight.states is not None else np.zeros((0, 13))
     checks = [] if error else [judge(e, states, flown, log_dir) for e in sc.expect]
     return Result(sc, checks, error, float(states[-1, 0]) if len(states) else 0.0, time.monotonic() - t0,
@@ -230,23 +263,37 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
 def run_many(scenarios: list[Scenario], workers: int = 1, instance_start: int | None = None,
              out_dir: str | Path | None = None, on_result=None) -> list[Result]:
     """Each scenario on a free instance of its own (from ``instance_start``), ``workers`` at a time (threads: the
-    work is in the processes); results in the order given. ``on_result(result)`` is called as each one ends."""
+    work is in the processes); results in the order given. ``on_result(result)`` is called as each one ends.
+    Ctrl-C stops the flights in the air (their pairs stopped) and raises ``ScenarioInterrupted``."""
     root = Path(out_dir) if out_dir else None
     results: list[Result | None] = [None] * len(scenarios)
+    stop = threading.Event()
+    stopped: list[Stopped] = []
 
     def one(i: int) -> None:
+        if stop.is_set():
+            return
         d = root / f"{i:03d}-{_slug(scenarios[i].name)}" if root else None
         try:
-            results[i] = run(scenarios[i], None, d, instance_start)
+            results[i] = run(scenarios[i], None, d, instance_start, stop)
+        except Stopped as exc:
+            stopped.append(exc)
+            return
         except Exception as exc:                   # one scenario's failure to start is its own result
             results[i] = Result(scenarios[i], [], f"{type(exc).__name__}: {exc}", 0.0, 0.0, math.nan,
                                 str(d or ""), Flown())
         if on_result is not None:
             on_result(results[i])
 
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+    pool = ThreadPoolExecutor(max_workers=max(1, workers))
+    try:
         for f in [pool.submit(one, i) for i in range(len(scenarios))]:
             f.result()
+    except KeyboardInterrupt:
+        stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)      # the flights in the air stop their pairs: a few s
+        raise ScenarioInterrupted([r for r in results if r is not None], stopped, len(scenarios), out_dir) from None
+    pool.shutdown()
     return [r for r in results if r is not None]
 
 

@@ -4,6 +4,7 @@ ground-station flights run in tests/e2e/test_gcs.py, against the real pair). Ins
 from __future__ import annotations
 
 import ast
+import importlib.util
 import json
 import re
 import subprocess
@@ -91,3 +92,44 @@ def test_readme_tables_bench_prints_the_three_tables():
                  "| controller period error p99 [ms] |", "| sim link codec, per exchange |",
                  "| one exchange (all four) |", "| controller compute per tick p99 [ms] |", "| vs raw datagrams |"):
         assert text in r.stdout, r.stdout
+
+
+# --- the ground-station tools on an instance ---------------------------------------------------------------
+
+FLY_TOOLS = {"fly_pymavlink.py": ("connect", "udpin:"), "fly_mavsdk.py": ("connect", "udpin://"),
+             "fly_mavproxy.py": ("master", "udpin:")}          # the URL option, and the default URL's scheme
+
+
+def _load(name: str):
+    if name == "fly_mavsdk.py":
+        pytest.importorskip("mavsdk.asyncio")
+    spec = importlib.util.spec_from_file_location(name.removesuffix(".py"), ROOT / "tools" / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("tool", sorted(FLY_TOOLS))
+def test_fly_tools_instance_shifts_the_default_url_and_the_url_option_overrides_it(tool):
+    parse, (option, scheme) = _load(tool).parse_args, FLY_TOOLS[tool]
+    assert getattr(parse([]), option) == f"{scheme}127.0.0.1:14550"
+    assert getattr(parse(["--instance", "7"]), option) == f"{scheme}127.0.0.1:14620"
+    tcp = "tcp:127.0.0.1:5830"                                   # instance 7's TCP server, named outright
+    assert getattr(parse(["--instance", "7", f"--{option}", tcp]), option) == tcp
+    for bad in ("-1", "255", "two"):
+        with pytest.raises(SystemExit):
+            parse(["--instance", bad])
+
+
+@pytest.mark.parametrize(("tool", "wait_s"), [("fly_pymavlink.py", 1), ("fly_mavsdk.py", 1),
+                                             pytest.param("fly_mavproxy.py", 6, marks=pytest.mark.slow)])
+def test_fly_tools_listen_on_their_instances_port(tool, wait_s, free_instance):
+    """Nothing on the instance: each tool gives up after --timeout, naming the port it listened on (MAVProxy's
+    own output names it, once it has started: seconds)."""
+    if tool == "fly_mavsdk.py":
+        pytest.importorskip("mavsdk.asyncio")
+    n = free_instance()
+    r = _run(tool, "--instance", str(n), "--timeout", str(wait_s), timeout=60)
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert r.returncode == 1 and not report["ok"], r.stdout + r.stderr
+    assert f"127.0.0.1:{14550 + 10 * n}" in report["error"], report
