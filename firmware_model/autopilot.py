@@ -8,13 +8,17 @@ simulation time (the frames' time), so in lockstep a flight is repeatable; only 
 the wall clock.
 
 Modes (ArduCopter numbers; one class each in ``firmware_model.modes``, which says what each does): STABILIZE 0,
-ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9. The autopilot asks the mode in force what differs between them
-(may it be armed in, do the sticks fly it, is the throttle the collective, does a ground station fly it, is it
+ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9. The autopilot asks the mode in force what differs between
+them (may it be armed in, do the sticks fly it, is the throttle the collective, does a ground station fly it, is it
 landing) and for its setpoint each tick, built from the shared steps here: the z profile (``z_to_target``,
 ``descend``), the sticks' vertical and yaw (``pilot_vertical``), the position loop (``position_loop``). Pilot
 input (``rc_input``: RC_CHANNELS_OVERRIDE, MANUAL_CONTROL; firmware_model.pilot) flies only the modes the sticks
 fly. Once pilot input was seen, its loss (RC_FS_TIMEOUT, wall clock) is the RC failsafe: in a mode the sticks
 fly, LAND or RTL as FS_THR_ENABLE says (``rc_check``).
+
+Plans (``set_plan``): the MISSION AUTO flies (its sequencing in ``firmware_model.mission_runner``), the geofence
+(``firmware_model.geofence``: checked each tick only while enabled, acted on as FENCE_ACTION says), the rally points
+RTL may go to instead of home (``firmware_model.rally``).
 
 The paper's laws control z and the three angles. The outer position loop here turns the horizontal
 position error into the roll and pitch the paper's attitude laws track (docs/autopilot.md):
@@ -40,7 +44,10 @@ from firmware_model.control.controllers import Controller, PidController, Slidin
 from firmware_model.control.gains import AXES, PidGains, SmcGains
 from firmware_model.control.plugin import AttitudeController, Setpoint
 from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
-from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, Landed, Mode, Result, Status
+from firmware_model.geofence import ALT_MAX, GIVE_UP_M, Geofence, fence_names
+from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, FenceState, Landed, Mode, Result, Status
+from firmware_model.mission.items import FENCE, MISSION, RALLY, PlanItem
+from firmware_model.mission_runner import RUNNING, MissionRunner
 from firmware_model.modes import REGISTRY, STICK_MODES, FlightMode
 from firmware_model.params import (
     FLIGHT_PARAMS,
@@ -62,6 +69,7 @@ from firmware_model.pilot import (
     sticks_from_pwm,
     yaw_rate,
 )
+from firmware_model.rally import Place, rally_points, rtl_destination
 from firmware_model.settings import FlightSettings
 from hexlink.link.airframe import Airframe
 from hexlink.link.state import BatteryReport, EulerState, SensorFrame
@@ -79,6 +87,8 @@ CRASH_ANGLE_RAD = math.radians(30.0)   # ArduCopter's crash check: this far off 
 CRASH_CLIMB_MPS = 0.5                  # ... not climbing faster than this ...
 CRASH_TRIGGER_S = 2.0                  # ... for this long (simulated time): "Crash: disarming"
 ANGLE_BOOST_MIN_COS = 0.5              # STABILIZE's angle boost: thrust / cos(tilt), at most doubled
+FENCE_RTL_ACTIONS = (1, 3)     # FENCE_ACTION values that RTL here (3: SmartRTL's fallback); 2, 4, 5 land
+RESTART_ON_CHANGE = ("wp", "land_fly")   # AUTO legs a new mission restarts (ArduCopter: its WP submode)
 
 
 class Autopilot:
@@ -137,8 +147,15 @@ class Autopilot:
         body, rotors = model.body, model.rotors
         self.hover_thrust_n = body.mass_kg * body.gravity_mps2
         self.max_thrust_n = 6.0 * rotors.thrust_coeff * rotors.omega_max_radps ** 2
+        # plans: the mission AUTO flies, the geofence, the rally points; home may move (DO_SET_HOME)
+        self.home_offset: Place = (0.0, 0.0, 0.0)
+        self.mission = MissionRunner(self.notify)
+        self.fence = Geofence()
+        self.fence.configure(params.get)
+        self.rally_points: tuple[Place, ...] = ()
         # one object per registered mode, for the autopilot's life (a mode keeps its own state: RTL its phase)
         self.modes: dict[Mode, FlightMode] = {Mode(m.number): m(self) for m in REGISTRY}
+        self.auto = self.modes[Mode.AUTO]
         params.listeners.append(self._on_param)
 
     @property
@@ -187,6 +204,8 @@ class Autopilot:
                 self._warn_gains(kind)
         elif name in FLIGHT_PARAM_NAMES:
             self.settings = settings_from(self.params)
+        elif name.startswith("FENCE_"):
+            self.fence.configure(self.params.get)
 
     def _switch_controller(self, kind: str) -> None:
         old = self.law.controller
@@ -240,6 +259,9 @@ class Autopilot:
         battery = self.battery.prearm_failure()
         if battery:
             return battery
+        fence = self.fence.prearm_failure()
+        if fence:
+            return fence
         f = self.frame
         tilt = math.radians(self.settings.arm_max_tilt_deg)
         if abs(f.roll) > tilt or abs(f.pitch) > tilt:
@@ -297,6 +319,10 @@ class Autopilot:
         self.landed = Landed.ON_GROUND if self._on_ground() else self.landed
         self.crash_s = 0.0
         self.notify(severity, why)
+        if self.mode == Mode.AUTO:
+            self.auto.disarmed()
+        else:
+            self.mission.reset()                 # ArduCopter resets the mission on disarming
         return ACCEPTED
 
     def set_mode(self, number: int) -> Result:
@@ -306,6 +332,9 @@ class Autopilot:
             return self._refuse("failed", f"Mode change: unknown mode {number}")
         if mode == self.mode:
             return ACCEPTED
+        if self.modes[mode].refuses_entry(self.armed and self.landed == Landed.ON_GROUND):
+            return self._refuse("failed", f"Mode change to {mode.name} failed: init failed")
+        self.flight_mode.exit()
         self.mode = mode
         self._changed = True
         if self.frame is not None:
@@ -325,15 +354,17 @@ class Autopilot:
         if self.landed != Landed.ON_GROUND:
             return self._refuse("failed", "Takeoff: already flying")
         alt = max(alt_m, self.settings.takeoff_alt_m)
-        f = self.frame
         self.takeoff_alt = alt_m
-        self.target = [f.x, f.y, alt]
+        self.start_takeoff(self.frame, alt)
+        self.notify(6, f"Takeoff to {alt:g} m")
+        return ACCEPTED
+
+    def start_takeoff(self, f: SensorFrame, z_target: float) -> None:
+        self.target = [f.x, f.y, z_target]
         self.z_ref, self.z_rate_ref = f.z, 0.0
         self.landed = Landed.TAKEOFF
         self.vel_int = [0.0, 0.0]
         self.law.controller.reset()
-        self.notify(6, f"Takeoff to {alt:g} m")
-        return ACCEPTED
 
     def land(self) -> Result:
         return self.set_mode(Mode.LAND)
@@ -348,6 +379,9 @@ class Autopilot:
             return self._refuse("denied", "Guided: target out of range")
         if not self.flight_mode.guided or not self.armed or self.landed in (Landed.ON_GROUND, Landed.LANDING):
             return self._refuse("temporarily_rejected", "Guided: take off in GUIDED first")
+        if self.fence.active and not self.fence.destination_ok(*(self.target[i] if v is None else v
+                                                                 for i, v in enumerate((x, y, z))), self.home_offset):
+            return self._refuse("failed", "Guided: destination outside the fence")
         for i, v in enumerate((x, y, z)):
             if v is not None:
                 self.target[i] = v
@@ -529,6 +563,8 @@ class Autopilot:
         if self.sensor_failsafe:
             self.sensor_failsafe = False
             self.notify(5, "Sensor frames back")
+        if self.fence.active:                 # no fence enabled: nothing
+            self._fence_tick(frame)
         if not self.armed:
             if self.landed != Landed.ON_GROUND and self._on_ground():     # e.g. fell after a forced disarm
                 self.landed = Landed.ON_GROUND
@@ -547,7 +583,8 @@ class Autopilot:
         self._manual_thrust = thrust is not None
         self.thrust_n = thrust
         if self.landed == Landed.ON_GROUND:
-            if sticks is None or not self._pilot_takeoff(sticks, thrust, frame):
+            if not (mode.takes_off_itself and mode.ground_takeoff(frame)) and \
+                    (sticks is None or not self._pilot_takeoff(sticks, thrust, frame)):
                 return list(self._on_ground_tick(thrust))
         self.flown = True
         sp = mode.setpoint(frame, sticks)
@@ -643,16 +680,20 @@ class Autopilot:
         self.target = [f.x, f.y, z_target]
         self.z_ref, self.z_rate_ref = f.z, f.vz
 
-    def z_to_target(self, f: SensorFrame) -> None:
-        """The z reference towards the target's z: accelerate at PILOT_ACCEL_Z, cruise at WPNAV_SPEED_UP or _DN,
-        brake to arrive with zero rate; there it snaps to the target (and a takeoff is complete). Not landing."""
+    def z_to_target(self, f: SensorFrame, up: float | None = None, down: float | None = None) -> None:
+        """The z reference towards the target's z: accelerate at PILOT_ACCEL_Z, cruise at WPNAV_SPEED_UP or _DN
+        (``up`` / ``down`` instead: AUTO's DO_CHANGE_SPEED), brake to arrive with zero rate; there it snaps to the
+        target (and a takeoff is complete). Not landing."""
         s = self.settings
         a = s.vertical_accel_mps2
         if self.landed == Landed.LANDING:
             self.landed = Landed.IN_AIR
         self.still_since = None
         err = self.target[2] - self.z_ref
-        cap = s.takeoff_speed_mps if err > 0 else s.descent_speed_mps
+        if err > 0:
+            cap = s.takeoff_speed_mps if up is None else up
+        else:
+            cap = s.descent_speed_mps if down is None else down
         self._z_step(math.copysign(min(cap, math.sqrt(2.0 * a * abs(err))), err))
         if abs(self.target[2] - self.z_ref) < 1e-3 and abs(self.z_rate_ref) <= 2 * a * self.period_s:
             self.z_ref, self.z_rate_ref = self.target[2], 0.0
@@ -701,14 +742,16 @@ class Autopilot:
         return Setpoint(z=self.z_ref, roll=roll, pitch=pitch, yaw=self.yaw_target, z_rate=self.z_rate_ref,
                         yaw_rate=yaw_rate)
 
-    def position_loop(self, f: SensorFrame, velocity: tuple[float, float] | None = None) -> tuple[float, float]:
-        """Roll and pitch to the target (the module's docstring); ``velocity`` (LOITER's sticks) is fed forward and
-        may exceed WPNAV_SPEED."""
+    def position_loop(self, f: SensorFrame, velocity: tuple[float, float] | None = None,
+                      speed: float | None = None, accel: tuple[float, float] | None = None) -> tuple[float, float]:
+        """Roll and pitch to the target (the module's docstring); ``velocity`` (LOITER's sticks, AUTO's circle) is
+        fed forward and may exceed WPNAV_SPEED; ``speed`` replaces WPNAV_SPEED (AUTO's DO_CHANGE_SPEED); ``accel``
+        (NWU, m/s^2: the circle's centripetal acceleration) is fed forward too."""
         s = self.settings
         g = self.model.body.gravity_mps2
         vx = s.pos_p * (self.target[0] - f.x)
         vy = s.pos_p * (self.target[1] - f.y)
-        v_max = s.horizontal_speed_mps
+        v_max = s.horizontal_speed_mps if speed is None else speed
         if velocity is not None:
             ffx, ffy = velocity
             vx, vy = vx + ffx, vy + ffy
@@ -728,6 +771,8 @@ class Autopilot:
             self.vel_int = [ix, iy]
         ax = s.vel_p * (vx - f.vx) + ix
         ay = s.vel_p * (vy - f.vy) + iy
+        if accel is not None:
+            ax, ay = ax + accel[0], ay + accel[1]
         a = math.hypot(ax, ay)
         if a > a_max:
             ax, ay = ax * a_max / a, ay * a_max / a
@@ -735,6 +780,102 @@ class Autopilot:
         a_fwd = c * ax + sn * ay
         a_left = -sn * ax + c * ay
         return -math.atan(a_left / g), math.atan(a_fwd / g)
+
+    # --- plans (firmware_model.mission) ------------------------------------------------------------------------
+    def set_plan(self, mission_type: int, items: tuple[PlanItem, ...]) -> None:
+        """A whole plan is now the one in use. A new MISSION while AUTO flies a waypoint leg restarts the item in
+        force from the new plan if it is still there (ArduCopter: "Auto mission changed, restarted command"); other
+        legs fly on with the item they started with."""
+        items = tuple(items)
+        if mission_type == MISSION:
+            changed = items != self.mission.items
+            self.mission.load(items)
+            auto = self.auto
+            if changed and self.mode == Mode.AUTO and self.mission.state == RUNNING and \
+                    auto.submode in RESTART_ON_CHANGE:
+                if self.mission.restart_current_nav(auto):
+                    self.notify(2, "Auto mission changed, restarted command")
+                else:
+                    self.notify(2, "Auto mission changed but failed to restart command")
+        elif mission_type == FENCE:
+            self.fence.load(items)
+        elif mission_type == RALLY:
+            self.rally_points = rally_points(items)
+
+    def set_mission_current(self, seq: int) -> Result:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: in AUTO the item is flown at once; otherwise AUTO resumes
+        there (0: from the start, DO_JUMP counts cleared)."""
+        if not self.mission.set_current(int(seq), self.auto):
+            return self._refuse("failed", f"Mission: no item {seq} to fly")
+        return ACCEPTED
+
+    def start_mission(self, first: int = 0, last: int = 0) -> Result:
+        """MAV_CMD_MISSION_START as ArduCopter takes it: first and last items are not supported (DENIED unless
+        0); AUTO, and a mission not running (stopped, complete) resumed or restarted (MIS_RESTART)."""
+        if first or last:
+            return self._refuse("denied", "Mission start: first and last item not supported")
+        result = self.set_mode(Mode.AUTO)
+        if result != ACCEPTED:
+            return result
+        if self.mission.state != RUNNING:
+            self.mission.start_or_resume(bool(self.params.get("MIS_RESTART")), self.auto)
+        return ACCEPTED
+
+    def drain_reached(self) -> list[int]:
+        out, self.mission.reached = self.mission.reached, []
+        return out
+
+    def fence_enable(self, on: bool) -> Result:
+        """MAV_CMD_DO_FENCE_ENABLE (p1 1 / 0): the fence on or off until FENCE_ENABLE is set again (ArduPilot does
+        not store it); off clears its breaches."""
+        self.fence.enable(bool(on))
+        return ACCEPTED
+
+    def set_home(self, x: float, y: float, z: float) -> None:
+        self.home_offset = (x, y, z)
+
+    def rtl_destination(self, f: SensorFrame) -> tuple[float, float, float]:
+        """RTL's return point from here and the altitude it flies at: home or the nearest rally point (RALLY_*),
+        at least RTL_ALT above home and the rally point's altitude, below FENCE_ALT_MAX less FENCE_MARGIN when the
+        altitude fence is on, never below where it is (ArduCopter's ModeRTL::compute_return_target)."""
+        home = self.home_offset
+        place, rally = rtl_destination(self.rally_points, f.x, f.y, home, self.params.get("RALLY_LIMIT_KM"),
+                                       bool(self.params.get("RALLY_INCL_HOME")))
+        z = home[2] + self.settings.rtl_alt_m
+        if rally:
+            z = max(z, place[2])
+        ceiling = self.fence.safe_ceiling(home[2]) if self.fence.active else None
+        if ceiling is not None:
+            z = min(z, ceiling)
+        return place[0], place[1], max(z, f.z)
+
+    def _fence_tick(self, f: SensorFrame) -> None:
+        """The geofence each tick (while enabled; disarmed too, for the pre-arm check): a new breach is announced
+        and, armed, acted on as ArduCopter's fence_check: on the ground (or STABILIZE with the throttle at zero,
+        not the altitude fence) disarm; more than 100 m out LAND; else FENCE_ACTION."""
+        fence = self.fence
+        before = fence.breaches
+        new = fence.check(f.x, f.y, f.z, self.home_offset, self.t)
+        on_ground = self.landed == Landed.ON_GROUND
+        if not new:
+            if before and not fence.breaches and not on_ground:
+                self.notify(5, "Fence breach cleared")
+            return
+        if not self.armed:
+            return
+        if not on_ground:
+            self.notify(5, f"{fence_names(new)} breached")
+        if fence.action == 0:
+            return
+        sticks = self.sticks
+        idle = (self.flight_mode.manual_throttle and sticks is not None and sticks.throttle <= THROTTLE_ZERO
+                and not self.rc_failsafe and not fence.breaches & ALT_MAX)
+        if on_ground or idle:
+            self.disarm(force=True)
+        elif fence.breach_depth(new) > GIVE_UP_M or fence.action not in FENCE_RTL_ACTIONS:
+            self.set_mode(Mode.LAND)
+        else:
+            self.set_mode(Mode.RTL)
 
     # --- what the GCS shows --------------------------------------------------------------------------
     def status(self) -> Status:
@@ -744,9 +885,13 @@ class Autopilot:
                     else "battery" if self.battery.level and self.armed else "")
         age = self.rc_age_s()
         rc = RC_NONE if age is None else RC_LOST if age > self.settings.rc_fs_timeout_s else RC_OK
+        fence = self.fence
         return Status(self.armed, self.mode, self.landed, self.frame, self.t, self.pwm, self.sim_link_ok,
                       prearm_ok, self.kind, tuple(self.target), failsafe, rc,
-                      self.sticks.pwm if self.sticks is not None else (), self.battery.state(self.t))
+                      self.sticks.pwm if self.sticks is not None else (), self.battery.state(self.t),
+                      mission_seq=self.mission.current_seq,
+                      fence=FenceState(bool(fence.breaches), fence.count, fence.breach_type, fence.breach_time_s)
+                      if fence.enabled else None)
 
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))

@@ -16,6 +16,7 @@ from firmware_model.control.gains import ControllerPreset, PidGains, SmcGains, l
 from firmware_model.control.loader import is_plugin_spec, parse_spec
 from firmware_model.control.plugin import AttitudeController
 from firmware_model.interface import Landed, Mode, Result, Status
+from firmware_model.mission.items import PlanItem
 from firmware_model.reference import Reference
 from hexlink.link.airframe import Airframe
 from hexlink.link.state import BatteryReport, SensorFrame
@@ -169,6 +170,21 @@ class ScriptedFlight:
         return self._refuse()
 
     def set_position_target(self, x: float | None, y: float | None, z: float | None) -> Result:
+        return self._refuse()
+
+    def set_plan(self, mission_type: int, items: tuple[PlanItem, ...]) -> None:
+        pass                              # kept by the mission protocol for downloads; nothing here flies a plan
+
+    def set_mission_current(self, seq: int) -> Result:
+        return self._refuse()
+
+    def start_mission(self, first: int = 0, last: int = 0) -> Result:
+        return self._refuse()             # no AUTO: the script flies
+
+    def drain_reached(self) -> list[int]:
+        return []
+
+    def fence_enable(self, on: bool) -> Result:
         return self._refuse()
 
     def gcs_lost(self) -> None:

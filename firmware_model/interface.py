@@ -132,6 +132,10 @@ class FlightSoftware(Protocol):
         """The mission items reached since the last call (MISSION_ITEM_REACHED), in order."""
         ...
 
+    def fence_enable(self, on: bool) -> Result:
+        """MAV_CMD_DO_FENCE_ENABLE: the geofence on or off until FENCE_ENABLE is set again."""
+        ...
+
     def rc_input(self, pwm: tuple[int, int, int, int]) -> None:
         """Checked pilot input: roll, pitch, throttle, yaw [us] (``firmware_model.pilot``)."""
         ...

@@ -39,6 +39,10 @@ class FcOptions(ProcessOptions):
     params_save: str | None = option(None, "parameter store: loaded at start if it exists (after --params), "
                                            "then written as the whole list, atomically, at start and on every "
                                            "change", metavar="FILE.parm")
+    mission_file: str | None = option(None, "the stored missions, fences and rally points: loaded at start (a "
+                                            "damaged file is refused with a warning), written atomically after "
+                                            "every upload or clear (default: FILE.plans.json beside --params-save "
+                                            "FILE.parm, else kept in memory only)", metavar="FILE.json")
     signing_passphrase: str | None = option(None, "MAVLink 2 signing: the key is SHA-256 of TEXT (as MAVProxy's "
                                                   "`signing setup TEXT`); commands are then obeyed only when signed "
                                                   "(docs/security.md)", metavar="TEXT")

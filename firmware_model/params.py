@@ -78,6 +78,11 @@ FLIGHT_PARAMS = (
     ("THR_DZ", "thr_dz_us", 1.0, "PWM", 0, 300, "throttle dead zone around mid stick (ALT_HOLD, LOITER)"),
     ("LOIT_SPEED", "loiter_speed_mps", 100.0, "cm/s", 20, 3500, "LOITER: horizontal speed at full stick"),
     ("PILOT_Y_RATE", "pilot_yaw_rate_dps", 1.0, "deg/s", 1, 360, "yaw stick: largest turn rate"),
+    ("WPNAV_RADIUS", "wp_radius_m", 100.0, "cm", 5, 1000, "AUTO: a waypoint is reached this close (ArduCopter "
+                                                           "5..1000)"),
+    ("CIRCLE_RADIUS", "circle_radius_m", 100.0, "cm", 0, 200000, "AUTO: LOITER_TURNS radius when its param3 is 0"),
+    ("CIRCLE_RATE", "circle_rate_dps", 1.0, "deg/s", 0, 90, "AUTO: LOITER_TURNS turn rate, at most WPNAV_SPEED "
+                                                             "along it (its param3's sign: the direction)"),
 )
 
 
@@ -96,6 +101,32 @@ BATTERY_PARAMS = (
     ParamDef("BATT_FS_CRT_ACT", 0, 0, 7, "", f"critical failsafe action: {BATT_ACTIONS}", integer=True),
     ParamDef("BATT_LOW_TIMER", 10, 0, 120, "s", "seconds below a voltage threshold before it fires (0: voltage "
                                                 "failsafes off)", integer=True),
+)
+
+
+# AUTO, the geofence and rally points: ArduCopter's names, units, ranges and defaults (ArduCopter 4.5's
+# AP_Mission, ModeAuto, AC_Fence and AP_Rally parameter tables).
+FENCE_ACTIONS = "0 report only, 1 RTL or LAND, 2 always LAND, 3 SmartRTL or RTL or LAND, 4 Brake or LAND, 5 " \
+                "SmartRTL or LAND (SmartRTL and Brake: not flown here, their fallbacks are)"
+PLAN_PARAMS = (
+    ParamDef("AUTO_OPTIONS", 0, 0, 255, "", "AUTO bitmask: 1 allow arming in AUTO; 2 takeoff without raising the "
+                                            "throttle, 4 ignore pilot yaw (both always so here: AUTO reads no "
+                                            "sticks)", integer=True),
+    ParamDef("MIS_RESTART", 0, 0, 1, "", "entering AUTO: 0 resume the mission where it was, 1 restart it",
+             integer=True),
+    ParamDef("FENCE_ENABLE", 0, 0, 1, "", "geofence: 0 off, 1 on (DO_FENCE_ENABLE changes it until a reboot)",
+             integer=True),
+    ParamDef("FENCE_TYPE", 7, 0, 7, "", "fences: 1 max altitude, 2 circle around home, 4 the FENCE plan's "
+                                        "polygons and circles (ArduCopter's 8, min altitude, is not flown)",
+             integer=True),
+    ParamDef("FENCE_ACTION", 1, 0, 5, "", f"on a breach: {FENCE_ACTIONS}", integer=True),
+    ParamDef("FENCE_ALT_MAX", 100, 10, 1000, "m", "max altitude fence, above home"),
+    ParamDef("FENCE_RADIUS", 300, 30, 10000, "m", "circle fence radius around home"),
+    ParamDef("FENCE_MARGIN", 2, 1, 10, "m", "RTL stays this far below FENCE_ALT_MAX; pre-arm: margin < radius"),
+    ParamDef("RALLY_LIMIT_KM", 0.3, 0, 1000, "km", "nearest rally point farther than this, home closer: RTL goes "
+                                                   "home (0: no limit)"),
+    ParamDef("RALLY_INCL_HOME", 1, 0, 1, "", "1: RTL goes home when it is nearer than every rally point",
+             integer=True),
 )
 
 
@@ -141,6 +172,7 @@ def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, cont
         defs.append(ParamDef(name, getattr(settings, field_name) * scale, lo, hi, units, text,
                              target=("flight", field_name, str(scale))))
     defs += BATTERY_PARAMS
+    defs += PLAN_PARAMS
     return defs
 
 

@@ -67,6 +67,15 @@ def build_parser(prog: str = "python -m firmware_model") -> argparse.ArgumentPar
     return p
 
 
+def mission_file(opts: FcOptions) -> Path | None:
+    """--mission-file, or FILE.plans.json beside --params-save FILE.parm (the vehicle's store), or none."""
+    if opts.mission_file:
+        return Path(opts.mission_file)
+    if opts.params_save:
+        return Path(opts.params_save).with_suffix(".plans.json")
+    return None
+
+
 def signing_key(opts: FcOptions) -> SigningKey | None:
     if opts.signing_passphrase is not None:
         return SigningKey.from_passphrase(opts.signing_passphrase)
@@ -112,7 +121,7 @@ class FcProcess:
         try:
             self.gcs = GcsServer(specs, self.flight, self.params, self.model.home, inst.system_id,
                                  (esc.pwm_min_us, esc.pwm_max_us), self.log_dir, self._link_stats, self._live_values,
-                                 signing=self.signing)
+                                 signing=self.signing, mission_file=mission_file(args))
         except LinkError:
             self.link.close()
             raise
@@ -380,7 +389,7 @@ def run(opts: FcOptions) -> int:
     except (ConfigError, ReferenceError, ParamError, ValueError, LinkError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    for w in proc.param_warnings + proc.open_warnings:
+    for w in proc.param_warnings + proc.open_warnings + proc.gcs.mission.warnings:
         log.warning("%s", w)
     log.log(NOTICE, "ready: sim link %s, GCS %s, %s, %g Hz, %s, system %d, reference %s, signing %s",
             format_addr(proc.link.local), proc.gcs.describe(), opts.clock, proc.rate_hz, proc.flies,

@@ -41,6 +41,9 @@ class FlightSettings:
     thr_dz_us: float = 100.0
     loiter_speed_mps: float = 12.5
     pilot_yaw_rate_dps: float = 202.5
+    wp_radius_m: float = 2.0
+    circle_radius_m: float = 10.0
+    circle_rate_dps: float = 20.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

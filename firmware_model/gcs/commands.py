@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_model.gcs.mission import MAX_TRIES, RETRY_S
+from firmware_model.mission.items import MAX_ITEMS, MISSION, TYPE_NAMES
 from firmware_model.modes import MODE_NAMES, STICK_MODES
 
 M = mavlink
@@ -95,14 +97,16 @@ REQUESTABLE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HOME_POSITIO
                M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_VFR_HUD,
                M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME,
-               M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_RC_CHANNELS)
+               M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_RC_CHANNELS, M.MAVLINK_MSG_ID_MISSION_CURRENT,
+               M.MAVLINK_MSG_ID_FENCE_STATUS)
 # The streams every ground station gets, and their intervals [s]; each can be changed with SET_MESSAGE_INTERVAL.
 DEFAULT_STREAMS_S = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1, M.MAVLINK_MSG_ID_ATTITUDE: 0.1, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
-    M.MAVLINK_MSG_ID_RC_CHANNELS: 0.5,
+    M.MAVLINK_MSG_ID_RC_CHANNELS: 0.5, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_FENCE_STATUS: 1.0,         # only while a fence is enabled
 }
 STREAMABLE = tuple(DEFAULT_STREAMS_S)
 
@@ -115,6 +119,10 @@ def _message_ids(ids: tuple[int, ...]) -> dict:
     return {"choices": tuple(float(i) for i in ids), "choice_names": tuple(M.mavlink_map[i].msgname for i in ids)}
 
 
+_TYPES = "0 MISSION, 1 FENCE or 2 RALLY"
+_MAX_ITEMS = ", ".join(f"{n} {TYPE_NAMES[t]}" for t, n in MAX_ITEMS.items())
+_RETRIES = f"{MAX_TRIES} requests {RETRY_S:g} s apart"
+MAX_SEQ = MAX_ITEMS[MISSION] - 1    # the last item a mission can have; beyond its plan: FAILED when executed
 RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 COMMANDS: dict[int, Command] = {c.id: c for c in (
@@ -146,6 +154,18 @@ COMMANDS: dict[int, Command] = {c.id: c for c in (
     Command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, "REQUEST_AUTOPILOT_CAPABILITIES", (),
             "send AUTOPILOT_VERSION once"),
     Command(M.MAV_CMD_GET_HOME_POSITION, "GET_HOME_POSITION", (), "send HOME_POSITION once"),
+    Command(M.MAV_CMD_MISSION_START, "MISSION_START",
+            (Param(1, "first item", lo=0, hi=MAX_SEQ, integer=True),
+             Param(2, "last item", lo=0, hi=MAX_SEQ, integer=True)),
+            "fly the uploaded mission in AUTO (the flight software's rules; p1 0: from the current item)"),
+    Command(M.MAV_CMD_DO_SET_MISSION_CURRENT, "DO_SET_MISSION_CURRENT",
+            (Param(1, "item", lo=0, hi=MAX_SEQ, integer=True),
+             Param(2, "reset", choices=(0.0,), refusal=UNSUPPORTED, choice_names=("no reset",))),
+            "the mission item AUTO flies next, answered with MISSION_CURRENT; FAILED beyond the mission's last "
+            "item or without a mission"),
+    Command(M.MAV_CMD_DO_FENCE_ENABLE, "DO_FENCE_ENABLE",
+            (Param(1, "enable", choices=(0.0, 1.0), choice_names=("off", "on")),),
+            "the geofence on (p1 1) or off (p1 0) until FENCE_ENABLE is set again; off clears its breaches"),
 )}
 
 
@@ -208,9 +228,33 @@ MESSAGES: tuple[MessageRule, ...] = (
                 "an index or name the vehicle does not have: no answer", guarded=False),
     MessageRule("REQUEST_DATA_STREAM", "a stream group at a rate (capped at 50 Hz; 0 stops it)", "-",
                 guarded=False),
-    MessageRule("MISSION_REQUEST_LIST", "MISSION_COUNT 0 (no mission is stored)", "-", guarded=False),
-    MessageRule("MISSION_COUNT", "an empty mission (count 0)", "MISSION_ACK UNSUPPORTED for a mission with items"),
-    MessageRule("MISSION_CLEAR_ALL", "MISSION_ACK ACCEPTED", "-"),
+    MessageRule("MISSION_REQUEST_LIST", f"MISSION_COUNT of the plan of mission_type {_TYPES} (MISSION: home is "
+                "item 0, always there)", "another type: MISSION_ACK UNSUPPORTED; that type being uploaded: DENIED",
+                guarded=False),
+    MessageRule("MISSION_REQUEST_INT", "MISSION_ITEM_INT of item seq", "seq beyond the plan: MISSION_COUNT, then "
+                "MISSION_ACK INVALID_SEQUENCE; another type UNSUPPORTED; during its upload DENIED", guarded=False),
+    MessageRule("MISSION_REQUEST", "MISSION_ITEM of item seq (the old protocol: latitude, longitude in degrees)",
+                "as MISSION_REQUEST_INT, without the MISSION_COUNT", guarded=False),
+    MessageRule("MISSION_ACK", "ends the sender's download; OPERATION_CANCELLED from the uploader cancels its upload "
+                "(the old plan stays)", "any other: dropped and counted", guarded=False),
+    MessageRule("MISSION_COUNT", f"an upload of count items (at most {_MAX_ITEMS}); the vehicle asks for each "
+                "with MISSION_REQUEST_INT, then MISSION_ACK ACCEPTED; the uploader's own second one restarts",
+                "too many: NO_SPACE; another type: UNSUPPORTED; another station's upload of that type in "
+                "progress: DENIED"),
+    MessageRule("MISSION_WRITE_PARTIAL_LIST", "items start_index..end_index of the plan replaced (end one past "
+                "the last appends), asked for as in an upload", "a range outside the plan: MISSION_ACK ERROR and a "
+                "STATUSTEXT; beyond the limit NO_SPACE"),
+    MessageRule("MISSION_ITEM_INT", "the item asked for; the upload's last one checks the whole plan and makes it "
+                "the one in use (stored with --mission-file)",
+                "no upload of its type: ERROR; a bad item ends the upload with its MAV_MISSION_RESULT and a "
+                "STATUSTEXT; a duplicate or another station's: dropped; one ahead: asked for the right one; no answer "
+                f"for {_RETRIES}: OPERATION_CANCELLED; the old plan stays in every case"),
+    MessageRule("MISSION_ITEM", "as MISSION_ITEM_INT, latitude and longitude in degrees; the vehicle then asks "
+                "with MISSION_REQUEST", "as MISSION_ITEM_INT; a latitude or longitude out of range: INVALID_PARAM5/6"),
+    MessageRule("MISSION_CLEAR_ALL", "MISSION_ACK ACCEPTED: the plan of that type emptied (255: all types; MISSION "
+                "keeps home)", "that type being uploaded: ERROR; another type: UNSUPPORTED"),
+    MessageRule("MISSION_SET_CURRENT", "the mission item AUTO flies next, answered with MISSION_CURRENT",
+                "no such item: a STATUSTEXT, no MISSION_CURRENT (ArduPilot answers nothing)"),
     MessageRule("FILE_TRANSFER_PROTOCOL", "TerminateSession and ResetSessions are acked",
                 "any other opcode: NAK FileNotFound, so clients use the parameter protocol"),
     MessageRule("TIMESYNC", "a request (tc1 0) is answered with the vehicle's clock", "-", guarded=False),

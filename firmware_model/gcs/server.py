@@ -3,9 +3,10 @@
 
 The vehicle presents as ArduCopter (docs/autopilot.md): HEARTBEAT, COMMAND_ACK to the sender for every command
 (the same answer for a retry, UNSUPPORTED at once for an unknown one), streams with SET_MESSAGE_INTERVAL /
-REQUEST_DATA_STREAM, the parameter protocol, MISSION_COUNT 0, TIMESYNC, and a FileNotFound NAK to MAVLink
-FTP so clients fall back to the parameter protocol. Streams run on the wall clock, so a ground station sees
-real time whatever the lockstep speed-up.
+REQUEST_DATA_STREAM, the parameter protocol, the mission protocol for missions, fences and rally points
+(``firmware_model.gcs.mission``), TIMESYNC, and a FileNotFound NAK to MAVLink FTP so clients fall back to the
+parameter protocol. Streams run on the wall clock, so a ground station sees real time whatever the lockstep
+speed-up.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from firmware_model.gcs.commands import (
     rc_override_refusal,
 )
 from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
+from firmware_model.gcs.mission import MissionService
 from firmware_model.gcs.signing import SigningKey, Verifier
 from firmware_model.interface import FlightSoftware, Mode
 from firmware_model.params import ParamError, ParamStore
@@ -42,7 +44,8 @@ RETRY_WINDOW_S = 2.0
 
 M = mavlink
 DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                        M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_FENCE_STATUS),
     M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_RC_CHANNELS),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
@@ -67,7 +70,10 @@ class GcsServer:
     def __init__(self, specs: list[LinkSpec], flight: FlightSoftware, params: ParamStore, home: Home, system_id: int,
                  pwm_range: tuple[int, int], log_dir: Path | None = None,
                  link_stats: Callable[[], tuple[float, int]] = lambda: (0.0, 0),
-                 live_values: Callable[[], dict[str, float]] = dict, signing: SigningKey | None = None):
+                 live_values: Callable[[], dict[str, float]] = dict, signing: SigningKey | None = None,
+                 mission_file: Path | None = None):
+        """``mission_file``: where the plans are kept across restarts (``firmware_model.mission.store``), loaded
+        now (a file refused is in ``mission.warnings``); None keeps them in memory only."""
         self.flight = flight
         self.signing = signing
         self.verifier = Verifier(signing) if signing else None
@@ -95,6 +101,7 @@ class GcsServer:
         self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
                        "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0,
                        "outbox_dropped": 0, "rc_inputs": 0, "rc_refused": 0}
+        self.mission = MissionService(flight, home, self._send, self._say, self.counts, mission_file)
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
         self.handlers = self._handlers()
@@ -114,9 +121,12 @@ class GcsServer:
         for link in self.links:
             for peer, msg in link.receive():
                 self._handle(link, peer, msg)
+        self.mission.update()
         self._check_gcs_heartbeat(now)
         self.flight.rc_check()
         self._flush_messages()                       # the why (STATUSTEXT) before the what (HEARTBEAT)
+        for seq in self.flight.drain_reached():
+            self._broadcast(M.MAVLink_mission_item_reached_message(seq))
         st = self.flight.status()
         if self.flight.changed or now >= self._next_heartbeat:
             if self.flight.take_changed():            # armed, mode or landed state changed: say so at once
@@ -167,6 +177,11 @@ class GcsServer:
         """``text`` whole: one STATUSTEXT, or chunks under a new id (1..65535) when longer than 50 bytes."""
         self._text_id = self._text_id % 65535 + 1
         return statustexts(severity, text, self._text_id)
+
+    def _say(self, link: GcsLink, peer: Peer, severity: int, text: str) -> None:
+        """A STATUSTEXT to one ground station (the mission protocol's, to the station uploading)."""
+        for msg in self._texts(severity, text):
+            self._send(link, peer, msg)
 
     def _broadcast(self, msg) -> None:
         for link in self.links:
@@ -219,6 +234,10 @@ class GcsServer:
             return tm.autopilot_version(self.system_id)
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return tm.heartbeat(st)
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return tm.mission_current(st, self.mission.mission_total())
+        if msg_id == M.MAVLINK_MSG_ID_FENCE_STATUS:
+            return tm.fence_status(st)
         return None
 
     # --- incoming ------------------------------------------------------------------------------------
@@ -270,8 +289,12 @@ class GcsServer:
         return {
             "COMMAND_LONG": self._command_long, "COMMAND_INT": self._command_int, "SET_MODE": self._set_mode_msg,
             "PARAM_REQUEST_LIST": self._param_list, "PARAM_REQUEST_READ": self._param_read,
-            "PARAM_SET": self._param_set, "MISSION_REQUEST_LIST": self._mission_list,
-            "MISSION_COUNT": self._mission_upload, "MISSION_CLEAR_ALL": self._mission_clear,
+            "PARAM_SET": self._param_set, "MISSION_REQUEST_LIST": self.mission.on_request_list,
+            "MISSION_COUNT": self.mission.on_count, "MISSION_CLEAR_ALL": self.mission.on_clear,
+            "MISSION_ITEM_INT": self.mission.on_item, "MISSION_ITEM": self.mission.on_item,
+            "MISSION_REQUEST_INT": self.mission.on_request, "MISSION_REQUEST": self.mission.on_request,
+            "MISSION_ACK": self.mission.on_ack, "MISSION_WRITE_PARTIAL_LIST": self.mission.on_write_partial,
+            "MISSION_SET_CURRENT": self._mission_set_current,
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
             "REQUEST_DATA_STREAM": self._data_stream, "SET_POSITION_TARGET_LOCAL_NED": self._target_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._target_global, "SETUP_SIGNING": self._setup_signing,
@@ -346,6 +369,15 @@ class GcsServer:
                 fs.notify(4, "DO_SET_MODE: only custom modes (p1 bit 0)")
                 return M.MAV_RESULT_UNSUPPORTED, None
             return RESULTS[fs.set_mode(int(p[1])).result], None
+        if command == M.MAV_CMD_DO_FENCE_ENABLE:
+            return RESULTS[fs.fence_enable(bool(p[0])).result], None
+        if command == M.MAV_CMD_MISSION_START:
+            return RESULTS[fs.start_mission(int(p[0]), int(p[1])).result], None
+        if command == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            result = RESULTS[self.mission.set_current(int(p[0])).result]
+            if result != M.MAV_RESULT_ACCEPTED:
+                return result, None
+            return result, self._stream(M.MAVLINK_MSG_ID_MISSION_CURRENT, fs.status())     # ArduPilot's answer
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             for target in [peer] if peer is not None else [q for link in self.links for q in link.all_peers()]:
                 self._set_interval(target, int(p[0]), p[1])
@@ -442,18 +474,13 @@ class GcsServer:
         self._broadcast(self._param_msg(name))      # the echo: the new value, or the old one kept
 
     # --- missions, FTP, time -------------------------------------------------------------------------
-    def _mission_list(self, link, peer, msg) -> None:
-        self._send(link, peer, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                         msg.mission_type))
-
-    def _mission_upload(self, link, peer, msg) -> None:
-        result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-        self._send(link, peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                       msg.mission_type))
-
-    def _mission_clear(self, link, peer, msg) -> None:
-        self._send(link, peer, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                       M.MAV_MISSION_ACCEPTED, msg.mission_type))
+    def _mission_set_current(self, link, peer, msg) -> None:
+        """MISSION_SET_CURRENT has no acknowledgement: ArduPilot answers a success with MISSION_CURRENT, a refusal
+        with nothing (here: the reason as a STATUSTEXT)."""
+        result = self.mission.set_current(msg.seq)
+        self._flush_messages()
+        if result.result == "accepted":
+            self._send(link, peer, self._stream(M.MAVLINK_MSG_ID_MISSION_CURRENT, self.flight.status()))
 
     def _ftp(self, link, peer, msg) -> None:
         if msg.target_system not in (0, self.system_id):

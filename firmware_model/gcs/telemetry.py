@@ -18,6 +18,8 @@ from hexlink.link.state import ZERO_FRAME
 
 EARTH_RADIUS_M = 6378137.0
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
@@ -27,7 +29,7 @@ SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR
            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
 BATTERY_SENSOR = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY   # present while the pack is known; healthy without failsafe
-ALWAYS_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE          # no fence: never breached
+GEOFENCE = mavlink.MAV_SYS_STATUS_GEOFENCE      # healthy unless breached (no fence: never breached)
 UINT16_MAX = 65535
 CHARGE_STATES = (mavlink.MAV_BATTERY_CHARGE_STATE_OK, mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
                  mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)   # by failsafe level
@@ -72,7 +74,7 @@ def _ms(st: Status) -> int:
 def sys_status(st: Status, drop_rate: float, errors: int):
     """SYS_STATUS: sensor health, the battery (voltage UINT16_MAX, current and remaining -1 while it is unknown:
     no monitor, as ArduPilot reports it) and the sim link's loss and errors."""
-    health = ALWAYS_HEALTHY
+    health = 0 if st.fence is not None and st.fence.breached else GEOFENCE
     if st.sim_link_ok:
         health |= SENSORS
     present = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK
@@ -189,6 +191,30 @@ def rc_channels(st: Status):
 def autopilot_version(system_id: int):
     return mavlink.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, list(b"hexlink\0"),
                                                      [0] * 8, [0] * 8, 0, 0, 0x4858_0000 + system_id)
+
+
+def mission_current(st: Status, total: int):
+    """MISSION_CURRENT: the item AUTO flies (or will fly first), the mission's items without home (``total``, as
+    ArduPilot counts them), NO_MISSION without items, ACTIVE armed in AUTO, else NOT_STARTED; mission_mode 1 in
+    AUTO (the mode that flies a mission), 2 otherwise."""
+    in_auto = st.mode.name == "AUTO"
+    if total == 0:
+        state = mavlink.MISSION_STATE_NO_MISSION
+    elif in_auto and st.armed:
+        state = mavlink.MISSION_STATE_ACTIVE
+    else:
+        state = mavlink.MISSION_STATE_NOT_STARTED
+    return mavlink.MAVLink_mission_current_message(_u16(st.mission_seq), _u16(total), state, 1 if in_auto else 2)
+
+
+def fence_status(st: Status):
+    """FENCE_STATUS while a fence is enabled (None otherwise: ArduPilot sends none without one)."""
+    f = st.fence
+    if f is None:
+        return None
+    return mavlink.MAVLink_fence_status_message(int(f.breached), _u16(f.breach_count), _clamped(f.breach_type, 0, 255),
+                                                _u64(f.breach_time_s * 1000) & 0xFFFFFFFF,
+                                                mavlink.FENCE_MITIGATE_NONE)
 
 
 def param_value(name: str, value: float, integer: bool, count: int, index: int):

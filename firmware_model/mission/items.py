@@ -118,8 +118,9 @@ def check_item(item: RawItem, home_seq0: bool = True) -> tuple[int, str] | None:
     for i, value in enumerate((item.param1, item.param2, item.param3, item.param4), start=1):
         if math.isinf(value) or (math.isnan(value) and i not in nan_ok):
             return INVALID_PARAM[i], f"item {item.seq}: param{i} {value} is not a finite number"
-    if not math.isfinite(item.z) or (positional and abs(item.z) > MAX_ALTITUDE_M + (
-            0.0 if item.frame in RELATIVE_FRAMES else 9_000.0)):
+    if not positional:
+        return None                    # x, y and z unused (MAVSDK sends z NaN with them, as ArduPilot accepts)
+    if not math.isfinite(item.z) or abs(item.z) > MAX_ALTITUDE_M + (0.0 if item.frame in RELATIVE_FRAMES else 9_000.0):
         return INVALID_PARAM[7], f"item {item.seq}: altitude {item.z} out of range"
     if positional:
         if not -900_000_000 <= item.x <= 900_000_000:

@@ -10,12 +10,16 @@ vertical and yaw); the mode chooses among them.
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 from firmware_model.control.plugin import Setpoint
 from firmware_model.pilot import Sticks, lean_angles
 from firmware_model.settings import FlightSettings
 from hexlink.link.state import SensorFrame
+
+if TYPE_CHECKING:
+    from firmware_model.mission_runner import MissionRunner
+    from firmware_model.params import ParamStore
 
 
 class ModeHost(Protocol):
@@ -26,13 +30,20 @@ class ModeHost(Protocol):
     target: list[float]                   # x, y, z NWU the vehicle flies to
     z_ref: float                          # the z reference and its rate, on the z profile
     z_rate_ref: float
+    yaw_target: float                     # the yaw reference [rad]
+    t: float                              # simulation time of the last frame [s]
+    frame: SensorFrame | None             # the last sensor frame
+    params: ParamStore
+    mission: MissionRunner                # the MISSION plan and where AUTO is in it
+    home_offset: tuple[float, float, float]   # home (NWU from where the vehicle started): RTL's destination
 
     def start_from(self, f: SensorFrame, z_target: float) -> None:
         """Targets where the vehicle is (z: ``z_target``), the z reference at its altitude and climb rate."""
         ...
 
-    def z_to_target(self, f: SensorFrame) -> None:
-        """One tick of the z reference towards the target's z on the trapezoidal profile."""
+    def z_to_target(self, f: SensorFrame, up: float | None = None, down: float | None = None) -> None:
+        """One tick of the z reference towards the target's z on the trapezoidal profile (``up``, ``down``: climb
+        and descent rates instead of WPNAV_SPEED_UP / _DN)."""
         ...
 
     def descend(self, f: SensorFrame) -> None:
@@ -43,8 +54,26 @@ class ModeHost(Protocol):
         """One tick of the sticks' yaw and vertical (collective or climb rate); returns the yaw rate [rad/s]."""
         ...
 
-    def position_loop(self, f: SensorFrame, velocity: tuple[float, float] | None = None) -> tuple[float, float]:
-        """Roll and pitch [rad] that fly to the target, ``velocity`` (NWU, m/s) fed forward."""
+    def position_loop(self, f: SensorFrame, velocity: tuple[float, float] | None = None,
+                      speed: float | None = None, accel: tuple[float, float] | None = None) -> tuple[float, float]:
+        """Roll and pitch [rad] that fly to the target, ``velocity`` (NWU, m/s) and ``accel`` (m/s^2) fed forward,
+        at up to ``speed`` (m/s; None: WPNAV_SPEED)."""
+        ...
+
+    def flying(self) -> bool:
+        """Armed and off the ground."""
+        ...
+
+    def start_takeoff(self, f: SensorFrame, z_target: float) -> None:
+        """Armed on the ground: climb from where the vehicle is to ``z_target`` (a takeoff)."""
+        ...
+
+    def rtl_destination(self, f: SensorFrame) -> tuple[float, float, float]:
+        """Where RTL from here returns (home or a rally point) and the altitude it flies there at."""
+        ...
+
+    def set_home(self, x: float, y: float, z: float) -> None:
+        """DO_SET_HOME: home is here now."""
         ...
 
     def setpoint_for(self, roll: float, pitch: float, yaw_rate: float = 0.0) -> Setpoint:
@@ -66,6 +95,7 @@ class FlightMode:
     holds_xy: ClassVar[bool] = False      # the position loop holds x/y; else the lean angles are the sticks' or level
     guided: ClassVar[bool] = False        # a ground station flies it: NAV_TAKEOFF, position targets, GUIDED_ENABLED
     lands_by_itself: ClassVar[bool] = False  # it ends the flight by itself (home or down): the GCS failsafe leaves it
+    takes_off_itself: ClassVar[bool] = False  # armed on the ground, it may lift off by itself (``ground_takeoff``)
 
     def __init__(self, host: ModeHost):
         self.host = host
@@ -96,6 +126,17 @@ class FlightMode:
         if sticks is not None:
             return lean_angles(sticks, math.radians(self.host.settings.angle_max_deg))
         return 0.0, 0.0
+
+    def refuses_entry(self, armed_on_ground: bool) -> bool:
+        """The mode cannot be entered now (ArduCopter's init failing); it says why itself, if more than that."""
+        return False
+
+    def exit(self) -> None:
+        """Leaving the mode (ArduCopter's exit)."""
+
+    def ground_takeoff(self, f: SensorFrame) -> bool:
+        """Armed on the ground (a mode that ``takes_off_itself``): whether it lifts off now (it starts the takeoff)."""
+        return False
 
     def is_landing(self) -> bool:
         """Descending to land now: a battery failsafe lets the landing go on."""

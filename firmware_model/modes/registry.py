@@ -5,6 +5,7 @@ mode")."""
 from __future__ import annotations
 
 from firmware_model.modes.alt_hold import AltHold
+from firmware_model.modes.auto import Auto
 from firmware_model.modes.base import FlightMode
 from firmware_model.modes.guided import Guided
 from firmware_model.modes.land import Land
@@ -15,6 +16,7 @@ from firmware_model.modes.stabilize import Stabilize
 REGISTRY: tuple[type[FlightMode], ...] = (
     Stabilize,
     AltHold,
+    Auto,
     Guided,
     Loiter,
     Rtl,

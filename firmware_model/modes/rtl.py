@@ -1,5 +1,6 @@
-"""RTL 6: climb to at least RTL_ALT where the mode was entered, fly home at that altitude, land there at LAND_SPEED
-and disarm. The sticks are ignored. Its phase ("climb", "return", "land") stays with the mode object."""
+"""RTL 6: climb to at least RTL_ALT where the mode was entered, fly home (or to the nearest rally point, and at
+least at its altitude; below the altitude fence) at that altitude, land there at LAND_SPEED and disarm. The sticks
+are ignored. Its phase ("climb", "return", "land") and destination stay with the mode object."""
 
 from __future__ import annotations
 
@@ -22,10 +23,13 @@ class Rtl(FlightMode):
     def __init__(self, host: ModeHost):
         super().__init__(host)
         self.phase = ""               # "" until the mode was first entered with a sensor frame
+        self.dest = (0.0, 0.0)        # x, y it returns to
 
     def enter(self, f: SensorFrame) -> None:
         self.phase = "climb"
-        self.host.start_from(f, max(self.host.settings.rtl_alt_m, f.z))
+        x, y, z = self.host.rtl_destination(f)
+        self.dest = (x, y)
+        self.host.start_from(f, z)
 
     def vertical(self, f: SensorFrame, sticks: Sticks | None) -> float:
         landing = self.is_landing()           # the phase as the tick began: a new phase flies from the next tick
@@ -40,15 +44,17 @@ class Rtl(FlightMode):
         host = self.host
         if self.phase == "climb" and f.z >= host.target[2] - AT_TARGET_M:
             self.phase = "return"
-            host.target[0], host.target[1] = 0.0, 0.0
+            host.target[0], host.target[1] = self.dest
             host.notify(6, "RTL: returning home")
         elif self.phase == "return":
-            if math.hypot(f.x, f.y) < AT_TARGET_M and math.hypot(f.vx, f.vy) < HOME_STILL_MPS:
+            if math.hypot(f.x - self.dest[0], f.y - self.dest[1]) < AT_TARGET_M and \
+                    math.hypot(f.vx, f.vy) < HOME_STILL_MPS:
                 self.phase = "land"
                 host.z_ref, host.z_rate_ref = f.z, f.vz
                 host.notify(6, "RTL: landing")
         elif self.phase == "":
             self.phase = "climb"
+            self.dest = host.home_offset[:2]
             host.target[2] = max(host.settings.rtl_alt_m, f.z)
 
     def is_landing(self) -> bool:

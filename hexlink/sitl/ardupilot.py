@@ -64,7 +64,7 @@ _EXEC_SHIM = (
 
 # hexlink's controller options that mean nothing to ArduCopter: refused rather than silently ignored.
 _FC_ONLY = ("controller", "preset", "feedforward", "ideal_actuator", "airframe", "airframe_set", "reference", "gcs",
-            "params_save")
+            "params_save", "mission_file")
 
 
 def arducopter_command(binary: str | Path, run_dir: str | Path, args: list[str]) -> list[str]:

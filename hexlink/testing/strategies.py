@@ -38,7 +38,11 @@ GCS_TO_FC = (M.MAVLink_command_long_message, M.MAVLink_command_int_message, M.MA
              M.MAVLink_set_position_target_local_ned_message, M.MAVLink_set_position_target_global_int_message,
              M.MAVLink_request_data_stream_message, M.MAVLink_mission_count_message,
              M.MAVLink_file_transfer_protocol_message, M.MAVLink_timesync_message, M.MAVLink_heartbeat_message,
-             M.MAVLink_setup_signing_message)
+             M.MAVLink_setup_signing_message, M.MAVLink_mission_item_int_message, M.MAVLink_mission_item_message,
+             M.MAVLink_mission_request_int_message, M.MAVLink_mission_request_message,
+             M.MAVLink_mission_request_list_message, M.MAVLink_mission_ack_message,
+             M.MAVLink_mission_clear_all_message, M.MAVLink_mission_write_partial_list_message,
+             M.MAVLink_mission_set_current_message)
 _INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-2**15, 2**15 - 1),
                "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
                "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}

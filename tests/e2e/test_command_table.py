@@ -119,9 +119,9 @@ def walk_set_mode(v: Vehicle) -> int:
     assert _ack(v, m.MAVLINK_MSG_ID_SET_MODE).result == m.MAV_RESULT_UNSUPPORTED
     _said(v, "SET_MODE: only custom modes")
     _fresh(v)
-    v.conn.mav.set_mode_send(v.target_system, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3)
+    v.conn.mav.set_mode_send(v.target_system, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 7)     # CIRCLE: not flown here
     assert _ack(v, m.MAVLINK_MSG_ID_SET_MODE).result == m.MAV_RESULT_FAILED
-    _said(v, "Mode change: unknown mode 3")
+    _said(v, "Mode change: unknown mode 7")
     _fresh(v)
     v.conn.mav.set_mode_send(v.target_system + 1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
     _nothing_answers(v, "COMMAND_ACK")
@@ -225,23 +225,84 @@ def _count(v: Vehicle, kind: str) -> int:
     return v.counts.get(kind, 0)
 
 
+NO_MISSION_TYPE = 7                      # beyond MISSION, FENCE and RALLY
+
+
+def _mission_ack(v: Vehicle, mission_type: int) -> int:
+    return v.wait(lambda v: v.latest.get("MISSION_ACK") if getattr(v.latest.get("MISSION_ACK"), "mission_type", None)
+                  == mission_type else None, 3.0, f"MISSION_ACK of type {mission_type}").type
+
+
 def walk_mission_list(v: Vehicle) -> int:
     v.conn.mav.mission_request_list_send(v.target_system, 1, 0)
-    assert v.wait(lambda v: v.latest.get("MISSION_COUNT"), 3.0, "MISSION_COUNT").count == 0
+    assert v.wait(lambda v: v.latest.get("MISSION_COUNT"), 3.0, "MISSION_COUNT").count == 1      # home
+    _fresh(v)
+    v.conn.mav.mission_request_list_send(v.target_system, 1, NO_MISSION_TYPE)
+    assert _mission_ack(v, NO_MISSION_TYPE) == m.MAV_MISSION_UNSUPPORTED
+    return 2
+
+
+def walk_mission_request_int(v: Vehicle) -> int:
+    _fresh(v)
+    v.conn.mav.mission_request_int_send(v.target_system, 1, 5, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_INVALID_SEQUENCE
+    assert v.latest["MISSION_COUNT"].count == 1                        # the size told again first
+    return 1
+
+
+def walk_mission_request(v: Vehicle) -> int:
+    _fresh(v)
+    v.conn.mav.mission_request_send(v.target_system, 1, 0, 2)          # no rally point 0
+    assert _mission_ack(v, 2) == m.MAV_MISSION_INVALID_SEQUENCE
+    return 1
+
+
+def walk_mission_ack(v: Vehicle) -> int:
+    v.conn.mav.mission_ack_send(v.target_system, 1, m.MAV_MISSION_ACCEPTED, 1)      # nothing to end
+    _nothing_answers(v, "MISSION_ACK")
     return 1
 
 
 def walk_mission_count(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.mission_count_send(v.target_system, 1, 3, 0)
-    assert v.wait(lambda v: v.latest.get("MISSION_ACK"), 3.0, "MISSION_ACK").type == m.MAV_MISSION_UNSUPPORTED
+    v.conn.mav.mission_count_send(v.target_system, 1, 65535, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_NO_SPACE
+    _fresh(v)
+    v.conn.mav.mission_count_send(v.target_system, 1, 3, NO_MISSION_TYPE)
+    assert _mission_ack(v, NO_MISSION_TYPE) == m.MAV_MISSION_UNSUPPORTED
+    return 2
+
+
+def walk_mission_write_partial(v: Vehicle) -> int:
+    _fresh(v)
+    v.conn.mav.mission_write_partial_list_send(v.target_system, 1, 4, 6, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_ERROR
+    _said(v, "partial update 4..6 rejected")
+    return 1
+
+
+def walk_mission_item(v: Vehicle, int_item: bool = True) -> int:
+    _fresh(v)
+    send = v.conn.mav.mission_item_int_send if int_item else v.conn.mav.mission_item_send
+    send(v.target_system, 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5.0, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_ERROR                   # no upload in progress
     return 1
 
 
 def walk_mission_clear(v: Vehicle) -> int:
     _fresh(v)
-    v.conn.mav.mission_clear_all_send(v.target_system, 1, 0)
-    assert v.wait(lambda v: v.latest.get("MISSION_ACK"), 3.0, "MISSION_ACK").type == m.MAV_MISSION_ACCEPTED
+    v.conn.mav.mission_clear_all_send(v.target_system, 1, NO_MISSION_TYPE)
+    assert _mission_ack(v, NO_MISSION_TYPE) == m.MAV_MISSION_UNSUPPORTED
+    _fresh(v)
+    v.conn.mav.mission_clear_all_send(v.target_system, 1, m.MAV_MISSION_TYPE_ALL)
+    assert _mission_ack(v, m.MAV_MISSION_TYPE_ALL) == m.MAV_MISSION_ACCEPTED
+    return 2
+
+
+def walk_mission_set_current(v: Vehicle) -> int:
+    _fresh(v)
+    v.conn.mav.mission_set_current_send(v.target_system, 1, 3)
+    _said(v, "Mission: no mission")
     return 1
 
 
@@ -326,7 +387,11 @@ WALKERS = {"COMMAND_LONG": walk_command_long, "COMMAND_INT": walk_command_int, "
            "SET_POSITION_TARGET_LOCAL_NED": walk_local_target, "SET_POSITION_TARGET_GLOBAL_INT": walk_global_target,
            "PARAM_SET": walk_param_set, "PARAM_REQUEST_LIST": walk_param_list, "PARAM_REQUEST_READ": walk_param_read,
            "REQUEST_DATA_STREAM": walk_data_stream, "MISSION_REQUEST_LIST": walk_mission_list,
-           "MISSION_COUNT": walk_mission_count, "MISSION_CLEAR_ALL": walk_mission_clear,
+           "MISSION_REQUEST_INT": walk_mission_request_int, "MISSION_REQUEST": walk_mission_request,
+           "MISSION_ACK": walk_mission_ack, "MISSION_COUNT": walk_mission_count,
+           "MISSION_WRITE_PARTIAL_LIST": walk_mission_write_partial, "MISSION_ITEM_INT": walk_mission_item,
+           "MISSION_ITEM": lambda v: walk_mission_item(v, int_item=False), "MISSION_CLEAR_ALL": walk_mission_clear,
+           "MISSION_SET_CURRENT": walk_mission_set_current,
            "FILE_TRANSFER_PROTOCOL": walk_ftp, "TIMESYNC": walk_timesync, "SETUP_SIGNING": walk_setup_signing,
            "RC_CHANNELS_OVERRIDE": walk_rc_override, "MANUAL_CONTROL": walk_manual_control,
            "HEARTBEAT": walk_heartbeat}

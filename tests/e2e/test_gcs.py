@@ -284,7 +284,7 @@ def test_qgroundcontrol_connect_sequence_gets_prompt_answers(tmp_path, start_pai
             for mission_type in (0, 1, 2):
                 mav.mission_request_list_send(sysid, 1, mission_type)
                 mc = reply("MISSION_COUNT", lambda x, t=mission_type: x.mission_type == t)
-                assert mc.count == 0 and mc.target_system == 250
+                assert mc.count == (1 if mission_type == 0 else 0) and mc.target_system == 250   # MISSION: home
             assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_HOME_POSITION, 1e6) == ACCEPTED
             assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 1e6) == DENIED
             mav.request_data_stream_send(sysid, 1, m.MAV_DATA_STREAM_ALL, 4, 1)

@@ -386,7 +386,7 @@ def test_takeoff_while_flying_fails():
     _refused(rig, lambda: rig.ap.takeoff(4.0), "failed", "already flying")
 
 
-@pytest.mark.parametrize("number", [1, 3, 7, 8, 99, -1, 2 ** 32])
+@pytest.mark.parametrize("number", [1, 7, 8, 13, 99, -1, 2 ** 32])
 def test_unknown_mode_fails_and_keeps_the_mode(number):
     rig = _ready(Mode.LOITER)
     _refused(rig, lambda: rig.ap.set_mode(number), "failed", "unknown mode")

@@ -25,6 +25,7 @@ from firmware_model.gcs import telemetry as tm
 from firmware_model.gcs.commands import COMMANDS, MESSAGES
 from firmware_model.gcs.server import GcsServer
 from firmware_model.interface import ACCEPTED, Mode
+from firmware_model.mission.items import MISSION, NAV_TAKEOFF, NAV_WAYPOINT, PlanItem
 from firmware_model.modes import MODE_NAMES, REGISTRY, FlightMode, ModeHost, mode_enum
 from firmware_model.modes.stabilize import Stabilize
 from firmware_model.params import ParamStore, parameter_table
@@ -45,6 +46,8 @@ def server():
     store = ParamStore(parameter_table(pre.smc, pre.pid, load_flight_settings(), "smc", 400.0, 1))
     ap = Autopilot(load_fc_airframe(), pre.smc, pre.pid, store, 400.0, wall_clock=lambda: 0.0)
     ap.step(0, ZERO_FRAME)
+    ap.set_plan(MISSION, (PlanItem(0, NAV_WAYPOINT, (0.0,) * 4, 0.0, 0.0, 0.0, True),   # AUTO needs a mission
+                          PlanItem(1, NAV_TAKEOFF, (0.0,) * 4, 0.0, 0.0, 5.0, False)))
     srv = make_server(ap, store)
     yield srv, ap
     srv.close()
@@ -100,8 +103,8 @@ def test_every_registered_mode_is_known_everywhere_and_settable(server, cls):
 
 def test_a_number_no_mode_has_is_refused_on_both_paths(server):
     srv, ap = server
-    unknown = 3                                                               # ArduCopter's AUTO: not flown here
-    assert unknown not in MODE_NAMES and client.MODES["AUTO"] == unknown
+    unknown = 7                                                               # ArduCopter's CIRCLE: not flown here
+    assert unknown not in MODE_NAMES and client.MODES["CIRCLE"] == unknown
     assert srv.decide(m.MAV_CMD_DO_SET_MODE, do_set_mode(unknown), None)[0] == m.MAV_RESULT_FAILED
     assert any("DO_SET_MODE p2 not accepted" in text for _, text in ap.drain_messages())
     assert set_mode_by_message(srv, unknown) == m.MAV_RESULT_FAILED

@@ -79,6 +79,7 @@ def test_read_parm_takes_both_separators_and_comments(tmp_path):
     ({"controller": "pid"}, "--controller"), ({"reference": "z=5"}, "--reference"),
     ({"clock": "realtime"}, "--clock realtime"), ({"rate": 200.0}, "--rate"),
     ({"faults": "loss=0.1"}, "--faults"), ({"airframe_set": ("body.mass_kg=2",)}, "--airframe-set"),
+    ({"mission_file": "plans.json"}, "--mission-file"),           # ArduCopter keeps its plans in its eeprom
 ])
 def test_options_that_mean_nothing_to_arducopter_are_refused_before_anything_starts(kw, refused):
     pair = ArduPilotPair(PairOptions.of(instance=131, firmware="ardupilot", ardupilot_bin="/bin/true", **kw))
