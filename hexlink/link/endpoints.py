@@ -76,9 +76,13 @@ class Instance:
 
 
 def port_held(proto: str, host: str, port: int) -> bool:
-    """Whether another socket holds ``proto`` ('udp' or 'tcp') ``host:port`` now. UDP is probed without
-    SO_REUSEADDR, so a ground station bound with it (pymavlink's udpin, QGroundControl) counts as holding it;
-    TCP with it, as the controller's server binds, so a closed connection in TIME_WAIT does not."""
+    """Whether another socket holds ``proto`` ('udp' or 'tcp') ``host:port`` now. UDP counts any socket bound there,
+    with SO_REUSEADDR or not (pymavlink's udpin and QGroundControl bind with it); TCP a socket a bind with
+    SO_REUSEADDR would collide with (so a closed connection in TIME_WAIT does not count)."""
+    if proto == "udp":
+        held = _udp_table_holds(host, port)
+        if held is not None:
+            return held
     kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
     with socket.socket(socket.AF_INET, kind) as s:
         if proto == "tcp":
@@ -89,6 +93,39 @@ def port_held(proto: str, host: str, port: int) -> bool:
             if exc.errno not in (errno.EADDRINUSE, errno.EACCES):
                 raise
             return True
+    return False
+
+
+def _udp_table_holds(host: str, port: int) -> bool | None:
+    """Linux: whether the kernel's UDP tables show a socket on ``port`` whose address overlaps ``host``; None where
+    there are no such tables. Read rather than probed with a bind: a probe socket is copied into any child a thread
+    of this process forks at that moment, and the copy holds the port (without SO_REUSEADDR) until the child execs,
+    so a ground station binding it just after the probe would fail."""
+    try:
+        tables = [Path("/proc/net/udp").read_text()]
+    except OSError:
+        return None
+    try:
+        tables.append(Path("/proc/net/udp6").read_text())
+    except OSError:
+        pass
+    wanted = socket.inet_aton(host) if host else b"\0\0\0\0"
+    for table in tables:
+        for line in table.splitlines()[1:]:
+            local = line.split()[1]
+            addr_hex, _, port_hex = local.rpartition(":")
+            if int(port_hex, 16) != port:
+                continue
+            raw = bytes.fromhex(addr_hex)             # each 32-bit word in host (little-endian) order
+            bound = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            if len(bound) == 16:                       # IPv6: the wildcard or a v4-mapped address counts
+                if bound == bytes(16):
+                    return True
+                if bound[:12] != bytes(10) + b"\xff\xff":
+                    continue
+                bound = bound[12:]
+            if bound == b"\0\0\0\0" or wanted == b"\0\0\0\0" or bound == wanted:
+                return True
     return False
 
 

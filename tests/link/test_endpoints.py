@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import socket
+
 import pytest
 
+from hexlink.link import endpoints
 from hexlink.link.endpoints import (
     FC_SIM_PORT,
     GCS_UDP_PORT,
@@ -103,3 +106,24 @@ def test_udp_link_loopback_datagram():
     finally:
         a.close()
         b.close()
+
+
+def test_a_udp_port_is_probed_from_the_kernels_table_without_a_socket(monkeypatch):
+    """A probe socket would be copied into a child another thread forks at that moment and hold the port, without
+    SO_REUSEADDR, until the child execs: a ground station binding just after the probe then failed ("Address
+    already in use", seen in the scenario runner's parallel flights). On Linux the UDP probe opens no socket."""
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    holder.bind(("127.0.0.1", 0))
+    port = holder.getsockname()[1]
+    try:
+        def no_socket(*args, **kw):
+            raise AssertionError("port_held opened a socket for a UDP probe")
+
+        monkeypatch.setattr(endpoints.socket, "socket", no_socket)
+        assert endpoints.port_held("udp", "127.0.0.1", port)
+        assert endpoints.port_held("udp", "0.0.0.0", port)
+        holder.close()
+        assert not endpoints.port_held("udp", "127.0.0.1", port)
+    finally:
+        holder.close()
