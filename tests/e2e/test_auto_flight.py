@@ -143,7 +143,7 @@ def test_mavsdk_mission_upload_start_and_progress(start_pair, tmp_path):
     as ArduPilot needs), arm, take off, start_mission, mission_progress while it flies to the last point, return
     and land."""
     pytest.importorskip("mavsdk.asyncio")
-    n = start_pair(speedup=3.0).opts.instance
+    n = start_pair(speedup=4.0).opts.instance
     targets = [local_to_global(HOME, north, -east, up)[:2] for north, east, up in WAYPOINTS]
     proc = subprocess.run([sys.executable, "-m", "tests.e2e.mavsdk_mission", f"udpin://127.0.0.1:{14550 + 10 * n}",
                            *(f"{lat!r},{lon!r}" for lat, lon in targets)], capture_output=True, text=True,
@@ -185,8 +185,11 @@ def test_the_geofence_returns_the_vehicle_and_refuses_a_target_outside(start_pai
         while not any("breach" in t.lower() for t in texts):
             assert time.monotonic() < end, texts
             texts.append(st.recv("STATUSTEXT", 30).text)
-        status = st.recv("FENCE_STATUS", 10, breach_status=1)
-        assert status.breach_count >= 1 and status.breach_type == m.FENCE_BREACH_MAXALT
+        end = time.monotonic() + 10          # FENCE_STATUS is 1 Hz of wall clock: the breach may have cleared by then
+        while (status := st.recv("FENCE_STATUS", 10)).breach_count < 1:
+            assert time.monotonic() < end, "no breach counted in FENCE_STATUS"
+        assert status.breach_time > 0 and status.breach_type in (m.FENCE_BREACH_NONE, m.FENCE_BREACH_MAXALT)
+        assert any("Max Alt fence breached" in t for t in texts), texts
         st.recv("HEARTBEAT", 10, custom_mode=6)                   # RTL
     finally:
         st.close()

@@ -21,7 +21,8 @@ def test_a_sim_time_timeout_counts_simulated_seconds_at_any_speedup(sitl, speedu
     t0 = v.sim_time_s
     assert t0 > 0
     reached = v.wait_sim(2.0)
-    assert 2.0 <= reached - t0 < 3.0                    # 50 Hz of stamped telemetry: steps of about F / 50 s
+    waited_ms = round((reached - t0) * 1000)            # in the telemetry's ms: 2.03 - 0.03 is 1.9999999999999998 s
+    assert 2000 <= waited_ms < 3000                     # 50 Hz of stamped telemetry: steps of about F / 50 s
     start = v.sim_time_s
     with pytest.raises(ClientError, match="timed out after 3 simulated s") as exc:
         v.wait_sim_until(lambda v: False, timeout=3.0, what="nothing")

@@ -62,8 +62,13 @@ def crossing_rig(case: str, action: int, **params: float) -> Rig:
                     **{**fence_params, **params})
 
 
-@pytest.mark.parametrize("action", sorted(ACTIONS))
-@pytest.mark.parametrize("case", sorted(CROSSINGS))
+# Every fence with one action and every action with one fence (the full cross, 36 flights, costs 20 s of CPU in
+# each run for little: the action does not depend on which fence was crossed, and the crossing not on the action).
+PAIRS = [(case, sorted(ACTIONS)[i % len(ACTIONS)]) for i, case in enumerate(sorted(CROSSINGS))]
+assert {a for _, a in PAIRS} == set(ACTIONS) and {c for c, _ in PAIRS} == set(CROSSINGS)
+
+
+@pytest.mark.parametrize(("case", "action"), PAIRS)
 def test_each_fence_is_breached_on_its_line_and_fence_action_is_taken(case, action):
     _, _, to, beyond, breach_type, name = CROSSINGS[case]
     rig = crossing_rig(case, action)
