@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import queue
+import signal
 import subprocess
 import threading
 from collections.abc import Callable, Iterator
@@ -39,6 +40,14 @@ def arducopter_bin() -> Path:
     if path is None:
         pytest.skip(SKIP_MESSAGE)
     return path
+
+
+def as_a_terminal_job() -> None:
+    """``preexec_fn`` for a command a test interrupts: its own process group, and SIGINT at its default, as a
+    terminal's job has it. A test run started in the background (``pytest ... &`` in a shell without job control)
+    ignores SIGINT, and a child inherits that: Python then never raises KeyboardInterrupt in it."""
+    os.setpgrp()
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def readline_within(proc: subprocess.Popen, timeout: float) -> str:

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import as_a_terminal_job
+
 ROOT = Path(__file__).resolve().parents[2]
 FLIGHTS = 24
 pytestmark = pytest.mark.slow
@@ -28,7 +30,7 @@ def test_ctrl_c_keeps_the_flown_chunks_says_so_and_the_same_command_resumes(tmp_
     cmd = [sys.executable, "-m", "hexlink", "campaign", "run", str(spec), "--out", str(out), "--workers", "2",
            "--quiet", "--no-plots"]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                           start_new_session=True)                    # its own group, as a terminal's job
+                           preexec_fn=as_a_terminal_job)              # its own group, as a terminal's job
     try:
         end = time.monotonic() + 120
         while not any((out / "parts").glob("part-*.parquet")):           # a chunk written

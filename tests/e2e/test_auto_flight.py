@@ -83,6 +83,18 @@ def _fly_to_the_end(st: Station, wall_s: float) -> tuple[list[int], list[int], l
     raise AssertionError(f"not disarmed within {wall_s:g} s: reached {reached}, current {current}, texts {texts}")
 
 
+def _until_reached(st: Station, seq: int, wall_s: float) -> list[int]:
+    """The MISSION_ITEM_REACHED seqs until ``seq`` is reached, within ``wall_s``."""
+    reached: list[int] = []
+    end = time.monotonic() + wall_s
+    while seq not in reached:
+        assert time.monotonic() < end, f"item {seq} not reached within {wall_s:g} s: {reached}"
+        msg = st.conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.5)
+        if msg is not None and msg.get_srcSystem() == st.vehicle:
+            reached.append(msg.seq)
+    return reached
+
+
 def test_a_mission_uploaded_by_pymavlink_is_flown_in_auto_to_the_end(start_pair):
     n = start_pair(speedup=0).opts.instance
     st = Station(n)
@@ -106,8 +118,8 @@ def test_a_mission_uploaded_by_pymavlink_is_flown_in_auto_to_the_end(start_pair)
 
 
 def test_mavproxy_wp_load_then_mode_auto_flies_the_mission(start_pair, tmp_path):
-    """MAVProxy on TCP loads the plan and flies it (`mode guided`, `arm throttle`, `mode auto`); a pymavlink
-    station on UDP sees the mission progress."""
+    """MAVProxy on TCP loads the plan and starts it (`mode guided`, `arm throttle`, `mode auto`); a pymavlink
+    station on UDP sees the takeoff and the first waypoint reached (the whole plan is flown by the test above)."""
     n = start_pair(speedup=0).opts.instance
     mission = wpl(tmp_path / "mission.txt", PLAN)
     st = Station(n)
@@ -129,12 +141,11 @@ def test_mavproxy_wp_load_then_mode_auto_flies_the_mission(start_pair, tmp_path)
                 except AssertionError:
                     assert time.monotonic() < end, "never armed"
             con.send("mode auto")
-            reached, current, closest, _ = _fly_to_the_end(st, 120)
+            reached = _until_reached(st, 2, 60)                # the takeoff and the first waypoint: it flies it
         finally:
             con.close()
             st.close()
-    assert reached[:3] == [1, 2, 3] and current[-1] == 4
-    assert all(d <= WPNAV_RADIUS_M for d in closest), closest
+    assert reached == [1, 2], reached
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from hexlink.testing.pytest_plugin import _instance_start
+from tests.conftest import as_a_terminal_job
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP_WITHIN_S = 15.0            # Ctrl-C to exit
@@ -64,7 +65,7 @@ class Job:
     def __init__(self, args: list[str], env: dict[str, str]):
         self.proc = subprocess.Popen([sys.executable, "-m", "hexlink", *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, cwd=ROOT, env={**os.environ, **env},
-                                     start_new_session=True)
+                                     preexec_fn=as_a_terminal_job)
         self._out: list[str] = []
         self._err: list[str] = []
         self._readers = [threading.Thread(target=self._read, args=(s, into), daemon=True)
