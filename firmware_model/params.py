@@ -10,7 +10,6 @@ gains and ``HX_*`` for hexlink's own.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -19,6 +18,7 @@ from firmware_model.control.gains import ControllerPreset, PidAxis, PidGains, Sm
 from firmware_model.control.loader import is_plugin_spec
 from firmware_model.options import FcOptions
 from firmware_model.settings import FlightSettings, load_flight_settings
+from hexlink.link.logs import write_atomically
 
 AXIS_CODES = (("z", "Z"), ("roll", "RLL"), ("pitch", "PIT"), ("yaw", "YAW"))
 CONTROLLERS = ("smc", "pid")
@@ -230,15 +230,7 @@ class ParamStore:
 
     # --- files ---------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w") as fh:
-            for name in self.names:
-                fh.write(f"{name:<16} {_fmt(self.values[name])}\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        write_atomically(path, "".join(f"{name:<16} {_fmt(self.values[name])}\n" for name in self.names))
 
     def load(self, path: str | Path) -> list[str]:
         """Apply a .parm file; returns warnings (unknown names are skipped). A bad value raises ParamError."""

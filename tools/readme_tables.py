@@ -115,6 +115,11 @@ def public_api(module) -> list[tuple[str, object]]:
     return out
 
 
+def _signature(fn) -> str:
+    """``fn``'s signature as written, without ``self``."""
+    return str(inspect.signature(fn, eval_str=True)).replace("(self, ", "(").replace("(self)", "()")
+
+
 def client_reference() -> str:
     """``hexlink.gcs.client``'s public API from its docstrings: signatures, then what each does."""
     out = []
@@ -124,11 +129,9 @@ def client_reference() -> str:
             title = f"{name}" + ("" if ret is inspect.Signature.empty else f" -> {inspect.formatannotation(ret)}")
             title += " (property)"
         elif inspect.isclass(obj):
-            sig = str(inspect.signature(obj.__init__, eval_str=True)).replace("(self, ", "(").replace("(self)", "()")
-            title = f"class {name}" if issubclass(obj, Exception) else f"class {name}{sig}"
+            title = f"class {name}" if issubclass(obj, Exception) else f"class {name}{_signature(obj.__init__)}"
         else:
-            sig = str(inspect.signature(obj, eval_str=True)).replace("(self, ", "(").replace("(self)", "()")
-            title = f"{name}{sig}"
+            title = f"{name}{_signature(obj)}"
         out += [f"#### `{title}`", "", inspect.cleandoc(obj.__doc__ or "(undocumented)"), ""]
     return "\n".join(out).rstrip()
 

@@ -179,7 +179,8 @@ class GcsServer:
         return statustexts(severity, text, self._text_id)
 
     def _say(self, link: GcsLink, peer: Peer, severity: int, text: str) -> None:
-        """A STATUSTEXT to one ground station (the mission protocol's, to the station uploading)."""
+        """A STATUSTEXT to one ground station (a refusal to its sender; the mission protocol's, to the station
+        uploading)."""
         for msg in self._texts(severity, text):
             self._send(link, peer, msg)
 
@@ -278,8 +279,7 @@ class GcsServer:
         now = time.monotonic()
         if now >= peer.next_refusal_text:
             peer.next_refusal_text = now + 1.0
-            for text in self._texts(4, f"Signing: {verdict} {msg.get_type()} refused"):
-                self._send(link, peer, text)
+            self._say(link, peer, 4, f"Signing: {verdict} {msg.get_type()} refused")
         if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
             self._ack(link, peer, msg, msg.command, M.MAV_RESULT_DENIED)
         elif msg.get_type() == "PARAM_SET" and _param_name(msg.param_id) in self.params.defs:
@@ -434,8 +434,7 @@ class GcsServer:
             now = time.monotonic()
             if now >= peer.next_refusal_text:
                 peer.next_refusal_text = now + 1.0
-                for text in self._texts(4, why):
-                    self._send(link, peer, text)
+                self._say(link, peer, 4, why)
             return
         self.counts["rc_inputs"] += 1
         self.flight.rc_input(pwm)

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 from firmware_model.mission.checks import check_plan
 from firmware_model.mission.items import MAX_ITEMS, TYPE_NAMES, RawItem, check_item
+from hexlink.link.logs import write_atomically
 
 FORMAT, VERSION = "hexlink-plans", 1
 FIELDS = RawItem._fields[:-1]                      # all but mission_type
@@ -41,18 +41,10 @@ def checksum(plans: dict) -> str:
 
 def save_plans(path: str | Path, plans: Plans) -> None:
     """Write every plan to ``path`` atomically: a reader sees the old file or the new one, never half of one."""
-    path = Path(path)
     body = {TYPE_NAMES[t]: [dict(zip(FIELDS, item[:-1], strict=True)) for item in plans.get(t, ())]
             for t in TYPE_NAMES}
     doc = {"format": FORMAT, "version": VERSION, "plans": body, "sha256": checksum(body)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(doc, fh, indent=1)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_atomically(path, json.dumps(doc, indent=1) + "\n")
 
 
 def load_plans(path: str | Path) -> Plans:

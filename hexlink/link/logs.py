@@ -155,10 +155,21 @@ def json_safe(v):
     return v
 
 
-def write_json(path: str | Path, data: dict) -> None:
-    """Atomically: a reader never sees half a file."""
+def write_atomically(path: str | Path, text: str, durable: bool = True) -> None:
+    """Write ``text`` to ``path`` so that a reader sees the old file or the new one, never half of one: a
+    temporary file beside it, renamed over it. ``durable``: the new file is on disk before the rename (fsync), so a
+    crash of the machine cannot leave an empty file there either (the parameter and plan stores)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(json_safe(data), indent=1, allow_nan=False))
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        if durable:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    """Atomically: a reader never sees half a file."""
+    write_atomically(path, json.dumps(json_safe(data), indent=1, allow_nan=False), durable=False)

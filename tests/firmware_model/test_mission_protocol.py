@@ -765,7 +765,7 @@ def test_a_store_that_fails_midway_leaves_the_old_file_whole(tmp_path, monkeypat
     def no_rename(src, dst):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("firmware_model.mission.store.os.replace", no_rename)
+    monkeypatch.setattr("hexlink.link.logs.os.replace", no_rename)
     try:
         upload(gcs, RALLY, plans()[RALLY][:1], result=mi.ERROR)
         assert any("plans not stored (No space left on device)" in t for t in gcs.texts())
