@@ -15,11 +15,12 @@ import asyncio
 import math
 import sys
 
-import mavsdk.asyncio as mavsdk_async
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mission import MissionItem, MissionPlan
+
+from tests.e2e.mavsdk_plans import autopilot
 
 STEP_S = 60.0
 ALT_M = 5.0
@@ -43,12 +44,7 @@ async def _first(stream, predicate, timeout_s: float):
 
 
 async def fly(url: str, points: list[tuple[float, float]]) -> None:
-    sdk = mavsdk_async.Mavsdk(mavsdk_async.Configuration.create_with_component_type(
-        mavsdk_async.ComponentType.GROUND_STATION))
-    await sdk.add_any_connection(url)
-    system = await sdk.first_autopilot(timeout_s=STEP_S)
-    if system is None:
-        raise RuntimeError(f"no autopilot on {url}")
+    _sdk, system = await autopilot(url, STEP_S)
     mission, action, telemetry = MissionAsync(system), ActionAsync(system), TelemetryAsync(system)
     home = await _first(telemetry.subscribe_home(), lambda h: True, STEP_S)
     plan = [_item(home.latitude_deg, home.longitude_deg)] + [_item(*p) for p in points]

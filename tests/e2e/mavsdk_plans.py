@@ -33,13 +33,20 @@ def _dicts(items) -> list[dict]:
     return [{f: getattr(i, f) for f in FIELDS} for i in items]
 
 
-async def transfer(url: str, mission: list[dict]) -> dict:
+async def autopilot(url: str, timeout_s: float = STEP_S):
+    """MAVSDK as a ground station on ``url`` and the first autopilot it finds there (RuntimeError if none within the
+    time). The caller keeps the first: the system lives only as long as it."""
     sdk = mavsdk_async.Mavsdk(mavsdk_async.Configuration.create_with_component_type(
         mavsdk_async.ComponentType.GROUND_STATION))
     await sdk.add_any_connection(url)
-    system = await sdk.first_autopilot(timeout_s=STEP_S)
+    system = await sdk.first_autopilot(timeout_s=timeout_s)
     if system is None:
         raise RuntimeError(f"no autopilot on {url}")
+    return sdk, system
+
+
+async def transfer(url: str, mission: list[dict]) -> dict:
+    _sdk, system = await autopilot(url)
     raw, fence = MissionRawAsync(system), GeofenceAsync(system)
     await asyncio.wait_for(raw.upload_mission([MissionItem(**d) for d in mission]), STEP_S)
     downloaded = await asyncio.wait_for(raw.download_mission(), STEP_S)

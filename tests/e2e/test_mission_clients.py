@@ -134,6 +134,22 @@ def is_home(item) -> None:
     assert item.z == pytest.approx(HOME.altitude_amsl_m)
 
 
+def three_plans(st: Station) -> dict[int, list]:
+    """The mission, the fence and the rally points above, as MISSION_ITEM_INT for this station's vehicle."""
+    return {t: int_items(rows, t, (st.vehicle, 1)) for t, rows in
+            ((MISSION, MISSION_ROWS), (FENCE, FENCE_ROWS), (RALLY, RALLY_ROWS))}
+
+
+def downloads_match(st: Station, plan: dict[int, list]) -> None:
+    """Each plan downloads as it was sent, the mission's item 0 being the vehicle's home."""
+    for mission_type, items in plan.items():
+        got = st.download(mission_type)
+        if mission_type == MISSION:
+            is_home(got[0])
+            got, items = got[1:], items[1:]
+        same_items(got, items)
+
+
 # --- (a) pymavlink ---------------------------------------------------------------------------------------------
 
 def test_pymavlink_mavwp_file_uploaded_by_a_plain_script_downloads_the_same(start_pair, tmp_path):
@@ -256,17 +272,11 @@ def test_qgroundcontrol_plan_upload_and_download_replayed(start_pair):
         for mission_type in (MISSION, FENCE, RALLY):          # what QGC reads on connect: home only, nothing
             st.mav.mission_request_list_send(st.vehicle, 1, mission_type)
             assert st.recv("MISSION_COUNT", 5, mission_type=mission_type).count == (1 if mission_type == 0 else 0)
-        plan = {t: int_items(rows, t, (st.vehicle, 1)) for t, rows in
-                ((MISSION, MISSION_ROWS), (FENCE, FENCE_ROWS), (RALLY, RALLY_ROWS))}
+        plan = three_plans(st)
         for mission_type, items in plan.items():
             result, kinds = st.upload(mission_type, items)
             assert result == m.MAV_MISSION_ACCEPTED and kinds == ["MISSION_REQUEST_INT"] * len(items)
-        for mission_type, items in plan.items():
-            got = st.download(mission_type)
-            if mission_type == MISSION:
-                is_home(got[0])
-                got, items = got[1:], items[1:]
-            same_items(got, items)
+        downloads_match(st, plan)
         # a second upload of a plan QGC edited, then a clear of the rally points (QGC's "remove all")
         edited = int_items(MISSION_ROWS[:3] + [(3,) + MISSION_ROWS[5][1:]], MISSION, (st.vehicle, 1))
         assert st.upload(MISSION, edited)[0] == m.MAV_MISSION_ACCEPTED
@@ -288,8 +298,7 @@ def test_the_plans_are_kept_across_a_restart_with_mission_file(start_pair, tmp_p
     store = tmp_path / "vehicle.plans.json"
     pair = start_pair(speedup=1.0, mission_file=str(store))
     st = Station(pair.opts.instance)
-    plan = {t: int_items(rows, t, (st.vehicle, 1)) for t, rows in
-            ((MISSION, MISSION_ROWS), (FENCE, FENCE_ROWS), (RALLY, RALLY_ROWS))}
+    plan = three_plans(st)
     try:
         for mission_type, items in plan.items():
             assert st.upload(mission_type, items)[0] == m.MAV_MISSION_ACCEPTED
@@ -301,12 +310,7 @@ def test_the_plans_are_kept_across_a_restart_with_mission_file(start_pair, tmp_p
     pair = start_pair(speedup=1.0, mission_file=str(store))
     st = Station(pair.opts.instance)
     try:
-        for mission_type, items in plan.items():
-            got = st.download(mission_type)
-            if mission_type == MISSION:
-                is_home(got[0])
-                got, items = got[1:], items[1:]
-            same_items(got, items)
+        downloads_match(st, plan)
     finally:
         st.close()
 
