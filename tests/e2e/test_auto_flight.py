@@ -102,6 +102,9 @@ def test_a_mission_uploaded_by_pymavlink_is_flown_in_auto_to_the_end(start_pair)
         result, _ = st.upload(MISSION, int_items(PLAN, MISSION, (n + 1, 1)))
         assert result == m.MAV_MISSION_ACCEPTED
         _set_param(st, "RTL_ALT", 0)                               # return at the mission's altitude
+        # MISSION_CURRENT at 20 Hz of wall clock, not 1 Hz: at several times real time an item can pass unseen
+        assert _command(st, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_MISSION_CURRENT, 50_000) == \
+            m.MAV_RESULT_ACCEPTED
         st.recv("SYS_STATUS", 30)
         assert _command(st, m.MAV_CMD_DO_SET_MODE, CUSTOM, GUIDED) == m.MAV_RESULT_ACCEPTED
         end = time.monotonic() + 30
@@ -113,7 +116,7 @@ def test_a_mission_uploaded_by_pymavlink_is_flown_in_auto_to_the_end(start_pair)
     finally:
         st.close()
     assert reached[:3] == [1, 2, 3] and reached == sorted(set(reached)), reached
-    assert current[0] <= 2 and current == sorted(current) and current[-1] == 4, current    # 1 Hz, so 1 may pass unseen
+    assert current[0] <= 2 and current == sorted(current) and current[-1] == 4, current
     assert all(d <= WPNAV_RADIUS_M for d in closest), closest
 
 
