@@ -38,7 +38,7 @@ from hexlink.campaign.flights import (
 from hexlink.flight.closed_loop import AXES, LIFT_OFF_M, RunSpec, run
 from hexlink.flight.kernel import fly_batch, kernel_supports
 from hexlink.flight.metrics import step_metrics
-from hexlink.flight.mission import fly_cell
+from hexlink.flight.mission import MISSIONS
 from hexlink.link.config import dump_toml
 from hexlink.link.logs import STATE_COLUMNS
 from hexlink.scenario.expectations import FAILSAFE_WORDS
@@ -176,13 +176,14 @@ def _row(flight, engine: str, wall: float | None, fly, t0: float | None = None) 
 
 
 def _mission_row(flight) -> dict:
-    """A mission flight: the autopilot in-process on the faulty link, as `hexlink experiment link-sweep` flies it."""
+    """A mission flight: the autopilot in-process on the faulty link, as `hexlink experiment link-sweep` flies it
+    (``hexlink.flight.mission.MISSIONS``)."""
     _, _, inputs = flight
     t0 = time.perf_counter()
     try:
         check_inputs(inputs)
-        cell = fly_cell(inputs.get("controller", "smc"), float(inputs.get("loss", 0.0)),
-                        float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)))
+        cell = MISSIONS[inputs["mission"]](inputs.get("controller", "smc"), float(inputs.get("loss", 0.0)),
+                                           float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)))
         metrics = {k: v for k, v in cell.items() if k not in ("controller", "loss", "delay_ms")}
         row = {**_base(flight, "inprocess"), **metrics, "error": None}
     except Exception as e:               # noqa: BLE001 - recorded as the flight's error

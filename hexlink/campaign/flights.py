@@ -19,6 +19,7 @@ from firmware_model.control.gains import PidGains, SmcGains, load_preset, load_p
 from firmware_model.reference import PAPER_STEP, Reference, parse_reference
 from hexlink.flight.closed_loop import AXES, RunResult, RunSpec
 from hexlink.flight.metrics import chatter_scale, run_metrics, steady_chatter, touchdown_speed
+from hexlink.flight.mission import MISSIONS
 from hexlink.flight.variants import CONTROLLER_FIELDS
 from hexlink.link.config import apply_overrides, toml_value
 from hexlink.link.faults import parse_faults
@@ -54,11 +55,11 @@ INPUTS: dict[str, str] = {
     "record_every": "physics steps between the samples the metrics are computed from (default 1: every step, which "
                     "the chattering counts need)",
     "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
-               "LAND; with controller, loss, link_delay_ms (+-30% jitter) and seed only)",
+               "LAND) or 'waypoints' (AUTO: takeoff to 5 m, a 20 m square of waypoints, LAND); with controller, "
+               "loss, link_delay_ms (+-30% jitter) and seed only",
     "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
                 "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
-MISSIONS = ("takeoff-hold-land",)
 INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
@@ -163,7 +164,7 @@ def check_inputs(inputs: dict) -> None:
         raise ValueError("sitl.<option> inputs are for scenario flights")
     if "mission" in inputs:
         if inputs["mission"] not in MISSIONS:
-            raise ValueError(f"mission {inputs['mission']!r}: expected one of {MISSIONS}")
+            raise ValueError(f"mission {inputs['mission']!r}: expected one of {sorted(MISSIONS)}")
         extra = set(inputs) - MISSION_INPUTS
         if extra:
             raise ValueError(f"a mission flight takes only {sorted(MISSION_INPUTS)}, not {sorted(extra)}")

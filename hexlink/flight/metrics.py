@@ -4,6 +4,7 @@ steady-state error, peak thrust and a chattering index."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -151,3 +152,34 @@ def chatter_scale(preset: ControllerPreset, controller: str, axis: str) -> float
     if controller == "smc":
         return preset.smc.axis(axis).k_d
     return max(preset.pid.axis(axis).kp * abs(REF_VALUES[axis]), 1e-9)
+
+
+def cross_track(points: np.ndarray, a: Sequence[float], b: Sequence[float], trim_m: float = 0.0) -> np.ndarray:
+    """The distance of each point (rows of ``points``) from the straight line through ``a`` and ``b``, the leg between
+    two waypoints, in as many dimensions as given (x, y: the horizontal cross-track error). ``trim_m``: only the
+    points more than that far along the leg from either end (the corners, where a vehicle turns onto the next leg
+    inside its acceptance radius, left out). A leg of no length measures from ``a``."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    rel, leg = p - a_, b_ - a_
+    length_sq = float(leg @ leg)
+    if length_sq == 0.0:
+        return np.linalg.norm(rel, axis=1)
+    along = rel @ leg / length_sq
+    off = np.linalg.norm(rel - np.outer(along, leg), axis=1)
+    if trim_m > 0.0:
+        s = along * math.sqrt(length_sq)
+        off = off[(s > trim_m) & (s < math.sqrt(length_sq) - trim_m)]
+    return off
+
+
+def cross_track_stats(legs: Sequence[tuple[np.ndarray, Sequence[float], Sequence[float]]],
+                      trim_m: float = 0.0) -> tuple[float, float]:
+    """RMS and maximum cross-track error over a path flown in legs: ``(points, a, b)`` per leg, the points sampled
+    evenly in time (so the RMS is over time), ``trim_m`` as ``cross_track``; (nan, nan) with no points."""
+    errors = [cross_track(points, a, b, trim_m) for points, a, b in legs if len(points)]
+    errors = [e for e in errors if len(e)]
+    if not errors:
+        return math.nan, math.nan
+    e = np.concatenate(errors)
+    return float(np.sqrt(np.mean(e * e))), float(np.max(e))

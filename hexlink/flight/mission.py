@@ -10,20 +10,33 @@ what shows is the control laws' own tolerance.
 Per cell: IAE of altitude against 5 m over a 10 s hold that starts 6 s after the takeoff command, the largest
 altitude error in it, and success: 4.7 m reached, the hold within 0.5 m, then LAND to a touchdown under 1 m/s (the
 fastest descent below 0.5 m) and the vehicle's own disarm.
+
+``fly_waypoints``: the same link and vehicle, a small AUTO mission: takeoff to 5 m, a 20 m square of four waypoints
+at 5 m flown on through its corners (reached within WPNAV_RADIUS, ArduCopter's 2 m), LAND at the last one. Per
+flight: the cross-track error of the true horizontal position against each straight leg while it is flown, away
+from the corners the vehicle turns inside WPNAV_RADIUS (RMS and maximum, ``hexlink.flight.metrics.cross_track``);
+the largest altitude error on the legs; the time each item was reached (MISSION_ITEM_REACHED) and the whole
+mission's (AUTO to the vehicle's own disarm, landed); whether it crashed; and success: every item reached in
+order, a touchdown under 1 m/s and the vehicle's own disarm, no crash.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+
+import numpy as np
 
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot
 from firmware_model.control.gains import load_preset
 from firmware_model.control.loader import is_plugin_spec, load_controller
 from firmware_model.interface import Mode
+from firmware_model.mission.items import MISSION, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, PlanItem
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.flight.loop import Answers, Command, Frames, LoopClock, SampledLoop
+from hexlink.flight.metrics import cross_track_stats
 from hexlink.flight.sensor_link import ANSWER_DIRECTION, frame_sources, sensor_deliveries
 from hexlink.link.faults import FaultModel, parse_faults
 from hexlink.link.state import SensorFrame
@@ -35,6 +48,9 @@ SUBSTEPS = 2
 ALT_M = 5.0
 HOLD_S = 10.0
 MAX_S = 90.0                  # a cell ends by then, landed or not
+SQUARE_M = 20.0               # the waypoint mission's square, flown at ALT_M
+MISSION_MAX_S = 120.0         # a waypoint mission ends by then, landed or not
+TOUCHDOWN_MPS = 1.0           # a landing faster than this fails the flight
 
 
 class AutopilotSide:
@@ -93,22 +109,32 @@ class TakeoffHoldLand:
         return self.phase == "takeoff" and sim.t - self.t_phase > 20.0         # never got there
 
 
-def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
+def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: float,
+            **params: float) -> tuple[Autopilot, AutopilotSide, SampledLoop, int]:
+    """The autopilot (``params`` set in its store) and the default vehicle on the faulty realtime link, ready to fly
+    ``max_s`` simulated seconds: the autopilot, its side of the loop, the loop and its ticks."""
     vehicle, airframe = load_vehicle(), load_fc_airframe()
     preset, settings = load_preset("default"), load_flight_settings()
     plugin = load_controller(controller, airframe) if is_plugin_spec(controller) else None
     store = ParamStore(parameter_table(preset.smc, preset.pid, settings, "smc" if plugin else controller, RATE_HZ, 1))
     store.set("HX_FS_SENS_S", 10.0)                      # keep the failsafe out of it: laws only
+    for name, value in params.items():
+        store.set(name, value)
     clock = LoopClock()
     ap = Autopilot(airframe, preset.smc, preset.pid, store, RATE_HZ, wall_clock=clock, plugin=plugin)
     sim = Simulator(vehicle, "rigid_body", 1.0 / (RATE_HZ * SUBSTEPS))
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
-    ticks = int(MAX_S * RATE_HZ)
+    ticks = int(max_s * RATE_HZ)
     frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
     side = AutopilotSide(ap, clock)
-    pilot = TakeoffHoldLand(ap, side)
     loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, Answers(faults=FaultModel(spec, ANSWER_DIRECTION)),
                        clock=clock)
+    return ap, side, loop, ticks
+
+
+def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
+    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MAX_S)
+    pilot = TakeoffHoldLand(ap, side)
     loop.fly(ticks, pilot.after_tick)
     phase, reached, iae, err_max, min_z_hold = pilot.phase, pilot.reached, pilot.iae, pilot.err_max, pilot.min_z_hold
     descent_max, z_max = pilot.descent_max, pilot.z_max
@@ -118,3 +144,96 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> di
     return {"controller": controller, "loss": loss, "delay_ms": delay_ms, "hold_iae": iae if held else None,
             "hold_max_error_m": err_max if held else None, "reached": reached, "landed": landed,
             "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max}
+
+
+def square_plan(side_m: float = SQUARE_M, alt_m: float = ALT_M) -> tuple[PlanItem, ...]:
+    """Home, a takeoff where the vehicle is, the four corners of a square from home (x north, y west, z up) and a
+    LAND where the last one is."""
+    corners = ((side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0))
+    items = [PlanItem(0, NAV_WAYPOINT, (0.0,) * 4, 0.0, 0.0, 0.0, True),
+             PlanItem(1, NAV_TAKEOFF, (0.0,) * 4, 0.0, 0.0, alt_m, False)]
+    items += [PlanItem(2 + i, NAV_WAYPOINT, (0.0,) * 4, x, y, alt_m, True) for i, (x, y) in enumerate(corners)]
+    items.append(PlanItem(len(items), NAV_LAND, (0.0,) * 4, 0.0, 0.0, 0.0, False))
+    return tuple(items)
+
+
+class WaypointPilot:
+    """The waypoint mission's pilot and its judge: GUIDED, arm, AUTO once the vehicle has its sensors (the plan's
+    takeoff lifts off); the items reached and when, the true path on each leg (from the item before a waypoint
+    reached to that waypoint reached), the touchdown and the vehicle's own disarm."""
+
+    def __init__(self, ap: Autopilot, side: AutopilotSide, plan: tuple[PlanItem, ...]):
+        self.ap, self.side, self.plan = ap, side, plan
+        self.phase, self.t0 = "arm", 0.0
+        self.reached: dict[int, float] = {}                 # seq -> seconds after the AUTO command
+        self.order: list[int] = []
+        self.legs = {it.seq: [] for it in plan if it.command == NAV_WAYPOINT and it.seq > 0}
+        self.alt_err_max = self.descent_max = 0.0
+        self.t_end: float | None = None
+
+    def leg(self) -> int | None:
+        """The waypoint being flown to: its item before it reached, itself not yet."""
+        for seq in self.legs:
+            if seq - 1 in self.reached and seq not in self.reached:
+                return seq
+        return None
+
+    def after_tick(self, loop: SampledLoop) -> bool:
+        ap, sim = self.ap, loop.sim
+        if self.side.stepped and self.phase == "arm":
+            ap.set_plan(MISSION, self.plan)
+            ap.set_mode(Mode.GUIDED)
+            if ap.arm().result == "accepted" and ap.set_mode(Mode.AUTO).result == "accepted":
+                self.phase, self.t0 = "mission", loop.clock.now
+        self.side.stepped = False
+        if self.phase != "mission":
+            return False
+        for seq in ap.drain_reached():
+            self.order.append(seq)
+            self.reached.setdefault(seq, sim.t - self.t0)
+        leg = self.leg()
+        if leg is not None:
+            self.legs[leg].append((sim.x[0], sim.x[1]))
+            self.alt_err_max = max(self.alt_err_max, abs(sim.x[2] - self.plan[leg].z))
+        if self.order and self.order[-1] == max(self.legs) and sim.x[2] < 0.5:
+            self.descent_max = max(self.descent_max, -sim.x[5])
+        if not ap.armed:
+            self.phase, self.t_end = "done", sim.t - self.t0
+            return True
+        return False
+
+    def leg_paths(self) -> list[tuple[np.ndarray, tuple[float, float], tuple[float, float]]]:
+        """Per leg flown: its true horizontal path, and the leg's start (the item before, or for the takeoff, where
+        the vehicle took off: home) and end."""
+        items = {it.seq: it for it in self.plan}
+        out = []
+        for seq, path in self.legs.items():
+            before = items[seq - 1]
+            a = (before.x, before.y) if before.has_position else (0.0, 0.0)
+            out.append((np.array(path).reshape(-1, 2), a, (items[seq].x, items[seq].y)))
+        return out
+
+
+def fly_waypoints(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
+    """The waypoint mission on the faulty link: its row of metrics (the module's docstring)."""
+    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MISSION_MAX_S)
+    plan = square_plan()
+    pilot = WaypointPilot(ap, side, plan)
+    loop.fly(ticks, pilot.after_tick)
+    rms, worst = cross_track_stats(pilot.leg_paths(), trim_m=ap.params.get("WPNAV_RADIUS") / 100.0)
+    nav = [it.seq for it in plan[1:] if it.command != NAV_LAND]
+    landed = pilot.phase == "done" and ap.crashes == 0
+    all_reached = pilot.order == nav
+    row = {"xtrack_rms_m": None if math.isnan(rms) else rms, "xtrack_max_m": None if math.isnan(worst) else worst,
+           "leg_alt_max_error_m": pilot.alt_err_max if pilot.order else None,
+           **{f"wp{seq}_s": pilot.reached.get(seq) for seq in nav},
+           "mission_s": pilot.t_end if landed else None, "crashed": ap.crashes > 0,
+           "reached": len(set(pilot.order) & set(nav)), "landed": landed,
+           "touchdown_speed_mps": pilot.descent_max if landed else None}
+    row["success"] = bool(all_reached and landed and pilot.descent_max < TOUCHDOWN_MPS)
+    return row
+
+
+# the campaign input ``mission``: its name -> the flight, (controller, loss, one-way delay [ms], seed) -> its row
+MISSIONS: dict[str, Callable[[str, float, float, int], dict]] = {"takeoff-hold-land": fly_cell,
+                                                                "waypoints": fly_waypoints}
