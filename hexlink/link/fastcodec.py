@@ -142,7 +142,10 @@ def _generated(layout: Layout):
 SIM_LINK_MESSAGES = (mavlink.MAVLink_system_time_message, mavlink.MAVLink_attitude_message,
                      mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_servo_output_raw_message,
                      mavlink.MAVLink_battery_status_message)
-LAYOUTS: dict[int, Layout] = {cls.id: Layout(cls) for cls in SIM_LINK_MESSAGES}
+# the raw-sensor link's (hexlink.link.raw_sensors)
+RAW_SENSOR_MESSAGES = (mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_hil_gps_message,
+                       mavlink.MAVLink_hil_state_quaternion_message)
+LAYOUTS: dict[int, Layout] = {cls.id: Layout(cls) for cls in SIM_LINK_MESSAGES + RAW_SENSOR_MESSAGES}
 SYSTEM_TIME, ATTITUDE, LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, BATTERY_STATUS = (LAYOUTS[c.id] for c in SIM_LINK_MESSAGES)
 
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link import fastcodec
-from hexlink.link.fastcodec import LAYOUTS, SIM_LINK_MESSAGES
+from hexlink.link.fastcodec import LAYOUTS, RAW_SENSOR_MESSAGES, SIM_LINK_MESSAGES
 from hexlink.testing.strategies import damaged
 
 FAST = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -32,7 +32,7 @@ def _value(kind: str):
 
 @st.composite
 def message(draw):
-    cls = draw(st.sampled_from(SIM_LINK_MESSAGES))
+    cls = draw(st.sampled_from(SIM_LINK_MESSAGES + RAW_SENSOR_MESSAGES))
     counts = LAYOUTS[cls.id].counts
     fields = [draw(st.lists(_value(kind), min_size=n, max_size=n)) if n > 1 else draw(_value(kind))
               for kind, n in zip(cls.fieldtypes, counts)]
