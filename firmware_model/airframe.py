@@ -8,7 +8,7 @@ from pathlib import Path
 
 from hexlink.link.airframe import Airframe, load_airframe
 
-VEHICLE_PHYSICS_TABLES = ("drag", "ground", "battery")
+VEHICLE_PHYSICS_TABLES = ("drag", "ground", "battery", "sensors")
 
 
 def default_airframe_path() -> Path:

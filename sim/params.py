@@ -1,9 +1,10 @@
 """The simulated vehicle as data: its airframe (the paper's Table 1: body, rotors, ESC curve, home) plus the
-physics only the simulator models (drag, ground contact, the battery), loaded from TOML
+physics only the simulator models (drag, ground contact, the battery, the raw sensors), loaded from TOML
 (``sim/data/hexacopter.toml``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,7 +12,7 @@ from pathlib import Path
 from hexlink.link.airframe import Airframe
 from hexlink.link.config import from_dict, load_toml
 
-PHYSICS_SECTIONS = ("drag", "ground", "battery")      # what a vehicle file holds beyond its airframe
+PHYSICS_SECTIONS = ("drag", "ground", "battery", "sensors")      # what a vehicle file holds beyond its airframe
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,116 @@ class BatteryParams:
             raise ValueError("battery.cell_ocv_v must be positive and never fall as the charge rises")
 
 
+def _check_sensor(where: str, **values: float) -> None:
+    """Each value a finite number >= 0 (a name ending in ``_hz`` or ``range``: > 0)."""
+    for name, v in values.items():
+        positive = name.endswith("_hz") or "range" in name
+        if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise ValueError(f"sensors.{where}.{name} must be a finite number {'> 0' if positive else '>= 0'}, "
+                             f"got {v!r}")
+
+
+@dataclass(frozen=True)
+class ImuParams:
+    """An MPU-6000-class accelerometer and gyroscope (``sim.sensors.imu``; docs/sensors.md has the reasoning)."""
+
+    rate_hz: float = 400.0
+    latency_s: float = 0.0
+    accel_noise_density_mps2_rthz: float = 3.9e-3      # 400 ug/sqrt(Hz)
+    gyro_noise_density_radps_rthz: float = 8.7e-5      # 0.005 deg/s/sqrt(Hz)
+    accel_bias_sigma_mps2: float = 0.05                # turn-on bias left after calibration, per axis
+    gyro_bias_sigma_radps: float = 0.005
+    accel_bias_walk_mps3_rthz: float = 1.0e-3          # random walk of the bias
+    gyro_bias_walk_radps2_rthz: float = 2.0e-5
+    accel_scale_sigma: float = 0.002                   # scale-factor error per axis, drawn once
+    gyro_scale_sigma: float = 0.002
+    accel_range_g: float = 16.0
+    gyro_range_radps: float = 34.9                     # 2000 deg/s
+    vibration_accel_mps2: float = 0.5                  # per rotor at hover speed, per axis
+    vibration_gyro_radps: float = 0.01
+
+    def __post_init__(self) -> None:
+        _check_sensor("imu", **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+
+
+@dataclass(frozen=True)
+class MagParams:
+    """A magnetometer in the Earth's field at home (``sim.sensors.mag``): WMM2025 at the [home] location, 2026.0."""
+
+    rate_hz: float = 100.0
+    latency_s: float = 0.0
+    declination_deg: float = 12.67                     # east of true north
+    inclination_deg: float = -66.05                    # below the horizontal; negative: the field points up
+    intensity_T: float = 5.809e-5
+    noise_T: float = 3.0e-7                            # per axis
+    hard_iron_T: tuple[float, float, float] = (3.0e-6, -1.5e-6, 4.0e-6)    # body FRD
+
+    def __post_init__(self) -> None:
+        _check_sensor("mag", rate_hz=self.rate_hz, latency_s=self.latency_s, noise_T=self.noise_T)
+        if not -180.0 <= self.declination_deg <= 180.0:
+            raise ValueError(f"sensors.mag.declination_deg must be in [-180, 180], got {self.declination_deg!r}")
+        if not -90.0 <= self.inclination_deg <= 90.0:
+            raise ValueError(f"sensors.mag.inclination_deg must be in [-90, 90], got {self.inclination_deg!r}")
+        if not (math.isfinite(self.intensity_T) and 0.0 < self.intensity_T <= 1e-3):
+            raise ValueError(f"sensors.mag.intensity_T must be in (0, 1e-3] T (the Earth's is 2.2e-5 .. 6.7e-5), "
+                             f"got {self.intensity_T!r}")
+        if not all(math.isfinite(v) for v in self.hard_iron_T):
+            raise ValueError("sensors.mag.hard_iron_T must be 3 finite numbers")
+
+
+@dataclass(frozen=True)
+class BaroParams:
+    """A barometer reading the standard atmosphere's pressure at its altitude (``sim.sensors.baro``)."""
+
+    rate_hz: float = 50.0
+    latency_s: float = 0.0
+    noise_m: float = 0.1                               # white noise, as altitude
+    drift_m_rthz: float = 0.01                         # random walk of the altitude offset [m/sqrt(s)]
+    ground_effect_pa: float = 6.0                      # pressure rise at hover thrust on the ground
+    ground_effect_height_m: float = 1.0                # where it has faded to nothing
+
+    def __post_init__(self) -> None:
+        _check_sensor("baro", **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+        if not self.ground_effect_height_m > 0:
+            raise ValueError(f"sensors.baro.ground_effect_height_m must be > 0, got {self.ground_effect_height_m!r}")
+
+
+@dataclass(frozen=True)
+class GpsParams:
+    """A GPS receiver (``sim.sensors.gps``): WGS-84 position with time-correlated noise, velocity, fix, satellites."""
+
+    rate_hz: float = 5.0
+    latency_s: float = 0.15
+    eph_m: float = 0.8                                 # horizontal accuracy: the RMS of the horizontal error
+    epv_m: float = 1.2                                 # vertical: the standard deviation of the altitude error
+    correlation_time_s: float = 30.0                   # of the position error (first-order Gauss-Markov)
+    velocity_noise_mps: float = 0.1                    # white, per axis
+    satellites: int = 12
+
+    def __post_init__(self) -> None:
+        _check_sensor("gps", eph_m=self.eph_m, epv_m=self.epv_m, velocity_noise_mps=self.velocity_noise_mps)
+        if not (math.isfinite(self.rate_hz) and 0.0 < self.rate_hz <= 20.0):
+            raise ValueError(f"sensors.gps.rate_hz must be in (0, 20] (receivers give 1 .. 10 Hz), got "
+                             f"{self.rate_hz!r}")
+        if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
+            raise ValueError(f"sensors.gps.latency_s must be in [0, 1] s, got {self.latency_s!r}")
+        if not (math.isfinite(self.correlation_time_s) and self.correlation_time_s > 0):
+            raise ValueError(f"sensors.gps.correlation_time_s must be > 0, got {self.correlation_time_s!r}")
+        if not 0 <= self.satellites <= 64:
+            raise ValueError(f"sensors.gps.satellites must be 0 .. 64, got {self.satellites!r}")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """The raw sensors (``sim.sensors``): one seed for all of them, each sensor with its own rate and latency."""
+
+    seed: int = 0
+    imu: ImuParams = field(default_factory=ImuParams)
+    mag: MagParams = field(default_factory=MagParams)
+    baro: BaroParams = field(default_factory=BaroParams)
+    gps: GpsParams = field(default_factory=GpsParams)
+
+
 @dataclass(frozen=True)
 class VehicleParams(Airframe):
     """The true vehicle: what the physics flies (the flight controller never sees this, only its own airframe)."""
@@ -78,6 +189,7 @@ class VehicleParams(Airframe):
     drag: Drag = field(default_factory=Drag)
     ground: Ground = field(default_factory=Ground)
     battery: BatteryParams = field(default_factory=BatteryParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
 
 
 DEFAULT_VEHICLE_FILE = "hexacopter.toml"
