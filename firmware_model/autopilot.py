@@ -46,7 +46,7 @@ from firmware_model.control.plugin import AttitudeController, Setpoint
 from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
 from firmware_model.geofence import ALT_MAX, GIVE_UP_M, Geofence, fence_names
 from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, FenceState, Landed, Mode, Result, Status
-from firmware_model.mission.items import FENCE, MISSION, RALLY, PlanItem
+from firmware_model.mission.items import FENCE, MISSION, NAV_WAYPOINT, RALLY, PlanItem
 from firmware_model.mission_runner import RUNNING, MissionRunner
 from firmware_model.modes import REGISTRY, STICK_MODES, FlightMode
 from firmware_model.params import (
@@ -79,6 +79,7 @@ GCS_FS_LAND = (4, 5, 7)         # FS_GCS_ENABLE values whose action is LAND here
 RC_FS_LAND = (3, 5, 7)          # FS_THR_ENABLE values whose action is LAND here (ArduCopter's 5 and 7 fall back to it)
 MAX_TAKEOFF_ALT_M = 1000.0
 MAX_TARGET_DISTANCE_M = 100_000.0   # a GUIDED target within 100 km of home (NaN fails the comparison too)
+MAX_HOME_DISTANCE_M = 50_000.0      # DO_SET_HOME within 50 km of the origin (ArduCopter: of the EKF origin)
 GROUND_Z_M = 0.2               # below this (and still) is on the ground
 STILL_MPS = 0.15
 INTEGRATE_WITHIN_M = 1.0       # the position loop's integrator runs only this close to the target
@@ -119,6 +120,7 @@ class Autopilot:
         self.z_ref = 0.0
         self.z_rate_ref = 0.0
         self.yaw_target = 0.0
+        self.armed_yaw = 0.0                      # the heading at arming: RTL turns back to it to land
         self.vel_int = [0.0, 0.0]
         self.armed_at = 0.0
         self.flown = False                        # left the ground since arming (the auto-disarm's message says)
@@ -293,7 +295,7 @@ class Autopilot:
         f = self.frame
         self.target = [f.x, f.y, f.z]
         self.z_ref, self.z_rate_ref = f.z, 0.0
-        self.yaw_target = f.yaw
+        self.yaw_target = self.armed_yaw = f.yaw
         self.law.controller.reset()
         self.notify(6, "Arming motors")
         return ACCEPTED
@@ -825,14 +827,49 @@ class Autopilot:
         out, self.mission.reached = self.mission.reached, []
         return out
 
-    def fence_enable(self, on: bool) -> Result:
+    def fence_enable(self, on: bool | int) -> Result:
         """MAV_CMD_DO_FENCE_ENABLE (p1 1 / 0): the fence on or off until FENCE_ENABLE is set again (ArduPilot does
-        not store it); off clears its breaches."""
-        self.fence.enable(bool(on))
+        not store it); off clears its breaches. p1 2: only the floor off (FENCE_TYPE 8), until the next enable."""
+        if int(on) == 2:
+            self.fence.disable_floor(manual=True)
+        else:
+            self.fence.enable(bool(on))
         return ACCEPTED
 
-    def set_home(self, x: float, y: float, z: float) -> None:
-        self.home_offset = (x, y, z)
+    def set_home(self, x: float, y: float, z: float) -> Result:
+        """DO_SET_HOME (the command, or a mission's): home at (x, y, z), NWU metres from the origin: where RTL returns
+        and what the fences are measured from. Refused more than 50 km from the origin, as ArduCopter refuses a home
+        far from its EKF origin. Ground stations get HOME_POSITION at once (``Status.home``)."""
+        if not all(math.isfinite(v) for v in (x, y, z)) or math.hypot(x, y) > MAX_HOME_DISTANCE_M:
+            return self._refuse("failed", "Home: more than 50 km from the origin")
+        self.home_offset = (float(x), float(y), float(z))
+        return ACCEPTED
+
+    def set_home_here(self) -> Result:
+        """DO_SET_HOME p1 1: home where the vehicle is."""
+        f = self.frame
+        if f is None:
+            return self._refuse("failed", "Home: no position yet")
+        return self.set_home(f.x, f.y, f.z)
+
+    def guided_item(self, item: PlanItem) -> Result:
+        """MISSION_ITEM(_INT) with current 2, as ArduCopter's do_guided: only in GUIDED; a NAV_WAYPOINT is a position
+        target (every check of ``set_position_target``; no latitude and longitude: the target's x and y kept); any
+        other command is refused."""
+        if not self.flight_mode.guided:
+            return self._refuse("failed", f"Guided: mission item needs GUIDED (mode is {self.mode.name})")
+        if item.command != NAV_WAYPOINT:
+            return self._refuse("failed", f"Guided: command {item.command} not taken (NAV_WAYPOINT only)")
+        if item.has_position:
+            return self.set_position_target(item.x, item.y, item.z)
+        return self.set_position_target(None, None, item.z)
+
+    def change_alt(self, z: float) -> Result:
+        """MISSION_ITEM(_INT) with current 3: the GUIDED target's altitude only (ArduCopter acknowledges it and
+        changes nothing: its handler is a to-do)."""
+        if not self.flight_mode.guided:
+            return self._refuse("failed", f"Guided: altitude change needs GUIDED (mode is {self.mode.name})")
+        return self.set_position_target(None, None, z)
 
     def rtl_destination(self, f: SensorFrame) -> tuple[float, float, float]:
         """RTL's return point from here and the altitude it flies at: home or the nearest rally point (RALLY_*),
@@ -855,8 +892,13 @@ class Autopilot:
         not the altitude fence) disarm; more than 100 m out LAND; else FENCE_ACTION."""
         fence = self.fence
         before = fence.breaches
-        new = fence.check(f.x, f.y, f.z, self.home_offset, self.t)
         on_ground = self.landed == Landed.ON_GROUND
+        landing = not self.armed or on_ground or self.flight_mode.is_landing()
+        new = fence.check(f.x, f.y, f.z, self.home_offset, self.t, landing)
+        if fence.floor_changed:
+            self.notify(5, "Min Alt fence enabled (auto enable)" if fence.floor_changed == "enabled"
+                        else "Min Alt fence auto-disabled")
+            fence.floor_changed = ""
         if not new:
             if before and not fence.breaches and not on_ground:
                 self.notify(5, "Fence breach cleared")
@@ -891,7 +933,7 @@ class Autopilot:
                       self.sticks.pwm if self.sticks is not None else (), self.battery.state(self.t),
                       mission_seq=self.mission.current_seq,
                       fence=FenceState(bool(fence.breaches), fence.count, fence.breach_type, fence.breach_time_s)
-                      if fence.enabled else None)
+                      if fence.enabled else None, home=self.home_offset)
 
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))

@@ -184,7 +184,19 @@ class ScriptedFlight:
     def drain_reached(self) -> list[int]:
         return []
 
-    def fence_enable(self, on: bool) -> Result:
+    def set_home(self, x: float, y: float, z: float) -> Result:
+        return self._refuse()
+
+    def set_home_here(self) -> Result:
+        return self._refuse()
+
+    def guided_item(self, item: PlanItem) -> Result:
+        return self._refuse()
+
+    def change_alt(self, z: float) -> Result:
+        return self._refuse()
+
+    def fence_enable(self, on: bool | int) -> Result:
         return self._refuse()
 
     def gcs_lost(self) -> None:

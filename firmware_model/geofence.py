@@ -4,10 +4,18 @@ autopilot's NWU metres (x north, y west, z up) and home is where ``home`` says.
 
 Fences (FENCE_TYPE bits): 1 the maximum altitude above home (FENCE_ALT_MAX), 2 a circle of FENCE_RADIUS around home,
 4 the FENCE plan's shapes: inclusion polygons and circles the vehicle must stay inside (all of them), exclusion
-polygons and circles it must stay out of. A fence is breached on its line (ArduPilot's comparisons: at or above the
-ceiling, at or beyond the radius); a breach is new when the fence was not breached yet, or when the vehicle got
-another 20 m beyond the altitude or the circle (ArduPilot's backup fences), and it clears once the vehicle is back
-inside. FENCE_MARGIN is where RTL keeps below the ceiling. ``check`` costs nothing while no fence is in force.
+polygons and circles it must stay out of, 8 the minimum altitude above home (FENCE_ALT_MIN, the floor). A fence is
+breached on its line (ArduPilot's comparisons: at or above the ceiling, at or below the floor, at or beyond the
+radius); a breach is new when the fence was not breached yet, or when the vehicle got another 20 m beyond the
+altitude or the circle (ArduPilot's backup fences), and it clears once the vehicle is back inside. FENCE_MARGIN is
+where RTL keeps below the ceiling. ``check`` costs nothing while no fence is in force.
+
+The floor is never in force from the start (AC_Fence): enabling the fence enables the others; the floor enables
+itself once the vehicle is FENCE_MARGIN above FENCE_ALT_MIN ("Min Alt fence enabled (auto enable)"), and it is out
+of force again while landing, landed or disarmed ("Min Alt fence auto-disabled"), so a vehicle on the ground is
+never below its floor. DO_FENCE_ENABLE 2 turns the floor off until the fence is enabled again. The FENCE plan's
+return point is kept but not flown: ArduCopter flies none (it is Plane's, with FENCE_RET_RALLY and FENCE_RET_ALT);
+a Copter's breach returns home or to a rally point.
 """
 
 from __future__ import annotations
@@ -24,12 +32,13 @@ from firmware_model.mission.items import (
     PlanItem,
 )
 
-ALT_MAX, CIRCLE, POLYGON = 1, 2, 4              # FENCE_TYPE bits (AC_FENCE_TYPE_*)
-NAMES = ((ALT_MAX, "Max Alt"), (CIRCLE, "Circle"), (POLYGON, "Polygon"))
-BREACH_NONE, BREACH_MAXALT, BREACH_BOUNDARY = 0, 2, 3    # MAVLink FENCE_BREACH
+ALT_MAX, CIRCLE, POLYGON, ALT_MIN = 1, 2, 4, 8   # FENCE_TYPE bits (AC_FENCE_TYPE_*)
+ALL_FENCES = ALT_MAX | CIRCLE | POLYGON | ALT_MIN
+NAMES = ((ALT_MAX, "Max Alt"), (CIRCLE, "Circle"), (POLYGON, "Polygon"), (ALT_MIN, "Min Alt"))
+BREACH_NONE, BREACH_MINALT, BREACH_MAXALT, BREACH_BOUNDARY = 0, 1, 2, 3    # MAVLink FENCE_BREACH
 BACKUP_M = 20.0                                  # a breach this much further on is a new breach
 GIVE_UP_M = 100.0                                # ArduCopter: a breach more than this far out always lands
-ALT_MIN_M = -10.0                                # ArduCopter's FENCE_ALT_MIN default (its margin check uses it)
+ALT_MIN_LOWEST_M = -100.0                        # ArduCopter's pre-arm: FENCE_ALT_MIN below this is invalid
 Point = tuple[float, float]
 
 
@@ -71,6 +80,10 @@ class Geofence:
         self.types = ALT_MAX | CIRCLE | POLYGON
         self.action = 1
         self.alt_max = 100.0
+        self.alt_min = -10.0                      # FENCE_ALT_MIN, ArduCopter's default
+        self.floor_on = False                     # the floor in force (it enables itself: the module's docstring)
+        self.floor_blocked = False                # DO_FENCE_ENABLE 2: the floor off until the fence is enabled again
+        self.floor_changed = ""                   # "enabled" or "auto-disabled" since the autopilot last looked
         self.radius = 300.0
         self.margin = 2.0
         self.inclusion_polygons: list[tuple[Point, ...]] = []
@@ -83,8 +96,9 @@ class Geofence:
         self.count = 0
         self.breach_time_s = 0.0
         self._alt_backup = 0.0
+        self._floor_backup = 0.0
         self._circle_backup = 0.0
-        self._depth = {ALT_MAX: 0.0, CIRCLE: 0.0, POLYGON: 0.0}     # how far beyond each fence [m]
+        self._depth = {ALT_MAX: 0.0, CIRCLE: 0.0, POLYGON: 0.0, ALT_MIN: 0.0}     # how far beyond each fence [m]
         self.active = False                       # any fence in force: the tick checks only then
 
     # --- configuration -------------------------------------------------------------------------------------
@@ -97,15 +111,31 @@ class Geofence:
         self.types = int(get("FENCE_TYPE"))
         self.action = int(get("FENCE_ACTION"))
         self.alt_max = get("FENCE_ALT_MAX")
+        self.alt_min = get("FENCE_ALT_MIN")
         self.radius = get("FENCE_RADIUS")
         self.margin = get("FENCE_MARGIN")
         self._update()
 
     def enable(self, on: bool) -> None:
+        """The fence on or off (FENCE_ENABLE, DO_FENCE_ENABLE); the floor waits for the vehicle to climb above it."""
         self.enabled = on
+        self.floor_on = self.floor_blocked = False
         if not on:
             self.breaches = 0
         self._update()
+
+    def disable_floor(self, manual: bool = False) -> None:
+        """Landing, landed or disarmed: the floor out of force (and its breach cleared) until the next climb;
+        ``manual`` (DO_FENCE_ENABLE 2): until the fence is enabled again."""
+        if manual and not self.floor_blocked:
+            self.floor_blocked = True
+            self._update()
+        if self.floor_on:
+            self.floor_on = False
+            self.breaches &= ~ALT_MIN
+            self._floor_backup = 0.0
+            self.floor_changed = "auto-disabled" if not manual else ""
+            self._update()
 
     def load(self, items: Sequence[PlanItem]) -> None:
         """The FENCE plan: polygons as runs of vertices (param1 the run's length), circles (param1 the radius)."""
@@ -138,21 +168,43 @@ class Geofence:
     @property
     def present(self) -> int:
         """The configured fences that can be flown (the polygon fence only with shapes)."""
-        return self.types & (ALT_MAX | CIRCLE | (POLYGON if self.has_shapes else 0))
+        return self.types & (ALT_MAX | CIRCLE | ALT_MIN | (POLYGON if self.has_shapes else 0))
 
     @property
     def in_force(self) -> int:
-        return self.present if self.enabled else 0
+        if not self.enabled:
+            return 0
+        return self.present & (ALL_FENCES if self.floor_on else ~ALT_MIN)
 
     def _update(self) -> None:
         self.breaches &= self.in_force
-        self.active = bool(self.in_force)
+        # checked each tick while any fence is in force, or the floor may enable itself
+        self.active = bool(self.in_force) or bool(self.enabled and self.present & ALT_MIN and not self.floor_blocked)
 
     # --- each tick -----------------------------------------------------------------------------------------
-    def check(self, x: float, y: float, z: float, home: Sequence[float], t: float) -> int:
-        """The fences newly breached at this position (bits; 0 with none), the breach record updated."""
+    def check(self, x: float, y: float, z: float, home: Sequence[float], t: float, landing: bool = False) -> int:
+        """The fences newly breached at this position (bits; 0 with none), the breach record updated. ``landing``
+        (landing, landed or disarmed): the floor is out of force and does not enable itself."""
+        if landing:
+            self.disable_floor()
         fences = self.in_force
         new = 0
+        if fences & ALT_MIN:
+            alt = z - home[2]
+            self._depth[ALT_MIN] = self.alt_min - alt
+            if alt <= self.alt_min:
+                if not self.breaches & ALT_MIN or (self._floor_backup and alt <= self._floor_backup):
+                    self._record(ALT_MIN, t)
+                    self._floor_backup = alt - BACKUP_M
+                    new |= ALT_MIN
+            else:
+                self.breaches &= ~ALT_MIN
+                self._floor_backup = 0.0
+        elif not landing and self.enabled and not self.floor_blocked and self.present & ALT_MIN and \
+                z - home[2] >= self.alt_min + self.margin:
+            self.floor_on = True                  # AC_Fence's auto_enable_fence_floor
+            self.floor_changed = "enabled"        # the autopilot says so, and clears this
+            self._update()
         if fences & ALT_MAX:
             alt = z - home[2]
             self._depth[ALT_MAX] = alt - self.alt_max
@@ -222,6 +274,8 @@ class Geofence:
         fences = self.in_force
         if fences & ALT_MAX and z - home[2] > self.alt_max:
             return False
+        if fences & ALT_MIN and z - home[2] < self.alt_min:
+            return False
         if fences & CIRCLE and math.hypot(x - home[0], y - home[1]) > self.radius:
             return False
         return not (fences & POLYGON and self.shapes_breach(x, y) is not None)
@@ -240,15 +294,21 @@ class Geofence:
             return "PreArm: Polygon fence(s) invalid"
         if self.types & POLYGON and any(r <= self.margin for *_, r in self.inclusion_circles):
             return "PreArm: Polygon fence margin is greater than inclusion circle radius"
+        if self.alt_min < ALT_MIN_LOWEST_M:
+            return "PreArm: Invalid FENCE_ALT_MIN value"
         if self.breaches:
             return f"PreArm: Vehicle breaching {fence_names(self.breaches)}"
-        if self.alt_max - ALT_MIN_M <= 2.0 * self.margin:
+        if self.alt_max < self.alt_min:
+            return "PreArm: FENCE_ALT_MAX < FENCE_ALT_MIN"
+        if self.alt_max - self.alt_min <= 2.0 * self.margin:
             return "PreArm: FENCE_MARGIN too big"
         return None
 
     @property
     def breach_type(self) -> int:
-        """FENCE_STATUS's breach_type: the boundary before the altitude, as ArduPilot reports them."""
+        """FENCE_STATUS's breach_type: the boundary before the ceiling before the floor, as ArduPilot reports them."""
         if self.breaches & (CIRCLE | POLYGON):
             return BREACH_BOUNDARY
-        return BREACH_MAXALT if self.breaches & ALT_MAX else BREACH_NONE
+        if self.breaches & ALT_MAX:
+            return BREACH_MAXALT
+        return BREACH_MINALT if self.breaches & ALT_MIN else BREACH_NONE

@@ -68,6 +68,7 @@ class Status(NamedTuple):
     battery: BatteryState | None = None  # None: the pack is unknown (no monitor, or no reports from the simulator)
     mission_seq: int = 0                # the mission item AUTO flies or will fly first (MISSION_CURRENT.seq)
     fence: FenceState | None = None     # None: no fence enabled
+    home: tuple[float, float, float] = (0.0, 0.0, 0.0)   # home, NWU metres from the origin (DO_SET_HOME moves it)
 
 
 class FlightSoftware(Protocol):
@@ -132,8 +133,24 @@ class FlightSoftware(Protocol):
         """The mission items reached since the last call (MISSION_ITEM_REACHED), in order."""
         ...
 
-    def fence_enable(self, on: bool) -> Result:
-        """MAV_CMD_DO_FENCE_ENABLE: the geofence on or off until FENCE_ENABLE is set again."""
+    def set_home(self, x: float, y: float, z: float) -> Result:
+        """MAV_CMD_DO_SET_HOME with a location: home there (NWU metres from the origin)."""
+        ...
+
+    def set_home_here(self) -> Result:
+        """MAV_CMD_DO_SET_HOME p1 1: home where the vehicle is."""
+        ...
+
+    def guided_item(self, item: PlanItem) -> Result:
+        """MISSION_ITEM(_INT) with current 2: a GUIDED destination (NAV_WAYPOINT), as ArduCopter's do_guided."""
+        ...
+
+    def change_alt(self, z: float) -> Result:
+        """MISSION_ITEM(_INT) with current 3: only the altitude of the GUIDED target changes."""
+        ...
+
+    def fence_enable(self, on: bool | int) -> Result:
+        """MAV_CMD_DO_FENCE_ENABLE: the geofence on (1) or off (0) until FENCE_ENABLE is set again; 2: the floor off."""
         ...
 
     def rc_input(self, pwm: tuple[int, int, int, int]) -> None:

@@ -114,13 +114,18 @@ PLAN_PARAMS = (
                                             "sticks)", integer=True),
     ParamDef("MIS_RESTART", 0, 0, 1, "", "entering AUTO: 0 resume the mission where it was, 1 restart it",
              integer=True),
+    ParamDef("WP_YAW_BEHAVIOR", 2, 0, 3, "", "AUTO's heading: 0 never change it, 1 face the next waypoint (RTL: "
+                                              "home), 2 face the next waypoint but hold it in RTL, 3 along the "
+                                              "ground course (above 1 m/s)", integer=True),
     ParamDef("FENCE_ENABLE", 0, 0, 1, "", "geofence: 0 off, 1 on (DO_FENCE_ENABLE changes it until a reboot)",
              integer=True),
-    ParamDef("FENCE_TYPE", 7, 0, 7, "", "fences: 1 max altitude, 2 circle around home, 4 the FENCE plan's "
-                                        "polygons and circles (ArduCopter's 8, min altitude, is not flown)",
-             integer=True),
+    ParamDef("FENCE_TYPE", 7, 0, 15, "", "fences: 1 max altitude, 2 circle around home, 4 the FENCE plan's "
+                                         "polygons and circles, 8 min altitude (in force once FENCE_MARGIN above "
+                                         "it; off while landing)", integer=True),
     ParamDef("FENCE_ACTION", 1, 0, 5, "", f"on a breach: {FENCE_ACTIONS}", integer=True),
     ParamDef("FENCE_ALT_MAX", 100, 10, 1000, "m", "max altitude fence, above home"),
+    ParamDef("FENCE_ALT_MIN", -10, -1000, 100, "m", "min altitude fence (FENCE_TYPE 8), above home; below -100 "
+                                                   "fails the pre-arm check, as ArduCopter"),
     ParamDef("FENCE_RADIUS", 300, 30, 10000, "m", "circle fence radius around home"),
     ParamDef("FENCE_MARGIN", 2, 1, 10, "m", "RTL stays this far below FENCE_ALT_MAX; pre-arm: margin < radius"),
     ParamDef("RALLY_LIMIT_KM", 0.3, 0, 1000, "km", "nearest rally point farther than this, home closer: RTL goes "

@@ -124,6 +124,9 @@ _MAX_ITEMS = ", ".join(f"{n} {TYPE_NAMES[t]}" for t, n in MAX_ITEMS.items())
 _RETRIES = f"{MAX_TRIES} requests {RETRY_S:g} s apart"
 MAX_SEQ = MAX_ITEMS[MISSION] - 1    # the last item a mission can have; beyond its plan: FAILED when executed
 RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+HOME_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, *RELATIVE_ALT_FRAMES)
+MAX_HOME_ALT_M = 10_000.0
+LOCATION_COMMANDS = frozenset({M.MAV_CMD_DO_SET_HOME})   # COMMAND_INT's x, y: degE7, checked as degrees
 
 COMMANDS: dict[int, Command] = {c.id: c for c in (
     Command(M.MAV_CMD_COMPONENT_ARM_DISARM, "ARM_DISARM",
@@ -163,9 +166,17 @@ COMMANDS: dict[int, Command] = {c.id: c for c in (
              Param(2, "reset", choices=(0.0,), refusal=UNSUPPORTED, choice_names=("no reset",))),
             "the mission item AUTO flies next, answered with MISSION_CURRENT; FAILED beyond the mission's last "
             "item or without a mission"),
+    Command(M.MAV_CMD_DO_SET_HOME, "DO_SET_HOME",
+            (Param(1, "use current", choices=(0.0, 1.0), choice_names=("the location", "here")),
+             Param(5, "latitude [deg]", lo=-90.0, hi=90.0), Param(6, "longitude [deg]", lo=-180.0, hi=180.0),
+             Param(7, "altitude [m]", lo=-MAX_HOME_ALT_M, hi=MAX_HOME_ALT_M)),
+            "home here (p1 1, or p5 and p6 both 0) or at p5, p6 (p7 above sea level; COMMAND_INT frames 3, 6: above "
+            "home): where RTL returns, the fences' centre; HOME_POSITION follows at once; FAILED more than 50 km from "
+            "where the vehicle started", frames=HOME_FRAMES),
     Command(M.MAV_CMD_DO_FENCE_ENABLE, "DO_FENCE_ENABLE",
-            (Param(1, "enable", choices=(0.0, 1.0), choice_names=("off", "on")),),
-            "the geofence on (p1 1) or off (p1 0) until FENCE_ENABLE is set again; off clears its breaches"),
+            (Param(1, "enable", choices=(0.0, 1.0, 2.0), choice_names=("off", "on", "floor off")),),
+            "the geofence on (p1 1) or off (p1 0) until FENCE_ENABLE is set again; off clears its breaches; p1 2 "
+            "turns only the minimum-altitude fence off, until the next enable"),
 )}
 
 
@@ -208,7 +219,8 @@ MESSAGES: tuple[MessageRule, ...] = (
     MessageRule("COMMAND_LONG", "the commands of the table above",
                 "COMMAND_ACK with the rule's result and a STATUSTEXT naming the parameter; an unknown command: "
                 "UNSUPPORTED"),
-    MessageRule("COMMAND_INT", "the same commands; x, y as p5, p6 and z as p7; NAV_TAKEOFF only in frame 3 or 6",
+    MessageRule("COMMAND_INT", "the same commands; x, y as p5, p6 (DO_SET_HOME: degE7, as degrees) and z as p7; "
+                "NAV_TAKEOFF only in frame 3 or 6",
                 "as COMMAND_LONG; a frame the command does not take: DENIED"),
     MessageRule("SET_MODE", f"base_mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; custom_mode one of "
                 f"{', '.join(f'{n} {m}' for m, n in MODE_NAMES.items())}",
@@ -245,8 +257,12 @@ MESSAGES: tuple[MessageRule, ...] = (
                 "the last appends), asked for as in an upload", "a range outside the plan: MISSION_ACK ERROR and a "
                 "STATUSTEXT; beyond the limit NO_SPACE"),
     MessageRule("MISSION_ITEM_INT", "the item asked for; the upload's last one checks the whole plan and makes it "
-                "the one in use (stored with --mission-file)",
-                "no upload of its type: ERROR; a bad item ends the upload with its MAV_MISSION_RESULT and a "
+                "the one in use (stored with --mission-file); a MISSION item with current 2 is a GUIDED goto "
+                "(NAV_WAYPOINT), with current 3 an altitude change of the GUIDED target, each answered with "
+                "MISSION_ACK and never stored",
+                "current 2 or 3: a bad item its MAV_MISSION_RESULT, not in GUIDED flight or another command ERROR, "
+                "with a STATUSTEXT; no upload of its type: ERROR; a bad item ends the upload with its "
+                "MAV_MISSION_RESULT and a "
                 "STATUSTEXT; a duplicate or another station's: dropped; one ahead: asked for the right one; no answer "
                 f"for {_RETRIES}: OPERATION_CANCELLED; the old plan stays in every case"),
     MessageRule("MISSION_ITEM", "as MISSION_ITEM_INT, latitude and longitude in degrees; the vehicle then asks "

@@ -21,7 +21,15 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from firmware_model.gcs.plan_items import home_item, item_message, plan_items, raw_from_float, raw_from_int
+from firmware_model.gcs.plan_items import (
+    home_item,
+    item_message,
+    plan_item,
+    plan_items,
+    raw_from_float,
+    raw_from_int,
+)
+from firmware_model.gcs.telemetry import moved_home
 from firmware_model.interface import FlightSoftware, Result
 from firmware_model.mission.checks import check_plan
 from firmware_model.mission.items import (
@@ -49,7 +57,8 @@ TYPE_ALL = M.MAV_MISSION_TYPE_ALL
 INFO, WARNING = M.MAV_SEVERITY_INFO, M.MAV_SEVERITY_WARNING
 UPLOAD_NAMES = {t: name.capitalize() for t, name in TYPE_NAMES.items()}
 COUNTS = ("mission_uploads", "mission_downloads", "mission_refused", "mission_dropped", "mission_timeouts",
-          "mission_retries", "mission_unlisted")
+          "mission_retries", "mission_unlisted", "mission_guided")
+GUIDED_GOTO, CHANGE_ALT = 2, 3    # MISSION_ITEM's current: ArduPilot's GUIDED goto and altitude change
 
 Send = Callable[[object, object, object], None]                 # (link, peer, message)
 Say = Callable[[object, object, int, str], None]                # (link, peer, severity, text)
@@ -83,7 +92,8 @@ class MissionService:
     STATUSTEXT to one ground station) and counts in ``counts`` (the server's)."""
 
     def __init__(self, flight: FlightSoftware, home: Home, send: Send, say: Say, counts: dict[str, int],
-                 path=None, clock: Callable[[], float] = time.monotonic):
+                 path=None, clock: Callable[[], float] = time.monotonic, flush: Callable[[], None] = lambda: None):
+        """``flush``: send the flight software's STATUSTEXTs now (the reason before the MISSION_ACK)."""
         self.flight = flight
         self.home = home
         self.send = send
@@ -92,6 +102,7 @@ class MissionService:
         counts.update({k: 0 for k in COUNTS})
         self.path = path
         self.clock = clock
+        self.flush = flush
         self.plans: Plans = {t: () for t in TYPE_NAMES}
         self.uploads: dict[int, Upload] = {}
         self.listings: dict[tuple[int, int], float] = {}       # (id of the peer, type) -> when last asked
@@ -114,7 +125,7 @@ class MissionService:
 
     def item(self, mission_type: int, seq: int) -> RawItem:
         if mission_type == MISSION and seq == 0:
-            return home_item(self.home)
+            return home_item(moved_home(self.home, self.flight.status().home))    # where home is now
         return self.plans[mission_type][seq]
 
     def mission_total(self) -> int:
@@ -215,8 +226,11 @@ class MissionService:
         self._request(up)
 
     def on_item(self, link, peer, msg) -> None:
-        """MISSION_ITEM_INT or MISSION_ITEM of an upload."""
+        """MISSION_ITEM_INT or MISSION_ITEM of an upload, or (a MISSION item with current 2 or 3) a GUIDED request."""
         if not self._known_type(link, peer, msg):
+            return
+        if msg.mission_type == MISSION and msg.current in (GUIDED_GOTO, CHANGE_ALT):
+            self._guided_request(link, peer, msg)
             return
         up = self.uploads.get(msg.mission_type)
         if up is None:                                   # nothing being uploaded: ArduPilot's ERROR
@@ -242,6 +256,25 @@ class MissionService:
             self._complete(up)
         else:
             self._request(up)
+
+    def _guided_request(self, link, peer, msg) -> None:
+        """ArduCopter's MISSION_ITEM with current 2 (a GUIDED goto: ``guided_item``) or 3 (change the altitude:
+        ``change_alt``), never part of a plan: a bad item is answered with its MAV_MISSION_RESULT, a request the
+        flight software refuses with ERROR (and its STATUSTEXT), else ACCEPTED."""
+        self.counts["mission_guided"] += 1
+        item = raw_from_int(msg, MISSION) if msg.get_type() == "MISSION_ITEM_INT" else raw_from_float(msg, MISSION)
+        refusal = item if not isinstance(item, RawItem) else check_item(item, home_seq0=False)
+        if refusal is not None:
+            self.say(link, peer, WARNING, f"Guided: {refusal[1]}")
+            self._ack(link, peer, msg, refusal[0], MISSION)
+            return
+        target = plan_item(self.home, item)
+        if msg.current == GUIDED_GOTO:
+            result = self.flight.guided_item(target)
+        else:
+            result = self.flight.change_alt(target.z)
+        self.flush()
+        self._ack(link, peer, msg, ACCEPTED if result.result == "accepted" else ERROR, MISSION)
 
     def _complete(self, up: Upload) -> None:
         plan = up.base[:up.first] + tuple(up.items) + up.base[up.last + 1:]

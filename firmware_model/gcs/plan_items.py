@@ -83,19 +83,19 @@ def plan_items(home: Home, items: tuple[RawItem, ...]) -> tuple[PlanItem, ...]:
     """A checked plan as the flight software flies it. Positions from home (the flat earth of ``telemetry``);
     altitudes above home (an absolute frame's less home's altitude); latitude and longitude both 0, or a command
     without a position: ``has_position`` False. MISSION's item 0 is home, whatever was uploaded as item 0."""
-    out = []
-    for item in items:
-        params = (item.param1, item.param2, item.param3, item.param4)
-        if item.mission_type == MISSION and item.seq == 0:
-            out.append(PlanItem(0, NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True))
-            continue
-        positional = carries_position(item.mission_type, item.command)
-        x = y = 0.0
-        has_position = positional and (item.x, item.y) != (0, 0)
-        if has_position:
-            x, y = global_to_local(home, item.x / 1e7, item.y / 1e7)
-        z = 0.0
-        if positional:                                   # check_item let only a global frame carry a position
-            z = item.z - home.altitude_amsl_m if item.frame in ABSOLUTE_FRAMES else item.z
-        out.append(PlanItem(item.seq, item.command, params, x, y, z, has_position, bool(item.autocontinue)))
-    return tuple(out)
+    return tuple(PlanItem(0, NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, True)
+                 if item.mission_type == MISSION and item.seq == 0 else plan_item(home, item) for item in items)
+
+
+def plan_item(home: Home, item: RawItem) -> PlanItem:
+    """One checked item as the flight software flies it (``plan_items``), whatever its seq."""
+    params = (item.param1, item.param2, item.param3, item.param4)
+    positional = carries_position(item.mission_type, item.command)
+    x = y = 0.0
+    has_position = positional and (item.x, item.y) != (0, 0)
+    if has_position:
+        x, y = global_to_local(home, item.x / 1e7, item.y / 1e7)
+    z = 0.0
+    if positional:                                   # check_item let only a global frame carry a position
+        z = item.z - home.altitude_amsl_m if item.frame in ABSOLUTE_FRAMES else item.z
+    return PlanItem(item.seq, item.command, params, x, y, z, has_position, bool(item.autocontinue))

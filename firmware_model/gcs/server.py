@@ -24,7 +24,9 @@ from firmware_model.gcs.commands import (
     DEFAULT_STREAMS_S,
     FORCE_ARM,
     FORCE_DISARM,
+    LOCATION_COMMANDS,
     MESSAGES,
+    RELATIVE_ALT_FRAMES,
     manual_control_refusal,
     rc_override_refusal,
 )
@@ -95,13 +97,15 @@ class GcsServer:
             raise
         self._next_service = 0.0
         self._next_heartbeat = 0.0
+        self._home_sent = (0.0, 0.0, 0.0)           # the home ground stations were last told of (Status.home)
         self._recent: dict[tuple, tuple[float, int]] = {}
         self._text_id = 0                          # the last chunked STATUSTEXT's id
         self._outbox: deque[tuple[GcsLink, Peer, object]] = deque()
         self.counts = {"commands": 0, "refused": 0, "unsupported": 0, "ignored": 0, "not_for_us": 0,
                        "unsigned_refused": 0, "param_sets": 0, "param_refused": 0, "targets_refused": 0,
                        "outbox_dropped": 0, "rc_inputs": 0, "rc_refused": 0}
-        self.mission = MissionService(flight, home, self._send, self._say, self.counts, mission_file)
+        self.mission = MissionService(flight, home, self._send, self._say, self.counts, mission_file,
+                                      flush=self._flush_messages)
         self.last_gcs_heartbeat: float | None = None
         self.gcs_lost = False
         self.handlers = self._handlers()
@@ -128,6 +132,9 @@ class GcsServer:
         for seq in self.flight.drain_reached():
             self._broadcast(M.MAVLink_mission_item_reached_message(seq))
         st = self.flight.status()
+        if st.home != self._home_sent:               # DO_SET_HOME: ArduPilot sends HOME_POSITION at once
+            self._home_sent = st.home
+            self._broadcast(tm.home_position(self.home, st.home))
         if self.flight.changed or now >= self._next_heartbeat:
             if self.flight.take_changed():            # armed, mode or landed state changed: say so at once
                 self._broadcast(tm.extended_sys_state(st))
@@ -222,7 +229,7 @@ class GcsServer:
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return tm.extended_sys_state(st)
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            return tm.home_position(self.home)
+            return tm.home_position(self.home, st.home)
         if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
             return tm.battery_status(st)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
@@ -310,7 +317,10 @@ class GcsServer:
         self._command(link, peer, msg, msg.command, p, frame=None, retry=msg.confirmation > 0)
 
     def _command_int(self, link, peer, msg) -> None:
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        x, y = float(msg.x), float(msg.y)
+        if msg.command in LOCATION_COMMANDS:                 # x, y are degE7: checked and used as degrees
+            x, y = x / 1e7, y / 1e7
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z)
         self._command(link, peer, msg, msg.command, p, frame=msg.frame, retry=False)
 
     def _command(self, link, peer, msg, command: int, p: tuple, frame: int | None, retry: bool) -> None:
@@ -346,9 +356,9 @@ class GcsServer:
             self.counts["refused"] += 1
             self.flight.notify(4, why)
             return result, None
-        return self._execute(peer, command, p)
+        return self._execute(peer, command, p, frame)
 
-    def _execute(self, peer: Peer | None, command: int, p: tuple):
+    def _execute(self, peer: Peer | None, command: int, p: tuple, frame: int | None = None):
         fs = self.flight
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1:
@@ -369,8 +379,10 @@ class GcsServer:
                 fs.notify(4, "DO_SET_MODE: only custom modes (p1 bit 0)")
                 return M.MAV_RESULT_UNSUPPORTED, None
             return RESULTS[fs.set_mode(int(p[1])).result], None
+        if command == M.MAV_CMD_DO_SET_HOME:
+            return RESULTS[self._set_home(p, frame).result], None
         if command == M.MAV_CMD_DO_FENCE_ENABLE:
-            return RESULTS[fs.fence_enable(bool(p[0])).result], None
+            return RESULTS[fs.fence_enable(int(p[0])).result], None
         if command == M.MAV_CMD_MISSION_START:
             return RESULTS[fs.start_mission(int(p[0]), int(p[1])).result], None
         if command == M.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -385,6 +397,20 @@ class GcsServer:
         msg_id = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                   M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(command, p[0])
         return M.MAV_RESULT_ACCEPTED, self._stream(int(msg_id), fs.status())      # the request commands
+
+    def _set_home(self, p: tuple, frame: int | None):
+        """MAV_CMD_DO_SET_HOME as ArduPilot takes it: p1 1, or latitude and longitude both 0, is where the vehicle
+        is; else p5, p6 the latitude and longitude and p7 the altitude, above mean sea level (COMMAND_LONG, and
+        COMMAND_INT's frames 0 and 5) or above the current home (frames 3 and 6)."""
+        fs = self.flight
+        if p[0] == 1 or (p[4] == 0 and p[5] == 0):
+            return fs.set_home_here()
+        x, y = tm.global_to_local(self.home, p[4], p[5])
+        if frame in RELATIVE_ALT_FRAMES:
+            z = fs.status().home[2] + p[6]
+        else:
+            z = p[6] - self.home.altitude_amsl_m
+        return fs.set_home(x, y, z)
 
     def _set_interval(self, peer: Peer, msg_id: int, interval_us: float) -> None:
         """For the ground station that asked (MAVLink's SET_MESSAGE_INTERVAL is per link)."""

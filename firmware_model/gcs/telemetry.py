@@ -122,7 +122,7 @@ def global_position_int(st: Status, home: Home):
     lat, lon, alt = local_to_global(home, f.x, f.y, f.z)
     ned = frame_to_ned(f)
     return mavlink.MAVLink_global_position_int_message(
-        _ms(st), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(f.z * 1000),
+        _ms(st), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32((f.z - st.home[2]) * 1000),
         _clip16(ned.vx * 100), _clip16(ned.vy * 100), _clip16(ned.vz * 100), _hdg_cdeg(ned.yaw))
 
 
@@ -153,9 +153,20 @@ def extended_sys_state(st: Status):
     return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
-def home_position(home: Home):
+def moved_home(origin: Home, offset: tuple[float, float, float]) -> Home:
+    """Home where the flight software has it now (``Status.home``: NWU metres from the origin, e.g. after
+    DO_SET_HOME), on the earth."""
+    if offset == (0.0, 0.0, 0.0):
+        return origin
+    lat, lon, alt = local_to_global(origin, *offset)
+    return Home(lat, lon, alt)
+
+
+def home_position(origin: Home, offset: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    """HOME_POSITION: home on the earth and its local position from the origin (NED, as ArduPilot's EKF origin)."""
+    home = moved_home(origin, offset)
     return mavlink.MAVLink_home_position_message(_i32(home.latitude_deg * 1e7), _i32(home.longitude_deg * 1e7),
-                                                 _i32(home.altitude_amsl_m * 1000), 0.0, 0.0, 0.0,
+                                                 _i32(home.altitude_amsl_m * 1000), offset[0], -offset[1], -offset[2],
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
 
 

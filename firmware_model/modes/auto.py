@@ -6,10 +6,13 @@ move: the position loop at WPNAV_SPEED (or DO_CHANGE_SPEED's), the z profile at 
 What each command does here (positions: the item's, or where the vehicle is when it has none; an altitude of 0:
 the current one, as ArduPilot's ``loc_from_cmd``):
 - NAV_TAKEOFF: climb where the vehicle is to the item's altitude (at least 1 m up from the ground); done there.
-- NAV_WAYPOINT, NAV_SPLINE_WAYPOINT (flown as a waypoint: no spline): fly there; then hold param1 whole seconds.
-  ArduCopter ignores param2 (acceptance radius), so does this. Reached within WPNAV_RADIUS with the altitude
-  profile finished: at once when the vehicle flies on to another waypoint (no hold; ArduCopter's "fast
-  waypoint"), else once it has also slowed below 0.5 m/s there (where ArduCopter's path ends, the vehicle stops).
+- NAV_WAYPOINT: fly there in a straight leg; then hold param1 whole seconds. ArduCopter ignores param2
+  (acceptance radius), so does this. Reached within WPNAV_RADIUS with the altitude profile finished: at once when
+  the vehicle flies on to another waypoint (no hold; ArduCopter's "fast waypoint"), else once it has also slowed
+  below 0.5 m/s there (where ArduCopter's path ends, the vehicle stops).
+- NAV_SPLINE_WAYPOINT: the same, but the leg is a curve in x/y (``auto_nav.SplinePath``, after AC_WPNav's spline):
+  it leaves along the last leg when that was flown through and arrives heading for the next waypoint when it flies
+  on; the altitude follows the z profile as on a straight leg.
 - NAV_LOITER_UNLIM: fly there and hold, for ever. NAV_LOITER_TIME: fly there, hold param1 whole seconds.
 - NAV_LOITER_TURNS: fly to the circle's edge (if more than 3 m from it), then go round param1 turns of radius
   |param3| (0: CIRCLE_RADIUS), counter-clockwise for a negative param3, facing the centre, at CIRCLE_RATE.
@@ -22,6 +25,11 @@ the current one, as ArduPilot's ``loc_from_cmd``):
   compass degrees, param2 deg/s, param3 direction, param4 relative). CONDITION_DELAY: hold the next do command
   param1 seconds. DO_JUMP: the sequencer's.
 After the last item the vehicle holds where its last target was ("Mission complete").
+
+The heading (``auto_nav.AutoYaw``) as ArduCopter's: a takeoff and a landing hold it; each waypoint-like leg starts
+with WP_YAW_BEHAVIOR's (0 hold, 1 and 2 face the next waypoint, 3 along the ground course), but a DO_SET_ROI stays,
+and so does a CONDITION_YAW heading with WP_YAW_BEHAVIOR 0; a CONDITION_YAW still turning takes the heading back
+from a leg started meanwhile (ArduCopter's verify_yaw); LOITER_TURNS faces the centre. RTL items fly RTL's own.
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ from firmware_model.mission.items import (
     PlanItem,
 )
 from firmware_model.mission_runner import RUNNING
-from firmware_model.modes.auto_nav import AutoYaw, CirclePath
+from firmware_model.modes.auto_nav import AutoYaw, CirclePath, SplinePath
 from firmware_model.modes.base import FlightMode, ModeHost
 from firmware_model.modes.rtl import Rtl
 from firmware_model.pilot import Sticks
@@ -80,6 +88,8 @@ class Auto(FlightMode):
         self.speed_down: float | None = None
         self.yaw = AutoYaw()
         self.circle: CirclePath | None = None
+        self.spline: SplinePath | None = None            # a NAV_SPLINE_WAYPOINT leg's curve
+        self.exit_v: tuple[float, float] | None = None   # the last leg's end tangent, when flown through
         self.circle_turns = 0.0
         self.circle_said = -1
         self._circle_args = (0.0, 0.0, 0.0, False)      # centre x, y, radius, counter-clockwise
@@ -154,12 +164,12 @@ class Auto(FlightMode):
     def vertical(self, f: SensorFrame, sticks: Sticks | None) -> float:
         host = self.host
         if self.submode == "rtl":
-            self.rtl.vertical(f, None)
-        elif self.submode == "land":
+            return self.rtl.vertical(f, None)          # RTL's heading, as the mode's
+        if self.submode == "land":
             host.descend(f)
         else:
             host.z_to_target(f, self.speed_up, self.speed_down)
-        host.yaw_target, rate = self.yaw.step(host.yaw_target, f.x, f.y, host.period_s)
+        host.yaw_target, rate = self.yaw.step(host.yaw_target, f.x, f.y, host.period_s, f.vx, f.vy)
         return rate
 
     def horizontal(self, f: SensorFrame, sticks: Sticks | None) -> tuple[float, float]:
@@ -170,6 +180,10 @@ class Auto(FlightMode):
             return host.position_loop(f, velocity, None, accel)
         if self.submode == "rtl":
             return host.position_loop(f)
+        if self.submode == "wp" and self.spline is not None:
+            (x, y), velocity = self.spline.step(f.x, f.y, host.period_s)
+            host.target[0], host.target[1] = x, y
+            return host.position_loop(f, velocity, self.speed_xy)
         return host.position_loop(f, None, self.speed_xy)
 
     # --- the commands (firmware_model.mission_runner.CommandHandler) -------------------------------------------
@@ -181,6 +195,8 @@ class Auto(FlightMode):
         if cmd == NAV_TAKEOFF:
             self.submode = "takeoff"
             self.takeoff_z = item.z
+            if self.yaw.mode != "roi":
+                self.yaw.hold()                    # ArduCopter's takeoff holds the heading
             if self.host.flying():
                 self.takeoff_z = max(item.z, f.z)
                 self.host.target[2] = self.takeoff_z
@@ -190,7 +206,11 @@ class Auto(FlightMode):
             following = self.host.mission.next_nav(item.seq + 1)
             fast = cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and hold == 0 and following is not None and \
                 following.command in WAYPOINTS
-            self._fly_to(self._resolve(item, f), hold, fast)
+            entry, origin = self.exit_v, (self.host.target[0], self.host.target[1])
+            dest = self._resolve(item, f)
+            self._fly_to(dest, hold, fast)
+            if cmd == NAV_SPLINE_WAYPOINT:
+                self._start_spline(origin, dest, entry, following if fast else None)
             return True
         if cmd == NAV_LOITER_TURNS:
             self._start_circle(item, f)
@@ -200,7 +220,7 @@ class Auto(FlightMode):
                 self._fly_to((item.x, item.y, f.z), 0)
                 self.submode = "land_fly"
             else:
-                self.submode = "land"
+                self._land_now()
             return True
         if cmd == NAV_RETURN_TO_LAUNCH:
             self.submode = "rtl"
@@ -220,8 +240,10 @@ class Auto(FlightMode):
                 else:
                     self.speed_xy = p[1]
         elif cmd == DO_SET_HOME:
-            here = p[0] == 1 or (not item.has_position and item.z == 0)
-            self.host.set_home(*((f.x, f.y, f.z) if here else (item.x, item.y, item.z)))
+            if p[0] == 1 or (not item.has_position and item.z == 0):
+                self.host.set_home_here()
+            else:
+                self.host.set_home(item.x, item.y, item.z)
         elif cmd in (DO_SET_ROI, DO_SET_ROI_LOCATION):
             if item.has_position:
                 self.yaw.roi(item.x, item.y)
@@ -241,6 +263,7 @@ class Auto(FlightMode):
         if cmd == CONDITION_DELAY:
             return self.host.t - self.delay_start > self.delay_s
         if cmd == CONDITION_YAW:
+            self.yaw.mode = "fixed"    # ArduCopter's verify_yaw: a leg started since took the heading; take it back
             return f is not None and self.yaw.reached(f.yaw)
         if cmd not in NAVIGATION:
             return True               # the do commands act when started (ArduCopter: any other is skipped)
@@ -263,7 +286,7 @@ class Auto(FlightMode):
         if cmd == NAV_LOITER_TURNS:
             return self._verify_circle(item, f)
         if cmd == NAV_LAND and self.submode == "land_fly" and self._arrived(f):
-            self.submode = "land"
+            self._land_now()
         return False                  # LAND and RTL end in touchdown, which disarms
 
     def mission_complete(self) -> None:
@@ -279,10 +302,35 @@ class Auto(FlightMode):
         return x, y, item.z if item.z != 0 else base[2]
 
     def _fly_to(self, dest: tuple[float, float, float], hold_s: int, fast: bool = False) -> None:
+        origin = self.host.target
+        self.exit_v = (dest[0] - origin[0], dest[1] - origin[1]) if fast else None
+        self.spline = None
         self.submode, self.dest, self.hold_s, self.fast, self.reached_at = "wp", dest, hold_s, fast, None
-        if self.yaw.mode == "circle":
-            self.yaw.hold()               # a heading set by CONDITION_YAW or DO_SET_ROI stays; the circle's not
+        behavior = int(self.host.params.get("WP_YAW_BEHAVIOR"))
+        # ArduCopter's wp_start: WP_YAW_BEHAVIOR's heading, but a DO_SET_ROI stays, and so does a CONDITION_YAW
+        # heading when WP_YAW_BEHAVIOR is 0
+        if self.yaw.mode != "roi" and not (self.yaw.mode == "fixed" and behavior == 0):
+            self.yaw.default(behavior, False, dest[:2])
         self.host.target[:] = list(dest)
+
+    def _start_spline(self, origin: tuple[float, float], dest: tuple[float, float, float],
+                      entry: tuple[float, float] | None, following: PlanItem | None) -> None:
+        """The leg to ``dest`` as AC_WPNav's spline: it leaves along the last leg when that was flown through (else
+        from a stop), and arrives heading for the next waypoint when it flies on (a spline's tangent there runs from
+        this leg's origin to the next waypoint, a straight leg's from here to it), else to a stop."""
+        exit_v = (0.0, 0.0)
+        if following is not None and following.has_position:
+            base = origin if following.command == NAV_SPLINE_WAYPOINT else dest[:2]
+            exit_v = (following.x - base[0], following.y - base[1])
+        self.spline = SplinePath(origin, dest[:2], entry or (0.0, 0.0), exit_v,
+                                 self.speed_xy or self.host.settings.horizontal_speed_mps)
+        self.host.target[0], self.host.target[1] = origin
+        self.exit_v = self.spline.v1 if not self.spline.stops else None
+
+    def _land_now(self) -> None:
+        self.submode = "land"
+        if self.yaw.mode != "roi":
+            self.yaw.hold()                        # ArduCopter's land_start holds the heading
 
     def _arrived(self, f: SensorFrame) -> bool:
         """At the destination: within WPNAV_RADIUS (3D) with the altitude profile finished, and slow unless the leg
@@ -290,6 +338,8 @@ class Auto(FlightMode):
         if self.reached_at is not None:
             return True
         host, dest = self.host, self.dest
+        if self.spline is not None and not self.spline.done:
+            return False
         if dest is None or host.z_ref != host.target[2] or \
                 math.dist((f.x, f.y, f.z), dest) > host.settings.wp_radius_m:
             return False

@@ -31,6 +31,7 @@ class ModeHost(Protocol):
     z_ref: float                          # the z reference and its rate, on the z profile
     z_rate_ref: float
     yaw_target: float                     # the yaw reference [rad]
+    armed_yaw: float                      # the heading the vehicle was armed at [rad]
     t: float                              # simulation time of the last frame [s]
     frame: SensorFrame | None             # the last sensor frame
     params: ParamStore
@@ -72,8 +73,12 @@ class ModeHost(Protocol):
         """Where RTL from here returns (home or a rally point) and the altitude it flies there at."""
         ...
 
-    def set_home(self, x: float, y: float, z: float) -> None:
-        """DO_SET_HOME: home is here now."""
+    def set_home(self, x: float, y: float, z: float) -> object:
+        """DO_SET_HOME: home at (x, y, z) now (refused too far from the origin); the autopilot's Result."""
+        ...
+
+    def set_home_here(self) -> object:
+        """DO_SET_HOME p1 1: home where the vehicle is; the autopilot's Result."""
         ...
 
     def setpoint_for(self, roll: float, pitch: float, yaw_rate: float = 0.0) -> Setpoint:

@@ -110,7 +110,14 @@ def walk_command_int(v: Vehicle) -> int:
     v.conn.mav.command_int_send(own + 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, takeoff.id, 0, 0, 0, 0, 0, 0, 0,
                                 0, 5.0)
     _nothing_answers(v, "COMMAND_ACK")
-    return 3
+    home = m.MAV_CMD_DO_SET_HOME                                       # x, y in degE7, checked as degrees
+    for frame, x, why in ((m.MAV_FRAME_GLOBAL_INT, 910_000_000, "DO_SET_HOME p5 outside -90..90"),
+                          (m.MAV_FRAME_LOCAL_NED, 10_000_000, "DO_SET_HOME frame 1 not accepted")):
+        _fresh(v)
+        v.conn.mav.command_int_send(own, 1, frame, home, 0, 0, 0, 0, 0, 0, x, 10_000_000, 500.0)
+        assert _ack(v, home).result == DENIED
+        _said(v, why)
+    return 5
 
 
 def walk_set_mode(v: Vehicle) -> int:
@@ -286,7 +293,14 @@ def walk_mission_item(v: Vehicle, int_item: bool = True) -> int:
     send = v.conn.mav.mission_item_int_send if int_item else v.conn.mav.mission_item_send
     send(v.target_system, 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5.0, 0)
     assert _mission_ack(v, 0) == m.MAV_MISSION_ERROR                   # no upload in progress
-    return 1
+    _fresh(v)
+    send(v.target_system, 1, 0, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 2, 1, 0, 0, 0, 0, 0, 0, 5.0, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_ERROR                   # a GUIDED goto, not in GUIDED
+    _said(v, "Guided: mission item needs GUIDED")
+    _fresh(v)
+    send(v.target_system, 1, 0, m.MAV_FRAME_LOCAL_NED, 16, 3, 1, 0, 0, 0, 0, 0, 0, 5.0, 0)
+    assert _mission_ack(v, 0) == m.MAV_MISSION_UNSUPPORTED_FRAME       # an altitude change in a local frame
+    return 3
 
 
 def walk_mission_clear(v: Vehicle) -> int:

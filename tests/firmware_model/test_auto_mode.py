@@ -372,3 +372,108 @@ def test_disarming_outside_auto_resets_the_mission_to_its_start():
     assert rig.ap.status().mission_seq == 0                             # reset on disarming, as ArduCopter
     assert rig.ap.set_mode(Mode.AUTO) == ACCEPTED                       # MIS_RESTART 0, yet from the start
     assert rig.ap.status().mission_seq == 1
+
+
+# --- WP_YAW_BEHAVIOR --------------------------------------------------------------------------------------------
+
+def _deg_off(yaw: float, want: float) -> float:
+    return abs(math.degrees(math.remainder(yaw - want, math.tau)))
+
+
+@pytest.mark.parametrize("behavior", [0, 1, 2, 3])
+def test_wp_yaw_behavior_points_the_nose_on_auto_legs(behavior):
+    """0 holds the heading, 1 and 2 face the next waypoint (held within 2 m of it), 3 looks along the ground course
+    above 1 m/s. The second leg flies west (NWU yaw +90 degrees), the takeoff held the heading (0)."""
+    rig = auto_rig(mission(takeoff(5.0), (WP, 20.0, 0.0, 5.0), (WP, 20.0, 25.0, 5.0)), WP_YAW_BEHAVIOR=behavior)
+    flight = fly(rig, 60.0, until_reached=3)
+    assert flight.reached_seqs == [1, 2, 3]
+    t_leg = flight.first("Mission: 3 WP").t
+    takeoff_yaws = [s.f[8] for s in flight.samples if s.t < flight.first("Mission: 2 WP").t]
+    assert max(abs(y) for y in takeoff_yaws) < 1e-3                     # the takeoff holds the heading
+    leg = [s for s in between(flight, t_leg + 3.0, flight.samples[-1].t) if abs(s.f[1] - 25.0) > 2.5]
+    assert len(leg) > 400
+    for s in leg:
+        if behavior == 0:
+            assert _deg_off(s.f[8], 0.0) < 1.0
+        elif behavior in (1, 2):
+            assert _deg_off(s.f[8], math.atan2(25.0 - s.f[1], 20.0 - s.f[0])) < 5.0
+        elif speed(s) > 2.0:
+            assert _deg_off(s.f[8], math.atan2(s.f[4], s.f[3])) < 10.0
+    if behavior == 3:
+        assert any(_deg_off(s.f[8], math.pi / 2) < 10.0 for s in leg)
+
+
+@pytest.mark.parametrize("behavior", [0, 1, 2, 3])
+def test_wp_yaw_behavior_in_rtl_faces_home_only_for_1_and_3_then_lands_on_the_armed_heading(behavior):
+    rig = Rig(WP_YAW_BEHAVIOR=behavior, RTL_ALT=800)
+    rig.take_off(5.0, 6.0)
+    assert rig.ap.set_position_target(20.0, 20.0, 5.0) == ACCEPTED    # GUIDED keeps the heading: 0
+    fly(rig, 15.0)
+    assert rig.ap.set_mode(Mode.RTL) == ACCEPTED
+    flight = fly(rig, 80.0, until=disarmed)
+    t_return, t_land = flight.first("RTL: returning home").t, flight.first("RTL: landing").t
+    climb = [s for s in flight.samples if s.t < t_return]
+    assert max(_deg_off(s.f[8], 0.0) for s in climb) < 1.0                # the climb holds the heading
+    back = [s for s in between(flight, t_return + 4.0, t_land) if math.hypot(s.f[0], s.f[1]) > 3.0]
+    assert back
+    home_bearing = math.atan2(-20.0, -20.0)                             # -135 degrees
+    for s in back:
+        want = home_bearing if behavior in (1, 3) else 0.0
+        assert _deg_off(s.f[8], want) < 8.0, (behavior, math.degrees(s.f[8]))
+    assert _deg_off(flight.samples[-1].f[8], 0.0) < 2.0                  # landed on the heading it was armed at
+
+
+@pytest.mark.parametrize("behavior", [1, 3])
+def test_wp_yaw_behavior_3_follows_the_course_where_1_already_faces_the_next_waypoint(behavior):
+    """Flying through a waypoint and back: still moving north after it, 1 turns the nose to the next waypoint at
+    once, 3 keeps it on the course (north) until the vehicle moves south."""
+    rig = auto_rig(mission(takeoff(5.0), (WP, 25.0, 0.0, 5.0), (WP, 0.0, 3.0, 5.0)), WP_YAW_BEHAVIOR=behavior)
+    flight = fly(rig, 60.0, until_reached=3)
+    t_back = flight.first("Mission: 3 WP").t
+    still_north = [s for s in flight.samples if s.t > t_back and s.f[3] > 1.0]
+    going_south = [s for s in flight.samples if s.t > t_back + 4.0 and s.f[3] < -2.0]
+    assert len(still_north) > 40 and going_south
+    turned = max(abs(math.degrees(s.f[8])) for s in still_north)
+    assert (turned < 8.0) if behavior == 3 else (turned > 15.0), turned
+    assert min(abs(math.degrees(s.f[8])) for s in going_south) > 165.0      # both face south in the end
+
+
+# --- NAV_SPLINE_WAYPOINT ------------------------------------------------------------------------------------
+
+def _off_the_legs(p: tuple[float, ...], corners: list[tuple[float, float]]) -> float:
+    """How far ``p`` is from the straight legs joining ``corners`` in turn [m]."""
+    out = math.inf
+    for (ax, ay), (bx, by) in zip(corners, corners[1:]):
+        dx, dy = bx - ax, by - ay
+        t = min(1.0, max(0.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / (dx * dx + dy * dy)))
+        out = min(out, math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy))
+    return out
+
+
+@pytest.mark.parametrize("command", [WP, NAV_SPLINE_WAYPOINT])
+def test_spline_waypoints_fly_a_curve_through_each_point_where_waypoints_fly_straight_legs(command):
+    corners = [(0.0, 0.0), (20.0, 0.0), (20.0, 20.0), (0.0, 20.0), (0.0, 0.0)]
+    rig = auto_rig(mission(takeoff(5.0), (WP, 0.0, 0.0, 5.0), *[(command, x, y, 5.0) for x, y in corners[1:4]],
+                           (WP, 0.0, 0.0, 5.0)))
+    flight = fly(rig, 120.0, until_reached=6)
+    assert flight.reached_seqs == [1, 2, 3, 4, 5, 6]
+    for event in flight.reached[2:5]:                                   # through each point, flying on
+        assert dist3(event.f, *corners[event.what - 2], 5.0) <= 2.0 + 0.02 and speed(event) > 1.5
+    after = [s for s in flight.samples if s.t > flight.reached[1].t]
+    off = max(_off_the_legs(s.f, corners) for s in after)
+    if command == NAV_SPLINE_WAYPOINT:
+        assert off > 3.0, off                                           # a curve round the corners
+    else:
+        assert off < 1.0, off                                           # straight legs
+
+
+def test_a_spline_waypoint_with_nothing_after_it_ends_in_a_stop_there():
+    rig = auto_rig(mission(takeoff(5.0), (NAV_SPLINE_WAYPOINT, 15.0, 10.0, 5.0)))
+    flight = fly(rig, 60.0, until=lambda s: flight_done(rig))
+    assert [e.what for e in flight.reached] == [1, 2]
+    assert dist3(flight.reached[1].f, 15.0, 10.0, 5.0) < 2.0 and speed(flight.reached[1]) < 0.5
+    assert flight.first("Mission complete")
+
+
+def flight_done(rig) -> bool:
+    return rig.ap.mission.state == "complete"

@@ -10,6 +10,8 @@ import math
 import pytest
 
 from firmware_model import geofence
+from firmware_model.gcs import telemetry as tm
+from firmware_model.geofence import ALT_MIN
 from firmware_model.interface import Landed, Mode, Result
 from firmware_model.mission.items import (
     FENCE,
@@ -17,6 +19,7 @@ from firmware_model.mission.items import (
     FENCE_CIRCLE_INCLUSION,
     FENCE_POLYGON_EXCLUSION,
     FENCE_POLYGON_INCLUSION,
+    FENCE_RETURN_POINT,
     MISSION,
     NAV_WAYPOINT,
     PlanItem,
@@ -51,6 +54,9 @@ CROSSINGS = {
                          lambda f: math.hypot(f[0], f[1]) - 12.0, 3, "Polygon fence"),
     "exclusion circle": ({"FENCE_TYPE": 4}, circle(FENCE_CIRCLE_EXCLUSION, 18, 0, 6), (25.0, 0.0, 5.0),
                          lambda f: 6.0 - math.hypot(f[0] - 18, f[1]), 3, "Polygon fence"),
+    # the floor enables itself at FENCE_ALT_MIN + FENCE_MARGIN (4 m) in the takeoff, then the waypoint goes under it
+    "min altitude": ({"FENCE_TYPE": 8, "FENCE_ALT_MIN": 2}, (), (0.0, 0.0, 0.5), lambda f: 2.0 - f[2], 1,
+                     "Min Alt fence"),
 }
 # FENCE_ACTION -> the mode after a breach in flight (3 SmartRTL: its RTL fallback; 4 Brake, 5 SmartRTL: LAND)
 ACTIONS = {0: Mode.AUTO, 1: Mode.RTL, 2: Mode.LAND, 3: Mode.RTL, 4: Mode.LAND, 5: Mode.LAND}
@@ -235,3 +241,120 @@ def test_plans_that_are_not_flown_leave_a_flight_bit_for_bit_the_same():
     rig.ap.set_plan(MISSION, mission(takeoff(5.0), (WP, 3.0, 3.0, 5.0)))   # loaded, never flown (no AUTO)
     assert rig.ap.fence.active
     assert [(s.f, s.u, s.mode) for s in _guided_flight(rig)] == [(s.f, s.u, s.mode) for s in _guided_flight(plain)]
+
+
+# --- the minimum-altitude fence (the floor) -------------------------------------------------------------------
+
+def _floor_rig(**params: float) -> Rig:
+    rig = Rig(**{"FENCE_ENABLE": 1, "FENCE_TYPE": 8, "FENCE_ALT_MIN": 4, "FENCE_MARGIN": 2, **params})
+    rig.tick()
+    return rig
+
+
+def test_the_floor_enables_itself_once_fence_margin_above_fence_alt_min():
+    rig = _floor_rig()
+    assert not rig.ap.fence.in_force & ALT_MIN                          # on the ground: never in force
+    assert rig.ap.set_mode(Mode.GUIDED) == ACCEPTED and rig.ap.arm() == ACCEPTED   # 0 m is below the 4 m floor
+    rig.ap.takeoff(10.0)
+    flight = fly(rig, 12.0)
+    on = flight.first("Min Alt fence enabled (auto enable)")
+    assert len(flight.said(on.what)) == 1
+    assert 6.0 <= on.f[2] < 6.03                                        # FENCE_ALT_MIN + FENCE_MARGIN, one tick on
+    assert rig.ap.status().fence == (False, 0, 0, 0.0)
+    assert rig.ap.fence.in_force & ALT_MIN
+    # in force: a GUIDED target below the floor is refused, one above it taken
+    assert rig.ap.set_position_target(0.0, 0.0, 3.5) == Result("failed", "Guided: destination outside the fence")
+    assert rig.ap.set_position_target(0.0, 0.0, 4.5) == ACCEPTED
+
+
+@pytest.mark.parametrize(("action", "mode"), [(1, Mode.RTL), (2, Mode.LAND)])
+def test_below_the_floor_is_a_breach_that_takes_fence_action_and_fence_status_says_min_alt(action, mode):
+    rig = crossing_rig("min altitude", action)
+    flight = fly(rig, 40.0, until=lambda s: rig.ap.fence.breaches != 0)
+    breach = flight.first("Min Alt fence breached")
+    assert flight.first("Min Alt fence enabled (auto enable)").t < breach.t
+    assert 0.0 <= 2.0 - breach.f[2] < 0.03                              # on the line
+    status = rig.ap.status()
+    assert status.fence == (True, 1, 1, pytest.approx(breach.t - TICK))  # FENCE_BREACH_MINALT
+    msg = tm.fence_status(status)
+    assert (msg.breach_status, msg.breach_count, msg.breach_type) == (1, 1, 1)
+    assert rig.ap.mode == mode
+    after = fly(rig, 90.0, until=disarmed)
+    assert not after.samples[-1].armed and after.first("Min Alt fence auto-disabled")
+    assert not after.said("Min Alt fence breached")                     # landing: the floor is out of force
+    assert rig.ap.status().fence.breach_count == 1 and not rig.ap.fence.in_force & ALT_MIN
+    if mode == Mode.RTL:                                                # climbed back over it, then home and down
+        assert after.first("Fence breach cleared").t < after.first("RTL: landing").t
+
+
+def test_the_floor_is_out_of_force_while_landing_landed_and_disarmed():
+    rig = _floor_rig()
+    assert rig.ap.set_mode(Mode.GUIDED) == ACCEPTED and rig.ap.arm() == ACCEPTED
+    rig.ap.takeoff(8.0)
+    fly(rig, 10.0)
+    assert rig.ap.fence.in_force & ALT_MIN
+    assert rig.ap.set_mode(Mode.LAND) == ACCEPTED
+    flight = fly(rig, 40.0, until=disarmed)
+    off = flight.first("Min Alt fence auto-disabled")
+    assert off.f[2] > 7.5                                               # as the landing began, not at the floor
+    assert not flight.said("Min Alt fence breached") and rig.ap.status().fence == (False, 0, 0, 0.0)
+    assert not rig.ap.armed
+    fly(rig, 1.0)
+    assert not rig.ap.fence.in_force & ALT_MIN                          # disarmed on the ground: still off
+    assert rig.ap.set_mode(Mode.GUIDED) == ACCEPTED and rig.ap.arm() == ACCEPTED   # below the floor, armable
+
+
+def test_the_floor_never_enables_itself_disarmed():
+    rig = Rig(FENCE_ENABLE=1, FENCE_TYPE=8)                             # FENCE_ALT_MIN -10: the ground is 10 m over
+    flight = fly(rig, 1.0)
+    assert not rig.ap.fence.in_force & ALT_MIN and not flight.said("Min Alt fence enabled (auto enable)")
+    rig.ap.set_mode(Mode.GUIDED)
+    rig.ap.arm()
+    flight = fly(rig, 0.1)
+    assert not rig.ap.fence.in_force & ALT_MIN                          # armed on the ground: landed, still off
+    rig.ap.takeoff(3.0)
+    flight = fly(rig, 2.0)
+    assert rig.ap.fence.in_force & ALT_MIN and flight.first("Min Alt fence enabled (auto enable)").f[2] < 0.1
+
+
+def test_fence_enable_2_turns_only_the_floor_off_until_the_fence_is_enabled_again():
+    rig = _floor_rig(FENCE_TYPE=9, FENCE_ALT_MAX=30)
+    rig.ap.set_mode(Mode.GUIDED)
+    rig.ap.arm()
+    rig.ap.takeoff(8.0)
+    fly(rig, 10.0)
+    assert rig.ap.fence.in_force == 9
+    assert rig.ap.fence_enable(2) == ACCEPTED                           # DO_FENCE_ENABLE 2
+    flight = fly(rig, 1.0)
+    assert rig.ap.fence.in_force == 1 and not flight.said("Min Alt fence enabled (auto enable)")
+    assert rig.ap.set_position_target(0.0, 0.0, 3.0) == ACCEPTED        # below the floor: no longer refused
+    assert rig.ap.fence_enable(True) == ACCEPTED
+    flight = fly(rig, 0.1)
+    assert rig.ap.fence.in_force == 9 and flight.first("Min Alt fence enabled (auto enable)")
+
+
+@pytest.mark.parametrize(("params", "why"), [
+    ({"FENCE_ALT_MAX": 20, "FENCE_ALT_MIN": 30}, "PreArm: FENCE_ALT_MAX < FENCE_ALT_MIN"),
+    ({"FENCE_ALT_MIN": -150}, "PreArm: Invalid FENCE_ALT_MIN value"),
+    ({"FENCE_ALT_MAX": 10, "FENCE_ALT_MIN": 5, "FENCE_MARGIN": 3}, "PreArm: FENCE_MARGIN too big"),
+])
+def test_prearm_refuses_floor_settings_arducopter_refuses(params, why):
+    rig = Rig(FENCE_ENABLE=1, FENCE_TYPE=9, **params)
+    rig.tick()
+    assert rig.ap.set_mode(Mode.GUIDED) == ACCEPTED
+    assert rig.ap.arm() == Result("failed", why)
+    rig.store.set("FENCE_ENABLE", 0)                                    # no fence: no fence check
+    assert rig.ap.arm() == ACCEPTED
+
+
+def test_the_fence_return_point_is_kept_but_a_breach_returns_home_as_arducopter():
+    """ArduCopter flies no fence return point (Plane does): the FENCE plan keeps it, RTL goes home."""
+    plan = square(FENCE_POLYGON_INCLUSION, -15, 15, -15, 15) + (item(4, FENCE_RETURN_POINT, 10.0, 10.0, 8.0),)
+    rig = auto_rig(mission(takeoff(5.0), (WP, 25.0, 0.0, 5.0)), plan, FENCE_ENABLE=1, FENCE_TYPE=4, FENCE_ACTION=1,
+                   RTL_ALT=600)
+    assert rig.ap.fence.return_point == (10.0, 10.0, 8.0)
+    flight = fly(rig, 90.0, until=disarmed)
+    assert flight.first("Polygon fence breached") and not flight.samples[-1].armed
+    last = flight.samples[-1].f
+    assert math.hypot(last[0], last[1]) < 0.5                           # home, not the return point
+    assert max(s.f[2] for s in flight.samples) < 6.5                    # RTL_ALT 6 m, not the point's 8 m

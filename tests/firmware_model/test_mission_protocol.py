@@ -102,6 +102,8 @@ class Gcs:
     """A ground station on its own UDP socket: sends pymavlink-encoded messages to the server's link and reads
     the answers (after running the server's service), every wait bounded."""
 
+    KINDS = ("MISSION", "STATUSTEXT", "FENCE", "COMMAND_ACK")     # the messages kept (the streams are left out)
+
     def __init__(self, server: GcsServer, system: int = 255, component: int = 190):
         self.server = server
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -128,7 +130,7 @@ class Gcs:
             while select.select([self.sock], [], [], 0.005)[0]:
                 data = self.sock.recv(65536)
                 for msg in self.parser.parse_buffer(data) or []:
-                    if msg.get_type().startswith(("MISSION", "STATUSTEXT", "FENCE", "COMMAND_ACK")):
+                    if msg.get_type().startswith(self.KINDS):
                         new.append(msg)
             if time.monotonic() >= end:
                 break
@@ -207,6 +209,7 @@ def plans():
                   p=(4.0, 0, 0, 0)) for i, (n, e) in enumerate([(50, 50), (50, -50), (-50, -50), (-50, 50)])]
     fence.append(item(4, mi.FENCE_CIRCLE_EXCLUSION, frame=mi.GLOBAL_INT, north=20, east=20, z=0.0,
                       mission_type=FENCE, p=(5.0, 0, 0, 0)))
+    fence.append(item(5, mi.FENCE_RETURN_POINT, north=-10, east=15, z=12.0, mission_type=FENCE))   # kept, not flown
     rally = [item(i, mi.RALLY_POINT, north=n, east=e, z=15.0, mission_type=RALLY)
              for i, (n, e) in enumerate([(25, 0), (0, -25)])]
     return {MISSION: mission, FENCE: fence, RALLY: rally}
@@ -412,10 +415,12 @@ def test_a_bad_item_ends_the_upload_with_its_code_and_the_old_plan_stays(rig, ba
     ([(2, 4), (2, 4)], "3 or more vertices"),
     ([(4, 4), (4, 4), (4, 4), (4, 4), (0, 5003)], "radius 0 not positive"),
     ([(4, 4), (4, 4), (4, 5002), (4, 4)], "another polygon kind"),
+    ([(0, 5000), (4, 4), (4, 4), (4, 4), (4, 4), (0, 5000)], "a second return point"),   # ArduPilot keeps one
 ])
 def test_a_fence_of_broken_shapes_is_refused_whole(rig, vertices, why):
     _, flight, _, gcs = rig
-    kinds = {4: mi.FENCE_POLYGON_INCLUSION, 5002: mi.FENCE_POLYGON_EXCLUSION, 5003: mi.FENCE_CIRCLE_INCLUSION}
+    kinds = {4: mi.FENCE_POLYGON_INCLUSION, 5002: mi.FENCE_POLYGON_EXCLUSION, 5003: mi.FENCE_CIRCLE_INCLUSION,
+             5000: mi.FENCE_RETURN_POINT}
     sent = [item(i, kinds[k], frame=mi.GLOBAL_INT, north=10 * i, east=i, z=0.0, mission_type=FENCE,
                  p=(float(n), 0, 0, 0)) for i, (n, k) in enumerate(vertices)]
     upload(gcs, FENCE, sent, result=mi.ERROR)
