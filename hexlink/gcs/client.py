@@ -15,9 +15,14 @@ import math
 import socket
 import time
 from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
 
 from pymavlink import mavutil
 
+from hexlink.gcs import plans
+from hexlink.gcs.plans import MISSION, Item, Plan
+from hexlink.link.airframe import Home
 from hexlink.link.endpoints import GCS_UDP_PORT, Instance, format_addr, parse_addr, port_held
 from hexlink.link.wire import TextAssembler
 
@@ -89,7 +94,9 @@ class Vehicle:
     otherwise); ``send_heartbeats`` sends a GCS heartbeat at 1 Hz while pumping; ``signing_passphrase`` signs
     with SHA-256 of it (MAVLink 2). Attributes: ``latest`` (the last message of each type, by name; the last
     NAMED_VALUE_FLOAT of each name as ``"NAMED:" + name``), ``counts`` (messages by type), ``statustexts`` (the
-    last 50 whole texts), ``received``, ``target_system``, ``url``, ``conn`` (the pymavlink connection)."""
+    last 50 whole texts), ``received``, ``target_system``, ``url``, ``conn`` (the pymavlink connection),
+    ``reached`` (every MISSION_ITEM_REACHED: seq, simulated time, GLOBAL_POSITION_INT then), ``plans`` (the items
+    last uploaded or downloaded, by mission type)."""
 
     def __init__(self, url: str = "tcp:127.0.0.1:5760", timeout_s: float = 20.0, send_heartbeats: bool = True,
                  signing_passphrase: str | None = None, signing_link_id: int = 0):
@@ -114,6 +121,10 @@ class Vehicle:
         self.first_rx: float | None = None
         self._sim_ms: int | None = None
         self.target_system = 0
+        self.reached: list[tuple[int, float, object]] = []      # (seq, simulated time, GLOBAL_POSITION_INT then)
+        self.plans: dict[int, list[Item]] = {}
+        self._reached_from = 0                                   # wait_waypoint counts from here (start_mission)
+        self._currents: list[int] = []                           # MISSION_CURRENT's seq as it changed, from there
         # A ground station's 1 Hz heartbeat: the vehicle's GCS failsafe (FS_GCS_*) watches for it. One-shot
         # command-line clients leave it off, so their exit does not look like a lost ground station.
         self.send_heartbeats = send_heartbeats
@@ -162,6 +173,10 @@ class Vehicle:
                 self.texts_received += 1
         elif kind == "NAMED_VALUE_FLOAT":
             self.latest["NAMED:" + m.name] = m
+        elif kind == "MISSION_ITEM_REACHED":
+            self.reached.append((int(m.seq), self.sim_time_s, self.latest.get("GLOBAL_POSITION_INT")))
+        elif kind == "MISSION_CURRENT" and (not self._currents or self._currents[-1] != m.seq):
+            self._currents.append(int(m.seq))
 
     def pump(self, duration_s: float = 0.0, until=None):
         """Read for up to ``duration_s`` of wall clock, storing every message (``latest``, ``counts``,
@@ -423,6 +438,125 @@ class Vehicle:
         else:
             self.conn.mav.manual_control_send(self.target_system, *v, 0)
 
+    # --- missions, fences, rally points (MAVLink's mission protocol: hexlink.gcs.plans) ---------------------------
+    def upload_mission(self, items_or_path: Sequence[Item] | str | Path, mission_type: int | str = MISSION,
+                       timeout_s: float = 30.0) -> int:
+        """Upload a plan of ``mission_type`` (MISSION 0, FENCE 1, RALLY 2, or "mission", "fence", "rally"): a list of
+        ``hexlink.gcs.plans.Item`` (a MISSION's item 0 is home) or a QGC WPL 110 or ``.plan`` file (that type's
+        part). The MISSION_ACK's MAV_MISSION_RESULT (0 ACCEPTED; ``plans.RESULT_NAMES``); ClientError if the
+        exchange stalls; ``plans.PlanError`` for a file or item that cannot be sent. Accepted, the items are kept in
+        ``plans`` (``wait_waypoint(within_m=...)`` measures against them)."""
+        t = plans._type(mission_type)
+        items = plans.load(items_or_path).of_type(t) if isinstance(items_or_path, str | Path) else list(items_or_path)
+        result = _transfer(plans.upload, self, items, t, timeout_s)
+        if result == 0:
+            self.plans[t] = list(items)
+            if t == MISSION:
+                self._mark_mission()
+        return result
+
+    def upload_fence(self, items_or_path: Sequence[Item] | str | Path, timeout_s: float = 30.0) -> int:
+        """``upload_mission`` of a FENCE plan (polygon and circle items, inclusion or exclusion, a return point)."""
+        return self.upload_mission(items_or_path, plans.FENCE, timeout_s)
+
+    def upload_rally(self, items_or_path: Sequence[Item] | str | Path, timeout_s: float = 30.0) -> int:
+        """``upload_mission`` of a RALLY plan (NAV_RALLY_POINT items)."""
+        return self.upload_mission(items_or_path, plans.RALLY, timeout_s)
+
+    def upload_plan(self, path_or_plan: str | Path | Plan, timeout_s: float = 30.0) -> dict[str, int]:
+        """Each non-empty part of a plan file (or ``Plan``): mission, fence, rally; their MAV_MISSION_RESULTs by
+        name."""
+        plan = path_or_plan if isinstance(path_or_plan, Plan) else plans.load(path_or_plan)
+        return {plans.TYPE_NAMES[t]: self.upload_mission(plan.of_type(t), t, timeout_s)
+                for t in plans.TYPE_NAMES if plan.of_type(t)}
+
+    def download_mission(self, mission_type: int | str = MISSION) -> list[Item]:
+        """The vehicle's plan of ``mission_type`` as items (kept in ``plans``); ClientError if it stalls."""
+        t = plans._type(mission_type)
+        items = _transfer(plans.download, self, t)
+        self.plans[t] = items
+        return items
+
+    def clear_mission(self, mission_type: int | str = MISSION) -> int:
+        """MISSION_CLEAR_ALL of ``mission_type``: the MAV_MISSION_RESULT."""
+        t = plans._type(mission_type)
+        result = _transfer(plans.clear, self, t)
+        if result == 0:
+            self.plans.pop(t, None)
+        return result
+
+    def start_mission(self, timeout_s: float = 5.0) -> int:
+        """MAV_CMD_MISSION_START: AUTO, flying the mission from its start (or resuming it, as ArduCopter's
+        MIS_RESTART says; armed first, in GUIDED say). Once accepted, waits for the heartbeat to show AUTO; the
+        MAV_RESULT. ``wait_waypoint`` counts the items reached from here."""
+        self._mark_mission()
+        result = self.command(mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0)
+        if result == 0:
+            auto = MODES["AUTO"]
+            self.wait(lambda v: v.heartbeat.custom_mode == auto, timeout_s, "mode AUTO in the heartbeat")
+        return result
+
+    def _mark_mission(self) -> None:
+        self._reached_from = len(self.reached)
+        self._currents = self._currents[-1:]
+
+    @property
+    def mission_seq(self) -> int | None:
+        """The item AUTO flies, as MISSION_CURRENT last said (None before any)."""
+        m = self.latest.get("MISSION_CURRENT")
+        return int(m.seq) if m is not None else None
+
+    @property
+    def home(self) -> Home | None:
+        """Home as HOME_POSITION last said (None before any)."""
+        h = self.latest.get("HOME_POSITION")
+        return None if h is None else Home(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1000.0)
+
+    def wait_home(self, timeout_s: float = 5.0) -> Home:
+        """Home (HOME_POSITION, asked for with MAV_CMD_GET_HOME_POSITION if none came yet), within ``timeout_s``
+        of wall clock."""
+        if self.home is None:
+            self.command(mavutil.mavlink.MAV_CMD_GET_HOME_POSITION)
+            self.wait(lambda v: v.home is not None, timeout_s, "HOME_POSITION")
+        return self.home
+
+    def wait_waypoint(self, seq: int, timeout: float = 60.0, within_m: float | None = None, times: int = 1,
+                      wall_timeout_s: float | None = None) -> float:
+        """Wait for mission item ``seq`` to be reached ``times`` times since the last ``start_mission`` (or mission
+        upload), within ``timeout`` simulated seconds; returns the simulated time of that reach. Reached is the
+        vehicle's MISSION_ITEM_REACHED; for ``times`` 1 also MISSION_CURRENT moving on from ``seq`` to a later item
+        (a lost MISSION_ITEM_REACHED). ``within_m``: the vehicle then (its GLOBAL_POSITION_INT) must be within that
+        distance of the item's position in ``plans`` (an item without latitude and longitude, a takeoff where the
+        vehicle is: its altitude only), else ClientError (also when where it was is not known)."""
+        if times < 1:
+            raise ValueError(f"wait_waypoint: times must be at least 1, got {times!r}")
+        item = None
+        if within_m is not None:
+            mission = self.plans.get(MISSION, [])
+            if not 0 <= seq < len(mission):
+                raise ClientError(f"wait_waypoint: within_m needs item {seq}'s position: upload or download the "
+                                  f"mission with this Vehicle first ({len(mission)} items known)")
+            item = mission[seq]
+
+        def done(v):
+            hits = [r for r in v.reached[v._reached_from:] if r[0] == seq]
+            if len(hits) >= times:
+                return hits[times - 1]
+            c = v._currents
+            if times == 1 and seq in c and any(later > seq for later in c[c.index(seq) + 1:]):
+                return (seq, v.sim_time_s, None)              # where it was then is not known
+            return None
+        _, t, pos = self.wait_sim_until(done, timeout, f"mission item {seq} reached"
+                                        + (f" {times} times" if times > 1 else ""), wall_timeout_s)
+        if item is not None:
+            off = _distance_m(item, pos)
+            if off is None or off > within_m:
+                raise ClientError(f"mission item {seq} reached at t = {t:.2f} s, "
+                                  + (f"{off:.2f} m from it, more than {within_m:g} m" if off is not None
+                                     else "where is not known (its MISSION_ITEM_REACHED was lost, MISSION_CURRENT "
+                                          "moved on, or no position had come)"))
+        return t
+
     # --- parameters ----------------------------------------------------------------------------------
     def param_get(self, name: str, timeout_s: float = 3.0) -> float:
         """The value of parameter ``name`` (PARAM_REQUEST_READ, up to three tries); ClientError if none comes."""
@@ -469,6 +603,27 @@ class Vehicle:
     def close(self) -> None:
         """Close the connection (the vehicle sees a TCP client leave; a UDP one just falls silent)."""
         self.conn.close()
+
+
+def _transfer(step, *args):
+    """A mission-protocol step; its stall as ClientError, like every other step of this client."""
+    try:
+        return step(*args)
+    except plans.TransferError as exc:
+        raise ClientError(str(exc)) from None
+
+
+def _distance_m(item: Item, pos) -> float | None:
+    """How far a GLOBAL_POSITION_INT is from an item's position [m] (its altitude only without latitude and
+    longitude); None without a position."""
+    if pos is None:
+        return None
+    up = pos.alt / 1000.0 if item.frame in plans.ABSOLUTE_FRAMES else pos.relative_alt / 1000.0
+    dz = up - item.z
+    if item.frame not in plans.GLOBAL_FRAMES or (item.x, item.y) == (0.0, 0.0):
+        return abs(dz)
+    north, east, _ = plans.local_of(Home(pos.lat / 1e7, pos.lon / 1e7, 0.0), item)
+    return math.sqrt(north * north + east * east + dz * dz)
 
 
 def _ack_for(v: Vehicle, command: int):

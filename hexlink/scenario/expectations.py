@@ -43,7 +43,8 @@ def judge(e: Expect, states: np.ndarray, flown, log_dir: Path) -> Check:
         return Check(e, False, f"step {e.after!r} never ran")
     t = states[:, 0]
     w = (t >= lo) & (t <= hi)
-    if e.what in ("altitude", "attitude", "position", "landed", "chattering") and not w.any():
+    if e.what in ("altitude", "attitude", "position", "landed", "chattering", "waypoint") and not w.any() \
+            and (e.what != "waypoint" or e.max is not None):
         return Check(e, False, f"no state in {lo:.1f}-{hi:.1f} s (the flight lasted {t[-1] if len(t) else 0:.1f} s)")
     if e.what == "altitude":
         z = states[w, 3]
@@ -67,7 +68,30 @@ def judge(e: Expect, states: np.ndarray, flown, log_dir: Path) -> Check:
     if e.what == "landed":
         last = states[w][-1]
         ok = last[3] < ON_GROUND_M and abs(last[6]) < 0.05
-        return Check(e, bool(ok), f"z {last[3]:.3f} m, vz {last[6]:.3f} m/s at {last[0]:.1f} s")
+        text = f"z {last[3]:.3f} m, vz {last[6]:.3f} m/s at {last[0]:.1f} s"
+        if e.near is None:
+            return Check(e, bool(ok), text)
+        places = [(0.0, 0.0)] if e.near == "home" else [p[:2] for p in flown.plans.get("rally", []) if p]
+        if not places:
+            return Check(e, False, text + "; no rally point was uploaded")
+        off = min(math.hypot(last[1] - n, -last[2] - east) for n, east in places)
+        return Check(e, bool(ok and off <= e.max), text + f", {off:.2f} m from {e.near}")
+    if e.what == "waypoint":
+        return _waypoint(e, states, flown, lo, hi)
+    if e.what == "breach":
+        hits = [(s, which) for s, which in flown.breaches if lo <= s <= hi and (e.fence is None or e.fence in which)]
+        if not e.triggered:
+            return Check(e, not hits, "no breach" if not hits else f"breach at {hits[0][0]:.1f} s")
+        if not hits:
+            return Check(e, False, "no breach seen")
+        t_breach = hits[0][0]
+        text = f"breach at {t_breach:.1f} s"
+        if e.mode is None:
+            return Check(e, True, text)
+        want = e.mode.upper()
+        when = _held_in_window(flown.modes, t_breach, hi, lambda m: m == want)
+        return Check(e, when is not None, text + (f", {want} at {when:.1f} s" if when is not None
+                                                  else f", never {want} by {hi:.1f} s"))
     if e.what == "disarmed":
         first_armed = next((i for i, (_, armed) in enumerate(flown.armed) if armed), None)
         when = None if first_armed is None else _event_in_window(flown.armed[first_armed + 1:], lo, hi,
@@ -88,6 +112,32 @@ def judge(e: Expect, states: np.ndarray, flown, log_dir: Path) -> Check:
             return Check(e, False, "no motor commands in the window (logs needed)")
         return Check(e, index <= e.max, f"{index:.0f} us/s")
     raise ValueError(f"unknown expectation {e.what!r}")
+
+
+def _waypoint(e: Expect, states: np.ndarray, flown, lo: float, hi: float) -> Check:
+    """Item ``seq`` reached in [lo, hi]: how many times, and how far the true position was from the item each
+    time (its altitude only when it has no position of its own)."""
+    times = [s for s, seq in flown.reached if seq == e.seq and lo <= s <= hi]
+    if not e.triggered:
+        return Check(e, not times, "never reached" if not times else f"reached at {times[0]:.1f} s")
+    text = f"reached {len(times)} time(s)" + (" at " + ", ".join(f"{s:.1f}" for s in times) + " s" if times else "")
+    ok = len(times) == e.count if e.count is not None else bool(times)
+    if e.max is not None and times:
+        plan = flown.plans.get("mission", [])
+        where = plan[e.seq] if e.seq < len(plan) else None
+        if where is None:
+            return Check(e, False, text + ", the item has no position to be near")
+        n, ea, u = where
+        worst = 0.0
+        for s in times:
+            row = states[min(np.searchsorted(states[:, 0], s), len(states) - 1)]
+            north, east, up = row[1], -row[2], row[3]           # the state log is NWU
+            # an item without latitude and longitude (a takeoff where the vehicle is): its altitude only
+            d = abs(up - u) if math.isnan(n) else math.sqrt((north - n) ** 2 + (east - ea) ** 2 + (up - u) ** 2)
+            worst = max(worst, d)
+        text += f", {worst:.2f} m off at worst"
+        ok = bool(ok and worst <= e.max)
+    return Check(e, ok, text)
 
 
 def _held_in_window(changes: list, lo: float, hi: float, match) -> float | None:

@@ -37,7 +37,8 @@ def as_dict(r: Result) -> dict:
             "sim_s": r.sim_s, "wall_s": r.wall_s, "start_wall_s": r.start_wall_s, "log_dir": r.log_dir,
             "checks": [{"expect": c.description, "passed": c.passed, "measured": c.measured} for c in r.checks],
             "steps": [{"t_s": t, "do": do, "outcome": out} for t, do, out in f.steps],
-            "modes": f.modes, "statustexts": f.texts, "command_retries": f.retries}
+            "modes": f.modes, "statustexts": f.texts, "command_retries": f.retries,
+            "reached": f.reached, "breaches": [(t, sorted(which)) for t, which in f.breaches]}
 
 
 def write_json(results: list[Result], path: str | Path) -> None:

@@ -20,17 +20,20 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+from hexlink.gcs import plans
 from hexlink.gcs.client import ClientError, Vehicle
 from hexlink.link.config import dump_toml
 from hexlink.link.endpoints import Instance
 from hexlink.scenario.expectations import Check, judge
-from hexlink.scenario.spec import Scenario, Step
+from hexlink.scenario.spec import FENCE_KINDS, Scenario, Step
 from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.processes import LaunchError
 
 START_WALL_S = 60.0                 # the most the pair and the ground station's first heartbeat may take
 COMMAND_ROUNDS = 5                  # a command the link lost (no ack after the client's retries) is sent again
 TELEMETRY = ("ATTITUDE", "GLOBAL_POSITION_INT")
+# FENCE_STATUS's breach_type (MAVLink FENCE_BREACH): which fences each may be
+BREACH_TYPES = {1: frozenset({"min_alt"}), 2: frozenset({"max_alt"}), 3: frozenset({"circle", "polygon"})}
 TELEMETRY_HZ = 50.0                 # of wall clock: at --speedup 0 (about 10x) a step lands within about 0.2 s
 
 
@@ -44,6 +47,10 @@ class Flown:
     armed: list[tuple[float, bool]] = field(default_factory=list)     # every change of the armed flag
     texts: list[tuple[float, str]] = field(default_factory=list)      # STATUSTEXTs
     retries: int = 0
+    reached: list[tuple[float, int]] = field(default_factory=list)    # MISSION_ITEM_REACHED: (t, seq)
+    breaches: list[tuple[float, frozenset[str]]] = field(default_factory=list)   # fence breaches: (t, which)
+    # the plans uploaded: kind -> each item's (north, east, up) from home, None without a position
+    plans: dict[str, list[tuple[float, float, float] | None]] = field(default_factory=dict)
 
 
 @dataclass
@@ -103,6 +110,7 @@ class _Station(Vehicle):
 
     def __init__(self, url: str, flown: Flown, timeout_s: float):
         self.flown = flown                      # before the base class reads the first heartbeat
+        self._breach_count = 0
         super().__init__(url, timeout_s=timeout_s)
 
     @property
@@ -123,6 +131,15 @@ class _Station(Vehicle):
                 self.flown.armed.append((self.sim_t, armed))
         elif kind == "STATUSTEXT":
             self.flown.texts.append((self.sim_t, m.text))
+            if "breach" in m.text.lower() and "clear" not in m.text.lower():
+                which = frozenset(k for k, words in FENCE_KINDS.items() if words.lower() in m.text.lower())
+                self.flown.breaches.append((self.sim_t, which))
+        elif kind == "MISSION_ITEM_REACHED":
+            self.flown.reached.append((self.sim_t, int(m.seq)))
+        elif kind == "FENCE_STATUS":
+            if m.breach_count > self._breach_count:         # a breach whose STATUSTEXT the link lost is seen here
+                self.flown.breaches.append((self.sim_t, BREACH_TYPES.get(m.breach_type, frozenset())))
+            self._breach_count = m.breach_count
 
 
 def _connect(instance: int, flown: Flown, out: list) -> None:
@@ -136,7 +153,19 @@ def _connect(instance: int, flown: Flown, out: list) -> None:
         out.append(exc)
 
 
-def _send(v: _Station, step: Step) -> str:
+def _upload(v: _Station, sc: Scenario, kind: str) -> int:
+    """The scenario's [mission], [fence] or [rally] uploaded from the vehicle's home; their positions recorded."""
+    home = v.wait_home()
+    items = sc.plan_items(kind, home)
+    result = v.upload_mission(items, kind)
+    if result == 0:
+        v.flown.plans[kind] = [plans.local_of(home, it) or
+                               ((math.nan, math.nan, it.z) if it.frame in plans.GLOBAL_FRAMES else None)
+                               for it in items]
+    return result
+
+
+def _send(v: _Station, step: Step, sc: Scenario) -> str:
     """One timeline step; returns how it went (a refusal is an outcome, not an error: expectations judge it)."""
     a, args = step.action, step.args
     if a == "gcs":
@@ -157,6 +186,11 @@ def _send(v: _Station, step: Step) -> str:
                 rc = v.takeoff(float(args[0]))
             elif a in ("land", "rtl"):
                 rc = v.set_mode(a.upper())
+            elif a == "upload":
+                rc = _upload(v, sc, args[0].lower())
+                return "accepted" if rc == 0 else f"refused (MISSION_ACK {plans.RESULT_NAMES.get(rc, rc)})"
+            elif a == "start":
+                rc = v.start_mission()
             else:                                   # param
                 got = v.param_set(args[0].upper(), float(args[1]))
                 return f"set to {got:g}"
@@ -230,7 +264,7 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
                     break
                 error = f"the flight ended at {sc.duration_s:g} s before {step.do!r} (due at {at:.1f} s)"
                 break
-            outcome = _send(v, step)
+            outcome = _send(v, step, sc)
             flown.steps.append((v.sim_t, step.do, outcome))
             if step.id:
                 flown.step_times[step.id] = v.sim_t

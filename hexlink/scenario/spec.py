@@ -26,11 +26,16 @@ a step it does not have, options `hexlink sitl` refuses: each is a ``ScenarioErr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hexlink.gcs import plans
+from hexlink.gcs.client import MODES as MODE_NAMES
+from hexlink.gcs.plans import Item, M, PlanError
+from hexlink.link.airframe import Home
 from hexlink.link.config import ConfigError, from_dict
 from hexlink.sitl.options import PairOptions
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
@@ -46,7 +51,23 @@ ACTIONS: dict[str, tuple[int, str]] = {
     "rtl": (0, ""),
     "param": (2, "a parameter name and its value"),
     "gcs": (1, "off (the ground station falls silent: no heartbeats) or on"),
+    "upload": (1, "mission, fence or rally: the scenario's table of that name, by the mission protocol"),
+    "start": (1, "mission: MAV_CMD_MISSION_START (AUTO, from the mission's start)"),
 }
+PLAN_KINDS = ("mission", "fence", "rally")
+# [mission] items: word -> (fewest and most arguments, what they are); items[k] is mission item k + 1 (0 is home)
+MISSION_ITEMS: dict[str, tuple[int, int, str]] = {
+    "takeoff": (1, 1, "the altitude above home [m]"),
+    "waypoint": (3, 4, "north, east, up from home [m], then optionally a hold there [s]"),
+    "loiter": (4, 4, "north, east, up from home [m] and the seconds to hold there"),
+    "land": (0, 2, "optionally where: north, east from home [m] (none: where it is)"),
+    "rtl": (0, 0, ""),
+    "jump": (2, 2, "the item number to jump to and how many times to repeat the jump (-1: for ever)"),
+    "delay": (1, 1, "seconds to wait before the next item"),
+    "speed": (1, 1, "the horizontal speed from here on [m/s]"),
+}
+FENCE_KINDS = {"max_alt": "Max Alt", "min_alt": "Min Alt", "circle": "Circle", "polygon": "Polygon"}
+NEAR = ("home", "rally")
 EXPECTATIONS = {
     "altitude": "the true altitude stays within [min, max] over the window",
     "position": "the true position stays within max metres of target (north, east, up) over the window",
@@ -56,7 +77,12 @@ EXPECTATIONS = {
     "mode": "the vehicle reports mode `mode` within the window (triggered = false: never)",
     "failsafe": "the vehicle announces a failsafe (STATUSTEXT) within the window (triggered = false: never)",
     "chattering": "the chattering index of the motor commands (mean total variation, us/s) is at most max",
-    "landed": "the vehicle is on the ground (altitude below 5 cm, not moving) at the end of the window",
+    "landed": "the vehicle is on the ground (altitude below 5 cm, not moving) at the end of the window (near = home "
+              "or rally, max: within max metres of home or of the nearest rally point)",
+    "waypoint": "mission item seq is reached in the window (count: exactly that many times; max: the true position "
+                "within max metres of the item when the ground station hears it; triggered = false: never)",
+    "breach": "the vehicle reports a fence breach in the window (fence: max_alt, min_alt, circle or polygon; mode: "
+              "then that mode, e.g. RTL or LAND, in the window; triggered = false: no breach)",
 }
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
 # sitl options a scenario may not set: the runner owns them
@@ -95,6 +121,10 @@ class Expect:
     mode: str | None = None
     axis: str | None = None             # attitude: roll, pitch or yaw
     triggered: bool = True
+    seq: int | None = None              # waypoint: the mission item
+    count: int | None = None            # waypoint: reached exactly this many times
+    near: str | None = None             # landed: home or rally
+    fence: str | None = None            # breach: which fence (FENCE_KINDS)
 
     def describe(self) -> str:
         window = f"{self.from_s:g}-{self.to_s:g} s" + (f" after {self.after}" if self.after else "")
@@ -104,8 +134,50 @@ class Expect:
                   "touchdown": f"<= {self.max} m/s", "chattering": f"<= {self.max} us/s",
                   "mode": f"{'' if self.triggered else 'never '}{self.mode}",
                   "failsafe": "a failsafe" if self.triggered else "no failsafe",
-                  "disarmed": "disarmed" if self.triggered else "never disarmed", "landed": "on the ground"}
+                  "disarmed": "disarmed" if self.triggered else "never disarmed",
+                  "landed": "on the ground" + (f" within {self.max} m of {self.near}" if self.near else ""),
+                  "waypoint": (f"item {self.seq} " + ("reached" if self.triggered else "never reached")
+                               + (f" {self.count} times" if self.count is not None else "")
+                               + (f" within {self.max} m" if self.max is not None else "")),
+                  "breach": ((f"{self.fence} fence breach" if self.fence else "a fence breach")
+                             + (f" then {self.mode}" if self.mode else "") if self.triggered else
+                             (f"no {self.fence} fence breach" if self.fence else "no fence breach"))}
         return f"{self.what} {bounds[self.what]} ({window})"
+
+
+@dataclass(frozen=True)
+class MissionTable:
+    """[mission]: ``items`` (strings, MISSION_ITEMS; home is added as item 0) or ``file`` (QGC WPL 110 or .plan)."""
+    items: tuple[str, ...] = ()
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class Polygon:
+    points: tuple[tuple[float, float], ...]          # (north, east) from home [m]
+    inclusion: bool = True
+
+
+@dataclass(frozen=True)
+class Circle:
+    center: tuple[float, float]                      # (north, east) from home [m]
+    radius_m: float
+    inclusion: bool = True
+
+
+@dataclass(frozen=True)
+class FenceTable:
+    """[fence]: ``polygons`` and ``circles`` (north, east from home), or ``file``. FENCE_* params are timeline steps."""
+    polygons: tuple[Polygon, ...] = ()
+    circles: tuple[Circle, ...] = ()
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class RallyTable:
+    """[rally]: ``points`` (north, east, up from home [m]) or ``file``."""
+    points: tuple[tuple[float, float, float], ...] = ()
+    file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +191,9 @@ class Scenario:
     expect: tuple[Expect, ...] = ()
     known_failures: dict = field(default_factory=dict)   # controller -> why it fails this scenario
     path: str | None = None
+    mission: MissionTable | None = None
+    fence: FenceTable | None = None
+    rally: RallyTable | None = None
 
     @property
     def known_failure(self) -> str | None:
@@ -142,9 +217,71 @@ class Scenario:
     def with_sitl(self, **changes: object) -> Scenario:
         """The same scenario with some `[sitl]` options changed (e.g. ``controller="pid"``), renamed to say so."""
         suffix = ",".join(f"{k}={v}" for k, v in changes.items())
-        return Scenario(name=f"{self.name}[{suffix}]", duration_s=self.duration_s, description=self.description,
-                        sitl={**self.sitl, **changes}, disturbances=self.disturbances, timeline=self.timeline,
-                        expect=self.expect, known_failures=self.known_failures, path=self.path)
+        return dataclasses.replace(self, name=f"{self.name}[{suffix}]", sitl={**self.sitl, **changes})
+
+    def plan_table(self, kind: str) -> MissionTable | FenceTable | RallyTable | None:
+        return {"mission": self.mission, "fence": self.fence, "rally": self.rally}[kind]
+
+    def plan_items(self, kind: str, home: Home) -> list[Item]:
+        """The items of the [mission], [fence] or [rally] table, positions from ``home`` (the vehicle's, when it
+        is uploaded); ``ScenarioError`` if they cannot be made."""
+        table = self.plan_table(kind)
+        if table is None:
+            raise ScenarioError(f"{self.where}: there is no [{kind}] table")
+        try:
+            if table.file is not None:
+                items = plans.load(self._file(table.file)).of_type(plans.TYPES_BY_NAME[kind])
+                if not items:
+                    raise ScenarioError(f"{self.where}: [{kind}] file = {table.file!r} has no {kind} items")
+                return items
+            return plans.check_items(_table_items(kind, table, home), f"{self.where}: [{kind}]")
+        except PlanError as exc:
+            raise ScenarioError(f"{self.where}: [{kind}]: {exc}") from None
+
+    def _file(self, name: str) -> Path:
+        p = Path(name)
+        return p if p.is_absolute() or self.path is None else Path(self.path).parent / p
+
+
+def _table_items(kind: str, table, home: Home) -> list[Item]:
+    """An inline [mission], [fence] or [rally] table as items (global frames, from ``home``)."""
+    if kind == "rally":
+        return [Item(M.MAV_CMD_NAV_RALLY_POINT, x=lat, y=lon, z=up)
+                for (lat, lon), up in ((plans.at_local(home, n, e), up) for n, e, up in table.points)]
+    if kind == "fence":
+        items = []
+        for poly in table.polygons:
+            cmd = (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if poly.inclusion
+                   else M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+            size = (float(len(poly.points)), 0.0, 0.0, 0.0)
+            items += [Item(cmd, M.MAV_FRAME_GLOBAL, size, *plans.at_local(home, n, e)) for n, e in poly.points]
+        for c in table.circles:
+            cmd = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if c.inclusion else M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+            items.append(Item(cmd, M.MAV_FRAME_GLOBAL, (c.radius_m, 0.0, 0.0, 0.0), *plans.at_local(home, *c.center)))
+        return items
+    items = [Item(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL, x=home.latitude_deg, y=home.longitude_deg,
+                  z=home.altitude_amsl_m)]
+    for text in table.items:
+        word, *a = text.split()
+        v = [float(x) for x in a]
+        if word == "takeoff":
+            items.append(Item(M.MAV_CMD_NAV_TAKEOFF, z=v[0]))
+        elif word in ("waypoint", "loiter"):
+            cmd = M.MAV_CMD_NAV_WAYPOINT if word == "waypoint" else M.MAV_CMD_NAV_LOITER_TIME
+            lat, lon = plans.at_local(home, v[0], v[1])
+            items.append(Item(cmd, params=(v[3] if len(v) > 3 else 0.0, 0.0, 0.0, 0.0), x=lat, y=lon, z=v[2]))
+        elif word == "land":
+            lat, lon = plans.at_local(home, v[0], v[1]) if v else (0.0, 0.0)
+            items.append(Item(M.MAV_CMD_NAV_LAND, x=lat, y=lon))
+        elif word == "rtl":
+            items.append(Item(M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_FRAME_MISSION))
+        elif word == "jump":
+            items.append(Item(M.MAV_CMD_DO_JUMP, M.MAV_FRAME_MISSION, (v[0], v[1], 0.0, 0.0)))
+        elif word == "delay":
+            items.append(Item(M.MAV_CMD_CONDITION_DELAY, M.MAV_FRAME_MISSION, (v[0], 0.0, 0.0, 0.0)))
+        else:                                                       # speed
+            items.append(Item(M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_FRAME_MISSION, (1.0, v[0], -1.0, 0.0)))
+    return items
 
 
 def parse(data: dict, where: str = "scenario") -> Scenario:
@@ -156,9 +293,7 @@ def parse(data: dict, where: str = "scenario") -> Scenario:
         sc = from_dict(Scenario, {**data, "timeline": (), "expect": ()}, where)
     except ConfigError as exc:
         raise ScenarioError(str(exc)) from exc
-    sc = Scenario(name=sc.name, duration_s=sc.duration_s, description=sc.description, sitl=sc.sitl,
-                  disturbances=sc.disturbances, timeline=timeline, expect=expect, known_failures=sc.known_failures,
-                  path=where)
+    sc = dataclasses.replace(sc, timeline=timeline, expect=expect, path=where)
     _check(sc)
     return sc
 
@@ -200,6 +335,7 @@ def _check(sc: Scenario) -> None:
     if not isinstance(sc.known_failures, dict) or not all(isinstance(v, str) and v.strip()
                                                           for v in sc.known_failures.values()):
         raise ScenarioError(f"{w}: [known_failures] maps a controller to why it fails, e.g. pid = \"...\"")
+    lengths = _check_plans(sc)
     ids: set[str] = set()
     for i, step in enumerate(sc.timeline):
         where = f"{w}: timeline[{i}] ({step.do!r})"
@@ -219,6 +355,14 @@ def _check(sc: Scenario) -> None:
                     raise ScenarioError(f"{where}: {a!r} is not a finite number") from None
         if step.action == "gcs" and step.args[0].lower() not in ("on", "off"):
             raise ScenarioError(f"{where}: gcs takes on or off")
+        if step.action == "upload":
+            kind = step.args[0].lower()
+            if kind not in PLAN_KINDS:
+                raise ScenarioError(f"{where}: upload takes mission, fence or rally")
+            if sc.plan_table(kind) is None:
+                raise ScenarioError(f"{where}: there is no [{kind}] table to upload")
+        if step.action == "start" and step.args[0].lower() != "mission":
+            raise ScenarioError(f"{where}: start takes mission")
         if not (math.isfinite(step.at_s) and step.at_s >= 0.0):
             raise ScenarioError(f"{where}: at_s must be a non-negative number of simulated seconds")
         if step.after is not None and step.after not in ids:
@@ -238,7 +382,99 @@ def _check(sc: Scenario) -> None:
         if e.what == "attitude" and e.axis not in ATTITUDE_AXES:
             raise ScenarioError(f"{where}: attitude needs axis = roll, pitch or yaw")
         need = {"altitude": ("min", "max"), "attitude": ("min", "max"), "position": ("max", "target"),
-                "touchdown": ("max",), "chattering": ("max",), "mode": ("mode",)}.get(e.what, ())
+                "touchdown": ("max",), "chattering": ("max",), "mode": ("mode",), "waypoint": ("seq",),
+                "landed": ("max",) if e.near is not None else ()}.get(e.what, ())
         missing = [k for k in need if getattr(e, k) is None]
         if missing:
             raise ScenarioError(f"{where}: {e.what} needs {', '.join(missing)}")
+        _check_plan_expect(sc, e, where, lengths)
+
+
+def _check_plan_expect(sc: Scenario, e: Expect, where: str, lengths: dict[str, int]) -> None:
+    if e.what == "waypoint":
+        if "mission" not in lengths:
+            raise ScenarioError(f"{where}: waypoint needs a [mission] table")
+        if not 0 < e.seq < lengths["mission"]:
+            raise ScenarioError(f"{where}: seq = {e.seq}: the mission's items are 1..{lengths['mission'] - 1} "
+                                f"(0 is home)")
+        if e.count is not None and e.count < 1:
+            raise ScenarioError(f"{where}: count must be at least 1 (triggered = false: never reached)")
+    if e.near is not None:
+        if e.what != "landed" or e.near not in NEAR:
+            raise ScenarioError(f"{where}: near = home or rally, with landed")
+        if e.near == "rally" and "rally" not in lengths:
+            raise ScenarioError(f"{where}: near = \"rally\" needs a [rally] table")
+    if e.fence is not None and (e.what != "breach" or e.fence not in FENCE_KINDS):
+        raise ScenarioError(f"{where}: fence = {', '.join(FENCE_KINDS)}, with breach")
+    if e.what == "breach" and e.mode is not None and e.mode.upper() not in MODE_NAMES:
+        raise ScenarioError(f"{where}: mode {e.mode!r} unknown; known: {', '.join(MODE_NAMES)}")
+    for key in ("seq", "count"):
+        if getattr(e, key) is not None and e.what != "waypoint":
+            raise ScenarioError(f"{where}: {key} goes with waypoint")
+
+
+def _check_plans(sc: Scenario) -> dict[str, int]:
+    """The [mission], [fence] and [rally] tables made into items (at the default home: the positions are checked,
+    the vehicle's home is used in flight), each uploaded by a step; their lengths by kind."""
+    lengths = {}
+    uploads = {s.args[0].lower() for s in sc.timeline if s.action == "upload" and s.args}
+    for kind in PLAN_KINDS:
+        table = sc.plan_table(kind)
+        if table is None:
+            continue
+        where = f"{sc.where}: [{kind}]"
+        inline = {"mission": ("items",), "fence": ("polygons", "circles"), "rally": ("points",)}[kind]
+        has_inline = any(getattr(table, k) for k in inline)
+        if (table.file is None) == (not has_inline):
+            raise ScenarioError(f"{where}: give either file or {' / '.join(inline)}, not " +
+                                ("both" if has_inline else "neither"))
+        if kind == "mission":
+            _check_mission_items(table, where)
+        if kind == "fence":
+            for i, poly in enumerate(table.polygons):
+                if len(poly.points) < 3:
+                    raise ScenarioError(f"{where}: polygons[{i}] needs at least 3 points")
+            for i, c in enumerate(table.circles):
+                if not c.radius_m > 0:
+                    raise ScenarioError(f"{where}: circles[{i}]: radius_m must be above 0")
+        for name, value in _numbers(table):
+            if not math.isfinite(value):
+                raise ScenarioError(f"{where}: {name} {value} is not a finite number")
+        lengths[kind] = len(sc.plan_items(kind, Home()))
+        if kind not in uploads:
+            raise ScenarioError(f"{where}: never uploaded: add a step do = \"upload {kind}\"")
+    return lengths
+
+
+def _numbers(table) -> list[tuple[str, float]]:
+    out = []
+    for p in getattr(table, "polygons", ()):
+        out += [("polygon point", v) for pt in p.points for v in pt]
+    for c in getattr(table, "circles", ()):
+        out += [("circle", v) for v in (*c.center, c.radius_m)]
+    out += [("rally point", v) for pt in getattr(table, "points", ()) for v in pt]
+    return out
+
+
+def _check_mission_items(table: MissionTable, where: str) -> None:
+    for k, text in enumerate(table.items, start=1):
+        w = f"{where}: items[{k - 1}] ({text!r}, item {k})"
+        words = text.split()
+        if not words or words[0] not in MISSION_ITEMS:
+            raise ScenarioError(f"{w}: unknown mission item; known: {', '.join(MISSION_ITEMS)}")
+        lo, hi, what = MISSION_ITEMS[words[0]]
+        if not lo <= len(words) - 1 <= hi:
+            n = f"{lo}" if lo == hi else f"{lo} to {hi}"
+            raise ScenarioError(f"{w}: {words[0]} takes {n} argument(s){': ' + what if what else ''}")
+        for a in words[1:]:
+            try:
+                if not math.isfinite(float(a)):
+                    raise ValueError
+            except ValueError:
+                raise ScenarioError(f"{w}: {a!r} is not a finite number") from None
+        if words[0] == "jump":
+            to, repeat = float(words[1]), float(words[2])
+            if to != int(to) or not 1 <= to <= len(table.items) or to == k:
+                raise ScenarioError(f"{w}: jump to item {words[1]}: items are 1..{len(table.items)}, not itself")
+            if repeat != int(repeat) or repeat < -1:
+                raise ScenarioError(f"{w}: the repeat count must be a whole number, -1 for ever")

@@ -7,6 +7,12 @@ fixture starts real SITL pairs on free instances and connects a ground station t
         v.set_mode("GUIDED"); v.arm(); v.takeoff(5)
         v.wait_altitude(5, within=0.2, timeout=20)        # 20 simulated seconds, at any --speedup
 
+    def test_mission(sitl):
+        v = sitl().vehicle
+        assert v.upload_mission("square.plan") == 0        # the mission protocol (hexlink.gcs.plans)
+        v.set_mode("GUIDED"); v.arm(); v.start_mission()
+        v.wait_waypoint(2, timeout=30, within_m=3)         # MISSION_ITEM_REACHED, simulated seconds
+
 Every pair a test starts is stopped when its body ends, passed or failed (before the report is made, so a
 failure's report carries each flight's summary), and again at teardown if it was not. Importing this module
 costs nothing but pytest: the launcher and the client are imported when a test asks for the fixture.
@@ -52,7 +58,8 @@ def _instance_start(config: pytest.Config) -> int:
 
 class SitlRun:
     """One pair started by the ``sitl`` fixture: ``vehicle`` (a connected ``hexlink.gcs.client.Vehicle`` whose
-    ``wait_*`` methods count simulated seconds), ``pair`` (``hexlink.sitl.pair.Pair``), ``options``, ``instance``,
+    ``wait_*`` methods count simulated seconds, with its mission methods: ``upload_mission``, ``start_mission``,
+    ``wait_waypoint``, ...), ``pair`` (``hexlink.sitl.pair.Pair``), ``options``, ``instance``,
     ``log_dir``; after ``stop()`` (or the test) ``flight`` (``Pair.flight()``), ``summary`` and ``link_stats``."""
 
     def __init__(self, pair: Pair):

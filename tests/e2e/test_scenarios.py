@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 
 from hexlink.bench.scenarios import measure, table
+from hexlink.gcs import plans
+from hexlink.link.airframe import Home
 from hexlink.scenario.command import expand
 from hexlink.scenario.spec import library, library_dir
 
@@ -92,3 +94,28 @@ def test_the_scenario_bench_reports_the_pair_next_to_its_floor_and_the_harness_a
     text = table(m)
     for s in ("pair/floor", "start-up s", "harness overhead", "paced on the wall clock by design, left out: gcs-loss"):
         assert s in text, text
+
+
+def test_a_scenario_flies_a_mission_from_a_wpl_file_next_to_it(tmp_path):
+    """[mission] file = ...: a QGC WPL 110 file found next to the scenario, uploaded and flown; its waypoints judged
+    against the file's positions."""
+    home = Home()
+    wp = [plans.at_local(home, north, east) for north, east in ((8.0, 0.0), (8.0, 5.0))]
+    (tmp_path / "square.waypoints").write_text(
+        "QGC WPL 110\n"
+        f"0\t1\t0\t16\t0\t0\t0\t0\t{home.latitude_deg}\t{home.longitude_deg}\t{home.altitude_amsl_m}\t1\n"
+        "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t4\t1\n"
+        + "".join(f"{2 + i}\t0\t3\t16\t0\t0\t0\t0\t{lat:.8f}\t{lon:.8f}\t4\t1\n" for i, (lat, lon) in enumerate(wp))
+        + "4\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1\n")
+    (tmp_path / "from-file.toml").write_text(
+        'name = "from-file"\nduration_s = 25\n[sitl]\nspeedup = 0\n[mission]\nfile = "square.waypoints"\n'
+        '[[timeline]]\nat_s = 0.2\ndo = "upload mission"\n[[timeline]]\nat_s = 0.5\ndo = "mode GUIDED"\n'
+        '[[timeline]]\ndo = "arm"\n[[timeline]]\nid = "start"\ndo = "start mission"\n'
+        '[[expect]]\nwhat = "waypoint"\nseq = 2\nmax = 3\ncount = 1\nafter = "start"\nto_s = 10\n'
+        '[[expect]]\nwhat = "waypoint"\nseq = 3\nmax = 3\nafter = "start"\nto_s = 14\n'
+        '[[expect]]\nwhat = "position"\nafter = "start"\nfrom_s = 22\ntarget = [8, 5, 0]\nmax = 2\n')
+    r = scenario_run(str(tmp_path / "from-file.toml"), "--instance-start", "240", "--json", str(tmp_path / "r.json"))
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    out = json.loads((tmp_path / "r.json").read_text())["scenarios"][0]
+    assert out["verdict"] == "PASS", json.dumps(out, indent=1)[-4000:]
+    assert [seq for _, seq in out["reached"]][:3] == [1, 2, 3]
