@@ -11,34 +11,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 from firmware_model.control.gains import ControllerPreset, PidAxis, PidGains, SmcAxis, SmcGains
 from firmware_model.control.loader import is_plugin_spec
+from firmware_model.estimator.params import ESTIMATOR_PARAMS
 from firmware_model.options import FcOptions
+from firmware_model.param_def import ParamDef
 from firmware_model.settings import FlightSettings, load_flight_settings
 from hexlink.link.logs import write_atomically
 
 AXIS_CODES = (("z", "Z"), ("roll", "RLL"), ("pitch", "PIT"), ("yaw", "YAW"))
 CONTROLLERS = ("smc", "pid")
-
-
-@dataclass(frozen=True)
-class ParamDef:
-    name: str
-    default: float
-    lo: float
-    hi: float
-    units: str
-    description: str
-    integer: bool = False
-    read_only: bool = False
-    target: tuple[str, ...] = ()          # where it lands: ("smc", axis, field), ("flight", field, scale), ...
-
-    def __post_init__(self) -> None:
-        if len(self.name) > 16:
-            raise ValueError(f"parameter name {self.name!r} is longer than MAVLink's 16 characters")
 
 
 # flight settings: (param name, field, scale from the field's SI unit to the parameter's, units, lo, hi, text)
@@ -178,6 +163,7 @@ def parameter_table(smc: SmcGains, pid: PidGains, settings: FlightSettings, cont
                              target=("flight", field_name, str(scale))))
     defs += BATTERY_PARAMS
     defs += PLAN_PARAMS
+    defs += ESTIMATOR_PARAMS
     return defs
 
 
