@@ -44,6 +44,9 @@ from firmware_model.control.controllers import Controller, PidController, Slidin
 from firmware_model.control.gains import AXES, PidGains, SmcGains
 from firmware_model.control.plugin import AttitudeController, Setpoint
 from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
+from firmware_model.estimator.estimator import Estimator
+from firmware_model.estimator.failsafe import CHECK_PERIOD_S as EKF_CHECK_S
+from firmware_model.estimator.failsafe import EkfCheck, failsafe_mode
 from firmware_model.geofence import ALT_MAX, GIVE_UP_M, Geofence, fence_names
 from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, FenceState, Landed, Mode, Result, Status
 from firmware_model.mission.items import FENCE, MISSION, NAV_WAYPOINT, RALLY, PlanItem
@@ -159,6 +162,11 @@ class Autopilot:
         self.modes: dict[Mode, FlightMode] = {Mode(m.number): m(self) for m in REGISTRY}
         self.auto = self.modes[Mode.AUTO]
         params.listeners.append(self._on_param)
+        # --sensors raw: the frames are the estimator's, and its health gates arming and may fail safe
+        self.estimator: Estimator | None = None
+        self.ekf_check = EkfCheck()
+        self.ekf_failsafe = False
+        self._ekf_next_s = 0.0
 
     @property
     def flight_mode(self) -> FlightMode:
@@ -258,6 +266,10 @@ class Autopilot:
             return "PreArm: no sensor frames from the simulator"
         if self.params.get("ARMING_CHECK") == 0:
             return None
+        if self.estimator is not None:
+            why = self.estimator.prearm_failure(need_position=self.flight_mode.holds_xy)
+            if why:
+                return why
         battery = self.battery.prearm_failure()
         if battery:
             return battery
@@ -409,6 +421,32 @@ class Autopilot:
         self.notify(severity, text)
         self.hardware_failsafe = text if severity <= 2 else ""
         self._changed = True
+
+    def use_estimator(self, estimator: Estimator) -> None:
+        """Fly on ``estimator``'s state (the raw-sensor link): its pre-arm checks and ArduCopter's EKF failsafe."""
+        self.estimator = estimator
+        self.ekf_check = EkfCheck()
+        self.ekf_failsafe = False
+        self._ekf_next_s = 0.0
+
+    def _ekf_tick(self) -> None:
+        """ArduCopter's EKF check, 10 times a simulated second (``firmware_model.estimator.failsafe``): the failsafe
+        says "EKF variance" and takes FS_EKF_ACTION's mode (a mode without a position carries on unless it is 3)."""
+        if self.t < self._ekf_next_s:
+            return
+        self._ekf_next_s = self.t + EKF_CHECK_S
+        on = self.ekf_check.update(self.t, self.estimator.health(), self.armed, self.params.get("FS_EKF_THRESH"))
+        if on == self.ekf_failsafe:
+            return
+        self.ekf_failsafe = on
+        self._changed = True
+        if not on:
+            self.notify(2, "EKF failsafe cleared")
+            return
+        self.notify(2, "EKF variance")
+        target = failsafe_mode(int(self.params.get("FS_EKF_ACTION")), self.flight_mode.holds_xy)
+        if target is not None and self.mode != Mode[target]:
+            self.set_mode(Mode[target])
 
     def simulator_reset(self) -> None:
         self.disarm(force=True, why="Simulator reset: disarmed")
@@ -565,6 +603,8 @@ class Autopilot:
         if self.sensor_failsafe:
             self.sensor_failsafe = False
             self.notify(5, "Sensor frames back")
+        if self.estimator is not None:
+            self._ekf_tick()
         if self.fence.active:                 # no fence enabled: nothing
             self._fence_tick(frame)
         if not self.armed:
@@ -922,7 +962,8 @@ class Autopilot:
     # --- what the GCS shows --------------------------------------------------------------------------
     def status(self) -> Status:
         prearm_ok = self.frame is not None and self.prearm_failure() is None
-        failsafe = ("sensors" if self.sensor_failsafe else "gcs" if self.gcs_failsafe and self.armed
+        failsafe = ("sensors" if self.sensor_failsafe else "ekf" if self.ekf_failsafe and self.armed
+                    else "gcs" if self.gcs_failsafe and self.armed
                     else "radio" if self.rc_failsafe and self.armed else "motors" if self.hardware_failsafe
                     else "battery" if self.battery.level and self.armed else "")
         age = self.rc_age_s()
@@ -933,7 +974,9 @@ class Autopilot:
                       self.sticks.pwm if self.sticks is not None else (), self.battery.state(self.t),
                       mission_seq=self.mission.current_seq,
                       fence=FenceState(bool(fence.breaches), fence.count, fence.breach_type, fence.breach_time_s)
-                      if fence.enabled else None, home=self.home_offset)
+                      if fence.enabled else None, home=self.home_offset,
+                      ekf=self.estimator.health().report() if self.estimator is not None else None,
+                      gps=self.estimator.gps_reading if self.estimator is not None else None)
 
     def notify(self, severity: int, text: str) -> None:
         self._messages.append((severity, text))

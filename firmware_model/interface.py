@@ -11,6 +11,7 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import NamedTuple, Protocol
 
+from firmware_model.estimator.readings import GpsReading
 from firmware_model.mission.items import PlanItem
 from firmware_model.modes import Mode
 from hexlink.link.state import BatteryReport, SensorFrame
@@ -69,6 +70,8 @@ class Status(NamedTuple):
     mission_seq: int = 0                # the mission item AUTO flies or will fly first (MISSION_CURRENT.seq)
     fence: FenceState | None = None     # None: no fence enabled
     home: tuple[float, float, float] = (0.0, 0.0, 0.0)   # home, NWU metres from the origin (DO_SET_HOME moves it)
+    ekf: tuple[int, float, float, float, float, float] | None = None   # --sensors raw: EKF_STATUS_REPORT's fields
+    gps: GpsReading | None = None       # --sensors raw: the last GPS solution (GPS_RAW_INT)
 
 
 class FlightSoftware(Protocol):

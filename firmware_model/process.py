@@ -24,6 +24,8 @@ from firmware_model.battery import BatteryMonitor
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import make_controller
 from firmware_model.control.gains import load_preset
+from firmware_model.estimator.config import config_from_params
+from firmware_model.estimator.estimator import Estimator
 from firmware_model.flight import ControllerChoice, FlightCore, ScriptedFlight
 from firmware_model.gcs.links import LinkSpec, parse_gcs_url
 from firmware_model.gcs.server import GcsServer
@@ -31,6 +33,7 @@ from firmware_model.gcs.signing import SigningKey
 from firmware_model.interface import FlightSoftware
 from firmware_model.options import FcOptions
 from firmware_model.params import ParamError, controller_kind, gains_from, start_parameters
+from firmware_model.raw_frames import RawFrameAssembler
 from firmware_model.reference import ReferenceError, parse_reference
 from hexlink.link.clock import DeadlineLoop, StopFlag, Stopped, freeze_startup_objects, loop_profile
 from hexlink.link.config import ConfigError, apply_overrides
@@ -125,7 +128,7 @@ class FcProcess:
         except LinkError:
             self.link.close()
             raise
-        self.assembler = FrameAssembler()
+        self.assembler = self._new_assembler()
         self.rx_stats = LinkStats("sim->fc")
         self.hardware_text = ""
         self.frame_latency = Histogram()
@@ -166,7 +169,8 @@ class FcProcess:
 
     def _rejected(self) -> int:
         c = self.counts
-        return c["rejected_frames"] + c["foreign_datagrams"] + self.codec.rejected + self.assembler.ignored
+        return (c["rejected_frames"] + c["foreign_datagrams"] + self.codec.rejected + self.assembler.ignored
+                + getattr(self.assembler, "rejected", 0))
 
     def _frames(self, data: bytes, sender: tuple[str, int], now: float) -> list:
         """The valid sensor frames in one datagram; anything else, and anyone but the peer, counted and dropped."""
@@ -217,11 +221,23 @@ class FcProcess:
                     self.flight.battery_report(good[-1].t_us, report)
         return good
 
+    def _new_assembler(self) -> FrameAssembler | RawFrameAssembler:
+        """The sensor frames' source: the state link's frames, or (``--sensors raw``) the estimator's, which the
+        autopilot then asks for its health."""
+        if self.args.sensors != "raw":
+            return FrameAssembler()
+        estimator = Estimator(config_from_params(self.params.get), origin=self.model.home)
+        if isinstance(self.flight, Autopilot):
+            self.flight.use_estimator(estimator)
+        return RawFrameAssembler(self.model.home, estimator)
+
     def _simulator_reset(self, last_us: int, t_us: int) -> None:
         """Simulation time went back: a new simulator run. The controller starts afresh; the next frame is new."""
         self.counts["resets"] += 1
         link_log.warning("simulation time went back from %d to %d us: controller reset", last_us, t_us)
         self.flight.simulator_reset()
+        if self.args.sensors == "raw":
+            self.assembler = self._new_assembler()              # the estimator starts again too
         self.last_t_us = None
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:
@@ -351,6 +367,9 @@ class FcProcess:
                "wall_time_s": wall, "last_frame_time_s": (self.last_t_us or 0) / 1e6,
                **self.counts, "bad_data": self.codec.bad_data, "unknown_ids": self.codec.unknown,
                "mavlink1_rejected": self.codec.mavlink1, "incomplete_frames": self.assembler.ignored,
+               "sensors": self.args.sensors,
+               **({"rejected_sensor_messages": self.assembler.rejected, "sensor_readings": self.assembler.readings}
+                  if self.args.sensors == "raw" else {}),
                "sim_peer": format_addr(self.peer.peer) if self.peer.peer else None,
                "sim_peer_changes": self.peer.changes,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),

@@ -46,6 +46,7 @@ from typing import NamedTuple
 
 from hexlink.link.airframe import Rotors
 from hexlink.link.endpoints import format_addr
+from hexlink.link.frames import quat_nwu_to_ned
 from hexlink.link.kinematics import euler_to_quat
 from hexlink.link.logs import StateLog
 from hexlink.link.stats import Histogram, percentiles_ms
@@ -189,11 +190,6 @@ def encode_state(t: float, gyro: tuple, accel: tuple, pos_ned: tuple, vel_ned: t
         if v - v != 0.0:                         # NaN or infinite: not JSON, and not a state
             raise ValueError("the physics state is not finite")
     return (_STATE_FORMAT % values).encode("ascii")
-
-
-def quat_nwu_to_ned(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    """Body FLU -> NWU into body FRD -> NED: both flips are a half turn about x, so (w, x, y, z) -> (w, x, -y, -z)."""
-    return q[0], q[1], -q[2], -q[3]
 
 
 # --- the physics behind the link ------------------------------------------------------------------------------

@@ -35,6 +35,9 @@ class SimOptions(ProcessOptions):
                                            choices=PAPER_DISTURBANCES)
     disturbance_time: float = option(10.0, "when the paper's disturbance starts [s]", metavar="S")
     noise: bool = option(False, "add the paper's sensor noise (seeded by --seed)")
+    sensor_faults: str | None = option(None, "--sensors raw: sensor faults at simulated times, inline "
+                                             "('gps_lost@30-40,mag_offset@10=2e-5:0:0') or a FILE.toml with a "
+                                             "[sensor_faults] table (docs/sensors.md)", metavar="SPEC|FILE")
     seed: int = option(0, "the random seed of the noise and the disturbances")
     duration: float | None = option(None, "stop after this many simulated seconds", metavar="S")
     answer_timeout: float = option(0.1, "lockstep: resend a frame after this long without its answer [s]",

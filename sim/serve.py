@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import NamedTuple, Protocol
 
 from hexlink.link.clock import StopFlag, Stopped, freeze_startup_objects, loop_profile
-from hexlink.link.config import ConfigError, apply_overrides
+from hexlink.link.config import ConfigError, apply_overrides, load_toml
 from hexlink.link.console import NOTICE
 from hexlink.link.logs import StateLog, write_json
 from hexlink.link.rates import Rates, load_rates
@@ -32,6 +32,7 @@ from sim.imu import ImuNoiseSpec
 from sim.noise import NoiseSpec
 from sim.options import SimOptions
 from sim.params import VehicleParams, load_vehicle
+from sim.sensors.faults import SensorFaultSpec, parse_sensor_faults
 from sim.simulator import Simulator
 
 log = logging.getLogger("hexlink.sim")
@@ -56,6 +57,7 @@ class Vehicle:
     disturbances: DisturbanceSpec
     noise: NoiseSpec | None               # the sensor frame's, seeded by --seed (--noise)
     imu_noise: ImuNoiseSpec | None        # an IMU's, for a link that sends specific force (--noise)
+    sensor_faults: SensorFaultSpec | None = None   # the raw sensors' faults (--sensor-faults)
 
     def simulator(self, physics_dt: float) -> Simulator:
         return Simulator(self.params, self.plant, physics_dt, self.disturbances, self.noise)
@@ -64,8 +66,21 @@ class Vehicle:
 def build_vehicle(opts: SimOptions) -> Vehicle:
     params = apply_overrides(load_vehicle(opts.vehicle), list(opts.vehicle_set), "vehicle")
     dist = disturbances_from_options(opts, params.body.mass_kg, params.body.gravity_mps2)
+    if opts.seed:                        # --seed moves the raw sensors' streams too
+        params = replace(params, sensors=replace(params.sensors, seed=params.sensors.seed + opts.seed))
     return Vehicle(params, opts.plant, dist, NoiseSpec(seed=opts.seed) if opts.noise else None,
-                   ImuNoiseSpec(seed=opts.seed) if opts.noise else None)
+                   ImuNoiseSpec(seed=opts.seed) if opts.noise else None, sensor_faults_from_options(opts))
+
+
+def sensor_faults_from_options(opts: SimOptions) -> SensorFaultSpec | None:
+    """``--sensor-faults``: a TOML file's ``[sensor_faults]`` table, or the inline form (``sim.sensors.faults``)."""
+    spec = opts.sensor_faults
+    if not spec:
+        return None
+    if spec.endswith(".toml"):
+        data = load_toml(spec)
+        return SensorFaultSpec.from_dict(data.get("sensor_faults", data), spec)
+    return parse_sensor_faults(spec)
 
 
 def tick_rates(opts: SimOptions) -> Rates:

@@ -70,7 +70,8 @@ class Estimator:
                                 self.cfg.accel_bias_noise])
         self._mag: MagReading | None = None
         self._baro: BaroReading | None = None
-        self._gps: GpsReading | None = None
+        self._gps: GpsReading | None = None             # waiting to be fused
+        self._gps_last: GpsReading | None = None
         self._baro_zero: float | None = None
         self._baro_sum = 0.0
         self._baro_n = 0
@@ -127,7 +128,7 @@ class Estimator:
 
     def gps(self, r: GpsReading) -> None:
         if self._fresh(r.t_us):
-            self._gps = r
+            self._gps = self._gps_last = r
             self._last_gps_rx = r.t_us
 
     def _fresh(self, t_us: int) -> bool:
@@ -301,6 +302,11 @@ class Estimator:
             self.glitching = False
 
     # --- outputs ----------------------------------------------------------------------------------------------
+    @property
+    def gps_reading(self) -> GpsReading | None:
+        """The last GPS solution received."""
+        return self._gps_last
+
     @property
     def initialised(self) -> bool:
         return self.ekf is not None

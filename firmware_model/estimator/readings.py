@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_model.gcs.telemetry import global_to_local, local_to_global
+from firmware_model.geodesy import global_to_local, local_to_global
 from hexlink.link.airframe import Home
 
 Vec3 = tuple[float, float, float]

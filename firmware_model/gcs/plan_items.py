@@ -9,7 +9,7 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from firmware_model.gcs.telemetry import global_to_local
+from firmware_model.geodesy import global_to_local
 from firmware_model.mission.items import (
     ABSOLUTE_FRAMES,
     COMMANDS,

@@ -53,7 +53,8 @@ DATA_STREAMS = {      # REQUEST_DATA_STREAM groups, as ArduPilot groups them
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
     M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION),
+                               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION,
+                               M.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
 }
 RESULTS = {"accepted": M.MAV_RESULT_ACCEPTED, "failed": M.MAV_RESULT_FAILED, "denied": M.MAV_RESULT_DENIED,
            "unsupported": M.MAV_RESULT_UNSUPPORTED, "temporarily_rejected": M.MAV_RESULT_TEMPORARILY_REJECTED}
@@ -246,6 +247,8 @@ class GcsServer:
             return tm.mission_current(st, self.mission.mission_total())
         if msg_id == M.MAVLINK_MSG_ID_FENCE_STATUS:
             return tm.fence_status(st)
+        if msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            return tm.ekf_status_report(st)
         return None
 
     # --- incoming ------------------------------------------------------------------------------------

@@ -10,13 +10,13 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_model.geodesy import local_to_global
 from firmware_model.interface import RC_NONE, RC_OK, Landed, Status
 from firmware_model.modes import GUIDED_MODES
 from hexlink.link.airframe import Home
 from hexlink.link.frames import frame_to_ned
 from hexlink.link.state import ZERO_FRAME
 
-EARTH_RADIUS_M = 6378137.0
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
@@ -34,21 +34,6 @@ UINT16_MAX = 65535
 CHARGE_STATES = (mavlink.MAV_BATTERY_CHARGE_STATE_OK, mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
                  mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)   # by failsafe level
 RC_RECEIVER = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER     # present once pilot input was seen, healthy while it lasts
-
-
-# --- positions -----------------------------------------------------------------------------------------
-
-def local_to_global(home: Home, x_north: float, y_west: float, z_up: float) -> tuple[float, float, float]:
-    lat = home.latitude_deg + math.degrees(x_north / EARTH_RADIUS_M)
-    lon = home.longitude_deg + math.degrees(-y_west / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))))
-    return lat, lon, home.altitude_amsl_m + z_up
-
-
-def global_to_local(home: Home, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-    """(x north, y west) metres from home."""
-    north = math.radians(lat_deg - home.latitude_deg) * EARTH_RADIUS_M
-    east = math.radians(lon_deg - home.longitude_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))
-    return north, -east
 
 
 # --- messages ------------------------------------------------------------------------------------------
@@ -127,6 +112,16 @@ def global_position_int(st: Status, home: Home):
 
 
 def gps_raw_int(st: Status, home: Home):
+    """The GPS: with raw sensors, the receiver's last solution as it reported it; else the sensor frame's position
+    as a perfect 3D fix while the sim link is up."""
+    g = st.gps
+    if g is not None:
+        vel = math.hypot(g.vel_north_mps, g.vel_east_mps)
+        cog = _hdg_cdeg(math.atan2(g.vel_east_mps, g.vel_north_mps)) if vel > 0.2 else 65535
+        return mavlink.MAVLink_gps_raw_int_message(
+            _u64(g.t_us), _clamped(g.fix_type, 0, 8), _i32(g.lat_deg * 1e7), _i32(g.lon_deg * 1e7),
+            _i32(g.alt_amsl_m * 1000), _u16(g.eph_m * 100), _u16(g.epv_m * 100), _u16(vel * 100), cog,
+            _clamped(g.satellites, 0, 255))
     f = st.frame or ZERO_FRAME
     lat, lon, alt = local_to_global(home, f.x, f.y, f.z)
     ned = frame_to_ned(f)
@@ -226,6 +221,15 @@ def fence_status(st: Status):
     return mavlink.MAVLink_fence_status_message(int(f.breached), _u16(f.breach_count), _clamped(f.breach_type, 0, 255),
                                                 _u64(f.breach_time_s * 1000) & 0xFFFFFFFF,
                                                 mavlink.FENCE_MITIGATE_NONE)
+
+
+def ekf_status_report(st: Status):
+    """EKF_STATUS_REPORT with an estimator (None otherwise: ArduPilot sends it from its EKF)."""
+    if st.ekf is None:
+        return None
+    flags, vel, pos_h, pos_v, compass, terrain = st.ekf
+    return mavlink.MAVLink_ekf_status_report_message(_clamped(flags, 0, 65535), vel, pos_h, pos_v, compass, terrain,
+                                                     0.0)
 
 
 def param_value(name: str, value: float, integer: bool, count: int, index: int):

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 
 from pymavlink import mavutil, mavwp
 
-from firmware_model.gcs.telemetry import global_to_local, local_to_global
+from firmware_model.geodesy import global_to_local, local_to_global
 from hexlink.link.airframe import Home
 
 

@@ -33,6 +33,12 @@ def flu_to_frd(v: Vec3) -> Vec3:
 frd_to_flu = flu_to_frd
 
 
+def quat_nwu_to_ned(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """An attitude quaternion (w, x, y, z) body FLU -> world NWU into body FRD -> world NED: both flips are a half
+    turn about x, so (w, x, y, z) -> (w, x, -y, -z)."""
+    return q[0], q[1], -q[2], -q[3]
+
+
 def euler_zup_to_ned(roll: float, pitch: float, yaw: float) -> Vec3:
     return (roll, -pitch, wrap_pi(-yaw))
 

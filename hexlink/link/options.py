@@ -158,6 +158,7 @@ def fields_of(*classes: type) -> set[str]:
 # --- what both processes of the pair share ------------------------------------------------------------------
 
 CLOCKS = ("lockstep", "realtime")
+SENSOR_LINKS = ("state", "raw")      # --sensors: the sim link's frames
 RATE_RANGE_HZ = (1.0, 10000.0)
 AUTO = "auto"
 
@@ -181,6 +182,9 @@ class ProcessOptions:
                                   parse=instance_number)
     clock: str = option("lockstep", "lockstep (the simulator owns time) or realtime (both on the wall clock)",
                         choices=CLOCKS)
+    sensors: str = option("state", "what the sim link carries: state (attitude and position, docs/sitl.md) or raw "
+                                   "(IMU, magnetometer, barometer and GPS as HIL_SENSOR and HIL_GPS; the flight "
+                                   "controller estimates its state, docs/sensors.md)", choices=SENSOR_LINKS)
     rate: float | None = option(None, "controller tick rate [Hz] (default 400, from rates.toml); both processes "
                                       "must use the same", metavar="HZ")
     log_dir: str | None = option(None, "write the logs here (.tlog files, state and loop logs, JSON summaries)",
@@ -198,6 +202,8 @@ class ProcessOptions:
             raise ValueError(f"--rate must be in [{RATE_RANGE_HZ[0]:g}, {RATE_RANGE_HZ[1]:g}] Hz, got {self.rate}")
         if self.clock not in CLOCKS:
             raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
+        if self.sensors not in SENSOR_LINKS:
+            raise ValueError(f"--sensors must be one of {SENSOR_LINKS}, got {self.sensors!r}")
 
 
 def positive(name: str, value: float | None, allow_none: bool = True) -> None:

@@ -169,6 +169,11 @@ def encode_sensor_frame(codec: Codec, t_us: int, frame_nwu: SensorFrame | Sequen
             pack(fastcodec.LOCAL_POSITION_NED, ms, x, y, z, vx, vy, vz)]
 
 
+def encode_system_time(codec: Codec, t_us: int) -> bytes:
+    """A frame's time alone (the raw-sensor link's frames start with it: the answer echoes it)."""
+    return codec.pack_fields(fastcodec.SYSTEM_TIME, t_us, (t_us // 1000) & 0xFFFFFFFF)
+
+
 UINT16_MAX = 65535
 BATTERY_MAX_V = 65.534                               # voltages[0] in mV (UINT16_MAX is "no voltage")
 

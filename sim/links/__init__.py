@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from sim.links.ardupilot_json import JsonLink
 from sim.links.mavlink import MavlinkLink
+from sim.links.px4 import Px4Link
 
 LINKS: dict[str, type] = {
     "mavlink": MavlinkLink,              # hexlink's flight controller (docs/sitl.md)
     "ardupilot-json": JsonLink,          # a real ArduPilot SITL (docs/ardupilot.md)
+    "px4": Px4Link,                      # a real PX4 SITL (docs/px4.md)
 }

@@ -58,6 +58,9 @@ class JsonLink:
         if opts.clock != "lockstep":
             raise ValueError(f"--protocol ardupilot-json is lockstepped by ArduPilot's frame_count: --clock "
                              f"{opts.clock} does not apply")
+        if opts.sensors != "state":
+            raise ValueError("--protocol ardupilot-json sends ArduPilot its state and IMU (ArduPilot simulates its "
+                             "own sensors from them): --sensors raw does not apply")
         self.session, self.opts, self.stop = session, opts, session.stop
         v = session.vehicle
         self.phys = JsonPhysics(v.params, v.plant, v.disturbances, v.noise, v.imu_noise, opts.physics_substeps or 1,

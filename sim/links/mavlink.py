@@ -36,9 +36,11 @@ from hexlink.link.wire import (
     echo_age_us,
     encode_battery_status,
     encode_sensor_frame,
+    encode_system_time,
     frame_time_us,
     statustext,
 )
+from sim.links.raw_sensors import RawSensors
 from sim.serve import Session, SummaryParts, tick_rates
 
 BATTERY_REPORT_HZ = 10.0      # BATTERY_STATUS on the sim link this often (ArduPilot reads its monitor at 10 Hz)
@@ -72,6 +74,9 @@ class MavlinkLink:
         self.states = StateLog(session.state_log_path) if session.state_log_path else None
         if self.states:
             self.states.append(self.sim.t, self.sim.euler_state())
+        self.raw = RawSensors(vehicle, session.vehicle.sensor_faults) if args.sensors == "raw" else None
+        if self.raw is not None:
+            self.raw.observe(self.sim, self.sim.velocity(), rates.physics_dt)     # the sensors at t = 0
         self.counts = dict(frames_sent=0, answers=0, resends=0, dropped_frames=0, late_answers=0,
                            future_answers=0, rejected_answers=0, foreign_messages=0, foreign_datagrams=0,
                            other_messages=0, pwm_timeouts=0, stalls=0)
@@ -134,7 +139,10 @@ class MavlinkLink:
         self.sent_wall[t_us & 0xFFFFFFFF] = time.monotonic()
         if len(self.sent_wall) > 4096:
             self.sent_wall.pop(next(iter(self.sent_wall)))
-        bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
+        if self.raw is None:
+            bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
+        else:
+            bufs = [encode_system_time(self.codec, t_us), *self.raw.messages(self.codec)]
         if self.ticks % self.battery_every == 0:
             bufs.append(self._battery_message())
         if self.esc_report is not None:
@@ -204,13 +212,17 @@ class MavlinkLink:
         self.esc_report = (statustext(severity, text), repeats)
 
     def _advance_tick(self) -> None:
-        sim, states = self.sim, self.states
-        if states is None:
+        sim, states, raw = self.sim, self.states, self.raw
+        if states is None and raw is None:
             sim.advance(self.rates.physics_substeps)
         else:
             for _ in range(self.rates.physics_substeps):
+                v0 = sim.velocity() if raw is not None else None
                 sim.advance(1)
-                states.append(sim.t, sim.euler_state())
+                if raw is not None:
+                    raw.observe(sim, v0, sim.dt)
+                if states is not None:
+                    states.append(sim.t, sim.euler_state())
         sim.discharge(self.tick_s)
         self.ticks += 1
 
@@ -311,6 +323,9 @@ class MavlinkLink:
                 "physics_substeps": self.rates.physics_substeps, "plant": args.plant,
                 "system_id": self.codec.system_id,
                 "sim_link": {"bind": format_addr(self.link.local), "fc": format_addr(self.fc_addr)}}
+        if self.raw is not None:
+            head["sensors"] = "raw"
+            c = {**c, **self.raw.sent}
         counts = {**c, "bad_data": self.codec.bad_data, "unknown_ids": self.codec.unknown,
                   "datagrams_in": self.link.datagrams_in, "datagrams_out": self.link.datagrams_out,
                   "send_errors": self.link.send_errors, "pace_resyncs": self.pacer.resyncs}

@@ -15,7 +15,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m
 
-from firmware_model.gcs.telemetry import local_to_global
+from firmware_model.geodesy import local_to_global
 from tests.e2e.conftest import gcs_tcp
 from tests.e2e.test_mission_clients import HOME, MISSION, ROOT, Console, Station, int_items, wpl
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -311,6 +312,7 @@ def test_the_parameters_are_arducopters_and_give_the_default_configuration():
     assert defaults["FS_EKF_ACTION"] == 1 and defaults["FS_EKF_THRESH"] == 0.8
     assert defaults["EK3_ACC_P_NSE"] == 0.35 and defaults["EK3_MAG_I_GATE"] == 300
     assert len(defaults) == len(ESTIMATOR_PARAMS)
-    assert config_from_params(defaults.__getitem__) == EstimatorConfig()
+    # the configuration's own defaults but the declination, which is home's (docs/autopilot.md)
+    assert config_from_params(defaults.__getitem__) == replace(EstimatorConfig(), declination_rad=0.2211)
     for p in ESTIMATOR_PARAMS:
         assert p.lo <= p.default <= p.hi, p.name

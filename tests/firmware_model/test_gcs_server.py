@@ -11,9 +11,9 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from firmware_model.airframe import load_fc_airframe
 from firmware_model.autopilot import Autopilot, Landed, Mode, Status
 from firmware_model.control.gains import load_preset
-from firmware_model.gcs import telemetry as tm
 from firmware_model.gcs.links import LinkSpec, parse_gcs_url
 from firmware_model.gcs.server import GcsServer, _masked, _param_name
+from firmware_model.geodesy import local_to_global
 from firmware_model.interface import ACCEPTED
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
@@ -211,7 +211,7 @@ def test_server_global_targets_become_local():
     brain = FakeFlight(frame())
     server = make_server(brain)
     try:
-        lat, lon, _ = tm.local_to_global(HOME, 30.0, -40.0, 0.0)
+        lat, lon, _ = local_to_global(HOME, 30.0, -40.0, 0.0)
         msg = m.MAVLink_set_position_target_global_int_message(0, 1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                                                0b111111111000, round(lat * 1e7), round(lon * 1e7),
                                                                12.0, 0, 0, 0, 0, 0, 0, 0, 0)

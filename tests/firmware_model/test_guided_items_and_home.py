@@ -10,9 +10,9 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m
 
-from firmware_model.gcs import telemetry as tm
 from firmware_model.gcs.links import LinkSpec
 from firmware_model.gcs.server import GcsServer
+from firmware_model.geodesy import local_to_global
 from firmware_model.interface import Mode
 from firmware_model.mission import items as mi
 from tests.firmware_model.plan_rig import ACCEPTED, auto_rig, disarmed, fly, mission, takeoff
@@ -146,7 +146,7 @@ def test_do_set_home_here_moves_home_position_item_0_rtl_and_the_fence_centre(pa
     here = (rig.ap.frame.x, rig.ap.frame.y, rig.ap.frame.z)    # where the autopilot knows it is
     assert _command_long(gcs, m.MAV_CMD_DO_SET_HOME, 1.0) == m.MAV_RESULT_ACCEPTED
     hp = _home_position(gcs)                                            # at once, before the next 1 Hz stream
-    lat, lon, alt = tm.local_to_global(HOME, *here)
+    lat, lon, alt = local_to_global(HOME, *here)
     assert (hp.latitude, hp.longitude, hp.altitude) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1000))
     assert (hp.x, hp.y, hp.z) == pytest.approx((here[0], -here[1], -here[2]))
     home_item = download(gcs, mi.MISSION)[0]
@@ -197,6 +197,6 @@ def test_a_missions_do_set_home_sends_home_position_at_once(pair):
     flight = fly(fresh, 40.0, until_reached=4)
     assert fresh.ap.home_offset[:2] == pytest.approx((8.0, 4.0), abs=2.1)   # here when the item ran
     hp = _home_position(gcs)
-    lat, lon, _ = tm.local_to_global(HOME, *fresh.ap.home_offset)
+    lat, lon, _ = local_to_global(HOME, *fresh.ap.home_offset)
     assert (hp.latitude, hp.longitude) == (round(lat * 1e7), round(lon * 1e7))
     assert flight.reached_seqs[-1] == 4

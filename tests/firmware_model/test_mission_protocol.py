@@ -22,6 +22,7 @@ from firmware_model.gcs.links import LinkSpec
 from firmware_model.gcs.mission import MAX_TRIES, RETRY_S
 from firmware_model.gcs.plan_items import plan_items, raw_from_int
 from firmware_model.gcs.server import GcsServer
+from firmware_model.geodesy import local_to_global
 from firmware_model.interface import ACCEPTED, FenceState, Mode, Result
 from firmware_model.mission import items as mi
 from firmware_model.mission.store import checksum, load_plans, save_plans
@@ -185,7 +186,7 @@ def rig():
 
 
 def lat_lon(north: float, east: float) -> tuple[int, int]:
-    lat, lon, _ = tm.local_to_global(HOME, north, -east, 0.0)
+    lat, lon, _ = local_to_global(HOME, north, -east, 0.0)
     return round(lat * 1e7), round(lon * 1e7)
 
 

@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from firmware_model.autopilot import Landed, Mode, Status
 from firmware_model.control.gains import load_preset
 from firmware_model.gcs import telemetry as tm
+from firmware_model.geodesy import EARTH_RADIUS_M, global_to_local, local_to_global
 from firmware_model.interface import RC_LOST, RC_NONE, RC_OK, BatteryState
 from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
@@ -24,7 +25,7 @@ from hexlink.link.wire import statustext
 HOME = Home()
 
 
-DEG_PER_M = math.degrees(1.0 / tm.EARTH_RADIUS_M)
+DEG_PER_M = math.degrees(1.0 / EARTH_RADIUS_M)
 
 
 def status(**kw) -> Status:
@@ -160,21 +161,21 @@ def test_vfr_hud():
        home=st.sampled_from([HOME, Home(47.397742, 8.545594, 488.0), Home(0.0, 0.0, 0.0),
                              Home(-60.0, -179.9, 10.0)]))
 def test_local_global_round_trip_within_a_millimetre(x, y, z, home):
-    lat, lon, alt = tm.local_to_global(home, x, y, z)
+    lat, lon, alt = local_to_global(home, x, y, z)
     assert alt == pytest.approx(home.altitude_amsl_m + z)
-    bx, by = tm.global_to_local(home, lat, lon)
+    bx, by = global_to_local(home, lat, lon)
     assert math.hypot(bx - x, by - y) < 1e-3
 
 
 def test_local_to_global_directions():
-    lat, lon, _ = tm.local_to_global(HOME, 1000.0, 0.0, 0.0)
+    lat, lon, _ = local_to_global(HOME, 1000.0, 0.0, 0.0)
     assert lat > HOME.latitude_deg and lon == HOME.longitude_deg
     assert (lat - HOME.latitude_deg) * 111_319.49 == pytest.approx(1000.0, rel=1e-4)
-    lat, lon, _ = tm.local_to_global(HOME, 0.0, 1000.0, 0.0)         # west
+    lat, lon, _ = local_to_global(HOME, 0.0, 1000.0, 0.0)         # west
     assert lat == HOME.latitude_deg and lon < HOME.longitude_deg
-    lat, lon, _ = tm.local_to_global(HOME, 0.0, -1000.0, 0.0)        # east
+    lat, lon, _ = local_to_global(HOME, 0.0, -1000.0, 0.0)        # east
     assert lon > HOME.longitude_deg
-    assert tm.global_to_local(HOME, HOME.latitude_deg, HOME.longitude_deg) == (0.0, 0.0)
+    assert global_to_local(HOME, HOME.latitude_deg, HOME.longitude_deg) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("armed", [False, True])

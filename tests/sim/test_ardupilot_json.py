@@ -22,6 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexlink.link.airframe import Rotors
+from hexlink.link.frames import quat_nwu_to_ned
 from hexlink.link.kinematics import euler_to_quat, quat_to_euler
 from hexlink.link.logs import load_states
 from sim.ardupilot_json import (
@@ -35,7 +36,6 @@ from sim.ardupilot_json import (
     encode_state,
     motor_map,
     parse_servo_packet,
-    quat_nwu_to_ned,
 )
 from sim.imu import ImuNoiseSpec
 from sim.noise import NoiseSpec

@@ -44,7 +44,7 @@ def test_each_registered_link_has_every_member(protocol):
 
 
 def test_the_protocol_option_derives_from_the_registry(monkeypatch):
-    assert tuple(LINKS) == ("mavlink", "ardupilot-json")
+    assert tuple(LINKS) == ("mavlink", "ardupilot-json", "px4")
     assert _choices(build_parser(), "--protocol") == tuple(LINKS)
     assert _choices(hexlink_parser(), "--protocol") == tuple(LINKS)          # hexlink sim and hexlink sitl
 
@@ -52,9 +52,9 @@ def test_the_protocol_option_derives_from_the_registry(monkeypatch):
         pass
 
     monkeypatch.setitem(LINKS, "toy", Toy)
-    assert _choices(build_parser(), "--protocol") == ("mavlink", "ardupilot-json", "toy")
+    assert _choices(build_parser(), "--protocol") == ("mavlink", "ardupilot-json", "px4", "toy")
 
 
 def test_an_unknown_protocol_is_refused_naming_the_registered_ones(capsys):
     assert run(SimOptions(protocol="toy", quiet=True)) == 2
-    assert "'toy': expected one of mavlink, ardupilot-json" in capsys.readouterr().err
+    assert "'toy': expected one of mavlink, ardupilot-json, px4" in capsys.readouterr().err
