@@ -39,6 +39,7 @@ from hexlink.sitl.pair import Pair
 FRAME = (1.0, 2.0, 5.0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, 0.001, 0.002, 0.003)
 PWM = [1500] * 6
 BENCH_INSTANCE = 70
+PLAIN_TARGET, LOGGED_TARGET = 0.5, 0.45      # of the raw-datagram rate: the pair near the wire's limit
 DONE = re.compile(r"sim done: (\d+) ticks, ([\d.]+) s simulated in ([\d.]+) s")
 
 
@@ -136,8 +137,9 @@ def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 2000
              f"{'wire limit, same frames packed and parsed':<44}{wire:>10.0f}{1.0:>9.2f}{wire / hz:>13.1f}",
              f"{'lockstep pair, no logs':<44}{plain:>10.0f}{plain / wire:>9.2f}{plain / hz:>13.1f}",
              f"{'lockstep pair, tlog + state log':<44}{logged:>10.0f}{logged / wire:>9.2f}{logged / hz:>13.1f}",
-             f"targets: >= 0.20 of the raw-datagram rate with logs off and on ("
-             f"{'met' if min(plain, logged) >= 0.2 * raw else 'NOT met'}: {plain / raw:.2f}, {logged / raw:.2f}), "
+             f"targets: >= {PLAIN_TARGET:.2f} of the raw-datagram rate with logs off, >= {LOGGED_TARGET:.2f} with "
+             f"logs ({'met' if plain >= PLAIN_TARGET * raw and logged >= LOGGED_TARGET * raw else 'NOT met'}: "
+             f"{plain / raw:.2f}, {logged / raw:.2f}), "
              f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})",
              "", codec.table(m["codec"])]
     if profile:
