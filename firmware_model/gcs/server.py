@@ -33,6 +33,7 @@ from firmware_model.gcs.commands import (
 from firmware_model.gcs.links import GcsLink, LinkSpec, Peer
 from firmware_model.gcs.mission import MissionService
 from firmware_model.gcs.signing import SigningKey, Verifier
+from firmware_model.geodesy import global_to_local
 from firmware_model.interface import FlightSoftware, Mode
 from firmware_model.params import ParamError, ParamStore
 from firmware_model.pilot import manual_control_pwm
@@ -408,7 +409,7 @@ class GcsServer:
         fs = self.flight
         if p[0] == 1 or (p[4] == 0 and p[5] == 0):
             return fs.set_home_here()
-        x, y = tm.global_to_local(self.home, p[4], p[5])
+        x, y = global_to_local(self.home, p[4], p[5])
         if frame in RELATIVE_ALT_FRAMES:
             z = fs.status().home[2] + p[6]
         else:
@@ -579,7 +580,7 @@ class GcsServer:
             return
         x = y = None
         if lat is not None and lon is not None:
-            x, y = tm.global_to_local(self.home, lat, lon)
+            x, y = global_to_local(self.home, lat, lon)
         self._target(x, y, alt)
 
     def _target(self, x: float | None, y: float | None, z: float | None) -> None:

@@ -15,8 +15,9 @@ TCP, as Gazebo and jMAVSim serve it.
   Before it, the sensors run on ``--speedup`` x the wall clock so PX4 can boot. ``controls[0..5]`` drive the
   motors in the order of ArduCopter's hexa PLUS or X, whichever fits the vehicle's rotor table
   (``sim.ardupilot_json.motor_map``; the X order is also PX4's Hexarotor x), 0..1 of the ESC's PWM range; with the
-  armed bit (``mode`` & 128) clear the motors stop. ``px4_rotor_params`` gives PX4 that geometry. A missing answer is waited for
-  ``--answer-timeout`` x (``--retries`` + 1), then the step goes on with the last controls, counted.
+  armed bit (``mode`` & 128) clear the motors stop. ``px4_rotor_params`` gives PX4 that geometry. A missing
+  answer is waited for ``--answer-timeout`` x (``--retries`` + 1), then the step goes on with the last controls,
+  counted.
 - Everything else from PX4 (its SET_MESSAGE_INTERVAL for the truth, which is sent every step anyway, COMMAND_LONGs)
   is counted and ignored; bytes that are not MAVLink, messages from another system after the first, and controls
   that are not finite are counted and dropped.

@@ -203,7 +203,7 @@ def test_the_registry_line_puts_the_toy_link_on_the_command_line():
                          timeout=60)
     assert out.returncode == 0
     text = " ".join(out.stdout.split())
-    assert "{mavlink,ardupilot-json,toy-tcp}" in text
+    assert "{mavlink,ardupilot-json,px4,toy-tcp}" in text
 
 
 def test_a_toy_link_flies_through_the_serve_loop(tmp_path):
