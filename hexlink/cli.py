@@ -8,34 +8,18 @@ import argparse
 import os
 import sys
 
-from firmware_model import process as fc_process
 from firmware_model.control.loader import PluginError, is_plugin_spec, load_class
 from firmware_model.options import FcOptions
-from hexlink.bench.ardupilot import bench_ardupilot
-from hexlink.bench.campaign import bench_campaign
-from hexlink.bench.headless import bench_sim
-from hexlink.bench.kernel import bench_kernel
-from hexlink.bench.lockstep import bench_lockstep
-from hexlink.bench.realtime import bench_realtime
-from hexlink.bench.scenarios import bench_scenarios
 from hexlink.campaign.command import add_parser as add_campaign_parser
 from hexlink.campaign.command import add_tune_parser
 from hexlink.campaign.optional import MissingExtra
-from hexlink.demo import run_demo
-from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
-from hexlink.experiments.paper import format_report, run_paper
-from hexlink.experiments.rate import format_rate_report, run_rate_study
-from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
-from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
 from hexlink.gcs.commands import add_client_commands, run_client_command
 from hexlink.link.logs import write_json
 from hexlink.link.options import add_options, options_or_usage
 from hexlink.scenario.command import add_parser as add_scenario_parser
 from hexlink.sitl import relay
 from hexlink.sitl.firmwares import FIRMWARES
-from hexlink.sitl.launcher import run_sitl
 from hexlink.sitl.options import PAIR_MANAGED, PairOptions
-from hexlink.sitl.report import run_report
 from hexlink.testing import check_fc
 from sim import process as sim_process
 from sim.options import SimOptions
@@ -68,16 +52,20 @@ def _write_json(path: str | None, out: dict) -> None:
 
 
 # --- the processes -----------------------------------------------------------------------------------------
+# Each command imports what it runs when it runs: `hexlink mode GUIDED` should not pay for the simulator, the
+# benchmarks and the experiments (the whole package takes about a second to import).
 
 def _run_sim(args) -> int:
     return sim_process.run(options_or_usage(SimOptions, args.parser, args))
 
 
 def _run_fc(args) -> int:
+    from firmware_model import process as fc_process
     return fc_process.run(options_or_usage(FcOptions, args.parser, args))
 
 
 def _run_sitl(args) -> int:
+    from hexlink.sitl.launcher import run_sitl
     try:
         opts = PairOptions.from_args(args)
     except ValueError as exc:
@@ -113,10 +101,12 @@ def _add_processes(sub) -> None:
 # --- flying ------------------------------------------------------------------------------------------------
 
 def _run_demo(args) -> int:
+    from hexlink.demo import run_demo
     return run_demo(out_dir=args.out, controller=args.controller, speedup=args.speedup, instance=args.instance)
 
 
 def _run_report(args) -> int:
+    from hexlink.sitl.report import run_report
     try:
         print(run_report(args.flight_dir, args.plots, args.json))
     except FileNotFoundError as exc:
@@ -163,6 +153,8 @@ def _add_flying(sub) -> None:
 # --- experiments -------------------------------------------------------------------------------------------
 
 def _run_paper(args) -> int:
+    from hexlink.experiments.paper import format_report, run_paper
+    from hexlink.experiments.sitl_paper import format_sitl_report, run_paper_via_sitl
     if args.via == "sitl":
         out = run_paper_via_sitl(rate_hz=args.rate, fidelity=args.plant, duration_s=args.duration,
                                  preset=args.preset, groups=tuple(args.only) if args.only else ("tables",),
@@ -183,6 +175,7 @@ def _run_paper(args) -> int:
 
 
 def _run_link_sweep(args) -> int:
+    from hexlink.experiments.link_sweep import format_link_sweep, run_link_sweep
     try:
         controllers = tuple(_controller(c.strip()) for c in args.controllers.split(",") if c.strip())
         for c in controllers:
@@ -202,6 +195,7 @@ def _run_link_sweep(args) -> int:
 
 
 def _run_rate(args) -> int:
+    from hexlink.experiments.rate import format_rate_report, run_rate_study
     presets = tuple(args.preset) if args.preset else ("paper", "default")
     out = run_rate_study(rates_hz=_floats(args.rates, "--rates"),
                          delays_s=[d / 1000.0 for d in _floats(args.delays_ms, "--delays-ms")],
@@ -221,6 +215,7 @@ def _names(text: str, known: tuple[str, ...], what: str) -> tuple[str, ...]:
 
 
 def _run_vs_ardupilot(args) -> int:
+    from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
 
     scenarios = _names(args.scenarios, SCENARIOS, "--scenarios")
     controllers = _names(args.controllers, CONTROLLERS, "--controllers")
@@ -310,27 +305,32 @@ def _add_experiment(sub) -> None:
 # --- benchmarks --------------------------------------------------------------------------------------------
 
 def _run_bench_sim(args) -> int:
+    from hexlink.bench.headless import bench_sim
     print(bench_sim(seconds=args.seconds, repeat=args.repeat, profile=args.profile, controller=args.controller))
     return 0
 
 
 def _run_bench_kernel(args) -> int:
+    from hexlink.bench.kernel import bench_kernel
     print(bench_kernel(repeat=args.repeat, profile=args.profile))
     return 0
 
 
 def _run_bench_lockstep(args) -> int:
+    from hexlink.bench.lockstep import bench_lockstep
     print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile,
                          controller=args.controller))
     return 0
 
 
 def _run_bench_realtime(args) -> int:
+    from hexlink.bench.realtime import bench_realtime
     print(bench_realtime(seconds=args.seconds, profile=args.profile, controller=args.controller))
     return 0
 
 
 def _run_bench_ardupilot(args) -> int:
+    from hexlink.bench.ardupilot import bench_ardupilot
 
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if not binary:
@@ -390,11 +390,13 @@ def _add_bench(sub) -> None:
 
 
 def _run_bench_campaign(args) -> int:
+    from hexlink.bench.campaign import bench_campaign
     print(bench_campaign(args.seconds, args.workers, not args.no_sitl, not args.no_dask))
     return 0
 
 
 def _run_bench_scenarios(args) -> int:
+    from hexlink.bench.scenarios import bench_scenarios
     print(bench_scenarios(args.instance))
     return 0
 
