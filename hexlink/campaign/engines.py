@@ -38,7 +38,7 @@ from hexlink.campaign.flights import (
 from hexlink.flight.closed_loop import AXES, LIFT_OFF_M, RunSpec, run
 from hexlink.flight.kernel import fly_batch, kernel_supports
 from hexlink.flight.metrics import step_metrics
-from hexlink.flight.mission import MISSIONS
+from hexlink.flight.mission import MISSIONS, Sensors
 from hexlink.link.config import dump_toml
 from hexlink.link.logs import STATE_COLUMNS
 from hexlink.scenario.expectations import FAILSAFE_WORDS
@@ -182,8 +182,13 @@ def _mission_row(flight) -> dict:
     t0 = time.perf_counter()
     try:
         check_inputs(inputs)
+        sensors = None
+        if inputs.get("sensors", "state") == "raw":
+            sensors = Sensors(float(inputs.get("imu_noise_x", 1.0)), inputs.get("gps_rate_hz"),
+                              inputs.get("gps_latency_s"))
         cell = MISSIONS[inputs["mission"]](inputs.get("controller", "smc"), float(inputs.get("loss", 0.0)),
-                                           float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)))
+                                           float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)),
+                                           sensors=sensors)
         metrics = {k: v for k, v in cell.items() if k not in ("controller", "loss", "delay_ms")}
         row = {**_base(flight, "inprocess"), **metrics, "error": None}
     except Exception as e:               # noqa: BLE001 - recorded as the flight's error

@@ -57,12 +57,19 @@ INPUTS: dict[str, str] = {
     "mission": "fly the autopilot instead of a reference: 'takeoff-hold-land' (GUIDED takeoff to 5 m, a 10 s hold, "
                "LAND) or 'waypoints' (AUTO: takeoff to 5 m, a 20 m square of waypoints, LAND); with controller, "
                "loss, link_delay_ms (+-30% jitter) and seed only",
+    "sensors": "mission flights: 'state' (the default: the autopilot flies on the true state) or 'raw' (on its "
+               "estimator from the raw sensors, docs/sensors.md; a clean link only)",
+    "imu_noise_x": "raw-sensor mission flights: the IMU's white noise times this (default 1)",
+    "gps_rate_hz": "raw-sensor mission flights: the GPS's rate [Hz] (default the vehicle file's, 5)",
+    "gps_latency_s": "raw-sensor mission flights: the GPS's latency [s] (default the vehicle file's, 0.15)",
     "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
                 "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
 INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
-MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed"}
+MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed", "sensors", "imu_noise_x", "gps_rate_hz",
+                  "gps_latency_s"}
+SENSOR_INPUTS = {"imu_noise_x", "gps_rate_hz", "gps_latency_s"}
 DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
 MOTOR_OUT_S = 5.0
@@ -168,6 +175,10 @@ def check_inputs(inputs: dict) -> None:
         extra = set(inputs) - MISSION_INPUTS
         if extra:
             raise ValueError(f"a mission flight takes only {sorted(MISSION_INPUTS)}, not {sorted(extra)}")
+        if inputs.get("sensors", "state") not in ("state", "raw"):
+            raise ValueError(f"sensors {inputs['sensors']!r}: expected 'state' or 'raw'")
+        if inputs.get("sensors", "state") == "state" and SENSOR_INPUTS & set(inputs):
+            raise ValueError(f"{sorted(SENSOR_INPUTS & set(inputs))} need sensors = 'raw'")
         if _value(inputs, "controller") not in ("smc", "pid") and ":" not in str(inputs.get("controller")):
             raise ValueError("a mission flight flies smc, pid or a plug-in")
     if "noise" in inputs and not isinstance(inputs["noise"], bool):

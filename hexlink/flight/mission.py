@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from firmware_model.params import ParamStore, parameter_table
 from firmware_model.settings import load_flight_settings
 from hexlink.flight.loop import Answers, Command, Frames, LoopClock, SampledLoop
 from hexlink.flight.metrics import cross_track_stats
+from hexlink.flight.raw_side import RawSensorSide, with_sensors
 from hexlink.flight.sensor_link import ANSWER_DIRECTION, frame_sources, sensor_deliveries
 from hexlink.link.faults import FaultModel, parse_faults
 from hexlink.link.state import SensorFrame
@@ -109,11 +111,16 @@ class TakeoffHoldLand:
         return self.phase == "takeoff" and sim.t - self.t_phase > 20.0         # never got there
 
 
-def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: float,
-            **params: float) -> tuple[Autopilot, AutopilotSide, SampledLoop, int]:
+def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: float, sensors: Sensors | None = None,
+            **params: float) -> tuple[Autopilot, AutopilotSide | RawSensorSide, SampledLoop, int]:
     """The autopilot (``params`` set in its store) and the default vehicle on the faulty realtime link, ready to fly
-    ``max_s`` simulated seconds: the autopilot, its side of the loop, the loop and its ticks."""
+    ``max_s`` simulated seconds: the autopilot, its side of the loop, the loop and its ticks. ``sensors``: fly on the
+    estimator from the raw sensors instead (on a clean link)."""
     vehicle, airframe = load_vehicle(), load_fc_airframe()
+    if sensors is not None:
+        if loss or delay_ms:
+            raise ValueError("a raw-sensor mission flight flies a clean link (loss 0, link_delay_ms 0)")
+        vehicle = with_sensors(vehicle, sensors.imu_noise_x, sensors.gps_rate_hz, sensors.gps_latency_s, seed)
     preset, settings = load_preset("default"), load_flight_settings()
     plugin = load_controller(controller, airframe) if is_plugin_spec(controller) else None
     store = ParamStore(parameter_table(preset.smc, preset.pid, settings, "smc" if plugin else controller, RATE_HZ, 1))
@@ -126,14 +133,23 @@ def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: flo
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     ticks = int(max_s * RATE_HZ)
     frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
-    side = AutopilotSide(ap, clock)
+    side = AutopilotSide(ap, clock) if sensors is None else RawSensorSide(ap, clock, sim, vehicle, airframe.home)
     loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, Answers(faults=FaultModel(spec, ANSWER_DIRECTION)),
                        clock=clock)
     return ap, side, loop, ticks
 
 
-def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
-    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MAX_S)
+class Sensors(NamedTuple):
+    """A raw-sensor flight's sensors (``hexlink.flight.raw_side.with_sensors``)."""
+
+    imu_noise_x: float = 1.0
+    gps_rate_hz: float | None = None
+    gps_latency_s: float | None = None
+
+
+def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, sensors: Sensors | None = None) -> dict:
+    """The takeoff-hold-land cell; with ``sensors`` the autopilot flies on its estimator (docs/campaigns.md)."""
+    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MAX_S + (30.0 if sensors else 0.0), sensors)
     pilot = TakeoffHoldLand(ap, side)
     loop.fly(ticks, pilot.after_tick)
     phase, reached, iae, err_max, min_z_hold = pilot.phase, pilot.reached, pilot.iae, pilot.err_max, pilot.min_z_hold
@@ -143,7 +159,8 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0) -> di
     success = bool(reached and held and err_max < 0.5 and min_z_hold > 0.3 and landed and descent_max < 1.0)
     return {"controller": controller, "loss": loss, "delay_ms": delay_ms, "hold_iae": iae if held else None,
             "hold_max_error_m": err_max if held else None, "reached": reached, "landed": landed,
-            "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max}
+            "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max,
+            **({"estimate_z_error_max_m": side.estimate_error} if sensors is not None else {})}
 
 
 def square_plan(side_m: float = SQUARE_M, alt_m: float = ALT_M) -> tuple[PlanItem, ...]:
@@ -214,9 +231,11 @@ class WaypointPilot:
         return out
 
 
-def fly_waypoints(controller: str, loss: float, delay_ms: float, seed: int = 0) -> dict:
-    """The waypoint mission on the faulty link: its row of metrics (the module's docstring)."""
-    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MISSION_MAX_S)
+def fly_waypoints(controller: str, loss: float, delay_ms: float, seed: int = 0, sensors: Sensors | None = None) -> dict:
+    """The waypoint mission on the faulty link: its row of metrics (the module's docstring); with ``sensors`` on the
+    estimator."""
+    ap, side, loop, ticks = _flight(controller, loss, delay_ms, seed, MISSION_MAX_S + (30.0 if sensors else 0.0),
+                                    sensors)
     plan = square_plan()
     pilot = WaypointPilot(ap, side, plan)
     loop.fly(ticks, pilot.after_tick)
@@ -234,6 +253,7 @@ def fly_waypoints(controller: str, loss: float, delay_ms: float, seed: int = 0) 
     return row
 
 
-# the campaign input ``mission``: its name -> the flight, (controller, loss, one-way delay [ms], seed) -> its row
-MISSIONS: dict[str, Callable[[str, float, float, int], dict]] = {"takeoff-hold-land": fly_cell,
+# the campaign input ``mission``: its name -> the flight, (controller, loss, one-way delay [ms], seed, sensors) -> its
+# row
+MISSIONS: dict[str, Callable[..., dict]] = {"takeoff-hold-land": fly_cell,
                                                                 "waypoints": fly_waypoints}

@@ -12,7 +12,7 @@ from hexlink.campaign.runner import run_campaign
 from hexlink.campaign.spec import from_dict
 from hexlink.campaign.table import read_results
 from hexlink.flight.metrics import cross_track, cross_track_stats
-from hexlink.flight.mission import MISSIONS, SQUARE_M, fly_waypoints, square_plan
+from hexlink.flight.mission import MISSIONS, SQUARE_M, Sensors, fly_cell, fly_waypoints, square_plan
 
 
 def test_cross_track_is_the_distance_from_the_legs_line():
@@ -71,3 +71,22 @@ def test_the_campaign_flies_the_waypoint_mission_as_fly_waypoints_does(tmp_path)
     with pytest.raises(Exception, match="expected one of"):
         from_dict({"name": "x", "base": {"mission": "figure-eight"}})
     assert set(MISSIONS) == {"takeoff-hold-land", "waypoints"}
+
+
+def test_on_its_estimator_the_autopilot_takes_off_holds_and_lands_a_little_worse_than_on_the_truth():
+    truth, raw = fly_cell("smc", 0.0, 0.0, 0), fly_cell("smc", 0.0, 0.0, 0, Sensors())
+    assert raw["success"] and raw["landed"]
+    assert 0.0 < raw["estimate_z_error_max_m"] < 1.0                   # the barometer's and the GPS's errors
+    assert raw["hold_iae"] > 10 * truth["hold_iae"]                     # what the estimate costs the hold
+    assert "estimate_z_error_max_m" not in truth
+    noisy = fly_cell("smc", 0.0, 0.0, 0, Sensors(imu_noise_x=10.0))
+    assert noisy["hold_iae"] != raw["hold_iae"]                         # the IMU's noise reaches the flight
+
+
+def test_raw_sensor_inputs_are_checked_before_any_flight():
+    with pytest.raises(Exception, match="need sensors = 'raw'"):
+        from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "imu_noise_x": 3.0}})
+    with pytest.raises(Exception, match="expected 'state' or 'raw'"):
+        from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "sensors": "perfect"}})
+    with pytest.raises(ValueError, match="clean link"):
+        fly_cell("pid", 0.1, 0.0, 0, Sensors())
