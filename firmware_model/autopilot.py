@@ -431,7 +431,8 @@ class Autopilot:
 
     def _ekf_tick(self) -> None:
         """ArduCopter's EKF check, 10 times a simulated second (``firmware_model.estimator.failsafe``): the failsafe
-        says "EKF variance" and takes FS_EKF_ACTION's mode (a mode without a position carries on unless it is 3)."""
+        says "EKF variance" and takes FS_EKF_ACTION's mode ("EKF Failsafe: changed to LAND Mode"; a mode without a
+        position carries on unless the action is 3)."""
         if self.t < self._ekf_next_s:
             return
         self._ekf_next_s = self.t + EKF_CHECK_S
@@ -445,8 +446,8 @@ class Autopilot:
             return
         self.notify(2, "EKF variance")
         target = failsafe_mode(int(self.params.get("FS_EKF_ACTION")), self.flight_mode.holds_xy)
-        if target is not None and self.mode != Mode[target]:
-            self.set_mode(Mode[target])
+        if target is not None and self.mode != Mode[target] and self.set_mode(Mode[target]).result == "accepted":
+            self.notify(2, f"EKF Failsafe: changed to {target} Mode")          # ArduCopter's words
 
     def simulator_reset(self) -> None:
         self.disarm(force=True, why="Simulator reset: disarmed")

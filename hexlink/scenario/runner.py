@@ -231,6 +231,10 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         path = log_dir / "disturbances.toml"
         path.write_text(dump_toml(sc.disturbances))
         extra["disturbances"] = str(path)
+    if sc.sensor_faults:
+        path = log_dir / "sensor_faults.toml"
+        path.write_text(dump_toml({"sensor_faults": sc.sensor_faults}))
+        extra["sensor_faults"] = str(path)
     opts = sc.options(instance=instance, log_dir=str(log_dir), **extra)
     flown = Flown()
     t0 = time.monotonic()

@@ -8,6 +8,8 @@ and what must be true of the flight (docs/testing.md has every key).
     faults = "loss=0.1,seed=1"
     [disturbances]                         # the simulator's schedule (sim.disturbances), same keys as --disturbances
     thrust = [{t_start_s = 20, factor = 0.7}]
+    [sensor_faults]                        # with sensors = "raw": the raw sensors' faults (sim.sensors.faults)
+    gps_lost = [{t_start_s = 30}]
     [[timeline]]
     id = "takeoff"
     at_s = 1                               # simulated time; with `after`, seconds after that step ran
@@ -39,6 +41,7 @@ from hexlink.link.airframe import Home
 from hexlink.link.config import ConfigError, from_dict
 from hexlink.sitl.options import PairOptions
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
+from sim.sensors.faults import SensorFaultSpec
 
 # action -> (number of arguments, what they are)
 ACTIONS: dict[str, tuple[int, str]] = {
@@ -86,7 +89,8 @@ EXPECTATIONS = {
 }
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
 # sitl options a scenario may not set: the runner owns them
-RUNNER_OWNED = ("instance", "duration", "log_dir", "disturbances", "gcs", "firmware", "ardupilot_bin")
+RUNNER_OWNED = ("instance", "duration", "log_dir", "disturbances", "sensor_faults", "gcs", "firmware",
+                "ardupilot_bin")
 
 
 class ScenarioError(ValueError):
@@ -187,6 +191,7 @@ class Scenario:
     description: str = ""
     sitl: dict = field(default_factory=dict)
     disturbances: dict = field(default_factory=dict)
+    sensor_faults: dict = field(default_factory=dict)
     timeline: tuple[Step, ...] = ()
     expect: tuple[Expect, ...] = ()
     known_failures: dict = field(default_factory=dict)   # controller -> why it fails this scenario
@@ -325,13 +330,20 @@ def _check(sc: Scenario) -> None:
     owned = sorted(set(sc.sitl) & set(RUNNER_OWNED))
     if owned:
         raise ScenarioError(f"{w}: [sitl] may not set {', '.join(owned)} (the runner sets them; disturbances go in "
-                            f"a [disturbances] table)")
+                            f"a [disturbances] table, sensor faults in a [sensor_faults] table)")
     sc.options()                                                    # every [sitl] option as `hexlink sitl` checks it
     if sc.disturbances:
         try:
             DisturbanceSchedule(DisturbanceSpec.from_dict(sc.disturbances))
         except (ConfigError, ValueError, TypeError) as exc:
             raise ScenarioError(f"{w}: [disturbances]: {exc}") from exc
+    if sc.sensor_faults:
+        if sc.sitl.get("sensors", "state") != "raw":
+            raise ScenarioError(f"{w}: [sensor_faults] strike the raw sensors: set sensors = \"raw\" in [sitl]")
+        try:
+            SensorFaultSpec.from_dict(sc.sensor_faults)
+        except (ConfigError, ValueError, TypeError) as exc:
+            raise ScenarioError(f"{w}: [sensor_faults]: {exc}") from exc
     if not isinstance(sc.known_failures, dict) or not all(isinstance(v, str) and v.strip()
                                                           for v in sc.known_failures.values()):
         raise ScenarioError(f"{w}: [known_failures] maps a controller to why it fails, e.g. pid = \"...\"")

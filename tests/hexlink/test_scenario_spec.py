@@ -28,7 +28,7 @@ def test_every_shipped_scenario_parses_says_what_it_is_and_checks_something():
                                       "link-blackout", "wind-gust", "paper-step", "paper-loss-of-lift",
                                       "paper-attitude-steps", "mission-waypoints-rtl", "mission-do-jump",
                                       "fence-max-alt", "fence-min-alt", "fence-circle", "fence-polygon",
-                                      "fence-exclusion", "rally-rtl"}
+                                      "fence-exclusion", "rally-rtl", "ekf-gps-loss"}
     for p in paths:
         sc = load(p)
         assert sc.name == p.stem and len(sc.description) > 40 and sc.expect, p
@@ -59,6 +59,10 @@ def test_every_shipped_scenario_parses_says_what_it_is_and_checks_something():
     ({"expect": [{"what": "altitude", "min": "low", "max": 2}]}, "expected a number"),
     ({"disturbances": {"thrust": [{"t_start_s": 1, "factor": 0.7, "t_end": 3}]}}, "[disturbances]"),
     ({"known_failures": {"pid": ""}}, "[known_failures]"),
+    ({"sensor_faults": {"gps_lost": [{"t_start_s": 3}]}}, "set sensors = \"raw\" in [sitl]"),
+    ({"sitl": {"sensors": "raw"}, "sensor_faults": {"gps_lost": [{"t_start_s": -3}]}}, "[sensor_faults]"),
+    ({"sitl": {"sensors": "raw"}, "sensor_faults": {"gps_gone": [{"t_start_s": 3}]}}, "[sensor_faults]"),
+    ({"sitl": {"sensors": "raw", "sensor_faults": "gps_lost@3"}}, "may not set sensor_faults"),
 ])
 def test_a_bad_scenario_is_refused_naming_the_key(change, says):
     with pytest.raises(ScenarioError) as err:
