@@ -40,7 +40,7 @@ from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
 from hexlink.link.linkstats import LinkStats
-from hexlink.link.logs import write_json
+from hexlink.link.logs import ESTIMATE_LOG, StateLog, write_json
 from hexlink.link.looptiming import LoopTiming
 from hexlink.link.options import add_options, parse_options
 from hexlink.link.rates import load_rates
@@ -134,6 +134,8 @@ class FcProcess:
         self.frame_latency = Histogram()
         self.best_skew = float("inf")
         self.timing = LoopTiming(1.0 / rate, self.log_dir / "fc_loop.f64" if self.log_dir else None)
+        # --sensors raw: the frame each tick flew on, the estimator's (beside the simulator's truth in `hexlink report`)
+        self.estimates = StateLog(self.log_dir / ESTIMATE_LOG) if self.log_dir and args.sensors == "raw" else None
         self.counts = dict(frames=0, ticks=0, duplicates=0, gaps=0, frames_missed=0, resets=0,
                            rejected_frames=0, foreign_messages=0, foreign_datagrams=0, stale_ticks=0,
                            failsafe_ticks=0, late_frames=0, battery_reports=0, rejected_battery=0)
@@ -243,6 +245,9 @@ class FcProcess:
     def _tick(self, f, received_wall: float | None = None) -> bytes:
         pwm = self.flight.step(f.t_us, f.frame, received_wall)
         self.counts["ticks"] += 1
+        if self.estimates is not None:
+            self.estimates.append(f.t_us / 1e6, f.frame)
+            self.estimates.maybe_flush()
         return encode_servo_output(self.codec, f.t_us, pwm)
 
     def _service_gcs(self, until: float | None = None) -> None:
@@ -389,6 +394,8 @@ class FcProcess:
 
     def close(self) -> None:
         self.timing.close()
+        if self.estimates is not None:
+            self.estimates.close()
         self.gcs.close()
         if self.log_dir:
             write_json(self.log_dir / "fc_summary.json", self.summary())

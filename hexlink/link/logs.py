@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+ESTIMATE_LOG = "fc_estimate.f64"   # --sensors raw: the flight controller's estimate per tick: t, then a sensor frame
 STATE_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "droll", "dpitch", "dyaw")
 FLUSH_EVERY_S = 1.0
 MAX_BUFFER_BYTES = 1 << 20

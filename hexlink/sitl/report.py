@@ -19,7 +19,7 @@ from pymavlink import mavutil
 from firmware_model.reference import parse_reference
 from hexlink.flight.plots import legend, pyplot, save_figure
 from hexlink.link.linkstats import LinkStats
-from hexlink.link.logs import load_states, write_json
+from hexlink.link.logs import ESTIMATE_LOG, load_states, write_json
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.wire import SIM_COMPONENT_ID
 
@@ -106,6 +106,9 @@ def build_report(flight_dir: str | Path) -> dict:
     states = d / "sim_states.f64"
     if states.exists():
         rep["_states"] = load_states(states)
+    estimates = d / ESTIMATE_LOG
+    if estimates.exists() and "_states" in rep:
+        rep["estimate"] = estimate_errors(load_states(estimates), rep["_states"])
     if not any(k in rep for k in ("sim_link", "loop", "_states")) and not rep["gcs_links"]:
         raise FileNotFoundError(f"{d}: no hexlink logs (sim_link.tlog, gcs_*.tlog, fc_loop.f64, sim_states.f64)")
     return rep
@@ -120,6 +123,27 @@ def _fmt_p(p: dict) -> str:
     if not p or p.get("n", 0) == 0:
         return "-"
     return f"p50 {p['p50']:.3f} / p99 {p['p99']:.3f} / max {p['max']:.3f} ms"
+
+
+def estimate_errors(est: np.ndarray, truth: np.ndarray) -> dict:
+    """The flight controller's estimate (``fc_estimate.f64``: t, x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r)
+    against the simulator's truth at the same times (interpolated between its physics steps): RMS and largest
+    error of the horizontal position, the altitude, the velocity, the tilt and the heading."""
+    t = est[:, 0]
+    keep = (t >= truth[0, 0]) & (t <= truth[-1, 0])
+    est, t = est[keep], t[keep]
+    tr = np.column_stack([np.interp(t, truth[:, 0], truth[:, i]) for i in range(1, 10)])
+    yaw_err = (est[:, 9] - tr[:, 8] + np.pi) % (2 * np.pi) - np.pi
+    errs = {"horizontal_m": np.hypot(est[:, 1] - tr[:, 0], est[:, 2] - tr[:, 1]),
+            "altitude_m": np.abs(est[:, 3] - tr[:, 2]),
+            "velocity_mps": np.linalg.norm(est[:, 4:7] - tr[:, 3:6], axis=1),
+            "tilt_deg": np.degrees(np.hypot(est[:, 7] - tr[:, 6], est[:, 8] - tr[:, 7])),
+            "heading_deg": np.degrees(np.abs(yaw_err))}
+    out = {k: {"rms": float(np.sqrt(np.mean(v * v))) if len(v) else None, "max": float(v.max()) if len(v) else None}
+           for k, v in errs.items()}
+    out["ticks"] = int(len(t))
+    out["_t"], out["_z"], out["_z_true"] = t, est[:, 3], tr[:, 2]
+    return out
 
 
 def format_report(rep: dict) -> str:
@@ -154,6 +178,11 @@ def format_report(rep: dict) -> str:
     if lp:
         lines.append(f"Controller loop ({lp['ticks']} ticks): period error {_fmt_p(lp['period_error_ms'])}; "
                      f"compute {_fmt_p(lp['compute_ms'])}; sensor age {_fmt_p(lp['sensor_age_ms'])}")
+    e = rep.get("estimate")
+    if e:
+        lines.append(f"Estimate vs truth ({e['ticks']} ticks, {ESTIMATE_LOG}), RMS / largest: " + "; ".join(
+            f"{k.rsplit('_', 1)[0]} {e[k]['rms']:.3g} / {e[k]['max']:.3g} {k.rsplit('_', 1)[1]}"
+            for k in ("horizontal_m", "altitude_m", "velocity_mps", "tilt_deg", "heading_deg")))
     return "\n".join(lines)
 
 
@@ -173,6 +202,17 @@ def write_plots(rep: dict, out: Path) -> list[str]:
         ax.set_ylabel("z up [m]")
         title = "Altitude vs reference" if ref else "Altitude (no reference flown)"
         paths.append(str(save_figure(fig, out / "report_altitude.png", title)))
+    e = rep.get("estimate")
+    if e and e["ticks"]:
+        fig, (ax, ax2) = pyplot().subplots(2, 1, figsize=(8, 6), sharex=True)
+        ax.plot(e["_t"], e["_z_true"], label="truth")
+        ax.plot(e["_t"], e["_z"], lw=0.8, label="estimate")
+        ax.set_ylabel("z up [m]")
+        legend(ax)
+        ax2.plot(e["_t"], e["_z"] - e["_z_true"], lw=0.8)
+        ax2.set_ylabel("estimate - truth [m]")
+        ax2.set_xlabel("simulated time [s]")
+        paths.append(str(save_figure(fig, out / "report_estimate.png", "The flight controller's altitude estimate")))
     s = rep.get("sim_link")
     if s and s["_loss_t"]:
         t = np.array([x[0] for x in s["_loss_t"]])

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from hexlink.link.logs import STATE_COLUMNS, load_states
+from hexlink.sitl.report import build_report, format_report, write_plots
 
 GPS_LOST_S = 24.0              # simulated time the GPS fails (the vehicle hovers by then)
 Z = STATE_COLUMNS.index("z")
@@ -46,3 +47,9 @@ def test_a_raw_sensor_flight_arms_on_the_estimate_holds_on_it_and_lands_when_the
     hold = states[(t > t_hold + 2.0) & (t < GPS_LOST_S)]
     assert len(hold) and np.all(np.abs(hold[:, Z] - 5.0) < 1.0)        # the truth, flown on the estimate
     assert math.isclose(states[-1, Z], 0.0, abs_tol=0.05)               # landed
+    rep = build_report(pair.opts.log_dir)                                # the estimate beside the truth
+    e = rep["estimate"]
+    assert e["ticks"] > 0.9 * len(states) / 2                            # a row a tick (two physics steps a tick)
+    assert 0.0 < e["altitude_m"]["max"] < 1.0 and e["tilt_deg"]["max"] < 5.0
+    assert "Estimate vs truth" in format_report(rep)
+    assert any(p.endswith("report_estimate.png") for p in write_plots(rep, Path(pair.opts.log_dir) / "report"))
