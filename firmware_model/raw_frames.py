@@ -1,7 +1,8 @@
 """The flight controller's side of the raw-sensor sim link (``--sensors raw``): HIL messages in, the estimator's
 state out, as the sensor frames the autopilot flies on.
 
-A datagram is one frame (``sim.links.raw_sensors``): its SYSTEM_TIME gives the frame's time (the answer echoes it),
+A datagram is one frame (``sim.links.raw_sensors``) when it holds a SYSTEM_TIME and at least one HIL message (valid
+or not): its SYSTEM_TIME gives the frame's time (the answer echoes it),
 its HIL_SENSORs and HIL_GPSes feed the estimator (``firmware_model.estimator``) in their own time order, and the
 frame is the estimate after them. Before the estimator has aligned, the frame is a vehicle at rest at the origin
 (the autopilot will not arm: its pre-arm asks the estimator). HIL_STATE_QUATERNION, the simulator's truth, is kept
@@ -43,7 +44,7 @@ class RawFrameAssembler:
         self.home = home
         self.estimator = estimator or Estimator(origin=home)
         self.truth: TruthSample | None = None
-        self.ignored = 0              # datagrams with sensor messages but no SYSTEM_TIME: no frame to answer
+        self.ignored = 0              # datagrams with a SYSTEM_TIME or HIL messages, not both: no frame to answer
         self.rejected = 0             # HIL messages with values no sensor reads
         self.readings = dict(imu=0, mag=0, baro=0, gps=0)
 
@@ -85,6 +86,7 @@ class RawFrameAssembler:
                                        g.eph_m, g.epv_m, satellites=g.satellites))
                     n["gps"] += 1
             elif kind == "HIL_STATE_QUATERNION":
+                sensors = True
                 truth = decode_hil_state_quaternion(m)
                 if truth is None:
                     self.rejected += 1
@@ -92,8 +94,8 @@ class RawFrameAssembler:
                     self.truth = truth
             else:
                 others.append(m)
-        if t_us is None:
-            self.ignored += sensors
+        if t_us is None or not sensors:       # a frame is its time and its sensors (a SYSTEM_TIME alone is not)
+            self.ignored += (t_us is not None) + sensors
             return [], others
         estimate = est.estimate()
         return [StampedFrame(t_us, AT_REST if estimate is None else estimate.frame())], others

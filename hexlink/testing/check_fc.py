@@ -14,6 +14,12 @@ new-simulator.
 
 The controller must be in lockstep (answer each frame as it arrives): a controller ticking on its own clock
 sends its last answer again every tick, and fails ``answers`` and the checks that expect silence by design.
+
+``--sensors raw`` checks a controller on the raw-sensor link (docs/sitl.md, "Raw sensors"): each frame is SYSTEM_TIME,
+HIL_STATE_QUATERNION and a HIL_SENSOR of a vehicle at rest at home. The frame-layout checks of the state link
+(half-frame, nan-frame, message-order, no-system-time) become its own: nan-sensor (a HIL_SENSOR with NaN values:
+the frame is still answered), bad-gps (a fix off the earth: answered), no-system-time (HIL_SENSOR alone: not
+answered).
 """
 
 from __future__ import annotations
@@ -30,6 +36,16 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link.endpoints import FC_SIM_PORT, LOOPBACK, format_addr, parse_addr, resolve_addr
+from hexlink.link.raw_sensors import (
+    ACCEL,
+    BARO,
+    GYRO,
+    MAG,
+    ImuSample,
+    TruthSample,
+    encode_hil_sensor,
+    encode_hil_state_quaternion,
+)
 from hexlink.link.wire import (
     ANSWER_KINDS,
     N_MOTORS,
@@ -41,10 +57,18 @@ from hexlink.link.wire import (
     echo_age_us,
     encode_battery_status,
     encode_sensor_frame,
+    encode_system_time,
     frame_time_us,
     statustext,
 )
 from hexlink.testing.junk import Junk
+
+G = 9.80665
+# the raw-sensor frames: a vehicle at rest, level, at the flight controller's default home (CMAC)
+AT_REST_IMU = ImuSample(0, (0.0, 0.0, -G), (0.0, 0.0, 0.0), (0.22, 0.05, -0.52), 945.0, 584.0, 15.0,
+                        ACCEL | GYRO | MAG | BARO)
+AT_REST_TRUTH = TruthSample(0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -35.363261, 149.165230, 584.0, (0.0, 0.0, 0.0),
+                            (0.0, 0.0, -G))
 
 LEVEL = (0.0,) * 12           # NWU: on the ground at home, level, at rest
 RESET_BACK_US = 1_000_000     # docs/sitl.md: time back by more than 1 s is a new simulator, less a late frame
@@ -89,6 +113,7 @@ class Session:
     tick: int = 0                     # the last frame's tick; its time is frame_time_us(tick, rate)
     offset_us: int = 0                # added to tick times after a jump (echo-wrap)
     replies: list[Reply] = field(default_factory=list)   # every answer seen, for answer-format / pwm-range
+    sensors: str = "state"            # the frames: "state" (ATTITUDE + LOCAL_POSITION_NED) or "raw" (HIL_SENSOR)
 
     def __post_init__(self) -> None:
         self.sock = self.open(self.bind)
@@ -112,7 +137,12 @@ class Session:
         return frame_time_us(1, self.rate_hz)
 
     def parts(self, t_us: int, state=LEVEL, codec: Codec | None = None) -> list[bytes]:
-        return encode_sensor_frame(codec or self.codec, t_us, state)
+        codec = codec or self.codec
+        if self.sensors == "raw":                 # at rest whatever ``state`` says: the raw checks need no other
+            return [encode_system_time(codec, t_us),
+                    encode_hil_state_quaternion(codec, AT_REST_TRUTH._replace(t_us=t_us)),
+                    encode_hil_sensor(codec, AT_REST_IMU._replace(t_us=t_us))]
+        return encode_sensor_frame(codec, t_us, state)
 
     def frame(self, t_us: int, state=LEVEL, codec: Codec | None = None) -> bytes:
         return b"".join(self.parts(t_us, state, codec))
@@ -324,8 +354,12 @@ def check_ignored(s: Session, name: str, what: str, datagrams: list[bytes]) -> R
 def check_junk(s: Session) -> Result:
     junk = Junk(s.system_id, seed=1)
     datagrams = [junk.datagram(k) for k in JUNK_KINDS for _ in range(4)]
-    bad_crc = bytearray(s.frame(s.t_us + s.period_us))
-    bad_crc[-5] ^= 0xFF                         # inside LOCAL_POSITION_NED: its CRC fails, the frame is half
+    parts = s.parts(s.t_us + s.period_us)
+    bad_crc = bytearray(b"".join(parts))
+    if s.sensors == "raw":
+        bad_crc[len(parts[0]) - 1] ^= 0xFF      # SYSTEM_TIME's CRC fails: a datagram of sensors with no frame time
+    else:
+        bad_crc[-5] ^= 0xFF                     # inside LOCAL_POSITION_NED: its CRC fails, the frame is half
     datagrams += [bytes(bad_crc), b"", b"\xfd"]
     return check_ignored(s, "junk", f"{len(datagrams)} junk datagrams (random bytes, cut frames, a MAVLink 1 "
                                     "message, unknown ids, answers, bad CRC)", datagrams)
@@ -339,6 +373,12 @@ def mavlink1_frame(s: Session, t_us: int) -> bytes:
     """A whole frame on the ground, every message in MAVLink 1 (the sim link is MAVLink 2 only)."""
     mav = Codec(s.system_id, SIM_COMPONENT_ID).mav
     ms = (t_us // 1000) & 0xFFFFFFFF
+    if s.sensors == "raw":
+        i = AT_REST_IMU
+        msgs = (mavlink.MAVLink_system_time_message(t_us, ms),
+                mavlink.MAVLink_hil_sensor_message(t_us, *i.accel, *i.gyro, *i.mag, i.pressure_hpa, 0.0,
+                                                   i.pressure_alt_m, i.temperature_c, i.updated, 0))
+        return b"".join(m.pack(mav, force_mavlink1=True) for m in msgs)
     msgs = (mavlink.MAVLink_system_time_message(t_us, ms), mavlink.MAVLink_attitude_message(ms, *(0.0,) * 6),
             mavlink.MAVLink_local_position_ned_message(ms, *(0.0,) * 6))
     return b"".join(m.pack(mav, force_mavlink1=True) for m in msgs)
@@ -474,9 +514,39 @@ def check_new_simulator(s: Session) -> Result:
                                          "starting at t=0 was answered")
 
 
+def check_raw_layouts(s: Session) -> list[Result]:
+    """The raw-sensor link's own: hostile sensor values leave the frame answered; no SYSTEM_TIME, no frame."""
+    out = []
+    t, data = s.next_frame()
+    bad = encode_hil_sensor(s.codec, AT_REST_IMU._replace(t_us=t, gyro=(math.nan, math.inf, 1e9)))
+    r, _ = s.ask(encode_system_time(s.codec, t) + bad, t)
+    out.append(Result("nan-sensor", r is not None, "a HIL_SENSOR with NaN and infinite rates: dropped, the frame "
+                      "answered" if r is not None else
+                      f"no answer to a frame whose HIL_SENSOR is not finite (t={t} us)"))
+    t, data = s.next_frame()
+    off_earth = s.codec.pack(mavlink.MAVLink_hil_gps_message(t, 3, 950_000_000, 0, 0, 80, 120, 0, 0, 0, 0, 0, 10, 0,
+                                                                0))
+    r, _ = s.ask(data + off_earth, t)
+    out.append(Result("bad-gps", r is not None, "a HIL_GPS at latitude 95 deg in the frame: dropped, the frame "
+                      "answered" if r is not None else f"no answer to a frame with a HIL_GPS off the earth (t={t} us)"))
+    t = s.t_us + s.period_us
+    out.append(check_ignored(s, "no-system-time", "a HIL_SENSOR without SYSTEM_TIME",
+                             [encode_hil_sensor(s.codec, AT_REST_IMU._replace(t_us=t))]))
+    t, data = s.next_frame()
+    battery = encode_battery_status(s.codec, 16.2, 13.0, 120.0, 7000.0, 97)
+    r, _ = s.ask(data + battery, t)
+    out.append(Result("battery-message", r is not None, "a frame with the simulator's BATTERY_STATUS in its datagram: "
+                      "answered" if r is not None else
+                      f"no answer to a frame with a BATTERY_STATUS in its datagram (t={t} us)"))
+    return out
+
+
 STEPS: tuple[Callable[[Session], Result | list[Result]], ...] = (
     check_duplicate, check_late, check_gap, check_junk, check_mavlink1, check_half, check_nan, check_foreign_system,
     check_layouts, check_foreign_sender, check_reset, check_wrap, check_new_simulator)
+RAW_STEPS: tuple[Callable[[Session], Result | list[Result]], ...] = (
+    check_duplicate, check_late, check_gap, check_junk, check_mavlink1, check_foreign_system, check_raw_layouts,
+    check_foreign_sender, check_reset, check_wrap, check_new_simulator)
 
 
 def run_checks(s: Session, frames: int = 400, link_timeout_s: float = 5.0) -> list[Result]:
@@ -488,7 +558,7 @@ def run_checks(s: Session, frames: int = 400, link_timeout_s: float = 5.0) -> li
                      f"(frames from system {s.system_id}; is the controller listening, on this instance?)")
     results.append(Result("link", True, f"frame 0 answered by {format_addr(s.fc)}"))
     results += check_answers(s, frames)
-    for step in STEPS:
+    for step in RAW_STEPS if s.sensors == "raw" else STEPS:
         got = step(s)
         results += got if isinstance(got, list) else [got]
     # answer-format and pwm-range judge every answer of the session; they are listed after echo
@@ -514,6 +584,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=400, help="frames of the answers check (default 400)")
     parser.add_argument("--link-timeout", type=float, default=5.0,
                         help="wait this long for the first answer [s] (default 5)")
+    parser.add_argument("--sensors", choices=("state", "raw"), default="state",
+                        help="the frames: state (the default) or raw (HIL_SENSOR, the controller's --sensors raw)")
 
 
 def default_system_id(port: int) -> int:
@@ -535,11 +607,11 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(f"--{name.replace('_', '-')} must be > 0")
         if args.frames < 1:
             raise ValueError("--frames must be >= 1")
-        session = Session(fc, system_id, args.rate, args.timeout, args.quiet_window, bind)
+        session = Session(fc, system_id, args.rate, args.timeout, args.quiet_window, bind, sensors=args.sensors)
     except (ValueError, OSError) as exc:
         print(f"check-fc: error: {exc}", file=sys.stderr)
         return 2
-    print(f"check-fc: {format_addr(fc)}, system {system_id}, {args.rate:g} Hz, from "
+    print(f"check-fc: {format_addr(fc)}, system {system_id}, {args.rate:g} Hz, {args.sensors} frames, from "
           f"{format_addr(session.sock.getsockname())}", flush=True)
     try:
         results = run_checks(session, args.frames, args.link_timeout)

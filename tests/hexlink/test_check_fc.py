@@ -67,6 +67,27 @@ def test_hexlinks_own_flight_controller_passes_every_check(controller):
     assert "system 211" in r.stdout and f"{len(CHECKS)} of {len(CHECKS)} checks pass" in r.stdout
 
 
+RAW_CHECKS = ("link", "answers", "echo", "answer-format", "pwm-range", "duplicate", "late-frame", "gap", "junk",
+              "mavlink1", "foreign-system", "nan-sensor", "bad-gps", "no-system-time", "battery-message",
+              "foreign-sender", "reset", "echo-wrap", "new-simulator")
+
+
+def test_on_the_raw_sensor_link_hexlinks_controller_passes_every_check_and_a_state_one_none(controller, capsys,
+                                                                                            free_instance):
+    n, m = free_instance(), free_instance()
+    raw = controller([sys.executable, "-m", "firmware_model", "--instance", str(n), "--quiet", "--sensors", "raw"],
+                     "ready")
+    rc = check_fc.main([f"127.0.0.1:{sim_port(n)}", "--sensors", "raw", "--frames", "100"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert verdicts(out) == dict.fromkeys(RAW_CHECKS, "PASS") and "raw frames" in out
+    raw.stop()
+    raw.join(10)
+    controller([sys.executable, "-m", "firmware_model", "--instance", str(m), "--quiet"], "ready")
+    rc = check_fc.main([f"127.0.0.1:{sim_port(m)}", "--sensors", "raw", "--link-timeout", "1"])
+    assert rc == 1 and verdicts(capsys.readouterr().out) == {"link": "FAIL"}     # it waits for ATTITUDE
+
+
 def test_a_controller_ticking_on_its_own_clock_fails_answers_by_design(controller, capsys):
     controller([sys.executable, "-m", "firmware_model", "--instance", "219", "--clock", "realtime", "--quiet"], "ready")
     rc = check_fc.main([f"127.0.0.1:{sim_port(219)}", "--frames", "100"])
