@@ -185,7 +185,7 @@ def _mission_row(flight) -> dict:
         sensors = None
         if inputs.get("sensors", "state") == "raw":
             sensors = Sensors(float(inputs.get("imu_noise_x", 1.0)), inputs.get("gps_rate_hz"),
-                              inputs.get("gps_latency_s"))
+                              inputs.get("gps_latency_s"), inputs.get("sensor_faults") or None)
         cell = MISSIONS[inputs["mission"]](inputs.get("controller", "smc"), float(inputs.get("loss", 0.0)),
                                            float(inputs.get("link_delay_ms", 0.0)), int(inputs.get("seed", 0)),
                                            sensors=sensors)

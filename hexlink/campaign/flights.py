@@ -27,6 +27,7 @@ from hexlink.scenario.spec import library_dir, load
 from sim.disturbances import MotorFailure, paper_disturbance
 from sim.noise import NoiseSpec
 from sim.params import VehicleParams, load_vehicle
+from sim.sensors.faults import parse_sensor_faults
 
 INPUTS: dict[str, str] = {
     "controller": "smc | pid | pid_ff | pid_unclipped | pid_ff_unclipped | smc_true_mass | package.module:Class",
@@ -62,14 +63,16 @@ INPUTS: dict[str, str] = {
     "imu_noise_x": "raw-sensor mission flights: the IMU's white noise times this (default 1)",
     "gps_rate_hz": "raw-sensor mission flights: the GPS's rate [Hz] (default the vehicle file's, 5)",
     "gps_latency_s": "raw-sensor mission flights: the GPS's latency [s] (default the vehicle file's, 0.15)",
+    "sensor_faults": "raw-sensor mission flights: sensor faults, inline as --sensor-faults takes them "
+                     "('gps_lost@28', docs/sensors.md); '' none",
     "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
                 "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
 INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed", "sensors", "imu_noise_x", "gps_rate_hz",
-                  "gps_latency_s"}
-SENSOR_INPUTS = {"imu_noise_x", "gps_rate_hz", "gps_latency_s"}
+                  "gps_latency_s", "sensor_faults"}
+SENSOR_INPUTS = {"imu_noise_x", "gps_rate_hz", "gps_latency_s", "sensor_faults"}
 DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
 MOTOR_OUT_S = 5.0
@@ -179,6 +182,8 @@ def check_inputs(inputs: dict) -> None:
             raise ValueError(f"sensors {inputs['sensors']!r}: expected 'state' or 'raw'")
         if inputs.get("sensors", "state") == "state" and SENSOR_INPUTS & set(inputs):
             raise ValueError(f"{sorted(SENSOR_INPUTS & set(inputs))} need sensors = 'raw'")
+        if inputs.get("sensor_faults"):
+            parse_sensor_faults(str(inputs["sensor_faults"]))             # a bad spec refused before any flight
         if _value(inputs, "controller") not in ("smc", "pid") and ":" not in str(inputs.get("controller")):
             raise ValueError("a mission flight flies smc, pid or a plug-in")
     if "noise" in inputs and not isinstance(inputs["noise"], bool):

@@ -43,6 +43,7 @@ from hexlink.flight.sensor_link import ANSWER_DIRECTION, frame_sources, sensor_d
 from hexlink.link.faults import FaultModel, parse_faults
 from hexlink.link.state import SensorFrame
 from sim.params import load_vehicle
+from sim.sensors.faults import parse_sensor_faults
 from sim.simulator import Simulator
 
 RATE_HZ = 400.0
@@ -133,7 +134,9 @@ def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: flo
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     ticks = int(max_s * RATE_HZ)
     frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
-    side = AutopilotSide(ap, clock) if sensors is None else RawSensorSide(ap, clock, sim, vehicle, airframe.home)
+    side = AutopilotSide(ap, clock) if sensors is None else \
+        RawSensorSide(ap, clock, sim, vehicle, airframe.home, parse_sensor_faults(sensors.faults) if sensors.faults
+                      else None)
     loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, Answers(faults=FaultModel(spec, ANSWER_DIRECTION)),
                        clock=clock)
     return ap, side, loop, ticks
@@ -145,6 +148,7 @@ class Sensors(NamedTuple):
     imu_noise_x: float = 1.0
     gps_rate_hz: float | None = None
     gps_latency_s: float | None = None
+    faults: str | None = None           # sensor faults, inline (``sim.sensors.faults``): "gps_lost@28"
 
 
 def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, sensors: Sensors | None = None) -> dict:
@@ -160,7 +164,8 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, senso
     return {"controller": controller, "loss": loss, "delay_ms": delay_ms, "hold_iae": iae if held else None,
             "hold_max_error_m": err_max if held else None, "reached": reached, "landed": landed,
             "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max,
-            **({"estimate_z_error_max_m": side.estimate_error} if sensors is not None else {})}
+            **({"estimate_z_error_max_m": side.estimate_error, "ekf_failsafe": side.ekf_failsafes > 0}
+               if sensors is not None else {})}
 
 
 def square_plan(side_m: float = SQUARE_M, alt_m: float = ALT_M) -> tuple[PlanItem, ...]:

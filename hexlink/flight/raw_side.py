@@ -16,6 +16,7 @@ from hexlink.link.state import SensorFrame
 from hexlink.link.wire import FC_COMPONENT_ID, SIM_COMPONENT_ID, Codec, encode_system_time
 from sim.links.raw_sensors import RawSensors
 from sim.params import VehicleParams
+from sim.sensors.faults import SensorFaultSpec
 from sim.simulator import Simulator
 
 
@@ -32,11 +33,14 @@ def with_sensors(vehicle: VehicleParams, imu_noise_x: float = 1.0, gps_rate_hz: 
 
 
 class RawSensorSide:
-    """The autopilot on its estimate; ``estimate_error`` is the worst |estimated z - true z| [m] while armed."""
+    """The autopilot on its estimate (``faults``: the sensors' faults); ``estimate_error`` is the worst |estimated z -
+    true z| [m] while armed, ``ekf_failsafes`` how often the EKF failsafe set in."""
 
-    def __init__(self, ap: Autopilot, clock: LoopClock, sim: Simulator, vehicle: VehicleParams, home):
+    def __init__(self, ap: Autopilot, clock: LoopClock, sim: Simulator, vehicle: VehicleParams, home,
+                 faults: SensorFaultSpec | None = None):
         self.ap, self.clock, self.sim = ap, clock, sim
-        self.raw = RawSensors(vehicle)
+        self.raw = RawSensors(vehicle, faults)
+        self.ekf_failsafes = 0                  # times the EKF failsafe set in
         self.sim_codec, self.fc_codec = Codec(1, SIM_COMPONENT_ID), Codec(1, FC_COMPONENT_ID)
         estimator = Estimator(config_from_params(ap.params.get), origin=home)
         ap.use_estimator(estimator)
@@ -59,5 +63,7 @@ class RawSensorSide:
         if self.ap.armed:
             self.estimate_error = max(self.estimate_error, abs(got.frame.z - sim.x[2]))
         self.stepped = True
+        before = self.ap.ekf_failsafe
         pwm = self.ap.step(got.t_us, got.frame, received_wall=self.clock.now)
+        self.ekf_failsafes += self.ap.ekf_failsafe and not before
         return Command(None, pwm, self.ap.law.last_wrench)

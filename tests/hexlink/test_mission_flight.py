@@ -83,10 +83,18 @@ def test_on_its_estimator_the_autopilot_takes_off_holds_and_lands_a_little_worse
     assert noisy["hold_iae"] != raw["hold_iae"]                         # the IMU's noise reaches the flight
 
 
+def test_a_gps_lost_in_the_hold_sets_off_the_ekf_failsafe_and_the_vehicle_still_lands():
+    row = fly_cell("pid", 0.0, 0.0, 0, Sensors(faults="gps_lost@28"))
+    assert row["ekf_failsafe"] and row["landed"]
+    assert not fly_cell("pid", 0.0, 0.0, 0, Sensors())["ekf_failsafe"]
+
+
 def test_raw_sensor_inputs_are_checked_before_any_flight():
     with pytest.raises(Exception, match="need sensors = 'raw'"):
         from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "imu_noise_x": 3.0}})
     with pytest.raises(Exception, match="expected 'state' or 'raw'"):
         from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "sensors": "perfect"}})
+    with pytest.raises(Exception, match="sensor"):
+        from_dict({"name": "x", "base": {"mission": "takeoff-hold-land", "sensors": "raw", "sensor_faults": "gps@1"}})
     with pytest.raises(ValueError, match="clean link"):
         fly_cell("pid", 0.1, 0.0, 0, Sensors())
