@@ -46,7 +46,7 @@ from firmware_model.control.plugin import AttitudeController, Setpoint
 from firmware_model.control.sampling_limits import ChannelLimit, broken_limits
 from firmware_model.estimator.estimator import Estimator
 from firmware_model.estimator.failsafe import CHECK_PERIOD_S as EKF_CHECK_S
-from firmware_model.estimator.failsafe import EkfCheck, failsafe_mode
+from firmware_model.estimator.failsafe import EkfCheck, failsafe_mode, has_position
 from firmware_model.geofence import ALT_MAX, GIVE_UP_M, Geofence, fence_names
 from firmware_model.interface import ACCEPTED, RC_LOST, RC_NONE, RC_OK, FenceState, Landed, Mode, Result, Status
 from firmware_model.mission.items import FENCE, MISSION, NAV_WAYPOINT, RALLY, PlanItem
@@ -167,6 +167,7 @@ class Autopilot:
         self.ekf_check = EkfCheck()
         self.ekf_failsafe = False
         self._ekf_next_s = 0.0
+        self._ekf_origin = False
 
     @property
     def flight_mode(self) -> FlightMode:
@@ -428,15 +429,21 @@ class Autopilot:
         self.ekf_check = EkfCheck()
         self.ekf_failsafe = False
         self._ekf_next_s = 0.0
+        self._ekf_origin = False
 
     def _ekf_tick(self) -> None:
         """ArduCopter's EKF check, 10 times a simulated second (``firmware_model.estimator.failsafe``): the failsafe
         says "EKF variance" and takes FS_EKF_ACTION's mode ("EKF Failsafe: changed to LAND Mode"; a mode without a
         position carries on unless the action is 3)."""
-        if self.t < self._ekf_next_s:
+        if self.t < self._ekf_next_s - 1e-3:           # 1 ms: the tick clock is a float
             return
         self._ekf_next_s = self.t + EKF_CHECK_S
-        on = self.ekf_check.update(self.t, self.estimator.health(), self.armed, self.params.get("FS_EKF_THRESH"))
+        health = self.estimator.health()
+        if not self._ekf_origin:                        # ArduCopter checks once the EKF has had a position (an origin)
+            self._ekf_origin = has_position(health)
+            if not self._ekf_origin:
+                return
+        on = self.ekf_check.update(self.t, health, self.armed, self.params.get("FS_EKF_THRESH"))
         if on == self.ekf_failsafe:
             return
         self.ekf_failsafe = on

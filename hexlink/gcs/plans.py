@@ -248,7 +248,8 @@ def _num(v, where: str, nan_ok: bool = False) -> float:
 
 
 def _int(v, where: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, int | float) or v != int(v) or not INT32[0] <= v <= INT32[1]:
+    if isinstance(v, bool) or not isinstance(v, int | float) or (isinstance(v, float) and not math.isfinite(v)) \
+            or v != int(v) or not INT32[0] <= v <= INT32[1]:
         raise PlanError(f"{where}: expected an integer, got {v!r}")
     return int(v)
 

@@ -133,11 +133,14 @@ def estimate_errors(est: np.ndarray, truth: np.ndarray) -> dict:
     keep = (t >= truth[0, 0]) & (t <= truth[-1, 0])
     est, t = est[keep], t[keep]
     tr = np.column_stack([np.interp(t, truth[:, 0], truth[:, i]) for i in range(1, 10)])
-    yaw_err = (est[:, 9] - tr[:, 8] + np.pi) % (2 * np.pi) - np.pi
+    def wrapped(a):
+        return (a + np.pi) % (2 * np.pi) - np.pi
+
+    roll_err, yaw_err = wrapped(est[:, 7] - tr[:, 6]), wrapped(est[:, 9] - tr[:, 8])
     errs = {"horizontal_m": np.hypot(est[:, 1] - tr[:, 0], est[:, 2] - tr[:, 1]),
             "altitude_m": np.abs(est[:, 3] - tr[:, 2]),
             "velocity_mps": np.linalg.norm(est[:, 4:7] - tr[:, 3:6], axis=1),
-            "tilt_deg": np.degrees(np.hypot(est[:, 7] - tr[:, 6], est[:, 8] - tr[:, 7])),
+            "tilt_deg": np.degrees(np.hypot(roll_err, est[:, 8] - tr[:, 7])),
             "heading_deg": np.degrees(np.abs(yaw_err))}
     out = {k: {"rms": float(np.sqrt(np.mean(v * v))) if len(v) else None, "max": float(v.max()) if len(v) else None}
            for k, v in errs.items()}
@@ -179,7 +182,7 @@ def format_report(rep: dict) -> str:
         lines.append(f"Controller loop ({lp['ticks']} ticks): period error {_fmt_p(lp['period_error_ms'])}; "
                      f"compute {_fmt_p(lp['compute_ms'])}; sensor age {_fmt_p(lp['sensor_age_ms'])}")
     e = rep.get("estimate")
-    if e:
+    if e and e["ticks"]:
         lines.append(f"Estimate vs truth ({e['ticks']} ticks, {ESTIMATE_LOG}), RMS / largest: " + "; ".join(
             f"{k.rsplit('_', 1)[0]} {e[k]['rms']:.3g} / {e[k]['max']:.3g} {k.rsplit('_', 1)[1]}"
             for k in ("horizontal_m", "altitude_m", "velocity_mps", "tilt_deg", "heading_deg")))

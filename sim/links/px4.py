@@ -10,14 +10,13 @@ TCP, as Gazebo and jMAVSim serve it.
   HIL_SENSOR (``id`` 0: PX4 sets its clock from its ``time_usec`` and runs one lockstep step), any HIL_GPS due, the
   truth as HIL_STATE_QUATERNION, and a HEARTBEAT once a simulated second (``sim.links.raw_sensors``); then the
   physics runs the period in ``--physics-substeps`` steps.
-- PX4 answers with HIL_ACTUATOR_CONTROLS. Once the first has arrived (PX4 has booted), every step waits for the one
-  answering it (its ``time_usec`` is PX4's clock, that step's HIL_SENSOR time) before the physics moves: lockstep.
-  Before it, the sensors run on ``--speedup`` x the wall clock so PX4 can boot. ``controls[0..5]`` drive the
-  motors in the order of ArduCopter's hexa PLUS or X, whichever fits the vehicle's rotor table
-  (``sim.ardupilot_json.motor_map``; the X order is also PX4's Hexarotor x), 0..1 of the ESC's PWM range; with the
-  armed bit (``mode`` & 128) clear the motors stop. ``px4_rotor_params`` gives PX4 that geometry. A missing
-  answer is waited for ``--answer-timeout`` x (``--retries`` + 1), then the step goes on with the last controls,
-  counted.
+- PX4 answers with HIL_ACTUATOR_CONTROLS. Once the first with the lockstep flag has arrived (PX4 has booted), every
+  step waits for the one answering it (its ``time_usec`` is PX4's clock, that step's HIL_SENSOR time) before the
+  physics moves: lockstep. Before it, the sensors run on ``--speedup`` x the wall clock so PX4 can boot.
+  ``controls[0..5]`` drive the motors in the order of ArduCopter's hexa PLUS or X, whichever fits the vehicle's rotor
+  table (``sim.ardupilot_json.motor_map``; the X order is also PX4's Hexarotor x), 0..1 of the ESC's PWM range; with
+  the armed bit (``mode`` & 128) clear the motors stop. ``px4_rotor_params`` gives PX4 that geometry. A missing answer
+  is waited for ``--answer-timeout`` x (``--retries`` + 1), then the step goes on with the last controls, counted.
 - Everything else from PX4 (its SET_MESSAGE_INTERVAL for the truth, which is sent every step anyway, COMMAND_LONGs)
   is counted and ignored; bytes that are not MAVLink, messages from another system after the first, and controls
   that are not finite are counted and dropped.
@@ -47,6 +46,7 @@ PX4_SIM_PORT = 4560           # + PX4's instance number
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED        # 128, in HIL_ACTUATOR_CONTROLS.mode
 LOCKSTEP = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 PX4_ROTORS_FILE = "px4_rotors.params"    # with --log-dir: the vehicle's geometry for PX4 (px4_rotor_params)
+SEND_STALL_S = 5.0            # PX4 reading nothing this long while the simulator sends: the connection is dropped
 IDLE_S = 0.5                  # waiting for PX4 this long with nothing heard: the loop checks its silence
 RECV_BYTES = 65536
 log = logging.getLogger("hexlink.sim")
@@ -179,10 +179,14 @@ class Px4Link:
         ready, _, _ = select.select([self.server], [], [], timeout_s)
         if not ready:
             return False
-        conn, addr = self.server.accept()
+        try:
+            conn, addr = self.server.accept()
+        except OSError:                                # gone before it was accepted
+            return False
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.setblocking(False)
         self.conn, self.peer = conn, addr
+        self.peer_system = None                        # a restarted PX4 may have another system id
         self.counts["connections"] += 1
         if self.counts["connections"] > 1:
             self.counts["resets"] += 1
@@ -198,22 +202,29 @@ class Px4Link:
         self.conn = None
 
     def _send(self, bufs: list[bytes]) -> None:
-        data = b"".join(bufs)
+        """The step's messages onto the stream, whole: a PX4 that stops reading for SEND_STALL_S is dropped."""
+        data = memoryview(b"".join(bufs))
         if self.tlog:
             self.tlog.write_many(bufs)
-        try:
-            self.conn.sendall(data)
-        except BlockingIOError:
-            self.conn.setblocking(True)                # a full send buffer: wait for PX4 to read
+        deadline = time.monotonic() + SEND_STALL_S
+        sent = 0
+        while sent < len(data):
             try:
-                self.conn.sendall(data)
-            finally:
-                self.conn.setblocking(False)
-        except OSError as exc:
-            self.counts["send_errors"] += 1
-            self._drop(f"send failed ({exc.strerror})")
-            return
-        self.counts["bytes_out"] += len(data)
+                sent += self.conn.send(data[sent:])
+                continue
+            except BlockingIOError:
+                pass
+            except OSError as exc:
+                self.counts["send_errors"] += 1
+                self._drop(f"send failed ({exc.strerror})")
+                return
+            left = deadline - time.monotonic()
+            if left <= 0 or self.stop.stop:
+                self.counts["send_errors"] += 1
+                self._drop(f"PX4 read nothing for {SEND_STALL_S:g} s")
+                return
+            select.select([], [self.conn], [], min(left, IDLE_S))
+        self.counts["bytes_out"] += sent
 
     def _receive(self, timeout_s: float) -> list:
         """The messages that arrive within ``timeout_s`` (at least one read if any bytes came)."""
@@ -258,6 +269,9 @@ class Px4Link:
                 continue
             if m.time_usec < self.last_answer_us:
                 c["late_answers"] += 1
+                continue
+            if self.lockstep and m.time_usec > step_us:     # a clock ahead of the simulator's: no PX4 keeps one
+                c["rejected_answers"] += 1
                 continue
             self.last_answer_us = m.time_usec
             c["answers"] += 1

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link.raw_sensors import ACCEL, BARO, GYRO, MAG
 from hexlink.sitl.processes import Child
@@ -148,6 +149,7 @@ def test_hostile_bytes_and_bad_controls_are_counted_and_change_nothing(px4_sim):
         peer.send_raw(b"\xfd\x09junk that is not MAVLink\x00\xff" * 20)
         peer.next_step()
         peer.answer((math.nan,) * 6, armed=True)                 # not finite: dropped, the motors stay off
+        peer.send(mavlink.MAVLink_hil_actuator_controls_message(2 ** 62, [1.0] * 16, 128, 1))   # a clock ahead
         peer.answer((1.0,) * 6, armed=False)
         for _ in range(200):
             peer.next_step()
@@ -155,7 +157,7 @@ def test_hostile_bytes_and_bad_controls_are_counted_and_change_nothing(px4_sim):
         assert peer.next_step().truth.alt_m == pytest.approx(HOME_ALT, abs=0.01)
         peer.answer()
     s = sim.summary()
-    assert s["bad_data"] > 0 and s["rejected_answers"] == 1 and s["waits_timed_out"] == 0
+    assert s["bad_data"] > 0 and s["rejected_answers"] == 2 and s["waits_timed_out"] == 0
 
 
 def test_the_peer_as_a_program_hovers_on_the_barometer(px4_sim):
@@ -163,6 +165,6 @@ def test_the_peer_as_a_program_hovers_on_the_barometer(px4_sim):
     r = subprocess.run([sys.executable, "-m", "hexlink.testing.px4_peer", "-i", str(sim.instance), "--hover", "3",
                         "--seconds", "10"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "px4_peer done: 4001 steps" in r.stdout or "px4_peer done:" in r.stdout
+    assert "px4_peer done: 4001 steps, 10.000 s simulated" in r.stdout, r.stdout     # t = 0 .. 10 s
     last = [line for line in r.stdout.splitlines() if "truth altitude" in line][-1]
     assert float(last.split("altitude ")[1].split(" m")[0]) - HOME_ALT == pytest.approx(3.0, abs=0.8)

@@ -25,8 +25,7 @@ def test_a_raw_sensor_flight_arms_on_the_estimate_holds_on_it_and_lands_when_the
     v.wait_sim(1.0, wall_timeout_s=60)
     v.set_mode("GUIDED")
     assert v.arm() != 0                                          # no position yet: refused
-    assert any("PreArm: EKF3 waiting for GPS" in t or "PreArm: EKF3" in t for t in v.statustexts), \
-        list(v.statustexts)
+    assert any("PreArm: EKF3 waiting for GPS" in t for t in v.statustexts), list(v.statustexts)
     v.wait_sim_until(lambda s: s.prearm_ok, 30, "the estimator's position", wall_timeout_s=120)
     v.set_message_rate("EKF_STATUS_REPORT", 50.0)                 # 1 Hz of wall clock is slow at --speedup 0
     v.wait_sim_until(lambda s: "EKF_STATUS_REPORT" in s.latest and s.latest["EKF_STATUS_REPORT"].flags & 0x18, 5,
@@ -40,6 +39,9 @@ def test_a_raw_sensor_flight_arms_on_the_estimate_holds_on_it_and_lands_when_the
     v.wait_sim(GPS_LOST_S - 1.0 - t_hold, wall_timeout_s=120)   # hovering on the estimate until the GPS goes
     v.wait_mode("LAND", timeout=15, wall_timeout_s=120)
     assert any("EKF variance" in t for t in v.statustexts), list(v.statustexts)
+    v.set_message_rate("GPS_RAW_INT", 50.0)
+    v.wait_sim_until(lambda s: s.latest["GPS_RAW_INT"].fix_type < 3, 3, "GPS_RAW_INT without a fix",
+                     wall_timeout_s=60)                                  # the receiver's word, not the last fix
     v.wait_disarmed(timeout=40, wall_timeout_s=120)
     pair.stop()
     states = load_states(Path(pair.opts.log_dir) / "sim_states.f64")

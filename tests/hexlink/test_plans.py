@@ -341,3 +341,13 @@ def test_a_download_asks_again_for_an_item_that_does_not_come_and_acknowledges_t
     while not any(msg.get_type() == "MISSION_ACK" for msg in p.got) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert [msg.type for msg in p.got if msg.get_type() == "MISSION_ACK"] == [0]
+
+
+@pytest.mark.parametrize("bad", ["Infinity", "NaN", "1e999"])
+def test_a_plan_with_a_number_json_allows_but_no_integer_is_refused_not_fatal(tmp_path, bad):
+    p = tmp_path / "bad.plan"
+    p.write_text('{"fileType": "Plan", "version": 1, "mission": {"version": 2, "plannedHomePosition": [0, 0, 0], '
+                 '"items": [{"type": "SimpleItem", "command": ' + bad + ', "frame": 3, "params": [0, 0, 0, 0, 0, 0, 5],'
+                 ' "autoContinue": true, "doJumpId": 1}]}}')
+    with pytest.raises(PlanError):
+        plans.load_plan(p)

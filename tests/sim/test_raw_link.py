@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_model.raw_frames import AT_REST, RawFrameAssembler
 from hexlink.link.clock import StopFlag
@@ -137,3 +138,17 @@ def test_hostile_hil_messages_are_counted_and_the_frame_goes_on(fly):
     assert [f.t_us for f in frames] == [2500] and asm.rejected == 2 and asm.readings["imu"] == 0
     no_time = Codec(9, 1).parse(encode_hil_sensor(codec, bad._replace(accel=(0.0, 0.0, -9.8))))
     assert asm.feed(no_time) == ([], []) and asm.ignored == 1
+
+
+def test_an_unknown_accuracy_with_a_fix_and_a_reading_from_the_future_are_dropped_not_fatal():
+    asm = RawFrameAssembler(load_vehicle().home)
+    codec, rx = Codec(1, 25), Codec(9, 1)
+    unknown_eph = codec.pack(mavlink.MAVLink_hil_gps_message(2500, 3, -353632610, 1491652300, 584000, 65535, 65535,
+                                                            0, 0, 0, 0, 65535, 10, 0, 0))
+    frames, _ = asm.feed(rx.parse(encode_system_time(codec, 2500) + unknown_eph))
+    assert [f.t_us for f in frames] == [2500] and asm.rejected == 1 and asm.readings["gps"] == 0
+    future = ImuSample(2 ** 63, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0), (0.2, 0.0, 0.4), 945.0, 584.0, 15.0, ACCEL | GYRO)
+    asm.feed(rx.parse(encode_system_time(codec, 5000) + encode_hil_sensor(codec, future)))
+    assert asm.rejected == 2 and asm.readings["imu"] == 0
+    asm.feed(rx.parse(encode_system_time(codec, 7500) + encode_hil_sensor(codec, future._replace(t_us=7500))))
+    assert asm.readings["imu"] == 1 and asm.estimator.t_us == 7500         # the estimator's clock was not taken
