@@ -240,6 +240,11 @@ class FcProcess:
         self.flight.simulator_reset()
         if self.args.sensors == "raw":
             self.assembler = self._new_assembler()              # the estimator starts again too
+            if self.estimates is not None:                      # the log of the run before, kept aside (as the
+                self.estimates.close()                          # simulator keeps its state log's)
+                path = self.estimates.path
+                path.rename(path.with_name(f"{path.stem}.reset{self.counts['resets']}{path.suffix}"))
+                self.estimates = StateLog(path)
         self.last_t_us = None
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:

@@ -73,16 +73,18 @@ RAW_CHECKS = ("link", "answers", "echo", "answer-format", "pwm-range", "duplicat
 
 
 def test_on_the_raw_sensor_link_hexlinks_controller_passes_every_check_and_a_state_one_none(controller, capsys,
-                                                                                            free_instance):
+                                                                                            free_instance, tmp_path):
     n, m = free_instance(), free_instance()
-    raw = controller([sys.executable, "-m", "firmware_model", "--instance", str(n), "--quiet", "--sensors", "raw"],
-                     "ready")
+    raw = controller([sys.executable, "-m", "firmware_model", "--instance", str(n), "--quiet", "--sensors", "raw",
+                      "--log-dir", str(tmp_path)], "ready")
     rc = check_fc.main([f"127.0.0.1:{sim_port(n)}", "--sensors", "raw", "--frames", "100"])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert verdicts(out) == dict.fromkeys(RAW_CHECKS, "PASS") and "raw frames" in out
     raw.stop()
     raw.join(10)
+    # the estimate log of each simulator run apart (reset and new-simulator each start one)
+    assert (tmp_path / "fc_estimate.reset1.f64").stat().st_size > 0 and (tmp_path / "fc_estimate.f64").exists()
     controller([sys.executable, "-m", "firmware_model", "--instance", str(m), "--quiet"], "ready")
     rc = check_fc.main([f"127.0.0.1:{sim_port(m)}", "--sensors", "raw", "--link-timeout", "1"])
     assert rc == 1 and verdicts(capsys.readouterr().out) == {"link": "FAIL"}     # it waits for ATTITUDE
