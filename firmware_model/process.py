@@ -40,7 +40,7 @@ from hexlink.link.config import ConfigError, apply_overrides
 from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
 from hexlink.link.linkstats import LinkStats
-from hexlink.link.logs import ESTIMATE_LOG, StateLog, write_json
+from hexlink.link.logs import ESTIMATE_LOG, StateLog, close_aside, write_json
 from hexlink.link.looptiming import LoopTiming
 from hexlink.link.options import add_options, parse_options
 from hexlink.link.rates import load_rates
@@ -240,11 +240,8 @@ class FcProcess:
         self.flight.simulator_reset()
         if self.args.sensors == "raw":
             self.assembler = self._new_assembler()              # the estimator starts again too
-            if self.estimates is not None:                      # the log of the run before, kept aside (as the
-                self.estimates.close()                          # simulator keeps its state log's)
-                path = self.estimates.path
-                path.rename(path.with_name(f"{path.stem}.reset{self.counts['resets']}{path.suffix}"))
-                self.estimates = StateLog(path)
+            if self.estimates is not None:                      # the run before's log kept aside, as the
+                self.estimates = StateLog(close_aside(self.estimates, self.counts["resets"]))   # simulator's
         self.last_t_us = None
 
     def _tick(self, f, received_wall: float | None = None) -> bytes:

@@ -48,7 +48,7 @@ from hexlink.link.airframe import Rotors
 from hexlink.link.endpoints import format_addr
 from hexlink.link.frames import quat_nwu_to_ned
 from hexlink.link.kinematics import euler_to_quat
-from hexlink.link.logs import StateLog
+from hexlink.link.logs import StateLog, close_aside
 from hexlink.link.stats import Histogram, percentiles_ms
 from hexlink.link.udp import PeerLock
 from hexlink.link.wire import PWM_VALID_US
@@ -249,9 +249,7 @@ class JsonPhysics:
         """ArduPilot restarted: a fresh vehicle at t = 0; the state log so far is kept under another name."""
         self.counts["resets"] += 1
         if self.states is not None:
-            self.states.close()
-            self.state_log_path.rename(self.state_log_path.with_name(
-                f"{self.state_log_path.stem}.reset{self.counts['resets']}{self.state_log_path.suffix}"))
+            close_aside(self.states, self.counts["resets"])
         clipped = self.imu.clipped
         self._new_vehicle()
         self.imu.clipped += clipped

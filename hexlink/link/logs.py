@@ -136,6 +136,15 @@ class StateLog(Float64Log):
         self.rows += 1
 
 
+def close_aside(log: RecordLog, resets: int) -> Path:
+    """Close ``log`` and keep its file as ``NAME.reset<resets>.EXT`` (the run before a peer's restart); the path it
+    had, for the next run's log."""
+    log.close()
+    path = log.path
+    path.rename(path.with_name(f"{path.stem}.reset{resets}{path.suffix}"))
+    return path
+
+
 def load_states(path: str | Path) -> np.ndarray:
     """The state log as an (n, 13) array, columns ``STATE_COLUMNS``."""
     raw = np.fromfile(path, dtype="<f8")

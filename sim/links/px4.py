@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link.clock import Pacer
 from hexlink.link.endpoints import LOOPBACK, format_addr, parse_addr
-from hexlink.link.logs import StateLog, TlogWriter
+from hexlink.link.logs import StateLog, TlogWriter, close_aside
 from hexlink.link.wire import SIM_COMPONENT_ID, Codec
 from sim.ardupilot_json import motor_map
 from sim.links.raw_sensors import RawSensors
@@ -130,12 +130,10 @@ class Px4Link:
         self.controls: tuple[float, ...] = (0.0,) * 6
         self.armed = False
         self.last_answer_us = -1
-        self._buf = b""
         path = self.session.state_log_path
         if path is not None:
             if self.states is not None:
-                self.states.close()
-                path.rename(path.with_name(f"{path.stem}.reset{self.counts['resets']}{path.suffix}"))
+                close_aside(self.states, self.counts["resets"])
             self.states = StateLog(path)
             self.states.append(self._sim.t, self._sim.euler_state())
         self.pacer = Pacer(self.opts.speedup)
