@@ -24,8 +24,6 @@ from firmware_model.battery import BatteryMonitor
 from firmware_model.control.control_law import ControlLaw
 from firmware_model.control.controllers import make_controller
 from firmware_model.control.gains import load_preset
-from firmware_model.estimator.config import config_from_params
-from firmware_model.estimator.estimator import Estimator
 from firmware_model.flight import ControllerChoice, FlightCore, ScriptedFlight
 from firmware_model.gcs.links import LinkSpec, parse_gcs_url
 from firmware_model.gcs.server import GcsServer
@@ -228,10 +226,10 @@ class FcProcess:
         autopilot then asks for its health."""
         if self.args.sensors != "raw":
             return FrameAssembler()
-        estimator = Estimator(config_from_params(self.params.get), origin=self.model.home)
+        assembler = RawFrameAssembler.from_params(self.params.get, self.model.home)
         if isinstance(self.flight, Autopilot):
-            self.flight.use_estimator(estimator)
-        return RawFrameAssembler(self.model.home, estimator)
+            self.flight.use_estimator(assembler.estimator)
+        return assembler
 
     def _simulator_reset(self, last_us: int, t_us: int) -> None:
         """Simulation time went back: a new simulator run. The controller starts afresh; the next frame is new."""

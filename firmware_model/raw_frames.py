@@ -15,8 +15,9 @@ Same interface as ``hexlink.link.wire.FrameAssembler``: ``feed(msgs) -> (frames,
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
+from firmware_model.estimator.config import config_from_params
 from firmware_model.estimator.estimator import Estimator
 from firmware_model.estimator.readings import BaroReading, GpsReading, ImuReading, MagReading
 from hexlink.link.airframe import Home
@@ -42,6 +43,12 @@ FUTURE_US = 1000                   # a reading may be stamped up to 1 ms after i
 
 class RawFrameAssembler:
     """HIL_SENSOR / HIL_GPS datagrams into estimated sensor frames."""
+
+    @classmethod
+    def from_params(cls, get: Callable[[str], float], home: Home) -> RawFrameAssembler:
+        """The assembler of a flight controller whose parameters ``get`` reads: its estimator configured from them
+        (EK3_*, COMPASS_DEC), its origin home."""
+        return cls(home, Estimator(config_from_params(get), origin=home))
 
     def __init__(self, home: Home, estimator: Estimator | None = None):
         self.home = home

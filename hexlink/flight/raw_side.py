@@ -8,12 +8,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 from firmware_model.autopilot import Autopilot
-from firmware_model.estimator.config import config_from_params
-from firmware_model.estimator.estimator import Estimator
 from firmware_model.raw_frames import RawFrameAssembler
 from hexlink.flight.loop import Command, LoopClock
 from hexlink.link.state import SensorFrame
-from hexlink.link.wire import FC_COMPONENT_ID, SIM_COMPONENT_ID, Codec, encode_system_time
+from hexlink.link.wire import FC_COMPONENT_ID, SIM_COMPONENT_ID, Codec
 from sim.links.raw_sensors import RawSensors
 from sim.params import VehicleParams
 from sim.sensors.faults import SensorFaultSpec
@@ -42,9 +40,8 @@ class RawSensorSide:
         self.raw = RawSensors(vehicle, faults)
         self.ekf_failsafes = 0                  # times the EKF failsafe set in
         self.sim_codec, self.fc_codec = Codec(1, SIM_COMPONENT_ID), Codec(1, FC_COMPONENT_ID)
-        estimator = Estimator(config_from_params(ap.params.get), origin=home)
-        ap.use_estimator(estimator)
-        self.assembler = RawFrameAssembler(home, estimator)
+        self.assembler = RawFrameAssembler.from_params(ap.params.get, home)
+        ap.use_estimator(self.assembler.estimator)
         self.stepped = False
         self._v0 = sim.velocity()
         self._t0 = sim.t
@@ -58,7 +55,7 @@ class RawSensorSide:
             self.raw.observe(sim, sim.velocity(), sim.dt)
         self._v0, self._t0 = sim.velocity(), sim.t
         t_us = round(sim.t * 1e6)
-        datagram = b"".join([encode_system_time(self.sim_codec, t_us), *self.raw.messages(self.sim_codec)])
+        datagram = b"".join(self.raw.frame(self.sim_codec, t_us))
         (got,), _ = self.assembler.feed(self.fc_codec.parse(datagram))
         if self.ap.armed:
             self.estimate_error = max(self.estimate_error, abs(got.frame.z - sim.x[2]))

@@ -36,7 +36,6 @@ from hexlink.link.wire import (
     echo_age_us,
     encode_battery_status,
     encode_sensor_frame,
-    encode_system_time,
     frame_time_us,
     statustext,
 )
@@ -142,7 +141,7 @@ class MavlinkLink:
         if self.raw is None:
             bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
         else:
-            bufs = [encode_system_time(self.codec, t_us), *self.raw.messages(self.codec)]
+            bufs = self.raw.frame(self.codec, t_us)
         if self.ticks % self.battery_every == 0:
             bufs.append(self._battery_message())
         if self.esc_report is not None:

@@ -27,7 +27,7 @@ from hexlink.link.raw_sensors import (
     encode_hil_sensor,
     encode_hil_state_quaternion,
 )
-from hexlink.link.wire import Codec
+from hexlink.link.wire import Codec, encode_system_time
 from sim.imu import Imu, gyro_frd
 from sim.params import VehicleParams
 from sim.sensors.baro import BaroReading, pressure_altitude
@@ -81,6 +81,10 @@ class RawSensors:
                 self._fresh |= BARO
             elif isinstance(r, GpsReading):
                 self._gps.append(r)
+
+    def frame(self, codec: Codec, t_us: int) -> list[bytes]:
+        """The frame of time ``t_us`` on hexlink's sim link: its SYSTEM_TIME, then ``messages``."""
+        return [encode_system_time(codec, t_us), *self.messages(codec)]
 
     def messages(self, codec: Codec) -> list[bytes]:
         """The HIL messages of the readings delivered since the last call, and the truth now."""
