@@ -32,10 +32,10 @@ from hexlink.link.raw_sensors import (
     decode_hil_sensor,
     decode_hil_state_quaternion,
 )
-from hexlink.link.state import SensorFrame
+from hexlink.link.state import ZERO_FRAME
 from hexlink.link.wire import StampedFrame
 
-AT_REST = SensorFrame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+AT_REST = ZERO_FRAME                # before the estimator aligns: at rest at home
 IMU = ACCEL | GYRO
 HIL_KINDS = ("HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION")
 FUTURE_US = 1000                   # a reading may be stamped up to 1 ms after its frame (rounding), not more

@@ -21,7 +21,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from hexlink.link import fastcodec
-from hexlink.link.wire import Codec
+from hexlink.link.wire import Codec, clamp_int
 
 ACCEL = (mavlink.HIL_SENSOR_UPDATED_XACC | mavlink.HIL_SENSOR_UPDATED_YACC | mavlink.HIL_SENSOR_UPDATED_ZACC)
 GYRO = (mavlink.HIL_SENSOR_UPDATED_XGYRO | mavlink.HIL_SENSOR_UPDATED_YGYRO | mavlink.HIL_SENSOR_UPDATED_ZGYRO)
@@ -88,10 +88,6 @@ def _finite(values) -> bool:
     return all(v - v == 0.0 for v in values)
 
 
-def _clamp(v: float, lo: int, hi: int) -> int:
-    return lo if v < lo else hi if v > hi else int(v)
-
-
 # --- HIL_SENSOR ----------------------------------------------------------------------------------------------
 
 def encode_hil_sensor(codec: Codec, s: ImuSample) -> bytes:
@@ -124,10 +120,10 @@ def encode_hil_gps(codec: Codec, g: GpsSample) -> bytes:
     cog = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000 if ground > 0.0 else UNKNOWN_U16
     return codec.pack_fields(
         HIL_GPS, g.t_us, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)),
-        int(round(g.alt_m * 1000.0)), _clamp(round(g.eph_m * 100.0), 0, UNKNOWN_U16 - 1),
-        _clamp(round(g.epv_m * 100.0), 0, UNKNOWN_U16 - 1), _clamp(round(ground * 100.0), 0, UNKNOWN_U16 - 1),
-        _clamp(round(vn * 100.0), -32767, 32767), _clamp(round(ve * 100.0), -32767, 32767),
-        _clamp(round(vd * 100.0), -32767, 32767), cog, _clamp(g.satellites, 0, SATELLITES_UNKNOWN), g.gps_id, 0)
+        int(round(g.alt_m * 1000.0)), clamp_int(g.eph_m * 100.0, 0, UNKNOWN_U16 - 1),
+        clamp_int(g.epv_m * 100.0, 0, UNKNOWN_U16 - 1), clamp_int(ground * 100.0, 0, UNKNOWN_U16 - 1),
+        clamp_int(vn * 100.0, -32767, 32767), clamp_int(ve * 100.0, -32767, 32767),
+        clamp_int(vd * 100.0, -32767, 32767), cog, clamp_int(g.satellites, 0, SATELLITES_UNKNOWN), g.gps_id, 0)
 
 
 def decode_hil_gps(msg) -> GpsSample | None:
@@ -148,12 +144,12 @@ G0 = 9.80665                    # m/s^2 per g: HIL_STATE_QUATERNION's accelerati
 def encode_hil_state_quaternion(codec: Codec, s: TruthSample) -> bytes:
     vn, ve, vd = s.vel_ned
     speed = math.sqrt(vn * vn + ve * ve + vd * vd)
-    mg = [_clamp(round(a / G0 * 1000.0), -32767, 32767) for a in s.accel]
+    mg = [clamp_int(a / G0 * 1000.0, -32767, 32767) for a in s.accel]
     return codec.pack_fields(
         HIL_STATE_QUATERNION, s.t_us, s.quat, *s.rates, int(round(s.lat_deg * 1e7)), int(round(s.lon_deg * 1e7)),
-        int(round(s.alt_m * 1000.0)), _clamp(round(vn * 100.0), -32767, 32767),
-        _clamp(round(ve * 100.0), -32767, 32767), _clamp(round(vd * 100.0), -32767, 32767),
-        _clamp(round(speed * 100.0), 0, UNKNOWN_U16 - 1), _clamp(round(speed * 100.0), 0, UNKNOWN_U16 - 1), *mg)
+        int(round(s.alt_m * 1000.0)), clamp_int(vn * 100.0, -32767, 32767),
+        clamp_int(ve * 100.0, -32767, 32767), clamp_int(vd * 100.0, -32767, 32767),
+        clamp_int(speed * 100.0, 0, UNKNOWN_U16 - 1), clamp_int(speed * 100.0, 0, UNKNOWN_U16 - 1), *mg)
 
 
 def decode_hil_state_quaternion(msg) -> TruthSample | None:

@@ -182,11 +182,11 @@ def encode_battery_status(codec: Codec, voltage_v: float, current_a: float, cons
                           remaining_pct: int) -> bytes:
     """The pack's BATTERY_STATUS (battery 0, all functions, LiPo; temperature unknown), each value clamped to its
     field."""
-    mv = _clamp_int(voltage_v * 1000.0, 0, UINT16_MAX - 1)
+    mv = clamp_int(voltage_v * 1000.0, 0, UINT16_MAX - 1)
     return codec.pack_fields(fastcodec.BATTERY_STATUS, 0, mavlink.MAV_BATTERY_FUNCTION_ALL,
                              mavlink.MAV_BATTERY_TYPE_LIPO, 32767, [mv] + [UINT16_MAX] * 9,
-                             _clamp_int(current_a * 100.0, -1, 32767), _clamp_int(consumed_mah, -1, 2**31 - 1),
-                             _clamp_int(energy_j / 100.0, -1, 2**31 - 1), _clamp_int(remaining_pct, -1, 100), 0, 0,
+                             clamp_int(current_a * 100.0, -1, 32767), clamp_int(consumed_mah, -1, 2**31 - 1),
+                             clamp_int(energy_j / 100.0, -1, 2**31 - 1), clamp_int(remaining_pct, -1, 100), 0, 0,
                              [0, 0, 0, 0], 0, 0)
 
 
@@ -204,7 +204,8 @@ def decode_battery_status(msg) -> BatteryReport | None:
                          left if 0 <= left <= 100 else None)
 
 
-def _clamp_int(v: float, lo: int, hi: int) -> int:
+def clamp_int(v: float, lo: int, hi: int) -> int:
+    """``v`` rounded into an integer field of [lo, hi] (NaN: lo), so no value can make a message fail to pack."""
     if not v == v:
         return lo
     return lo if v <= lo else hi if v >= hi else int(round(v))

@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from hexlink.link.airframe import Home
 from hexlink.link.endpoints import FC_SIM_PORT, LOOPBACK, format_addr, parse_addr, resolve_addr
 from hexlink.link.raw_sensors import (
     ACCEL,
@@ -67,8 +68,8 @@ G = 9.80665
 # the raw-sensor frames: a vehicle at rest, level, at the flight controller's default home (CMAC)
 AT_REST_IMU = ImuSample(0, (0.0, 0.0, -G), (0.0, 0.0, 0.0), (0.22, 0.05, -0.52), 945.0, 584.0, 15.0,
                         ACCEL | GYRO | MAG | BARO)
-AT_REST_TRUTH = TruthSample(0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -35.363261, 149.165230, 584.0, (0.0, 0.0, 0.0),
-                            (0.0, 0.0, -G))
+AT_REST_TRUTH = TruthSample(0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), Home().latitude_deg, Home().longitude_deg,
+                            Home().altitude_amsl_m, (0.0, 0.0, 0.0), (0.0, 0.0, -G))
 
 LEVEL = (0.0,) * 12           # NWU: on the ground at home, level, at rest
 RESET_BACK_US = 1_000_000     # docs/sitl.md: time back by more than 1 s is a new simulator, less a late frame
@@ -425,13 +426,17 @@ def check_layouts(s: Session) -> list[Result]:
     r, _ = s.ask(data + text, t)
     out.append(Result("extra-message", r is not None, "a frame followed by a STATUSTEXT in its datagram: answered"
                       if r is not None else f"no answer to a frame with a STATUSTEXT in its datagram (t={t} us)"))
+    out.append(check_battery_message(s))
+    return out
+
+
+def check_battery_message(s: Session) -> Result:
     t, data = s.next_frame()
     battery = encode_battery_status(s.codec, 16.2, 13.0, 120.0, 7000.0, 97)
     r, _ = s.ask(data + battery, t)
-    out.append(Result("battery-message", r is not None, "a frame with the simulator's BATTERY_STATUS in its datagram: "
-                      "answered" if r is not None else
-                      f"no answer to a frame with a BATTERY_STATUS in its datagram (t={t} us)"))
-    return out
+    return Result("battery-message", r is not None, "a frame with the simulator's BATTERY_STATUS in its datagram: "
+                  "answered" if r is not None else f"no answer to a frame with a BATTERY_STATUS in its datagram "
+                                                   f"(t={t} us)")
 
 
 def check_foreign_sender(s: Session) -> Result:
@@ -532,12 +537,7 @@ def check_raw_layouts(s: Session) -> list[Result]:
     t = s.t_us + s.period_us
     out.append(check_ignored(s, "no-system-time", "a HIL_SENSOR without SYSTEM_TIME",
                              [encode_hil_sensor(s.codec, AT_REST_IMU._replace(t_us=t))]))
-    t, data = s.next_frame()
-    battery = encode_battery_status(s.codec, 16.2, 13.0, 120.0, 7000.0, 97)
-    r, _ = s.ask(data + battery, t)
-    out.append(Result("battery-message", r is not None, "a frame with the simulator's BATTERY_STATUS in its datagram: "
-                      "answered" if r is not None else
-                      f"no answer to a frame with a BATTERY_STATUS in its datagram (t={t} us)"))
+    out.append(check_battery_message(s))
     return out
 
 
