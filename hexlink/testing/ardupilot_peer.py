@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import socket
 import struct
 import sys
@@ -32,6 +31,7 @@ from dataclasses import dataclass, field
 
 from hexlink.link.endpoints import LOOPBACK, Instance, format_addr
 from hexlink.sitl.ardupilot import read_parm
+from hexlink.testing.stopping import Stopped, stop_on_signals
 
 MAGIC = {16: 18458, 32: 29569}             # by channel count
 HEADER = struct.Struct("<HHI")             # magic, frame_rate, frame_count
@@ -215,14 +215,6 @@ class ArduPilotPeer:
 
 # --- the program: a stand-in for the arducopter binary ----------------------------------------------------------
 
-class _Stopped(Exception):
-    pass
-
-
-def _on_signal(signum, frame) -> None:
-    raise _Stopped(signal.Signals(signum).name)
-
-
 def sim_rate_hz(defaults: str) -> int | None:
     """SIM_RATE_HZ from arducopter's ``--defaults`` (comma-separated .parm files, later ones win), or None."""
     rate = None
@@ -256,8 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ardupilot_peer: --model {args.model}: only the JSON physics backend is played", file=sys.stderr)
         return 2
     target_rate = args.frame_rate or sim_rate_hz(args.defaults) or START_RATE_HZ
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+    stop_on_signals()
     peer = ArduPilotPeer.for_instance(args.instance, frame_rate=START_RATE_HZ, channels=args.channels)
     pwm = [args.pwm] * 6
     wall0 = time.monotonic()
@@ -276,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ahead = state.timestamp / args.speedup - (time.monotonic() - wall0) if args.speedup > 0 else 0.0
             if ahead > 0.001:
                 time.sleep(ahead)
-    except _Stopped as exc:
+    except Stopped as exc:
         reason = f"signal {exc}"
     except NoAnswer as exc:
         print(f"ardupilot_peer: error: {exc}", file=sys.stderr, flush=True)

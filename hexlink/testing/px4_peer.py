@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import socket
 import sys
 import time
@@ -41,6 +40,7 @@ from hexlink.link.raw_sensors import (
     decode_hil_state_quaternion,
 )
 from hexlink.link.wire import Codec
+from hexlink.testing.stopping import Stopped, stop_on_signals
 
 PX4_SIM_PORT = 4560
 GROUPS = (ACCEL, GYRO, MAG, BARO)
@@ -168,14 +168,6 @@ class Px4Peer:
 
 # --- the program ------------------------------------------------------------------------------------------------
 
-class _Stopped(Exception):
-    pass
-
-
-def _on_signal(signum, frame) -> None:
-    raise _Stopped(signal.Signals(signum).name)
-
-
 class BaroHover:
     """All six motors alike, from the barometer: climb to ``target_m`` above the first reading and hold."""
 
@@ -218,8 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+    stop_on_signals()
     try:
         peer = Px4Peer.for_instance(args.instance, connect_timeout_s=args.connect_timeout)
     except OSError as exc:
@@ -235,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             peer.answer((u,) * 6, armed=hover is not None)
             if math.floor(t) != math.floor(t - 1e-3) and step.truth is not None:
                 print(f"px4_peer: {t:.0f} s, truth altitude {step.truth.alt_m:.2f} m AMSL", flush=True)
-    except _Stopped as exc:
+    except Stopped as exc:
         reason = f"signal {exc}"
     except (NoSensors, ConnectionError) as exc:
         print(f"px4_peer: error: {exc}", file=sys.stderr, flush=True)
