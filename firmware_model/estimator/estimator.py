@@ -92,9 +92,11 @@ class Estimator:
         self._ratio_t = dict.fromkeys(self._ratio, -10**12)
         self._heading_var = (self.cfg.mag_noise / NOMINAL_HORIZ_FIELD_G) ** 2
         self.rejected = dict.fromkeys(self._ratio, 0)
+        self._health: hl.Health | None = None    # health() of the state now; each reading clears it
 
     # --- readings ---------------------------------------------------------------------------------------
     def imu(self, r: ImuReading) -> None:
+        self._health = None
         if self.t_us is not None and r.t_us <= self.t_us:
             self.dropped += 1
             return
@@ -114,11 +116,13 @@ class Estimator:
             self._step()
 
     def mag(self, r: MagReading) -> None:
+        self._health = None
         if self._fresh(r.t_us):
             self._mag = r
             self._mag_seen = True
 
     def baro(self, r: BaroReading) -> None:
+        self._health = None
         if self._fresh(r.t_us):
             self._baro = r
             self._last_baro_rx = r.t_us
@@ -127,6 +131,7 @@ class Estimator:
                 self._baro_n += 1
 
     def gps(self, r: GpsReading) -> None:
+        self._health = None
         if self._fresh(r.t_us):
             self._gps = self._gps_last = r
             self._last_gps_rx = r.t_us
@@ -335,6 +340,12 @@ class Estimator:
         return self._ratio[source] if self.t_us - self._ratio_t[source] <= RATIO_HOLD_S * 1e6 else 0.0
 
     def health(self) -> hl.Health:
+        """The health now (computed once per state: the autopilot's checks and telemetry all ask)."""
+        if self._health is None:
+            self._health = self._compute_health()
+        return self._health
+
+    def _compute_health(self) -> hl.Health:
         ekf, cfg = self.ekf, self.cfg
         if ekf is None:
             return hl.Health(hl.UNINITIALIZED | hl.CONST_POS_MODE, 0.0, 0.0, 0.0, 0.0, 0.0, hl.Ratios(),
