@@ -65,14 +65,16 @@ INPUTS: dict[str, str] = {
     "gps_latency_s": "raw-sensor mission flights: the GPS's latency [s] (default the vehicle file's, 0.15)",
     "sensor_faults": "raw-sensor mission flights: sensor faults, inline as --sensor-faults takes them "
                      "('gps_lost@28', docs/sensors.md); '' none",
+    "sensor_fault": "raw-sensor mission flights: a name of the campaign's [sensor_faults] table, whose spec the "
+                    "flight's sensor_faults becomes (a label for the table and the plots)",
     "scenario": "fly a scenario file through a real SITL pair (a shipped scenario's name or a path; docs/testing.md), "
                 "with controller, the sim-link faults and sitl.<option> (any `hexlink sitl` option) changed",
 }
 INT_INPUTS = {"seed", "substeps", "motor_out", "record_every"}
 SCENARIO_INPUTS = {"scenario", "controller", "faults", "loss", "link_delay_ms", "jitter_ms", "seed"}
 MISSION_INPUTS = {"mission", "controller", "loss", "link_delay_ms", "seed", "sensors", "imu_noise_x", "gps_rate_hz",
-                  "gps_latency_s", "sensor_faults"}
-SENSOR_INPUTS = {"imu_noise_x", "gps_rate_hz", "gps_latency_s", "sensor_faults"}
+                  "gps_latency_s", "sensor_faults", "sensor_fault"}
+SENSOR_INPUTS = {"imu_noise_x", "gps_rate_hz", "gps_latency_s", "sensor_faults", "sensor_fault"}
 DEFAULTS = {"controller": "smc", "preset": "paper", "fidelity": "paper", "rate_hz": 400.0, "duration_s": 20.0,
             "reference": "paper", "disturbance": "none", "disturbance_time_s": 10.0, "noise": False, "seed": 0}
 MOTOR_OUT_S = 5.0
@@ -182,6 +184,8 @@ def check_inputs(inputs: dict) -> None:
             raise ValueError(f"sensors {inputs['sensors']!r}: expected 'state' or 'raw'")
         if inputs.get("sensors", "state") == "state" and SENSOR_INPUTS & set(inputs):
             raise ValueError(f"{sorted(SENSOR_INPUTS & set(inputs))} need sensors = 'raw'")
+        if "sensor_fault" in inputs and "sensor_faults" not in inputs:
+            raise ValueError("sensor_fault names a spec of a campaign file's [sensor_faults] table")
         if inputs.get("sensor_faults"):
             parse_sensor_faults(str(inputs["sensor_faults"]))             # a bad spec refused before any flight
         if _value(inputs, "controller") not in ("smc", "pid") and ":" not in str(inputs.get("controller")):

@@ -96,6 +96,21 @@ def default_plots(spec: CampaignSpec) -> dict:
     return plots
 
 
+def _axis(rows: list[dict], spec: CampaignSpec, name: str) -> list:
+    """A heat map axis: the values the rows have, numbers in order, names in the order of the file's
+    [sensor_faults] table (for ``sensor_fault``) or of the grid."""
+    values = {r.get(name) for r in rows if r.get(name) is not None}
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return sorted(values)
+    declared = list(spec.sensor_faults) if name == "sensor_fault" else spec.grid.get(name, [])
+    order = [v for v in declared if v in values]
+    return order + sorted((v for v in values if v not in order), key=str)
+
+
+def _tick(v) -> str:
+    return f"{v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+
+
 def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Path]:
     plt = pyplot()
     plots = {**default_plots(spec), **spec.report}
@@ -128,8 +143,7 @@ def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Pat
 
     if plots.get("heatmap"):
         xk, yk, m = plots["heatmap"]
-        xs = sorted({r.get(xk) for r in ok if r.get(xk) is not None})
-        ys = sorted({r.get(yk) for r in ok if r.get(yk) is not None})
+        xs, ys = _axis(ok, spec, xk), _axis(ok, spec, yk)
         if xs and ys:
             grids = {}
             for c in controllers:
@@ -153,8 +167,10 @@ def write_plots(rows: list[dict], spec: CampaignSpec, out_dir: Path) -> list[Pat
                         v = grids[c][j][i]
                         if math.isfinite(v):
                             ax.text(i, j, f"{v:.3g}", ha="center", va="center", color="w", fontsize=7)
-                ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
-                ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+                names = not all(isinstance(x, (int, float)) for x in xs)
+                ax.set_xticks(range(len(xs)), [_tick(x) for x in xs], rotation=35 if names else 0,
+                              ha="right" if names else "center")
+                ax.set_yticks(range(len(ys)), [_tick(y) for y in ys])
                 ax.set_xlabel(xk)
                 ax.set_ylabel(yk)
                 ax.set_title(c)

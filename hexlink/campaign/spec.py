@@ -16,6 +16,9 @@
     mass_kg = {uniform = [1.8, 10.0]}
     [seeds]                          # each flight of grid x random flown once per seed (input "seed")
     count = 3
+    [sensor_faults]                  # named sensor-fault specs: the input sensor_fault takes a name
+    none = ""
+    gps_glitch = "gps_glitch@20-25=5"
 
 A file is checked whole when it is read: unknown keys, unknown inputs, a distribution that is not one, an empty grid
 axis: each is a ``CampaignError`` naming the file and the key. Flights come out in a fixed order with a key that
@@ -34,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hexlink.campaign.flights import INPUTS, canonical, check_inputs
+from sim.sensors.faults import SensorFaultError, parse_sensor_faults
 
 ENGINES = ("auto", "kernel", "inprocess", "wire", "sitl")
 DISTRIBUTIONS = {
@@ -43,7 +47,7 @@ DISTRIBUTIONS = {
     "choice": "[a, b, ...]: one of the values, equally likely",
     "integers": "[low, high]: a whole number, both included",
 }
-TOP_KEYS = {"name", "description", "engine", "base", "grid", "random", "seeds", "chunk", "report"}
+TOP_KEYS = {"name", "description", "engine", "base", "grid", "random", "seeds", "chunk", "report", "sensor_faults"}
 
 
 class CampaignError(ValueError):
@@ -71,6 +75,7 @@ class CampaignSpec:
     chunk: int | None = None               # flights per task; None: the engine's own size
     report: dict = field(default_factory=dict)   # plots: heatmap = [x, y, metric], ...
     source: str = ""
+    sensor_faults: dict = field(default_factory=dict)   # name -> a sensor-fault spec (the input sensor_fault)
 
     def flights(self) -> list[Flight]:
         """Every flight: base, then grid x random x seeds, in a fixed order."""
@@ -80,13 +85,23 @@ class CampaignSpec:
         seed_rows = [{"seed": s} for s in self.seeds] or [{}]
         out: list[Flight] = []
         for g, r, s in itertools.product(grid_rows, random_rows, seed_rows):
-            inputs = canonical({**self.base, **g, **r, **s})
+            inputs = canonical(self.named({**self.base, **g, **r, **s}))
             out.append(Flight(flight_key(inputs), len(out), inputs))
         keys = [f.key for f in out]
         if len(set(keys)) != len(keys):
             raise CampaignError(f"{self.source or self.name}: two flights have the same inputs (a grid value "
                                 "repeated, or a random axis that draws the same value twice)")
         return out
+
+    def named(self, inputs: dict) -> dict:
+        """The inputs with ``sensor_fault`` (a name of the [sensor_faults] table) resolved into ``sensor_faults``."""
+        if "sensor_fault" not in inputs:
+            return inputs
+        name = inputs["sensor_fault"]
+        if not isinstance(name, str) or name not in self.sensor_faults:
+            raise CampaignError(f"{self.source or self.name}: sensor_fault = {name!r} is not a name of the "
+                                f"[sensor_faults] table; known: {sorted(self.sensor_faults)}")
+        return {**inputs, "sensor_faults": self.sensor_faults[name]}
 
     @property
     def grid(self) -> dict:
@@ -243,12 +258,16 @@ def _from_dict(data: dict, source: str = "") -> CampaignSpec:
     if overlap:
         raise CampaignError(f"{where}: input(s) {sorted(overlap)} given twice (base, grid, random, seeds)")
     _check_report(where, data.get("report", {}))
+    named = _check_named_faults(where, data.get("sensor_faults", {}))
+    given = set(base) | set(grid) | set(rnd)
+    if "sensor_fault" in given and "sensor_faults" in given:
+        raise CampaignError(f"{where}: give sensor_fault (a name of [sensor_faults]) or sensor_faults, not both")
     chunk = data.get("chunk")
     if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
         raise CampaignError(f"{where}: chunk must be a whole number of flights >= 1")
     spec = CampaignSpec(name=name, engine=engine, description=str(data.get("description", "")), base=base,
                         grids=grids, random_n=random_n, random_seed=random_seed, random_axes=rnd, seeds=seeds,
-                        chunk=chunk, report=dict(data.get("report", {})), source=source)
+                        chunk=chunk, report=dict(data.get("report", {})), source=source, sensor_faults=named)
     flights = spec.flights()
     try:
         check_inputs(flights[0].inputs)
@@ -257,6 +276,21 @@ def _from_dict(data: dict, source: str = "") -> CampaignSpec:
     except ValueError as e:
         raise CampaignError(f"{where}: {e}") from None
     return spec
+
+
+def _check_named_faults(where: str, table) -> dict[str, str]:
+    """[sensor_faults]: names to specs as `--sensor-faults` takes them (``sim.sensors.faults``), each parsed now."""
+    if not isinstance(table, dict):
+        raise CampaignError(f"{where} [sensor_faults]: a table of names to sensor-fault specs, e.g. "
+                            "gps_glitch = \"gps_glitch@20-25=5\"")
+    for name, text in table.items():
+        if not isinstance(text, str):
+            raise CampaignError(f"{where} [sensor_faults] {name}: a spec string (\"\" for none), got {text!r}")
+        try:
+            parse_sensor_faults(text)
+        except SensorFaultError as e:
+            raise CampaignError(f"{where} [sensor_faults] {name}: {e}") from None
+    return dict(table)
 
 
 def load_campaign(path: str | Path) -> CampaignSpec:

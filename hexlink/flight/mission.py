@@ -9,7 +9,13 @@ what shows is the control laws' own tolerance.
 
 Per cell: IAE of altitude against 5 m over a 10 s hold that starts 6 s after the takeoff command, the largest
 altitude error in it, and success: 4.7 m reached, the hold within 0.5 m, then LAND to a touchdown under 1 m/s (the
-fastest descent below 0.5 m) and the vehicle's own disarm.
+fastest descent below 0.5 m) and the vehicle's own disarm. On its estimator (``sensors``) also: the hold's IAE of the
+estimated altitude the autopilot flew on, the farthest the true position got from where the hold began
+(horizontally), when the hold started (simulated s), the estimate's worst z error, whether
+the EKF failsafe set in, whether the vehicle crashed, and how often it refused the takeoff once armed. The
+autopilot decides at arming whether it is on the ground from the one frame it has; on the estimate that frame may
+not look landed (the takeoff is then refused, "already flying"). The pilot disarms (forced), arms again and retries,
+for REFUSED_S at most (then the cell fails, takeoff_refused).
 
 ``fly_waypoints``: the same link and vehicle, a small AUTO mission: takeoff to 5 m, a 20 m square of four waypoints
 at 5 m flown on through its corners (reached within WPNAV_RADIUS, ArduCopter's 2 m), LAND at the last one. Per
@@ -54,6 +60,7 @@ MAX_S = 90.0                  # a cell ends by then, landed or not
 SQUARE_M = 20.0               # the waypoint mission's square, flown at ALT_M
 MISSION_MAX_S = 120.0         # a waypoint mission ends by then, landed or not
 TOUCHDOWN_MPS = 1.0           # a landing faster than this fails the flight
+REFUSED_S = 5.0               # a vehicle that refuses the takeoff (disarmed, armed again) this long fails the cell
 
 
 class AutopilotSide:
@@ -79,6 +86,12 @@ class TakeoffHoldLand:
         self.phase, self.t_phase = "arm", 0.0
         self.reached = False
         self.iae = self.err_max = self.descent_max = self.z_max = 0.0
+        self.iae_estimate = 0.0               # on a raw-sensor flight: of the estimate the autopilot flew on
+        self.t_hold = math.nan
+        self.xy_hold = (0.0, 0.0)             # the true horizontal position when the hold began
+        self.drift_max = 0.0                  # the farthest the vehicle got from it in the hold [m]
+        self.t_refused = math.nan             # when an armed vehicle first refused the takeoff
+        self.retries = 0                      # takeoffs refused once armed (each followed by a disarm)
         self.min_z_hold = math.inf
 
     def after_tick(self, loop: SampledLoop) -> bool:
@@ -86,20 +99,31 @@ class TakeoffHoldLand:
         ap, sim, period = self.ap, loop.sim, 1.0 / loop.rate_hz
         if self.side.stepped and self.phase == "arm":
             ap.set_mode(Mode.GUIDED)
-            if ap.arm().result == "accepted" and ap.takeoff(ALT_M).result == "accepted":
-                self.phase, self.t_phase = "takeoff", loop.clock.now
+            if ap.arm().result == "accepted":
+                if ap.takeoff(ALT_M).result == "accepted":
+                    self.phase, self.t_phase = "takeoff", loop.clock.now
+                else:                         # armed "in the air" on the ground: disarm, arm again next tick
+                    self.t_refused = sim.t if math.isnan(self.t_refused) else self.t_refused
+                    self.retries += 1
+                    ap.disarm(force=True, why="Disarming: the takeoff was refused")
         self.side.stepped = False
+        if self.phase == "arm" and sim.t - self.t_refused > REFUSED_S:     # refused all along: give up
+            return True
         z, vz = sim.x[2], sim.x[5]
         self.z_max = max(self.z_max, z)
         if self.phase == "takeoff":
             self.reached = self.reached or z > ALT_M - 0.3
             if self.reached and sim.t - self.t_phase > 6.0:
                 self.phase, self.t_phase = "hold", sim.t
+                self.t_hold, self.xy_hold = sim.t, (sim.x[0], sim.x[1])
         elif self.phase == "hold":
             e = abs(z - ALT_M)
             self.iae += e * period
+            if isinstance(self.side, RawSensorSide):
+                self.iae_estimate += abs(self.side.estimate_z - ALT_M) * period
             self.err_max = max(self.err_max, e)
             self.min_z_hold = min(self.min_z_hold, z)
+            self.drift_max = max(self.drift_max, math.hypot(sim.x[0] - self.xy_hold[0], sim.x[1] - self.xy_hold[1]))
             if sim.t - self.t_phase >= HOLD_S:
                 ap.land()
                 self.phase = "land"
@@ -164,7 +188,11 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, senso
     return {"controller": controller, "loss": loss, "delay_ms": delay_ms, "hold_iae": iae if held else None,
             "hold_max_error_m": err_max if held else None, "reached": reached, "landed": landed,
             "touchdown_speed_mps": descent_max if landed else None, "success": success, "max_altitude_m": z_max,
-            **({"estimate_z_error_max_m": side.estimate_error, "ekf_failsafe": side.ekf_failsafes > 0}
+            **({"estimate_z_error_max_m": side.estimate_error, "ekf_failsafe": side.ekf_failsafes > 0,
+                "hold_iae_estimate": pilot.iae_estimate if held else None,
+                "hold_start_s": pilot.t_hold if held else None, "crashed": ap.crashes > 0,
+                "hold_drift_max_m": pilot.drift_max if held else None,
+                "takeoff_retries": pilot.retries, "takeoff_refused": phase == "arm" and pilot.retries > 0}
                if sensors is not None else {})}
 
 

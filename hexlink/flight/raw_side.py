@@ -32,7 +32,8 @@ def with_sensors(vehicle: VehicleParams, imu_noise_x: float = 1.0, gps_rate_hz: 
 
 class RawSensorSide:
     """The autopilot on its estimate (``faults``: the sensors' faults); ``estimate_error`` is the worst |estimated z -
-    true z| [m] while armed, ``ekf_failsafes`` how often the EKF failsafe set in."""
+    true z| [m] while armed, ``estimate_z`` the altitude the autopilot last flew on, ``ekf_failsafes`` how often the
+    EKF failsafe set in."""
 
     def __init__(self, ap: Autopilot, clock: LoopClock, sim: Simulator, vehicle: VehicleParams, home,
                  faults: SensorFaultSpec | None = None):
@@ -46,6 +47,7 @@ class RawSensorSide:
         self._v0 = sim.velocity()
         self._t0 = sim.t
         self.estimate_error = 0.0
+        self.estimate_z = 0.0
 
     def tick(self, tick: int, t_us: int, frame: SensorFrame, sim_t: float) -> Command:
         sim = self.sim
@@ -57,6 +59,7 @@ class RawSensorSide:
         t_us = round(sim.t * 1e6)
         datagram = b"".join(self.raw.frame(self.sim_codec, t_us))
         (got,), _ = self.assembler.feed(self.fc_codec.parse(datagram))
+        self.estimate_z = got.frame.z
         if self.ap.armed:
             self.estimate_error = max(self.estimate_error, abs(got.frame.z - sim.x[2]))
         self.stepped = True

@@ -5,6 +5,8 @@ The ground station is ``hexlink.gcs.client.Vehicle``; the vehicle's simulated cl
 telemetry, so a step at 12 s is sent once the ground station has heard 12 s of simulated time (at ``--speedup 0``
 up to a few tenths of a second later: the telemetry arrives at wall-clock rates). Each step's own time is when the
 vehicle acknowledged it; windows counted ``after`` a step start there, so a late step moves its window with it.
+A sensor step is not sent: it is in the sensor-fault file the simulator starts with, at the time the timeline gives
+it (``Scenario.fault_steps``), and that is its own time.
 """
 
 from __future__ import annotations
@@ -231,9 +233,10 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         path = log_dir / "disturbances.toml"
         path.write_text(dump_toml(sc.disturbances))
         extra["disturbances"] = str(path)
-    if sc.sensor_faults:
+    faults = sc.sensor_fault_table()                # the [sensor_faults] table and the timeline's sensor steps
+    if faults:
         path = log_dir / "sensor_faults.toml"
-        path.write_text(dump_toml({"sensor_faults": sc.sensor_faults}))
+        path.write_text(dump_toml({"sensor_faults": faults}))
         extra["sensor_faults"] = str(path)
     opts = sc.options(instance=instance, log_dir=str(log_dir), **extra)
     flown = Flown()
@@ -261,7 +264,13 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         start_wall = time.monotonic() - t0
         sim = pair.children["sim"]
         bound = wall_bound_s(sc)
+        scheduled = {id(step): t for step, t in sc.fault_steps()}
         for step in sc.timeline:
+            if id(step) in scheduled:              # in the simulator's schedule already: nothing to send
+                flown.steps.append((scheduled[id(step)], step.do, "scheduled in the simulator"))
+                if step.id:
+                    flown.step_times[step.id] = scheduled[id(step)]
+                continue
             at = step.at_s + (flown.step_times[step.after] if step.after else 0.0)
             if not _wait_sim(v, at, sim.proc, bound, stop):
                 if stop.is_set():

@@ -14,6 +14,10 @@ and what must be true of the flight (docs/testing.md has every key).
     id = "takeoff"
     at_s = 1                               # simulated time; with `after`, seconds after that step ran
     do = "takeoff 5"
+    [[timeline]]                           # a sensor fault (sensors = "raw"): scheduled in the simulator
+    at_s = 30
+    for_s = 10                             # how long it lasts; left out: to the end of the flight
+    do = "sensor gps_glitch 20 0 0"
     [[expect]]
     what = "altitude"
     after = "takeoff"
@@ -24,6 +28,11 @@ and what must be true of the flight (docs/testing.md has every key).
 
 A file is checked whole when it is read: unknown keys, unknown actions and expectations, a timeline that refers to
 a step it does not have, options `hexlink sitl` refuses: each is a ``ScenarioError`` naming the file and the key.
+
+A ``sensor`` step is a sensor fault (``sim.sensors.faults``: its kind, then its values separated by spaces) that
+the simulator applies at a simulated time, so its time must be known before the flight: at_s from the start, or
+``after`` another sensor step. A ground-station step runs when the vehicle acknowledges it, which is known only in
+flight, so a sensor step after one is refused.
 """
 
 from __future__ import annotations
@@ -41,7 +50,8 @@ from hexlink.link.airframe import Home
 from hexlink.link.config import ConfigError, from_dict
 from hexlink.sitl.options import PairOptions
 from sim.disturbances import DisturbanceSchedule, DisturbanceSpec
-from sim.sensors.faults import SensorFaultSpec
+from sim.sensors.faults import INF, SensorFaultError, SensorFaultSpec, parse_sensor_faults
+from sim.sensors.faults import KINDS as FAULT_KINDS
 
 # action -> (number of arguments, what they are)
 ACTIONS: dict[str, tuple[int, str]] = {
@@ -56,7 +66,10 @@ ACTIONS: dict[str, tuple[int, str]] = {
     "gcs": (1, "off (the ground station falls silent: no heartbeats) or on"),
     "upload": (1, "mission, fence or rally: the scenario's table of that name, by the mission protocol"),
     "start": (1, "mission: MAV_CMD_MISSION_START (AUTO, from the mission's start)"),
+    "sensor": (-1, "a sensor fault's kind and its values (sim.sensors.faults), e.g. gps_lost or mag_offset 2e-5 0 0; "
+                   "for_s: how long (left out: to the end)"),
 }
+SENSOR_ACTION = "sensor"
 PLAN_KINDS = ("mission", "fence", "rally")
 # [mission] items: word -> (fewest and most arguments, what they are); items[k] is mission item k + 1 (0 is home)
 MISSION_ITEMS: dict[str, tuple[int, int, str]] = {
@@ -103,6 +116,7 @@ class Step:
     at_s: float = 0.0
     after: str | None = None            # the id of an earlier step: at_s counts from when that step ran
     id: str | None = None
+    for_s: float | None = None          # a sensor step: how long the fault lasts (None: to the end of the flight)
 
     @property
     def action(self) -> str:
@@ -219,6 +233,26 @@ class Scenario:
     def where(self) -> str:
         return self.path or self.name
 
+    def fault_steps(self) -> list[tuple[Step, float]]:
+        """The sensor steps with their simulated times, resolved from the timeline (``_check`` made sure they can
+        be)."""
+        return _sensor_times(self)
+
+    def sensor_fault_table(self) -> dict:
+        """The [sensor_faults] table with the timeline's sensor steps added: what the simulator's file holds."""
+        table = {k: list(v) for k, v in self.sensor_faults.items()}
+        for step, t in self.fault_steps():
+            spec = _fault_of(step, t)
+            for f in dataclasses.fields(spec):
+                events = getattr(spec, f.name)
+                if events:
+                    table[f.name] = [*table.get(f.name, []), *(_event_dict(e) for e in events)]
+        return table
+
+    def sensor_fault_spec(self) -> SensorFaultSpec:
+        """Every sensor fault of the flight: the table's and the timeline's."""
+        return SensorFaultSpec.from_dict(self.sensor_fault_table())
+
     def with_sitl(self, **changes: object) -> Scenario:
         """The same scenario with some `[sitl]` options changed (e.g. ``controller="pid"``), renamed to say so."""
         suffix = ",".join(f"{k}={v}" for k, v in changes.items())
@@ -246,6 +280,55 @@ class Scenario:
     def _file(self, name: str) -> Path:
         p = Path(name)
         return p if p.is_absolute() or self.path is None else Path(self.path).parent / p
+
+
+def _fault_text(step: Step, t: float) -> str:
+    """A sensor step as the fault grammar's one item (``KIND@T1[-T2][=V1:V2:...]``), the values checked numbers."""
+    kind, *values = step.args
+    if kind.lower() not in FAULT_KINDS:
+        raise SensorFaultError(f"unknown sensor fault {kind!r}; known: {', '.join(FAULT_KINDS)}")
+    numbers = []
+    for v in values:
+        try:
+            numbers.append(float(v))
+        except ValueError:
+            raise SensorFaultError(f"{v!r} is not a number") from None
+    end = f"-{t + step.for_s!r}" if step.for_s is not None else ""
+    return f"{kind}@{t!r}{end}" + ("=" + ":".join(repr(x) for x in numbers) if numbers else "")
+
+
+def _fault_of(step: Step, t: float) -> SensorFaultSpec:
+    return parse_sensor_faults(_fault_text(step, t))
+
+
+def _event_dict(event) -> dict:
+    d = dataclasses.asdict(event)
+    if d["t_end_s"] == INF:
+        del d["t_end_s"]
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _sensor_times(sc: Scenario) -> list[tuple[Step, float]]:
+    """Each sensor step's simulated time: its at_s from the start, or from the sensor step it comes after (whose
+    time is fixed in simulated time too); a ``ScenarioError`` for one after a ground-station step."""
+    fixed: dict[str, float] = {}
+    out: list[tuple[Step, float]] = []
+    for i, step in enumerate(sc.timeline):
+        if step.action != SENSOR_ACTION:
+            continue
+        where = f"{sc.where}: timeline[{i}] ({step.do!r})"
+        if step.after is not None and step.after not in fixed:
+            raise ScenarioError(f"{where}: after = {step.after!r}: that step runs when the vehicle acknowledges it, "
+                                "so its time is not known before the flight, and a sensor fault is scheduled in the "
+                                "simulator before it starts: give at_s from the start, or after another sensor step")
+        t = step.at_s + (fixed[step.after] if step.after is not None else 0.0)
+        if t >= sc.duration_s:
+            raise ScenarioError(f"{where}: it would start at {t:g} s, not before the flight's end (duration_s = "
+                                f"{sc.duration_s:g})")
+        out.append((step, t))
+        if step.id is not None:
+            fixed[step.id] = t
+    return out
 
 
 def _table_items(kind: str, table, home: Home) -> list[Item]:
@@ -356,7 +439,11 @@ def _check(sc: Scenario) -> None:
         if step.action not in ACTIONS:
             raise ScenarioError(f"{where}: unknown action {step.action!r}; known: {', '.join(ACTIONS)}")
         n, what = ACTIONS[step.action]
-        if len(step.args) != n:
+        if step.action == SENSOR_ACTION:
+            _check_sensor_step(sc, step, where)
+        elif step.for_s is not None:
+            raise ScenarioError(f"{where}: for_s goes with a sensor step")
+        elif len(step.args) != n:
             raise ScenarioError(f"{where}: {step.action} takes {n} argument(s){': ' + what if what else ''}")
         if step.action in ("takeoff", "goto") or step.action == "param":
             for a in step.args[-1:] if step.action == "param" else step.args:
@@ -383,6 +470,7 @@ def _check(sc: Scenario) -> None:
             if step.id in ids:
                 raise ScenarioError(f"{where}: id {step.id!r} is used twice")
             ids.add(step.id)
+    _sensor_times(sc)
     for i, e in enumerate(sc.expect):
         where = f"{w}: expect[{i}]"
         if e.what not in EXPECTATIONS:
@@ -400,6 +488,19 @@ def _check(sc: Scenario) -> None:
         if missing:
             raise ScenarioError(f"{where}: {e.what} needs {', '.join(missing)}")
         _check_plan_expect(sc, e, where, lengths)
+
+
+def _check_sensor_step(sc: Scenario, step: Step, where: str) -> None:
+    if sc.sitl.get("sensors", "state") != "raw":
+        raise ScenarioError(f"{where}: a sensor fault strikes the raw sensors: set sensors = \"raw\" in [sitl]")
+    if not step.args:
+        raise ScenarioError(f"{where}: sensor takes {ACTIONS[SENSOR_ACTION][1]}")
+    if step.for_s is not None and not (math.isfinite(step.for_s) and step.for_s > 0):
+        raise ScenarioError(f"{where}: for_s must be a positive number of simulated seconds")
+    try:
+        _fault_of(step, step.at_s if math.isfinite(step.at_s) and step.at_s >= 0 else 0.0)
+    except SensorFaultError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
 
 
 def _check_plan_expect(sc: Scenario, e: Expect, where: str, lengths: dict[str, int]) -> None:
