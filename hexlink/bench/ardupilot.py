@@ -10,7 +10,9 @@ each process from /proc. Rows:
   SIM_RATE_HZ 1200 as ArduPilot ships it, and 800 as here), at ``--speedup`` 20, 50 and as fast as it goes;
 - ArduCopter on hexlink: ``hexlink sitl --firmware ardupilot`` (two processes in lockstep on the JSON link, 800 Hz
   physics frames), at 20, 50 and as fast as it goes, and that again with the logs on;
-- hexlink's pair: ``hexlink sitl`` at speed-up 0 (400 Hz controller, 800 Hz physics, MAVLink in lockstep).
+- hexlink's pair: ``hexlink sitl`` at speed-up 0 (400 Hz controller, 800 Hz physics, MAVLink in lockstep);
+- with a PX4 binary (``px4_bin``): PX4 on hexlink's physics, ``hexlink sitl --firmware px4`` (PX4's TCP simulator
+  link in lockstep, one step per IMU sample), its clock read on PX4's MAVSDK port (14540 + N).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from hexlink.link.endpoints import Instance
 from hexlink.sitl.ardupilot import FAST_SPEEDUP, ArduCopterChild, arducopter_command, parm_files
 from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.options import PairOptions
+from hexlink.sitl.px4 import gcs_urls
 
 BENCH_INSTANCE = 75
 WARMUP_S = 2.0
@@ -41,9 +44,11 @@ def _cpu_s(pid: int) -> float:
 
 
 def _clock_rate(instance: int, pids: dict[str, int], seconds: float, ask_streams: bool,
-                warmup_s: float = WARMUP_S) -> dict:
-    """The vehicle's simulated seconds per wall second over ``seconds``, and each process's CPU share."""
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Instance(instance).port(14550)}", source_system=252)
+                warmup_s: float = WARMUP_S, url: str | None = None) -> dict:
+    """The vehicle's simulated seconds per wall second over ``seconds``, and each process's CPU share (its telemetry
+    on ``url``, by default the UDP GCS port 14550 + 10 N)."""
+    url = url or f"udpin:127.0.0.1:{Instance(instance).port(14550)}"
+    conn = mavutil.mavlink_connection(url, source_system=252)
     try:
         hb = conn.wait_heartbeat(timeout=30)
         if hb is None:
@@ -95,14 +100,18 @@ def own_physics(binary: str, speedup: float, sim_rate_hz: int | None, seconds: f
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
+PAIR_FC = {"hexlink": "fc", "ardupilot": "arducopter", "px4": "px4"}      # the flight software's column
+
+
 def _pair_rate(opts: PairOptions, seconds: float, warmup_s: float) -> dict:
-    """``_clock_rate`` of a pair (hexlink's own, or ArduCopter on hexlink's physics), started and stopped here."""
-    ardupilot = opts.firmware == "ardupilot"
+    """``_clock_rate`` of a pair (hexlink's own, ArduCopter or PX4 on hexlink's physics), started and stopped here.
+    ArduCopter streams on request; PX4 streams to its MAVSDK port unasked."""
     pair = make_pair(opts)
     pair.start()
     try:
-        pids = {"sim": pair.children["sim"].proc.pid, "arducopter" if ardupilot else "fc": pair.children["fc"].proc.pid}
-        return _clock_rate(opts.instance, pids, seconds, ardupilot, warmup_s)
+        pids = {"sim": pair.children["sim"].proc.pid, PAIR_FC[opts.firmware]: pair.children["fc"].proc.pid}
+        url = gcs_urls(opts.instance)["mavsdk"] if opts.firmware == "px4" else None
+        return _clock_rate(opts.instance, pids, seconds, opts.firmware == "ardupilot", warmup_s, url)
     finally:
         pair.stop()
 
@@ -122,13 +131,22 @@ def hexlink_pair(seconds: float, instance: int, warmup_s: float = WARMUP_S) -> d
     return _pair_rate(PairOptions.of(instance=instance, speedup=0.0, quiet=True), seconds, warmup_s)
 
 
+def px4_on_hexlink(px4_bin: str, seconds: float, instance: int, warmup_s: float = WARMUP_S) -> dict:
+    return _pair_rate(PairOptions.of(instance=instance, firmware="px4", px4_bin=px4_bin, speedup=0.0, quiet=True),
+                      seconds, warmup_s)
+
+
+PX4_ROW = "PX4 on hexlink's physics (TCP lockstep, one step per IMU sample)"
+
+
 OWN = ((20.0, None), (50.0, None), (50.0, 800), (0.0, 800))   # (speedup (0: max), SIM_RATE_HZ or None: 1200)
 ON_HEXLINK = (20.0, 50.0, 0.0)                                # speedups (0: as fast as the lockstep goes)
 
 
-def measure(binary: str, seconds: float = 5.0, instance: int = BENCH_INSTANCE, own=OWN, on=ON_HEXLINK,
-            logs: bool = True, pair: bool = True, warmup_s: float = WARMUP_S) -> list[dict]:
-    """One row per configuration, one after the other on the same instance (so they do not compete)."""
+def measure(binary: str | None, seconds: float = 5.0, instance: int = BENCH_INSTANCE, own=OWN, on=ON_HEXLINK,
+            logs: bool = True, pair: bool = True, warmup_s: float = WARMUP_S, px4_bin: str | None = None) -> list[dict]:
+    """One row per configuration, one after the other on the same instance (so they do not compete); PX4's row
+    last, if ``px4_bin`` is given."""
     rows = []
     for speedup, rate in own:
         rows.append({"what": f"ArduCopter on its own physics (--model hexa, SIM_RATE_HZ {rate or 1200})",
@@ -142,6 +160,8 @@ def measure(binary: str, seconds: float = 5.0, instance: int = BENCH_INSTANCE, o
     if pair:
         rows.append({"what": "hexlink's pair (MAVLink lockstep, 400 Hz control, 800 Hz physics)", "speedup": 0.0,
                      **hexlink_pair(seconds, instance, warmup_s)})
+    if px4_bin:
+        rows.append({"what": PX4_ROW, "speedup": 0.0, **px4_on_hexlink(px4_bin, seconds, instance, warmup_s)})
     return rows
 
 
@@ -156,5 +176,6 @@ def format_rows(rows: list[dict], seconds: float) -> str:
     return "\n".join(lines)
 
 
-def bench_ardupilot(binary: str, seconds: float = 5.0, instance: int = BENCH_INSTANCE) -> str:
-    return format_rows(measure(binary, seconds, instance), seconds)
+def bench_ardupilot(binary: str, seconds: float = 5.0, instance: int = BENCH_INSTANCE,
+                    px4_bin: str | None = None) -> str:
+    return format_rows(measure(binary, seconds, instance, px4_bin=px4_bin), seconds)

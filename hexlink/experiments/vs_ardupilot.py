@@ -30,6 +30,13 @@ disturbances are scheduled in simulated time, and ArduCopter cannot take off bef
 45 s), so E is ``EVENT_AT["arducopter"]`` for it and ``EVENT_AT["hexlink"]`` for hexlink's controllers: each
 vehicle meets the event hovering, and the figures after E compare like with like. T is when the ground station
 first sent NAV_TAKEOFF, on the vehicle's clock as the ground station last heard it.
+
+With a PX4 binary (``px4`` in the controllers, ``--px4-bin`` or $HEXLINK_PX4) a real PX4 SITL flies the same
+scenarios on the same physics (``hexlink.sitl.px4``), set to hexlink's flight settings too (``px4_params``), flown
+over its MAVSDK port (14540 + N) by the same script in PX4's terms: arm, NAV_TAKEOFF to MIS_TAKEOFF_ALT, the hold,
+NAV_LAND, its own disarm; its GCS failsafe is NAV_DLL_ACT 3 (land). PX4 opens its own ground-station ports, so it
+sits out ``gcs-faults`` (no relay can be put in front of them), and its blackout's mode change is read from its
+heartbeats as the ground station hears them after the silence. Without a binary the experiment is as before.
 """
 
 from __future__ import annotations
@@ -50,10 +57,12 @@ from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
 from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.options import PairOptions
+from hexlink.sitl.px4 import gcs_urls as px4_urls
 from hexlink.sitl.report import read_tlog
 
 SCENARIOS = ("step", "gust", "loss", "blackout", "gcs-faults")
-CONTROLLERS = ("arducopter", "smc", "pid")
+CONTROLLERS = ("arducopter", "smc", "pid", "px4")
+DEFAULT_CONTROLLERS = ("arducopter", "smc", "pid")     # and px4 when a PX4 binary is given
 ALT_M = 5.0
 AFTER_EVENT_S = 13.0               # the hold goes on this long after the event, then LAND
 HOLD_S = 25.0                      # without an event (step, gcs-faults): the hold from the takeoff command to LAND
@@ -63,8 +72,9 @@ IAE_WINDOW_S = 20.0
 SETTLE_BAND_M = 0.1
 # Simulated time of the event: every vehicle hovers at 5 m by then (ArduCopter arms at about 45-60 s, hexlink's
 # controller at once, but at speed-up 0 its ground station's round trips cost seconds of simulated time).
-EVENT_AT = {"arducopter": 85.0, "hexlink": 40.0, "hexlink-realtime": 15.0}
+EVENT_AT = {"arducopter": 85.0, "hexlink": 40.0, "hexlink-realtime": 15.0, "px4": 85.0}
 SPEEDUP = {("arducopter", "blackout"): 4.0, ("hexlink", "blackout"): 1.0}      # otherwise 0: as fast as it goes
+PX4_SITS_OUT = {"gcs-faults": "PX4 opens its own ground-station ports: no fault relay can sit in front of them"}
 GUST_N = 3.0
 GUST_S = 3.0
 BLACKOUT_MIN_SIM_S = 12.0
@@ -89,6 +99,27 @@ def arducopter_params() -> dict[str, float]:
             "MAV_GCS_SYSID": CLIENT_SYSTEM_ID}                   # whose heartbeats count (hexlink.gcs.client's)
 
 
+def px4_params() -> dict[str, float]:
+    """PX4 set to fly hexlink's flight settings (firmware_model/data/flight.toml) and its GCS failsafe (PX4's names)."""
+    s = load_flight_settings()
+    return {"MPC_Z_VEL_MAX_UP": s.takeoff_speed_mps, "MPC_Z_VEL_MAX_DN": s.descent_speed_mps,
+            "MPC_LAND_SPEED": s.land_speed_mps, "MPC_XY_VEL_MAX": s.horizontal_speed_mps,
+            "MPC_TILTMAX_AIR": s.angle_max_deg, "COM_DISARM_LAND": s.disarm_delay_s,
+            "MIS_TAKEOFF_ALT": ALT_M,
+            "NAV_DLL_ACT": PX4_DLL_LAND,                       # land on a lost GCS (the blackout)
+            "COM_DL_LOSS_T": s.gcs_fs_timeout_s}
+
+
+PX4_DLL_LAND = 3                   # NAV_DLL_ACT: land
+PX4_MODES = {(4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER", (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND"}
+
+
+def px4_mode(custom_mode: int) -> str:
+    """PX4's heartbeat custom_mode by name (main mode in bits 16-23, sub mode in 24-31), or main.sub."""
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    return PX4_MODES.get((main, sub), f"{main}.{sub}")
+
+
 @dataclass(frozen=True)
 class Run:
     scenario: str
@@ -98,7 +129,7 @@ class Run:
 
     @property
     def kind(self) -> str:
-        return "arducopter" if self.controller == "arducopter" else "hexlink"
+        return self.controller if self.controller in ("arducopter", "px4") else "hexlink"
 
     @property
     def has_event(self) -> bool:
@@ -113,7 +144,7 @@ class Run:
         return EVENT_AT["hexlink-realtime" if self.kind == "hexlink" and self.speedup == 1.0 else self.kind]
 
 
-def _options(run: Run, arducopter_bin: str | None, preset: str) -> PairOptions:
+def _options(run: Run, arducopter_bin: str | None, preset: str, px4_bin: str | None = None) -> PairOptions:
     run.log_dir.mkdir(parents=True, exist_ok=True)
     kw: dict = {"instance": run.instance, "log_dir": str(run.log_dir), "quiet": True}
     event = run.event_at
@@ -133,6 +164,13 @@ def _options(run: Run, arducopter_bin: str | None, preset: str) -> PairOptions:
         p.write_text("# ArduCopter flying hexlink's flight settings (hexlink.experiments.vs_ardupilot)\n"
                      + "".join(f"{k} {v:g}\n" for k, v in arducopter_params().items()))
         kw.update(firmware="ardupilot", ardupilot_bin=arducopter_bin, params=str(p), speedup=run.speedup)
+    elif run.kind == "px4":
+        if not px4_bin:
+            raise ValueError("the px4 runs need --px4-bin (or HEXLINK_PX4)")
+        p = run.log_dir / "vs-hexlink.params"
+        p.write_text("# PX4 flying hexlink's flight settings (hexlink.experiments.vs_ardupilot)\n"
+                     + "".join(f"param set-default {k} {v:g}\n" for k, v in px4_params().items()))
+        kw.update(firmware="px4", px4_bin=px4_bin, params=str(p), speedup=run.speedup)
     else:
         kw.update(controller=run.controller, preset=preset, speedup=run.speedup)
     return PairOptions.of(**kw)
@@ -162,8 +200,8 @@ class GroundStation:
     """The script's link: a ``_Station``, commands retried when a lossy link loses them, the pace of simulated time,
     and a radio that can fall silent."""
 
-    def __init__(self, instance: int):
-        self.v = _Station(f"udpin:127.0.0.1:{Instance(instance).port(14550)}", timeout_s=60)
+    def __init__(self, instance: int, url: str | None = None):
+        self.v = _Station(url or f"udpin:127.0.0.1:{Instance(instance).port(14550)}", timeout_s=60)
         self.retries = 0
         self._pace: list[tuple[float, float]] = []
 
@@ -214,14 +252,16 @@ class GroundStation:
 
 def _fly(gs: GroundStation, run: Run) -> dict:
     v = gs.v
+    px4 = run.kind == "px4"
     rate = 10 if run.kind == "arducopter" else 50        # ArduCopter's rates are per simulated second, hexlink's wall
     end = time.monotonic() + WALL_S
     while "GLOBAL_POSITION_INT" not in v.latest:    # ArduPilot streams on request; a lossy link may lose the request
-        v.conn.mav.request_data_stream_send(v.target_system, 1, mavutil.mavlink.MAV_DATA_STREAM_ALL, rate, 1)
+        if not px4:                                 # (PX4 streams to its MAVSDK port unasked)
+            v.conn.mav.request_data_stream_send(v.target_system, 1, mavutil.mavlink.MAV_DATA_STREAM_ALL, rate, 1)
         gs.pump(0.5, lambda v: "GLOBAL_POSITION_INT" in v.latest)
         if time.monotonic() > end:
             raise ClientError("no position stream")
-    if run.kind != "arducopter":                    # ArduCopter has it from its parameter file
+    if run.kind == "hexlink":                       # ArduCopter and PX4 have it from their parameter files
         if gs.command(lambda: v.param_set("FS_GCS_ENABLE", GCS_FS_LAND)) != GCS_FS_LAND:
             raise ClientError("hexlink's vehicle refused FS_GCS_ENABLE 5")
     end = time.monotonic() + WALL_S
@@ -232,7 +272,17 @@ def _fly(gs: GroundStation, run: Run) -> dict:
         # delays the takeoff.
         if time.monotonic() > end:
             raise ClientError(f"no takeoff: {list(v.statustexts)[-2:]}")
-        if v.mode != "GUIDED":
+        if px4:                                     # PX4: armed, then NAV_TAKEOFF to MIS_TAKEOFF_ALT (no GUIDED)
+            if not v.armed:
+                if gs.command(v.arm) != 0:
+                    gs.pump(0.5)
+                continue
+            out["t_takeoff"] = gs.t
+            if gs.command(lambda: v.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, *_PX4_HERE)) == 0 \
+                    or v.altitude_m > 0.3:
+                break
+            gs.pump(0.5)
+        elif v.mode != "GUIDED":
             gs.command(lambda: v.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 4))
             gs.pump(0.3)
         elif not v.armed:
@@ -252,10 +302,12 @@ def _fly(gs: GroundStation, run: Run) -> dict:
         if run.scenario == "blackout":
             out["t_blackout"] = gs.t
             gs.silence(BLACKOUT_MIN_SIM_S, BLACKOUT_MIN_WALL_S)
-            out["mode_after_blackout"] = v.mode
+            out["mode_after_blackout"] = px4_mode(v.heartbeat.custom_mode) if px4 and v.heartbeat else v.mode
             out["armed_after_blackout"] = v.armed
         gs.until_sim(run.event_at + AFTER_EVENT_S)
-    if v.armed and v.mode != "LAND":
+    if px4 and v.armed and v.heartbeat and px4_mode(v.heartbeat.custom_mode) != "AUTO.LAND":
+        gs.command(lambda: v.command(mavutil.mavlink.MAV_CMD_NAV_LAND, *_PX4_HERE))
+    elif not px4 and v.armed and v.mode != "LAND":
         gs.command(lambda: v.set_mode("LAND"))
     out["t_land"] = gs.t
     gs.wait(lambda v: not v.armed, "the landing and the vehicle's own disarm")
@@ -264,15 +316,20 @@ def _fly(gs: GroundStation, run: Run) -> dict:
     return out
 
 
-def fly_run(run: Run, arducopter_bin: str | None, preset: str = "default") -> dict:
+_PX4_HERE = (0, 0, 0, math.nan, math.nan, math.nan, math.nan)     # NAV_TAKEOFF / NAV_LAND where it is, PX4's way
+
+
+def fly_run(run: Run, arducopter_bin: str | None, preset: str = "default", px4_bin: str | None = None) -> dict:
     """One scenario with one controller: the flight and its figures of merit."""
-    opts = _options(run, arducopter_bin, preset)
+    if run.kind == "px4" and run.scenario in PX4_SITS_OUT:
+        return {"scenario": run.scenario, "controller": run.controller, "skipped": PX4_SITS_OUT[run.scenario]}
+    opts = _options(run, arducopter_bin, preset, px4_bin)
     pair = make_pair(opts)
     wall0 = time.monotonic()
     pair.start()
     gs = None
     try:
-        gs = GroundStation(run.instance)
+        gs = GroundStation(run.instance, px4_urls(run.instance)["mavsdk"] if run.kind == "px4" else None)
         marks = _fly(gs, run)
         error = None
     except ClientError as exc:
@@ -353,18 +410,20 @@ def figures(states: np.ndarray, run: Run, marks: dict) -> dict:
     return out
 
 
-def run_vs_ardupilot(arducopter_bin: str | None, scenarios=SCENARIOS, controllers=CONTROLLERS,
+def run_vs_ardupilot(arducopter_bin: str | None, scenarios=SCENARIOS, controllers=DEFAULT_CONTROLLERS,
                      instance: int = 60, out_dir: str = "out/vs_ardupilot", preset: str = "default",
-                     plots: bool = True, progress=None) -> dict:
+                     plots: bool = True, progress=None, px4_bin: str | None = None) -> dict:
     """Every scenario with every controller, one run after the other (each controller on its own instance)."""
     root = Path(out_dir)
     results: dict = {"scenarios": {}, "arducopter_params": arducopter_params(), "gcs_faults": GCS_FAULTS,
                      "event_at": EVENT_AT, "preset": preset}
+    if "px4" in controllers:
+        results["px4_params"] = px4_params()
     for scenario in scenarios:
         row = results["scenarios"].setdefault(scenario, {})
         for k, controller in enumerate(controllers):
             run = Run(scenario, controller, instance + k, root / scenario / controller)
-            row[controller] = fly_run(run, arducopter_bin, preset)
+            row[controller] = fly_run(run, arducopter_bin, preset, px4_bin)
             if progress:
                 progress(row[controller])
     if plots:
@@ -399,10 +458,11 @@ def plot(results: dict, root: Path, controllers) -> list[str]:
         ax.set_xlabel("s after the event" if scenario in EVENTS else "s after the takeoff command", fontsize=8)
         ax.set_title(scenario, fontsize=9)
         legend(ax, fontsize=8, loc="lower right")
-    return [str(save_figure(fig, root / "vs_ardupilot.png", "ArduCopter vs the paper's SMC and PID on hexlink"))]
+    title = "ArduCopter" + (", PX4" if "px4" in controllers else "") + " vs the paper's SMC and PID on hexlink"
+    return [str(save_figure(fig, root / "vs_ardupilot.png", title))]
 
 
-LABELS = {"arducopter": "ArduCopter", "smc": "SMC", "pid": "PID"}
+LABELS = {"arducopter": "ArduCopter", "smc": "SMC", "pid": "PID", "px4": "PX4"}
 COLUMNS = (("iae_z", "IAE z [m s]", "{:.3f}"), ("liftoff_s", "liftoff [s]", "{:.2f}"),
            ("settling_s", "settle [s]", "{:.2f}"),
            ("overshoot_pct", "overshoot [%]", "{:.1f}"), ("touchdown_mps", "touchdown [m/s]", "{:.2f}"))
@@ -429,6 +489,9 @@ def format_vs_ardupilot(results: dict) -> str:
         lines.append(f"  {'':<11}" + "".join(f"{title:>{max(12, len(title) + 2)}}" for _, title, _ in cols))
         for controller, res in row.items():
             cells = "".join(f"{_cell(res.get(key), fmt):>{max(12, len(title) + 2)}}" for key, title, fmt in cols)
+            if res.get("skipped"):
+                lines.append(f"  {LABELS.get(controller, controller):<11}skipped: {res['skipped']}")
+                continue
             lines.append(f"  {LABELS.get(controller, controller):<11}{cells}"
                          + (f"   FAILED: {res['error']}" if res.get("error") else ""))
     return "\n".join(lines)

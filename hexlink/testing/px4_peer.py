@@ -11,18 +11,24 @@ it checks the simulator against the document.
   ``mode`` with bit 128 when armed, ``flags`` 1 (lockstep).
 
 ``Px4Peer`` is for tests. As a program (``python -m hexlink.testing.px4_peer -i N``) it climbs to ``--hover``
-metres on the barometer with all six motors alike and holds there, printing a line per simulated second.
+metres on the barometer with all six motors alike and holds there, printing a line per simulated second. It takes
+px4's own arguments (``-d -i N -w DIR ROMFS``), so a script that runs it stands in for the px4 binary behind
+``hexlink sitl --firmware px4``: it changes to ``-w``, refuses a ROMFS that is not a directory, reads
+``px4-rc.params`` from PATH as PX4's rcS does and says what it found; ``--telemetry`` sends a little of what PX4's
+onboard link sends (HEARTBEAT, GLOBAL_POSITION_INT) to the MAVSDK port.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import socket
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -195,28 +201,112 @@ class BaroHover:
         return min(1.0, max(0.0, u))
 
 
+def rc_params_on_path(path: str | None = None) -> Path | None:
+    """``px4-rc.params`` as PX4's rcS finds it (``. px4-rc.params``: the first directory of PATH that has it)."""
+    for d in (path if path is not None else os.environ.get("PATH", "")).split(os.pathsep):
+        f = Path(d or ".") / "px4-rc.params"
+        if f.is_file():
+            return f
+    return None
+
+
+def read_rc_params(path: Path) -> dict[str, float]:
+    """The ``param set`` / ``param set-default NAME VALUE`` lines of a px4 shell script (later lines win)."""
+    out: dict[str, float] = {}
+    for line in path.read_text().splitlines():
+        words = line.split("#", 1)[0].split()
+        if len(words) == 4 and words[0] == "param" and words[1] in ("set", "set-default"):
+            out[words[2]] = float(words[3])
+    return out
+
+
+class Telemetry:
+    """What PX4's onboard link sends a MAVSDK client, in little: a HEARTBEAT and GLOBAL_POSITION_INT every
+    ``every_s`` of the peer's clock, to 127.0.0.1 on the MAVSDK port (``hexlink.sitl.px4.px4_gcs_ports``)."""
+
+    def __init__(self, instance: int, every_s: float = 0.1):
+        from hexlink.sitl.px4 import px4_gcs_ports  # noqa: PLC0415 - the launcher's imports: only with --telemetry
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.target = (LOOPBACK, px4_gcs_ports(instance)["mavsdk"])
+        self.codec = Codec(instance + 1, PX4_COMPONENT)
+        self.every_us, self.next_us = int(every_s * 1e6), 0
+
+    def send(self, step: Step, armed: bool) -> None:
+        t_us = step.imu.t_us
+        if t_us < self.next_us or step.truth is None:
+            return
+        self.next_us = t_us + self.every_us
+        tr = step.truth
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        msgs = [mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_AUTOPILOT_PX4, base, 0,
+                                                  mavlink.MAV_STATE_ACTIVE, 3),
+                mavlink.MAVLink_global_position_int_message(
+                    t_us // 1000, int(tr.lat_deg * 1e7), int(tr.lon_deg * 1e7), int(tr.alt_m * 1000), 0,
+                    *(int(round(v * 100)) for v in tr.vel_ned), 65535)]
+        try:
+            self.sock.sendto(b"".join(self.codec.pack(m) for m in msgs), self.target)
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hexlink.testing.px4_peer", allow_abbrev=False,
                                 description="PX4's side of its simulator link (a stand-in for px4 with the 'none' "
-                                            "simulator): connects to 127.0.0.1:4560 + N and answers each HIL_SENSOR.")
+                                            "simulator): connects to 127.0.0.1:4560 + N and answers each HIL_SENSOR. "
+                                            "Takes px4's own arguments (-d, -i N, -w DIR, the ROMFS directory).")
     p.add_argument("-i", "--instance", type=int, default=0, help="PX4's instance: port 4560 + N")
+    p.add_argument("-d", dest="daemon", action="store_true", help="as px4's -d (no pxh shell): accepted")
+    p.add_argument("-w", dest="working_dir", default=None, metavar="DIR", help="as px4's -w: run in DIR")
+    p.add_argument("rootfs", nargs="?", default=None, help="as px4's ROMFS argument: must be a directory")
     p.add_argument("--hover", type=float, default=None, metavar="M",
                    help="arm and hold this height on the barometer (default: disarmed, motors off)")
     p.add_argument("--hover-throttle", type=float, default=0.5, help="the motors' share that holds the weight")
     p.add_argument("--seconds", type=float, default=None, help="stop after this many simulated seconds")
     p.add_argument("--connect-timeout", type=float, default=30.0)
+    p.add_argument("--telemetry", action="store_true",
+                   help="send HEARTBEAT and GLOBAL_POSITION_INT at 10 Hz of its clock to the MAVSDK port, "
+                        "127.0.0.1:14540 + N")
     return p
+
+
+def _setup(args) -> int | None:
+    """What px4 does with its arguments before it connects, in little: -w, the ROMFS, px4-rc.params on PATH."""
+    if args.rootfs is not None and not Path(args.rootfs).is_dir():
+        print(f"px4_peer: ERROR no ROMFS directory {args.rootfs}", file=sys.stderr)
+        return 1
+    if args.working_dir is not None:
+        try:
+            os.chdir(args.working_dir)
+        except OSError as exc:
+            print(f"px4_peer: ERROR cannot change to {args.working_dir}: {exc.strerror}", file=sys.stderr)
+            return 1
+    found = rc_params_on_path()
+    if found is not None:
+        p = read_rc_params(found)
+        motors = sorted(k for k, v in p.items() if k.startswith("PWM_MAIN_FUNC") and 101 <= v <= 108)
+        print(f"px4_peer: {found} from PATH: CA_ROTOR_COUNT {p.get('CA_ROTOR_COUNT', 0):g}, MAV_TYPE "
+              f"{p.get('MAV_TYPE', 0):g}, {len(motors)} motor outputs; airframe "
+              f"{os.environ.get('PX4_SYS_AUTOSTART', '?')}", flush=True)
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     stop_on_signals()
+    failed = _setup(args)
+    if failed is not None:
+        return failed
     try:
         peer = Px4Peer.for_instance(args.instance, connect_timeout_s=args.connect_timeout)
     except OSError as exc:
         print(f"px4_peer: error: no simulator on port {PX4_SIM_PORT + args.instance}: {exc}", file=sys.stderr)
         return 3
     hover = BaroHover(args.hover, args.hover_throttle) if args.hover is not None else None
+    telemetry = Telemetry(args.instance) if args.telemetry else None
     reason, t = "duration reached", 0.0
     try:
         while args.seconds is None or t < args.seconds:
@@ -224,6 +314,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             t = step.imu.t_us * 1e-6
             u = hover(step.imu) if hover else 0.0
             peer.answer((u,) * 6, armed=hover is not None)
+            if telemetry is not None:
+                telemetry.send(step, hover is not None)
             if math.floor(t) != math.floor(t - 1e-3) and step.truth is not None:
                 print(f"px4_peer: {t:.0f} s, truth altitude {step.truth.alt_m:.2f} m AMSL", flush=True)
     except Stopped as exc:
@@ -236,6 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     finally:
         peer.close()
+        if telemetry is not None:
+            telemetry.close()
     print(f"px4_peer done: {peer.steps} steps, {t:.3f} s simulated ({reason})", flush=True)
     return 0
 
