@@ -128,6 +128,7 @@ class FcProcess:
             raise
         self.assembler = self._new_assembler()
         self.rx_stats = LinkStats("sim->fc")
+        self._unobserved: list[tuple[list, int]] = []
         self.hardware_text = ""
         self.frame_latency = Histogram()
         self.best_skew = float("inf")
@@ -145,6 +146,7 @@ class FcProcess:
         self.loop: DeadlineLoop | None = None
         self.wall0 = time.monotonic()
         self.exit_reason = "running"
+        self.loop_cpu_s = 0.0                 # CPU time [s] of the loop (start-up left out)
 
     def _new_flight(self) -> FlightSoftware:
         """The scripted flight (--reference) or the autopilot, with the gains of the parameters; a plug-in
@@ -179,7 +181,7 @@ class FcProcess:
             c["foreign_datagrams"] += 1
             return []
         msgs = self.codec.parse(data)
-        self.rx_stats.observe(msgs, len(data))
+        self._unobserved.append((msgs, len(data)))      # counted after the answer has gone (_service_gcs)
         sysid = self.codec.system_id
         own = []
         for m in msgs:
@@ -253,6 +255,7 @@ class FcProcess:
     def _service_gcs(self, until: float | None = None) -> None:
         """Between ticks: the launcher and simulator watchdogs, then ground-station work (in realtime only until
         ``until``, shortly before the next tick)."""
+        self._observe_received()
         self.stop.check_parent()
         self._watch_sim_link(time.monotonic())
         self.gcs.service(until=until)
@@ -363,7 +366,15 @@ class FcProcess:
             self._service_gcs(until=loop.next_deadline() - GCS_MARGIN_S)
 
     # --- end -----------------------------------------------------------------------------------------
+    def _observe_received(self) -> None:
+        """The receive statistics of the datagrams since the last call: counted after the answer has gone, they keep
+        off the path from a frame to its answer."""
+        for msgs, nbytes in self._unobserved:
+            self.rx_stats.observe(msgs, nbytes)
+        self._unobserved.clear()
+
     def summary(self) -> dict:
+        self._observe_received()
         wall = time.monotonic() - self.wall0
         out = {"process": "fc", "clock": self.args.clock, "rate_hz": self.rate_hz,
                "controller": self.choice.kind, "preset": self.choice.preset,
@@ -379,7 +390,7 @@ class FcProcess:
                "sim_peer_changes": self.peer.changes,
                "gcs": self.gcs.describe(), "gcs_counts": dict(self.gcs.counts),
                "gcs_links": self.gcs.link_summary(wall),
-               "crashes": self.flight.crashes,
+               "crashes": self.flight.crashes, "loop_cpu_s": self.loop_cpu_s,
                "exit": self.exit_reason}
         self.rx_stats.rejected = self._rejected()
         out["link_in"] = self.rx_stats.summary(wall)
@@ -423,6 +434,7 @@ def run(opts: FcOptions) -> int:
             proc.reference.describe() if proc.reference else "none (motors stopped)",
             "on" if proc.signing else "off")
     freeze_startup_objects()
+    cpu0 = time.process_time()
     try:
         with loop_profile("fc"):
             (proc.run_lockstep if opts.clock == "lockstep" else proc.run_realtime)()
@@ -430,8 +442,9 @@ def run(opts: FcOptions) -> int:
     except Stopped as exc:
         proc.exit_reason = f"stopped by {exc}"
     finally:
+        proc.loop_cpu_s = time.process_time() - cpu0
         proc.close()
     c = proc.counts
-    log.log(NOTICE, "done: %d ticks, %d duplicate frames, %d gaps, %d resets (%s)", c["ticks"], c["duplicates"],
-            c["gaps"], c["resets"], proc.exit_reason)
+    log.log(NOTICE, "done: %d ticks, %d duplicate frames, %d gaps, %d resets (%s); loop CPU %.3f s", c["ticks"],
+            c["duplicates"], c["gaps"], c["resets"], proc.exit_reason, proc.loop_cpu_s)
     return 0

@@ -214,16 +214,39 @@ def _names(text: str, known: tuple[str, ...], what: str) -> tuple[str, ...]:
     return names
 
 
+def _px4_given(px4_bin: str | None, command: str, without: str) -> str | None:
+    """The PX4 binary of --px4-bin or $HEXLINK_PX4; if neither, say so on stderr (what runs without it)."""
+    from hexlink.sitl.px4 import PX4_ENV, find_px4
+
+    binary = find_px4(px4_bin)
+    if binary is None:
+        print(f"hexlink {command}: PX4 was not given (--px4-bin PATH or ${PX4_ENV}): {without}", file=sys.stderr)
+    return binary
+
+
 def _run_vs_ardupilot(args) -> int:
-    from hexlink.experiments.vs_ardupilot import CONTROLLERS, SCENARIOS, format_vs_ardupilot, run_vs_ardupilot
+    from hexlink.experiments.vs_ardupilot import (
+        CONTROLLERS,
+        DEFAULT_CONTROLLERS,
+        SCENARIOS,
+        format_vs_ardupilot,
+        run_vs_ardupilot,
+    )
+    from hexlink.sitl.px4 import BUILD_HINT
 
     scenarios = _names(args.scenarios, SCENARIOS, "--scenarios")
-    controllers = _names(args.controllers, CONTROLLERS, "--controllers")
+    px4_bin = _px4_given(args.px4_bin, "experiment vs-ardupilot", "no PX4 flights")
+    default = ",".join(DEFAULT_CONTROLLERS + (("px4",) if px4_bin else ()))
+    controllers = _names(args.controllers or default, CONTROLLERS, "--controllers")
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if "arducopter" in controllers and not binary:
         print("hexlink experiment vs-ardupilot: the arducopter runs need --ardupilot-bin PATH or HEXLINK_ARDUCOPTER "
               "(your own arducopter SITL binary: ArduPilot's \"Building the code\" guide and its SITL setup guide, "
               "on ardupilot.org, say how to get one), or leave arducopter out of --controllers", file=sys.stderr)
+        return 2
+    if "px4" in controllers and not px4_bin:
+        print(f"hexlink experiment vs-ardupilot: the px4 runs need --px4-bin PATH ({BUILD_HINT}), or leave px4 out "
+              f"of --controllers", file=sys.stderr)
         return 2
 
     def progress(res: dict) -> None:
@@ -232,7 +255,7 @@ def _run_vs_ardupilot(args) -> int:
                   + (f"  FAILED: {res['error']}" if res.get("error") else ""), file=sys.stderr, flush=True)
 
     out = run_vs_ardupilot(binary, scenarios, controllers, instance=args.instance, out_dir=args.out,
-                           preset=args.preset, progress=progress)
+                           preset=args.preset, progress=progress, px4_bin=px4_bin)
     print(format_vs_ardupilot(out))
     _write_json(args.json, out)
     for p in out.get("plots", []):
@@ -293,7 +316,11 @@ def _add_experiment(sub) -> None:
     vs.add_argument("--ardupilot-bin", metavar="PATH", help="the arducopter SITL binary (default $HEXLINK_ARDUCOPTER)")
     vs.add_argument("--scenarios", default="step,gust,loss,blackout,gcs-faults",
                     help="which scenarios (comma-separated)")
-    vs.add_argument("--controllers", default="arducopter,smc,pid", help="which flight controllers (comma-separated)")
+    vs.add_argument("--px4-bin", metavar="PATH", help="the px4 binary of a PX4 SITL build (default $HEXLINK_PX4): "
+                                                      "PX4 flies too")
+    vs.add_argument("--controllers", default=None,
+                    help="which flight controllers (comma-separated: arducopter, smc, pid, px4; default "
+                         "arducopter,smc,pid, and px4 when a PX4 binary is given)")
     vs.add_argument("--preset", default="default", help="the gain preset of hexlink's SMC and PID (default: default)")
     vs.add_argument("--instance", type=int, default=0, help="the first instance; each controller takes the next")
     vs.add_argument("--out", default="out/vs_ardupilot", help="where the logs and the plot go")
@@ -319,27 +346,43 @@ def _run_bench_kernel(args) -> int:
 def _run_bench_lockstep(args) -> int:
     from hexlink.bench.lockstep import bench_lockstep
     print(bench_lockstep(seconds=args.seconds, repeat=args.repeat, exchanges=args.exchanges, profile=args.profile,
-                         controller=args.controller))
+                         controller=args.controller, load=args.load))
     return 0
 
 
 def _run_bench_realtime(args) -> int:
     from hexlink.bench.realtime import bench_realtime
-    print(bench_realtime(seconds=args.seconds, profile=args.profile, controller=args.controller))
+    print(bench_realtime(seconds=args.seconds, profile=args.profile, controller=args.controller, load=args.load))
     return 0
 
 
 def _run_bench_ardupilot(args) -> int:
+    from hexlink.bench import json_link
     from hexlink.bench.ardupilot import bench_ardupilot
 
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
-    if not binary:
+    if not binary and not args.sim_only:
         print("hexlink bench ardupilot: needs --ardupilot-bin PATH or HEXLINK_ARDUCOPTER (your own arducopter SITL "
               "binary: ArduPilot's \"Building the code\" guide and its SITL setup guide, on ardupilot.org, say how "
-              "to get one)", file=sys.stderr)
+              "to get one), or --sim-only for the simulator's rows alone", file=sys.stderr)
         return 2
-    print(bench_ardupilot(binary, seconds=args.seconds, instance=args.instance))
+    print(json_link.table(json_link.measure(frames=args.frames)), flush=True)
+    if args.sim_only:
+        return 0
+    print()
+    px4_bin = _px4_given(args.px4_bin, "bench ardupilot", "no row \"PX4 on hexlink's physics\"")
+    print(bench_ardupilot(binary, seconds=args.seconds, instance=args.instance, px4_bin=px4_bin))
     return 0
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected 0 or more, got {n}")
+    return n
 
 
 def _add_bench(sub) -> None:
@@ -364,18 +407,28 @@ def _add_bench(sub) -> None:
     block.add_argument("--profile", action="store_true", help="also profile both processes")
     block.add_argument("--controller", default="smc", type=_controller,
                       help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
+    block.add_argument("--load", type=_non_negative_int, default=0, metavar="N",
+                       help="run N CPU-bound processes beside the bench, as on a shared runner")
     block.set_defaults(func=_run_bench_lockstep)
     brt = bsub.add_parser("realtime", help="realtime loop timing and latency next to the machine's floor")
     brt.add_argument("--seconds", type=float, default=60.0, help="length of each run (floor, then the pair)")
     brt.add_argument("--profile", action="store_true", help="then profile both processes in a run of their own")
     brt.add_argument("--controller", default="smc", type=_controller,
                       help="smc, pid or a plug-in package.module:Class (docs/controllers.md)")
+    brt.add_argument("--load", type=_non_negative_int, default=0, metavar="N",
+                     help="run N CPU-bound processes beside the floor and the pair, as on a shared runner")
     brt.set_defaults(func=_run_bench_realtime)
     bap = bsub.add_parser("ardupilot", help="ArduCopter on hexlink's physics in lockstep next to ArduCopter on its own "
                                             "physics and hexlink's own pair")
     bap.add_argument("--ardupilot-bin", metavar="PATH", help="the arducopter SITL binary (default $HEXLINK_ARDUCOPTER)")
+    bap.add_argument("--px4-bin", metavar="PATH", help="the px4 binary of a PX4 SITL build (default $HEXLINK_PX4): "
+                                                       "adds the row \"PX4 on hexlink's physics\"")
     bap.add_argument("--seconds", type=float, default=5.0, help="wall seconds measured per configuration")
     bap.add_argument("--instance", type=int, default=75, help="the instance every run uses in turn")
+    bap.add_argument("--frames", type=int, default=20000,
+                     help="frames per run of the simulator against a peer that does no work (the first rows)")
+    bap.add_argument("--sim-only", action="store_true",
+                     help="only the simulator's rows (against a peer that does no work): no ArduCopter needed")
     bap.set_defaults(func=_run_bench_ardupilot)
     bsc = bsub.add_parser("scenarios", help="the shipped scenario library in lockstep next to the in-process loop")
     bsc.add_argument("--instance", type=int, default=72, help="the instance every scenario uses in turn")

@@ -186,6 +186,10 @@ class DisturbanceSchedule:
     def constant(self) -> bool:
         return self.table.constant
 
+    def next_jump_s(self) -> float:
+        """The time of the next state jump not yet applied (infinity when none is left)."""
+        return self._pending_jumps[0].t_s if self._pending_jumps else math.inf
+
     def jumps_due(self, t: float) -> list[StateJump]:
         """Jumps with time <= t that have not been applied yet (each is returned once)."""
         due = []

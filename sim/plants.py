@@ -34,6 +34,7 @@ class Plant(Protocol):
     def derivative(self, x: State, u: tuple, dist: tuple) -> list[float] | tuple[float, ...]: ...
     def post_step(self, x: State) -> State: ...
     def step(self, x: State, u: tuple, t: float, h: float, dist_at) -> State: ...
+    def steps(self, x: State, u: tuple, h: float, n: int, dist: tuple) -> State: ...
     def sensor_frame(self, x: State) -> SensorFrame: ...
     def euler_state(self, x: State) -> EulerState: ...
     def truth(self, x: State) -> tuple[float, float, float, float, float, float]: ...
@@ -67,6 +68,12 @@ class PaperPlant:
     def step(self, x: State, u: tuple, t: float, h: float, dist_at) -> State:
         return paper_model.step(self.params, x, u, h, dist_at(t), dist_at(t + 0.5 * h), dist_at(t + h))
 
+    def steps(self, x: State, u: tuple, h: float, n: int, dist: tuple) -> State:
+        """``n`` steps under one constant disturbance."""
+        for _ in range(n):
+            x = paper_model.step(self.params, x, u, h, dist, dist, dist)
+        return x
+
     def sensor_frame(self, x: State) -> SensorFrame:
         return new_record(SensorFrame, paper_model.sensor_frame(x))
 
@@ -90,16 +97,22 @@ class PaperPlant:
 
 
 class RigidBodyPlant:
-    """6-DOF rigid body: state (x, y, z, vx, vy, vz, qw, qx, qy, qz, p, q, r, w1..w6)."""
+    """6-DOF rigid body: state (x, y, z, vx, vy, vz, qw, qx, qy, qz, p, q, r, w1..w6). Its step is the compiled one
+    (``sim.compiled``: the same floats, a fraction of the CPU) unless ``compiled`` is False."""
 
     name = "rigid_body"
     n_states = 19
 
-    def __init__(self, vehicle: VehicleParams):
+    def __init__(self, vehicle: VehicleParams, compiled_step: bool = True):
         self.vehicle = vehicle
         self.params = RigidBody.of(vehicle)
+        self._steps = None
+        if compiled_step:
+            from sim import compiled  # noqa: PLC0415 - numba: loaded when a rigid body is first simulated
+            compiled.compile_for(self.params)
+            self._steps = compiled.steps
         self._lag: tuple[float, tuple[float, float]] = (-1.0, (0.0, 0.0))     # (h, motor_lag(h))
-        # The rotor speeds at the end of one step start the next: their wrench is kept (speeds, wrench).
+        # The state one step ended in usually starts the next: the wrench of its rotor speeds is kept (state, wrench).
         self._end_wrench: tuple[tuple | None, tuple] = (None, ())
 
     def initial_state(self) -> State:
@@ -124,11 +137,32 @@ class RigidBodyPlant:
         if lag_h != h:
             lag = rigid_body.motor_lag(P, h)
             self._lag = (h, lag)
-        w0 = x[13:19]
-        speeds, wrench = self._end_wrench
-        f0 = wrench if speeds == w0 else rigid_body.start_wrench(P, x)
-        out, f1 = rigid_body.step(P, x, u, h, lag, dist_at(t), dist_at(t + 0.5 * h), dist_at(t + h), f0)
-        self._end_wrench = (out[13:19], f1)
+        end, wrench = self._end_wrench
+        f0 = wrench if x is end else rigid_body.start_wrench(P, x)
+        if self._steps is None:
+            out, f1 = rigid_body.step(P, x, u, h, lag, dist_at(t), dist_at(t + 0.5 * h), dist_at(t + h), f0)
+        else:
+            out, f1 = self._steps(P, *_tuples(x, u), h, lag, tuple(dist_at(t)), tuple(dist_at(t + 0.5 * h)),
+                                  tuple(dist_at(t + h)), f0, 1)
+        self._end_wrench = (out, f1)
+        return out
+
+    def steps(self, x: State, u: tuple, h: float, n: int, dist: tuple) -> State:
+        """``n`` steps under one constant disturbance: one call of the compiled loop, or ``step`` n times."""
+        if self._steps is None:
+            for _ in range(n):
+                x = self.step(x, u, 0.0, h, lambda _t: dist)
+            return x
+        P = self.params
+        lag_h, lag = self._lag
+        if lag_h != h:
+            lag = rigid_body.motor_lag(P, h)
+            self._lag = (h, lag)
+        end, wrench = self._end_wrench
+        f0 = wrench if x is end else rigid_body.start_wrench(P, x)
+        dist = tuple(dist)
+        out, f1 = self._steps(P, *_tuples(x, u), h, lag, dist, dist, dist, f0, n)
+        self._end_wrench = (out, f1)
         return out
 
     def post_step(self, x: State) -> State:
@@ -158,12 +192,17 @@ class RigidBodyPlant:
         return x[6], x[7], x[8], x[9]
 
 
+def _tuples(x, u) -> tuple[tuple, tuple]:
+    """The state and the input as the compiled step takes them (tuples; a caller may hold lists)."""
+    return (x if type(x) is tuple else tuple(x)), (u if type(u) is tuple else tuple(u))
+
+
 FIDELITIES = ("paper", "rigid_body")
 
 
-def make_plant(fidelity: str, vehicle: VehicleParams) -> PaperPlant | RigidBodyPlant:
+def make_plant(fidelity: str, vehicle: VehicleParams, compiled_step: bool = True) -> PaperPlant | RigidBodyPlant:
     if fidelity == "paper":
         return PaperPlant(vehicle)
     if fidelity == "rigid_body":
-        return RigidBodyPlant(vehicle)
+        return RigidBodyPlant(vehicle, compiled_step)
     raise ValueError(f"unknown plant fidelity {fidelity!r}; expected one of {FIDELITIES}")

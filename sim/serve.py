@@ -166,6 +166,7 @@ class Session:
         self.linked_at: float | None = None   # wall clock (monotonic) when the peer was first heard
         self.last_heard = 0.0                 # and last heard
         self.exit_reason = "running"
+        self.loop_cpu_s = 0.0                 # CPU time [s] of the serve loop (start-up left out)
 
     @cached_property
     def vehicle(self) -> Vehicle:
@@ -222,6 +223,7 @@ class Session:
         log.log(NOTICE, "ready: %s", link.ready())
         rc = 0
         freeze_startup_objects()
+        cpu0 = time.process_time()
         try:
             with loop_profile("sim"):
                 self.serve()
@@ -236,12 +238,13 @@ class Session:
             log.error("%s at sim time %.3f s", exc, link.sim.t)
             rc = 3
         finally:
+            self.loop_cpu_s = time.process_time() - cpu0
             link.close()
             s = self.summary()
             if self.log_dir:
                 write_json(self.log_dir / SUMMARY, s)
-        log.log(NOTICE, "done: %d ticks, %.3f s simulated in %.2f s, %s (%s)", s["ticks"], s["sim_time_s"],
-                s["wall_time_s"], link.done(), self.exit_reason)
+        log.log(NOTICE, "done: %d ticks, %.3f s simulated in %.2f s, %s (%s); loop CPU %.3f s", s["ticks"],
+                s["sim_time_s"], s["wall_time_s"], link.done(), self.exit_reason, self.loop_cpu_s)
         return rc
 
     def summary(self) -> dict:
@@ -250,7 +253,8 @@ class Session:
         t = link.sim.t
         head, counts, tail = link.summary(wall)
         out = {"process": "sim", **head, "ticks": link.ticks, "sim_time_s": t, "wall_time_s": wall,
-               "real_time_factor": t / wall if wall > 0 else None, **counts, "exit": self.exit_reason, **tail}
+               "real_time_factor": t / wall if wall > 0 else None, "loop_cpu_s": self.loop_cpu_s, **counts,
+               "exit": self.exit_reason, **tail}
         states = link.states
         if states is not None:
             out["state_log"] = {"file": states.path.name, "rows": states.rows}

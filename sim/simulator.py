@@ -18,14 +18,17 @@ from sim.noise import NoiseSpec, SensorNoise, add_noise
 from sim.params import VehicleParams
 from sim.plants import make_plant
 
+MAX_UNDRAWN = 64            # discharges noted before they are drawn whether the pack is read or not
+
 
 class Simulator:
     def __init__(self, vehicle: VehicleParams, fidelity: str = "rigid_body", physics_dt: float = 1e-3,
-                 disturbances: DisturbanceSpec | None = None, noise: NoiseSpec | None = None):
+                 disturbances: DisturbanceSpec | None = None, noise: NoiseSpec | None = None,
+                 compiled_step: bool = True):
         if not physics_dt > 0:
             raise ValueError("physics_dt must be positive")
         self.vehicle = vehicle
-        self.plant = make_plant(fidelity, vehicle)
+        self.plant = make_plant(fidelity, vehicle, compiled_step)
         self.dt = physics_dt
         self.disturbances = DisturbanceSchedule(disturbances or DisturbanceSpec())
         self.noise = SensorNoise(noise) if noise is not None else None
@@ -37,7 +40,8 @@ class Simulator:
         self.omega_sq_cmd: list[float] = [0.0] * 6
         self._health: tuple[float, ...] | None = None
         self._motor_events = list(self.disturbances.motor_events)
-        self.battery = Pack(vehicle.battery, vehicle.rotors.thrust_coeff)
+        self._pack = Pack(vehicle.battery, vehicle.rotors.thrust_coeff)
+        self._undrawn: list[tuple[tuple, list[float], float]] = []     # discharges not yet drawn (discharge)
 
     # --- inputs --------------------------------------------------------------------------------
     def set_command(self, omega_sq: Sequence[float]) -> None:
@@ -86,14 +90,41 @@ class Simulator:
 
     # --- time ----------------------------------------------------------------------------------
     def discharge(self, dt: float) -> None:
-        """Draw ``dt`` seconds of the rotors' power (at their speeds now) from the battery."""
-        self.battery.step(self.plant.rotor_speeds_sq(self.x, self.omega_sq_cmd), dt)
+        """Draw ``dt`` seconds of the rotors' power (at their speeds now) from the battery. The pack never changes
+        the physics, so the draw is noted now and made when the pack is next read (``battery``) or ``draw_pending``
+        is called: a link can make it after its frame has gone out."""
+        self._undrawn.append((self.x, self.omega_sq_cmd, dt))
+        if len(self._undrawn) > MAX_UNDRAWN:
+            self.draw_pending()
+
+    def draw_pending(self) -> None:
+        """Make the draws ``discharge`` noted, in their order."""
+        pack, speeds_sq = self._pack, self.plant.rotor_speeds_sq
+        for x, omega_sq_cmd, dt in self._undrawn:
+            pack.step(speeds_sq(x, omega_sq_cmd), dt)
+        self._undrawn.clear()
+
+    @property
+    def battery(self) -> Pack:
+        """The pack, every draw noted so far made."""
+        if self._undrawn:
+            self.draw_pending()
+        return self._pack
 
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` RK4 steps with the held command, applying any state jumps that are due."""
         plant, u, dist_at, h = self.plant, self.u, self.disturbances.at, self.dt
         step = plant.step
         events = self._motor_events
+        if n_steps > 1 and self.disturbances.constant:
+            # No disturbance changes within the steps and no jump or motor failure falls due at their start times
+            # (as the loop below checks them): the steps in one call.
+            last = (self.steps + n_steps - 1) * h + 1e-12
+            if self.disturbances.next_jump_s() > last and not (events and events[0] <= last):
+                self.x = plant.steps(self.x, u, h, n_steps, dist_at(self.t))
+                self.steps += n_steps
+                self.t = self.steps * h
+                return
         for _ in range(n_steps):
             for jump in self.disturbances.jumps_due(self.t):
                 self.x = plant.apply_jump(self.x, jump.position_m, jump.euler_rad)

@@ -30,6 +30,7 @@ def spec(seconds: float, wire: bool) -> RunSpec:
 
 def profile(seconds: float, wire: bool, top: int) -> str:
     ticks = int(round(seconds * 400.0))
+    run(spec(0.05, wire))                   # start-up (the compiled physics loaded) kept out of the tick
     t0 = time.perf_counter()
     run(spec(seconds, wire))
     plain_us = (time.perf_counter() - t0) / ticks * 1e6

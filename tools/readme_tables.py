@@ -180,9 +180,15 @@ def bench(args) -> int:
     hz, wire, raw = m["rate_hz"], m["wire"], m["raw"]
     out += ["| | exchanges or ticks per s | vs raw datagrams | vs the wire limit | x real time at 400 Hz |",
             "|---|---|---|---|---|"]
-    for label, key in (("wire limit, raw datagrams", "raw"), ("wire limit, the same frames packed and parsed", "wire"),
+    w_sim, w_fc = (w * 1e6 for w in m["work_s"])
+    for label, key in (("wire limit, raw datagrams", "raw"),
+                       ("raw datagrams, both on the pair's one CPU", "raw_one_cpu"),
+                       ("wire limit, the same frames packed and parsed", "wire"),
+                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first (the pair's loop CPU)",
+                        "working"),
                        ("lockstep pair, no logs", "plain"), ("lockstep pair, .tlog + state log", "logged")):
-        out.append(f"| {label} | {m[key]:,.0f} | {m[key] / raw:.2f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
+        if m[key] == m[key]:                     # NaN: not measured (one CPU only, no affinity)
+            out.append(f"| {label} | {m[key]:,.0f} | {m[key] / raw:.2f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
     out += ["", "| sim link codec, per exchange | pymavlink [us] | precompiled [us] | ratio |", "|---|---|---|---|"]
     for label, r in {**m["codec"]["operations"], "one exchange (all four)": m["codec"]["exchange"]}.items():
         out.append(f"| {label} | {r['pymavlink_us']:.1f} | {r['precompiled_us']:.1f} | "

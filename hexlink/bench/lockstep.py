@@ -11,7 +11,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import os
 import pstats
 import re
 import signal
@@ -21,6 +23,7 @@ import time
 from pathlib import Path
 
 from hexlink.bench import codec, profiling
+from hexlink.bench.load import cpu_load
 from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.rates import load_rates
@@ -41,31 +44,65 @@ PWM = [1500] * 6
 BENCH_INSTANCE = 70
 PLAIN_TARGET, LOGGED_TARGET = 0.5, 0.45      # of the raw-datagram rate: the pair near the wire's limit
 DONE = re.compile(r"sim done: (\d+) ticks, ([\d.]+) s simulated in ([\d.]+) s")
+LOOP_CPU = re.compile(r"done: .*; loop CPU ([\d.]+) s")
 
 
-def _echo(port_q, n: int, codec_on: bool) -> None:
+def _busy(seconds: float) -> None:
+    """Hold the CPU for ``seconds`` of wall clock, as a process computing its turn of a tick does."""
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 0.0) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # a terminal's Ctrl-C reaches it too: the parent ends it
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((LOOPBACK, 0))
     port_q.put(sock.getsockname()[1])
     codec = Codec(1, FC_COMPONENT_ID)
     asm = FrameAssembler()
-    answer = encode_servo_output(codec, 0, PWM)
+    if answer is None:
+        answer = encode_servo_output(codec, 0, PWM)
     for _ in range(n):
         data, addr = sock.recvfrom(65535)
         if codec_on:
             frames, _ = asm.feed(codec.parse(data))
             answer = encode_servo_output(codec, frames[0].t_us, PWM)
+        if work_s:
+            _busy(work_s)
         sock.sendto(answer, addr)
     sock.close()
 
 
-def ping_pong(n: int, codec_on: bool) -> float:
-    """Exchanges per second between this process and an echo process over loopback UDP."""
+def _exchange_rate(n: int, codec_on: bool, out: bytes | None = None, answer: bytes | None = None,
+                   work_s: tuple[float, float] = (0.0, 0.0), cpus: set[int] | None = None) -> float:
+    """Exchanges per second between this process and an echo process over loopback UDP: the sim link's frames
+    (packed and parsed with ``codec_on``), or the datagrams ``out`` and ``answer`` as they are; with ``work_s``,
+    each side holds the CPU that long (this side, the echo) before it sends; with ``cpus``, both sides are held
+    to those CPUs, as ``--cpu`` holds the pair."""
+    with _held_to(cpus):
+        return _exchange(n, codec_on, out, answer, work_s)
+
+
+@contextlib.contextmanager
+def _held_to(cpus: set[int] | None):
+    """This process (and what it forks) held to ``cpus`` inside, its own affinity back after."""
+    if cpus is None:
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, cpus)
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def _exchange(n: int, codec_on: bool, out: bytes | None, answer: bytes | None, work_s: tuple[float, float]) -> float:
     ctx = mp.get_context("fork")
     q = ctx.Queue()
     warm = 200
-    p = ctx.Process(target=_echo, args=(q, n + warm, codec_on), daemon=True)
+    p = ctx.Process(target=_echo, args=(q, n + warm, codec_on, answer, work_s[1]), daemon=True)
     p.start()
     port = q.get(timeout=10)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -73,7 +110,7 @@ def ping_pong(n: int, codec_on: bool) -> float:
     sock.settimeout(5.0)
     target = (LOOPBACK, port)
     codec = Codec(1, SIM_COMPONENT_ID)
-    fixed = b"".join(encode_sensor_frame(codec, 0, FRAME))
+    fixed = out if out is not None else b"".join(encode_sensor_frame(codec, 0, FRAME))
     t0 = 0.0
     for i in range(n + warm):
         if i == warm:
@@ -84,6 +121,8 @@ def ping_pong(n: int, codec_on: bool) -> float:
             for m in codec.parse(data):
                 decode_motor_answer(m)
         else:
+            if work_s[0]:
+                _busy(work_s[0])
             sock.sendto(fixed, target)
             sock.recv(65535)
     rate = n / (time.perf_counter() - t0)
@@ -92,9 +131,33 @@ def ping_pong(n: int, codec_on: bool) -> float:
     return rate
 
 
+def ping_pong(n: int, codec_on: bool, cpus: set[int] | None = None) -> float:
+    """Exchanges per second of the sim link's datagrams between this process and an echo process (both held to
+    ``cpus`` if given)."""
+    return _exchange_rate(n, codec_on, cpus=cpus)
+
+
+def working_ping_pong(n: int, work_s: tuple[float, float], cpus: set[int] | None = None) -> float:
+    """The sim link's datagrams exchanged as they are, each side first holding the CPU for its share of ``work_s``
+    (the simulator's, the controller's): the raw exchange sleeping and waking as the pair's processes do."""
+    return _exchange_rate(n, False, work_s=work_s, cpus=cpus)
+
+
+def raw_ping_pong(n: int, out_bytes: int, answer_bytes: int) -> float:
+    """Exchanges per second of datagrams of these sizes, as they are, between this process and an echo process."""
+    return _exchange_rate(n, False, bytes(out_bytes), bytes(answer_bytes))
+
+
 def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] | None = None,
                   log_dir: str | None = None, controller: str = "smc") -> float:
     """Ticks per wall second of the real pair at speed-up 0 (measured by the simulator over its loop)."""
+    return lockstep_run(seconds, log, instance, env, log_dir, controller)["rate"]
+
+
+def lockstep_run(seconds: float, log: bool, instance: int, env: dict[str, str] | None = None,
+                 log_dir: str | None = None, controller: str = "smc") -> dict:
+    """The real pair at speed-up 0: ticks per wall second (measured by the simulator over its loop) and each
+    process's loop CPU per tick [s] (their ``done`` lines)."""
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
         opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds, controller=controller,
                               log_dir=(log_dir or tmp) if log else None, env=env or {})
@@ -105,43 +168,68 @@ def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] 
             sim.proc.wait(timeout=60 + 10 * seconds)
         finally:
             pair.stop()
+        out: dict[str, float] = {}
         for line in sim.lines:
             m = DONE.search(line)
             if m:
-                return int(m.group(1)) / float(m.group(3))
-        raise RuntimeError("the simulator did not report its loop: " + sim.last_error())
+                ticks = int(m.group(1))
+                out["rate"] = ticks / float(m.group(3))
+        if "rate" not in out:
+            raise RuntimeError("the simulator did not report its loop: " + sim.last_error())
+        for key in ("sim", "fc"):
+            cpu = [float(m.group(1)) for line in pair.children[key].lines if (m := LOOP_CPU.search(line))]
+            out[f"{key}_cpu_s"] = cpu[-1] / ticks if cpu else float("nan")
+        return out
 
 
 def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE,
             controller: str = "smc") -> dict:
-    """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second."""
-    return {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
-            "codec": codec.measure(),
-            "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
-            "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat)),
-            "plain": max(lockstep_rate(seconds, False, instance, controller=controller) for _ in range(repeat)),
-            "logged": max(lockstep_rate(seconds, True, instance, controller=controller) for _ in range(repeat))}
+    """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second; the pair's loop CPU
+    per tick [s] of each process (logs off, the best run's), and the raw exchange with that CPU on each side."""
+    cpus = PairOptions.of(instance=instance, speedup=0.0).cpus()          # where the pair runs (--cpu auto)
+    out = {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
+           "codec": codec.measure(), "cpus": cpus,
+           "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
+           "raw_one_cpu": max(ping_pong(exchanges, codec_on=False, cpus=cpus) for _ in range(repeat))
+           if cpus else float("nan"),
+           "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat))}
+    plain = max((lockstep_run(seconds, False, instance, controller=controller) for _ in range(repeat)),
+                key=lambda r: r["rate"])
+    work = (plain["sim_cpu_s"], plain["fc_cpu_s"])
+    out.update(plain=plain["rate"], work_s=work,
+               logged=max(lockstep_rate(seconds, True, instance, controller=controller) for _ in range(repeat)),
+               working=max(working_ping_pong(max(100, exchanges // 4), work, cpus) for _ in range(repeat))
+               if all(w == w for w in work) else float("nan"))
+    return out
 
 
 def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, profile: bool = False,
-                   controller: str = "smc") -> str:
+                   controller: str = "smc", load: int = 0) -> str:
     rates = load_rates()
-    m = measure(seconds, repeat, exchanges, controller=controller)
-    raw, wire, plain, logged = m["raw"], m["wire"], m["plain"], m["logged"]
+    with cpu_load(load):
+        m = measure(seconds, repeat, exchanges, controller=controller)
+    raw, wire, plain, logged, working = m["raw"], m["wire"], m["plain"], m["logged"], m["working"]
+    where = f"on CPU {','.join(map(str, sorted(m['cpus'])))} as the pair" if m["cpus"] else "where the pair runs"
     hz = rates.controller_hz
+    w_sim, w_fc = (w * 1e6 for w in m["work_s"])
     lines = [f"Lockstep SITL at speed-up 0: controller {hz:g} Hz, physics {rates.physics_hz:g} Hz "
              f"(rigid body, {controller}), {seconds:g} simulated s per run, best of {repeat}; wire limits from "
-             f"{exchanges} exchanges in the same run",
-             f"{'':44}{'per s':>10}{'vs wire':>9}{'x real time':>13}",
-             f"{'wire limit, raw datagrams (no codec)':<44}{raw:>10.0f}{raw / wire:>9.2f}{raw / hz:>13.1f}",
-             f"{'wire limit, same frames packed and parsed':<44}{wire:>10.0f}{1.0:>9.2f}{wire / hz:>13.1f}",
-             f"{'lockstep pair, no logs':<44}{plain:>10.0f}{plain / wire:>9.2f}{plain / hz:>13.1f}",
-             f"{'lockstep pair, tlog + state log':<44}{logged:>10.0f}{logged / wire:>9.2f}{logged / hz:>13.1f}",
-             f"targets: >= {PLAIN_TARGET:.2f} of the raw-datagram rate with logs off, >= {LOGGED_TARGET:.2f} with "
-             f"logs ({'met' if plain >= PLAIN_TARGET * raw and logged >= LOGGED_TARGET * raw else 'NOT met'}: "
-             f"{plain / raw:.2f}, {logged / raw:.2f}), "
-             f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})",
-             "", codec.table(m["codec"])]
+             f"{exchanges} exchanges in the same run" + (f"; {load} CPU-bound processes beside it" if load else ""),
+             f"{'':52}{'per s':>10}{'vs raw':>8}{'vs wire':>9}{'x real time':>13}"]
+    for name, rate in (("wire limit, raw datagrams (no codec)", raw),
+                       *((("raw datagrams, both on one CPU (as the pair)", m["raw_one_cpu"]),) if m["cpus"] else ()),
+                       ("wire limit, same frames packed and parsed", wire),
+                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first", working),
+                       ("lockstep pair, no logs", plain), ("lockstep pair, tlog + state log", logged)):
+        lines.append(f"{name:<52}{rate:>10.0f}{rate / raw:>8.2f}{rate / wire:>9.2f}{rate / hz:>13.1f}")
+    lines += [f"the pair's loop CPU per tick: simulator {w_sim:.1f} us, flight controller {w_fc:.1f} us (the busy "
+              f"floor holds the CPU that long on each side, {where}: the raw exchange sleeping and waking as the "
+              f"pair does; the pair at {plain / working:.2f} of it)",
+              f"targets: >= {PLAIN_TARGET:.2f} of the raw-datagram rate with logs off, >= {LOGGED_TARGET:.2f} with "
+              f"logs ({'met' if plain >= PLAIN_TARGET * raw and logged >= LOGGED_TARGET * raw else 'NOT met'}: "
+              f"{plain / raw:.2f}, {logged / raw:.2f}), "
+              f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})",
+              "", codec.table(m["codec"])]
     if profile:
         with tempfile.TemporaryDirectory(prefix="hexlink-prof-") as tmp:
             lockstep_rate(seconds, False, BENCH_INSTANCE, env={PROFILE_DIR_ENV: tmp}, controller=controller)

@@ -16,7 +16,7 @@ CATEGORIES = (
     ("codec (precompiled)", ("hexlink/link/fastcodec.py", "<string>:", "fastcrc", "method 'pack' of",
                              "method 'unpack")),
     ("sim link layer (hexlink.link.wire)", ("hexlink/link/wire.py", "hexlink/link/frames.py")),
-    ("physics", ("sim/rigid_body.py", "sim/paper_model.py", "sim/plants.py", "sim/simulator.py",
+    ("physics", ("sim/rigid_body.py", "sim/compiled.py", "sim/paper_model.py", "sim/plants.py", "sim/simulator.py",
                  "sim/integrator.py", "sim/disturbances.py", "sim/noise.py")),
     ("ESC curve and kinematics", ("hexlink/link/airframe.py", "hexlink/link/kinematics.py")),
     ("control", ("firmware_model/control/", "firmware_model/flight.py", "firmware_model/autopilot.py",

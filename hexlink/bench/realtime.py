@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from hexlink.bench import profiling
+from hexlink.bench.load import cpu_load
 from hexlink.gcs.client import Vehicle
 from hexlink.link.clock import PROFILE_DIR_ENV, DeadlineLoop
 from hexlink.link.endpoints import LOOPBACK
@@ -158,9 +159,10 @@ def pair(seconds: float, instance: int = BENCH_INSTANCE, profile: bool = False, 
 
 
 def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int = BENCH_INSTANCE,
-                   controller: str = "smc") -> str:
-    fl = floor(seconds)
-    pr = pair(seconds, instance, controller=controller)
+                   controller: str = "smc", load: int = 0) -> str:
+    with cpu_load(load):
+        fl = floor(seconds)
+        pr = pair(seconds, instance, controller=controller)
 
     def row(name, key, sub):
         f, p = fl[key][sub] if sub else fl[key], pr[key][sub] if sub else pr[key]
@@ -170,7 +172,7 @@ def bench_realtime(seconds: float = 60.0, profile: bool = False, instance: int =
              "everything "
              f"at 50 Hz and downloading the parameter list every 2 s: {pr['gcs_messages']} messages, "
              f"{pr['gcs_param_lists']} lists) next to the machine's floor (bare 400 Hz deadline loops, no work), "
-             "measured in the same run",
+             "measured in the same run" + (f", {load} CPU-bound processes beside both" if load else ""),
              f"{'':40}{'floor':>12}{'pair':>12}{'pair-floor':>12}"]
     for sub in ("p50", "p99", "max"):
         lines.append(row(f"controller period error {sub} [ms]", "period_error_ms", sub))

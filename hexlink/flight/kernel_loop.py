@@ -14,12 +14,9 @@ noise) or fated (the link's deliveries) comes in as arrays made by the per-vehic
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
 import os
 import sys
 import threading
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -240,41 +237,7 @@ def fly_all(c0, c1, cases, states, rec_t, rec_y, rec_u, noise, sources, ring):
                     sources[max(case.link_row, 0)], ring[max(case.link_row, 0)])
 
 
-def _refresh_stale_cache() -> None:
-    """Only ``fly_all`` is cached (every function it calls is linked into it). numba's cache checks only its own
-    file, so it would keep an older copy of a law changed in another module: keep a digest of this module and of
-    every law module beside the cache, and drop the cached loop when any of them has changed."""
-    sources = [sys.modules[__name__], *LAW_MODULES]
-    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in sources)).hexdigest()
-    stamp = Path(fly_all._cache._cache_path) / "kernel.law-sources.sha256"
-    try:
-        if stamp.is_file() and stamp.read_text() == digest:
-            return
-        fly_all._cache.flush()
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest)
-    except (OSError, AttributeError):   # a read-only install (numba caches elsewhere), or numba's cache API moved
-        pass
-
-
-_refresh_stale_cache()
-
-
-def _compile_once(args: tuple) -> None:
-    """Compile ``fly_all`` for these arguments' types, or load it from the cache, one process at a time: processes
-    started together on a cold cache (a test suite's workers, a campaign's) would otherwise each compile it, for tens
-    of seconds of CPU each; the first writes the cache and the others load it."""
-    signature = tuple(numba.typeof(a) for a in args)
-    try:
-        lock_path = Path(fly_all._cache._cache_path) / "kernel.compile.lock"
-        lock_path.parent.mkdir(parents=True, exist_ok=True)
-        lock = open(lock_path, "a")
-    except (OSError, AttributeError):   # no writable cache directory: nothing to share, compile alone
-        fly_all.compile(signature)
-        return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        fly_all.compile(signature)
+batch.refresh_stale_cache(fly_all, [sys.modules[__name__], *LAW_MODULES], "kernel")
 
 
 def fly(c0: int, c1: int, cases: np.ndarray, states: np.ndarray, rec_t: np.ndarray, rec_y: np.ndarray,
@@ -282,7 +245,8 @@ def fly(c0: int, c1: int, cases: np.ndarray, states: np.ndarray, rec_t: np.ndarr
     """``fly_all`` on ``threads`` of numba's threads (never more than it has), one parallel loop at a time."""
     with LOOP_LOCK:
         if not fly_all.signatures:
-            _compile_once((c0, c1, cases, states, rec_t, rec_y, rec_u, noise, sources, ring))
+            batch.compile_once(fly_all, (c0, c1, cases, states, rec_t, rec_y, rec_u, noise, sources, ring),
+                               "kernel")
         before = numba.get_num_threads()
         numba.set_num_threads(max(1, min(before, threads)))
         try:

@@ -8,14 +8,21 @@ calls them is (``cache=True``), with their code linked in, which halves the firs
 compiled loop and the per-vehicle path then run the same formulas in the same operation order and give the same
 floats. Their typed parameter records reach compiled code as structured arrays (``hexlink.link.records``).
 
-Only the batch kernel imports this (the SITL processes never load numba).
+``refresh_stale_cache`` and ``compile_once`` look after a cached entry point: its cache dropped when any module
+linked into it changes, and one process at a time compiling it. The batch kernel's loop and the simulator's
+compiled physics (``sim.compiled``) use them.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import inspect
 import types
+from collections.abc import Sequence
+from pathlib import Path
 
+import numba
 from numba import njit
 
 
@@ -42,3 +49,36 @@ def compile_modules(*modules: types.ModuleType) -> dict[str, types.ModuleType]:
                 setattr(compiled, name, made[id(obj)][0])
         out[m.__name__] = compiled
     return out
+
+
+def refresh_stale_cache(entry, sources: Sequence[types.ModuleType], name: str) -> None:
+    """numba's cache of ``entry`` (a ``cache=True`` function) checks only its own file, so it would keep an older copy
+    of a law changed in another module: keep a digest of every module in ``sources`` beside the cache, and drop the
+    cached code when any of them has changed."""
+    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in sources)).hexdigest()
+    try:
+        stamp = Path(entry._cache._cache_path) / f"{name}.law-sources.sha256"
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        entry._cache.flush()
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except (OSError, AttributeError):   # a read-only install (numba caches elsewhere), or numba's cache API moved
+        pass
+
+
+def compile_once(entry, args: tuple, name: str) -> None:
+    """Compile ``entry`` for these arguments' types, or load it from the cache, one process at a time: processes
+    started together on a cold cache (a test suite's workers, a campaign's, a pair's) would otherwise each compile
+    it, for seconds of CPU each; the first writes the cache and the others load it."""
+    signature = tuple(numba.typeof(a) for a in args)
+    try:
+        lock_path = Path(entry._cache._cache_path) / f"{name}.compile.lock"
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(lock_path, "a")
+    except (OSError, AttributeError):   # no writable cache directory: nothing to share, compile alone
+        entry.compile(signature)
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        entry.compile(signature)

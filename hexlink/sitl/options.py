@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +33,15 @@ class PairOptions:
     gcs_faults: str | None = option(None, "inject faults on the UDP ground-station link (14550 + 10 N)",
                                     metavar="SPEC")
     firmware: str = option("hexlink", "the flight controller on hexlink's physics, a firmware of "
-                                      "hexlink.sitl.firmwares: hexlink (firmware_model) or ardupilot (a real "
-                                      "ArduCopter SITL, docs/ardupilot.md)")
+                                      "hexlink.sitl.firmwares: hexlink (firmware_model), ardupilot (a real "
+                                      "ArduCopter SITL, docs/ardupilot.md) or px4 (a real PX4 SITL, docs/px4.md)")
     ardupilot_bin: str | None = option(None, "--firmware ardupilot: the arducopter SITL binary", metavar="PATH")
+    px4_bin: str | None = option(None, "--firmware px4: the px4 binary of a PX4 SITL build (its bin/px4)",
+                                 metavar="PATH")
+    cpu: str = option("auto", "where the pair's processes run: auto (in lockstep, all of them on one CPU, chosen by "
+                              "instance: they take turns, and waking a process on the CPU that woke it costs a "
+                              "fraction of a wake-up across CPUs; in realtime, anywhere), any (anywhere the scheduler "
+                              "puts them) or a CPU number", metavar="auto|any|N")
     env: dict[str, str] = field(default_factory=dict)   # added to every process's environment
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
@@ -47,6 +54,15 @@ class PairOptions:
         differ = [n for n in shared if getattr(self.sim, n) != getattr(self.fc, n)]
         if differ:
             raise ValueError(f"the simulator and the controller must agree on {', '.join(differ)}")
+        if self.cpu not in ("auto", "any"):
+            allowed = usable_cpus()
+            if not (self.cpu.isdigit() and int(self.cpu) in allowed):
+                raise ValueError(f"--cpu {self.cpu}: expected auto, any or one of this process's CPUs "
+                                 f"({', '.join(map(str, sorted(allowed))) or 'none known'})")
+        for name, firmware in (("ardupilot_bin", "ardupilot"), ("px4_bin", "px4")):
+            if getattr(self, name) is not None and self.firmware != firmware:
+                raise ValueError(f"--{name.replace('_', '-')} is for --firmware {firmware} (the firmware is "
+                                 f"{self.firmware})")
 
     @classmethod
     def of(cls, **kw: Any) -> PairOptions:
@@ -85,6 +101,17 @@ class PairOptions:
 
     def _inst(self) -> Instance:
         return Instance(self.instance)
+
+    def cpus(self) -> set[int] | None:
+        """The CPUs the pair's processes are held to (``--cpu``), or None: wherever the scheduler puts them."""
+        if self.cpu == "any" or not hasattr(os, "sched_setaffinity"):
+            return None
+        if self.cpu != "auto":
+            return {int(self.cpu)}
+        allowed = sorted(usable_cpus())
+        if self.sim.clock != "lockstep" or len(allowed) < 2 or self.instance is None:
+            return None
+        return {allowed[self.instance % len(allowed)]}
 
     # --- the processes' command lines ------------------------------------------------------------------
     def relay_argv(self, key: str) -> list[str]:
@@ -132,6 +159,13 @@ class PairOptions:
         self._inst()
         return [sys.executable, "-m", "firmware_model",
                 *to_argv(self.fc_options()), *self.extra_fc]
+
+
+def usable_cpus() -> set[int]:
+    """The CPUs this process may run on (its affinity: a cgroup's or taskset's choice is kept)."""
+    if hasattr(os, "sched_getaffinity"):
+        return set(os.sched_getaffinity(0))
+    return set(range(os.cpu_count() or 1))
 
 
 def body_overrides(vehicle: Airframe | None, nominal: Airframe) -> tuple[str, ...]:

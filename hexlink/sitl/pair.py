@@ -26,6 +26,7 @@ class Pair(Processes):
     # The simulator first: it owns the clock, so the controller's last answer is in the sim's log.
     STOP_ORDER = ("sim", "relay", "fc", "gcs_relay")
     SUMMARIES = ("sim", "fc", "relay", "gcs_relay")
+    KEEP_TOGETHER = True
 
     def _start(self, timeout: float) -> None:
         if self.opts.log_dir:
@@ -58,6 +59,7 @@ class Pair(Processes):
                 f"sim {format_addr(inst.sim_addr)} <-> fc {format_addr(inst.fc_sim_addr)}; GCS {gcs}; "
                 f"{clock}; {flies} at {rate:g} Hz, physics {rate * sub:g} Hz; "
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
+                + (f"; cpu {','.join(map(str, sorted(cpus)))}" if (cpus := o.cpus()) else "")
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
 
     def flight(self) -> Flight:

@@ -135,6 +135,9 @@ class Processes(abc.ABC):
 
     STOP_ORDER: tuple[str, ...] = ()
     SUMMARIES: tuple[str, ...] = ()
+    # Processes that only ever take turns (a lockstep pair of single-threaded processes) run best on one CPU
+    # (``--cpu``); a firmware with threads of its own is left to the scheduler.
+    KEEP_TOGETHER = False
 
     def __init__(self, opts: PairOptions, echo: bool = False, instance_start: int | None = None):
         """``opts.instance`` None (``--instance auto``): claim a free instance from ``instance_start`` (default
@@ -214,9 +217,20 @@ class Processes(abc.ABC):
                 env: dict[str, str] | None = None) -> Child:
         """Start one process as ``children[key]``; with ``ready``, wait for that line or name why it never came."""
         c = self.children[key] = child(key, argv, self.echo, self.opts.env if env is None else env)
+        self._place(c)
         if ready is not None and not c.wait_for(ready, timeout):
             raise LaunchError(self._failure(c, "did not start"))
         return c
+
+    def _place(self, child: Child) -> None:
+        """Hold a process to the pair's CPUs (``--cpu``), if the pair keeps its processes together."""
+        cpus = self.opts.cpus() if self.KEEP_TOGETHER else None
+        if cpus is None:
+            return
+        try:
+            os.sched_setaffinity(child.proc.pid, cpus)
+        except OSError:                 # it died at once (its error says why), or the CPU went away
+            pass
 
     def _await_link(self, sim: Child, timeout: float, suspect: Child) -> None:
         """Wait for the simulator's first answered frame; if it never comes, name a dead process (else ``suspect``)."""

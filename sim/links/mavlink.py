@@ -9,6 +9,11 @@ is resent (same bytes), then counted as a dropped frame with the last PWMs held.
 Every 40th frame's datagram (10 Hz at 400 Hz) also carries the pack's BATTERY_STATUS; the pack (``sim.battery``)
 is drawn on once per tick.
 
+What does not decide the next frame (the receive statistics, the .tlog, the round-trip times, the battery's draw)
+is done after that frame has gone out, while the controller computes its answer (``_settle``): in lockstep the two
+processes wait on each other, so only the work between an answer's arrival and the next frame's send sets the
+tick rate.
+
 Realtime (``--clock realtime``): ticks on absolute wall-clock deadlines; at each it applies the newest answer
 received, sends the frame and integrates one tick. A tick later than a whole period is an overrun: the physics
 catches up without frames for the ticks missed.
@@ -44,6 +49,7 @@ from sim.serve import Session, SummaryParts, tick_rates
 
 BATTERY_REPORT_HZ = 10.0      # BATTERY_STATUS on the sim link this often (ArduPilot reads its monitor at 10 Hz)
 MAX_CATCHUP_S = 5.0           # realtime: physics catches up a stall up to this long; beyond, simulated time pauses
+SENT = -1                     # in _unsettled: a frame's buffers that went out (else a datagram's length in)
 log = logging.getLogger("hexlink.sim")
 link_log = logging.getLogger("hexlink.sim.link")
 
@@ -84,6 +90,8 @@ class MavlinkLink:
         self.esc_report = None                # (STATUSTEXT, frames left or None) for the flight controller
         self.motors_cut = False
         self.rx_stats = LinkStats("fc->sim")
+        self._unsettled: list = []            # (messages, bytes) received and (buffers, SENT) sent: for _settle
+        self._round_trip_start: float | None = None
         self.sent_wall: dict[int, float] = {}
         self.round_trip = Histogram()
         self.peer_lost = False                # lockstep: the controller stopped answering; frames go out unwaited
@@ -136,8 +144,6 @@ class MavlinkLink:
     # --- helpers -------------------------------------------------------------------------------------------
     def _frame_datagram(self, t_us: int) -> bytes:
         self.sent_wall[t_us & 0xFFFFFFFF] = time.monotonic()
-        if len(self.sent_wall) > 4096:
-            self.sent_wall.pop(next(iter(self.sent_wall)))
         if self.raw is None:
             bufs = encode_sensor_frame(self.codec, t_us, self.sim.sensor_frame())
         else:
@@ -150,9 +156,27 @@ class MavlinkLink:
             if left is not None:
                 self.esc_report = (msg, left - 1) if left > 1 else None
         if self.tlog:
-            self.tlog.write_many(bufs)
+            self._unsettled.append((bufs, SENT))
         self.counts["frames_sent"] += 1
         return b"".join(bufs)
+
+    def _settle(self) -> None:
+        """The bookkeeping of what came in and went out since the last call, in the order it happened: the receive
+        statistics, the .tlog, the round-trip times, the send times kept (after a frame has gone out)."""
+        for item, nbytes in self._unsettled:
+            if nbytes != SENT:
+                self.rx_stats.observe(item, nbytes)
+                if self.tlog:
+                    self.tlog.write_many([m.get_msgbuf() for m in item])
+            else:
+                self.tlog.write_many(item)
+        self._unsettled.clear()
+        self.sim.draw_pending()
+        if self._round_trip_start is not None:
+            self.round_trip.add(self._round_trip_end - self._round_trip_start)
+            self._round_trip_start = None
+        if len(self.sent_wall) > 4096:
+            self.sent_wall.pop(next(iter(self.sent_wall)))
 
     def _battery_message(self) -> bytes:
         b = self.sim.battery
@@ -165,9 +189,7 @@ class MavlinkLink:
             self.counts["foreign_datagrams"] += 1
             return
         msgs = self.codec.parse(data)
-        self.rx_stats.observe(msgs, len(data))
-        if self.tlog:
-            self.tlog.write_many([m.get_msgbuf() for m in msgs])
+        self._unsettled.append((msgs, len(data)))
         c = self.counts
         sysid = self.codec.system_id
         for m in msgs:
@@ -190,7 +212,7 @@ class MavlinkLink:
             self.sim.set_pwm(ans.pwm_us)
             sent = self.sent_wall.get(ans.echo_us & 0xFFFFFFFF)
             if sent is not None:                 # sensor frame out -> the PWMs answering it in force
-                self.round_trip.add(time.monotonic() - sent)
+                self._round_trip_start, self._round_trip_end = sent, time.monotonic()
             if self.motors_cut:
                 self.motors_cut = False
                 self._tell_fc(5, "ESC: motor signal back", repeats=20)
@@ -229,6 +251,7 @@ class MavlinkLink:
     def _exchange(self, t_us: int, datagram: bytes):
         link, args, c, session = self.link, self.args, self.counts, self.session
         link.send(datagram)
+        self._settle()
         attempts = 0
         # The controller silent for --pwm-timeout of wall clock (dead or frozen): stop waiting for it. Each frame
         # then goes out once and waits a single period, so simulated time runs on about the wall clock, the ESC
@@ -269,6 +292,7 @@ class MavlinkLink:
                 return None
             c["resends"] += 1
             link.send(datagram)
+            self._settle()
             deadline = time.monotonic() + wait_s
 
     def _step_lockstep(self) -> bool:
@@ -312,11 +336,13 @@ class MavlinkLink:
         self.newest = self.applied = newest
         self.session.check_peer()
         link.send(self._frame_datagram(frame_time_us(self.ticks, rate)))
+        self._settle()
         self._advance_tick()
         return True
 
     # --- end -----------------------------------------------------------------------------------------------
     def summary(self, wall_s: float) -> SummaryParts:
+        self._settle()
         args, c = self.args, self.counts
         head = {"clock": args.clock, "speedup": args.speedup, "rate_hz": self.rates.controller_hz,
                 "physics_substeps": self.rates.physics_substeps, "plant": args.plant,
@@ -345,6 +371,7 @@ class MavlinkLink:
             self.tlog.maybe_flush()
 
     def close(self) -> None:
+        self._settle()
         if self.tlog:
             self.tlog.close()
         if self.states:

@@ -339,6 +339,7 @@ def test_bench_lockstep_runs_and_reports_ratios():
     """A smoke run of the benchmark (its figures are printed, never asserted)."""
     out = bench_lockstep(seconds=0.5, repeat=1, exchanges=300, profile=True)
     for text in ("wire limit, raw", "wire limit, same frames", "lockstep pair, no logs", "vs wire", "targets:",
+                 "raw datagrams, each side busy", "the pair's loop CPU per tick: simulator",
                  " simulator:", " flight controller:", "by part (us per tick)", "physics", "control",
                  "sim link codec, per exchange", "one exchange (all four)", "precompiled <= 1/5 of pymavlink"):
         assert text in out, out

@@ -67,7 +67,7 @@ def test_profile_tick_splits_a_tick():
     r = _run("profile_tick.py", "--seconds", "0.5", "--top", "12")
     assert r.returncode == 0, r.stderr
     out = r.stdout
-    assert "us per tick without the profiler" in out and "codec (precompiled)" in out and "sim/rigid_body.py" in out
+    assert "us per tick without the profiler" in out and "codec (precompiled)" in out and "sim/plants.py" in out
     assert re.search(r"by part \(us per tick\): .*physics \d+\.\d", out), out
     assert len(out.strip().splitlines()) == 15
 
