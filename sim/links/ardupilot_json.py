@@ -13,6 +13,7 @@ import time
 
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
 from hexlink.link.logs import StateLog
+from hexlink.link.stats import percentiles_ms
 from hexlink.link.udp import MAX_DATAGRAM, UdpLink
 from sim.ardupilot_json import JsonPhysics
 from sim.serve import Diverged, Session, SummaryParts
@@ -107,8 +108,9 @@ class JsonLink:
         return f"ArduPilot has sent nothing for {silent_s:.1f} s"
 
     def done(self) -> str:
-        c = self.phys.counts
-        return f"{c['duplicates']} duplicates, {c['gaps']} gaps, {c['resets']} resets, {c['malformed']} malformed"
+        c, work = self.phys.counts, percentiles_ms(self.phys.compute)
+        return (f"{c['duplicates']} duplicates, {c['gaps']} gaps, {c['resets']} resets, {c['malformed']} malformed, "
+                f"work per frame p50 {1e3 * work['p50']:.1f} us p99 {1e3 * work['p99']:.1f} us")
 
     def step(self) -> bool:
         link, phys, stop = self.link, self.phys, self.stop

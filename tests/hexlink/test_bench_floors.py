@@ -52,8 +52,9 @@ def test_the_json_rows_run_without_arducopter(free_instance):
     m = {"raw": json_link.raw_ping_pong(300, 40, json_link.ANSWER_BYTES),
          "rates": {800: json_link.json_lockstep(800, 300, instance=free_instance())}}
     out = json_link.table(m)
-    assert "simulator, SIM_RATE_HZ 800" in out and "sim CPU/frame" in out and "target: the simulator's CPU" in out
-    assert m["rates"][800]["frames_per_s"] > 0 and m["rates"][800]["sim_cpu_us"] > 0
+    assert "simulator, SIM_RATE_HZ 800" in out and "work p50" in out and "target: the simulator's work" in out
+    r = m["rates"][800]
+    assert r["frames_per_s"] > 0 and r["sim_cpu_us"] > 0 and 0 < r["compute_p50_us"] <= r["compute_p99_us"]
 
 
 def test_the_bench_wants_a_binary_or_sim_only(monkeypatch, capsys):
