@@ -38,10 +38,22 @@ def steps(P, x, u, h, lag, d0, dh, d1, f0, n):
 batch.refresh_stale_cache(steps, [sys.modules[__name__], *LAW_MODULES], "sim-steps")
 
 
-def compile_for(P: rigid_body.RigidBody) -> None:
-    """Compile (or load from the cache) the entry point for this vehicle's record types, before the first step."""
-    if not steps.signatures:
-        x = rigid_body.INITIAL_STATE
-        lag, d = rigid_body.motor_lag(P, 1e-3), (0.0,) * 10
-        batch.compile_once(steps, (P, x, rigid_body.command(P, [0.0] * 6), 1e-3, lag, d, d, d,
-                                   rigid_body.start_wrench(P, x), 1), "sim-steps")
+def compile_for(P: rigid_body.RigidBody, probe_blas: bool = True) -> None:
+    """Compile (or load from the cache) the entry point for this vehicle's record types, before the first step.
+
+    ``probe_blas`` False: numba probes once per process for a BLAS, by importing scipy.linalg (about 0.2 s), when it
+    first loads its array library; the compiled physics uses none, so a process that has not imported scipy.linalg
+    (the simulator) may skip the probe: numba then has no BLAS in that process (np.dot stays uncompiled there)."""
+    if steps.signatures:
+        return
+    x = rigid_body.INITIAL_STATE
+    lag, d = rigid_body.motor_lag(P, 1e-3), (0.0,) * 10
+    args = (P, x, rigid_body.command(P, [0.0] * 6), 1e-3, lag, d, d, d, rigid_body.start_wrench(P, x), 1)
+    skip = not probe_blas and "scipy.linalg" not in sys.modules
+    if skip:
+        sys.modules["scipy.linalg"] = None          # the probe's import fails at once: no BLAS
+    try:
+        batch.compile_once(steps, args, "sim-steps")
+    finally:
+        if skip and sys.modules.get("scipy.linalg", 0) is None:
+            del sys.modules["scipy.linalg"]

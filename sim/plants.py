@@ -35,6 +35,7 @@ class Plant(Protocol):
     def post_step(self, x: State) -> State: ...
     def step(self, x: State, u: tuple, t: float, h: float, dist_at) -> State: ...
     def steps(self, x: State, u: tuple, h: float, n: int, dist: tuple) -> State: ...
+    def prepare(self, probe_blas: bool = True) -> None: ...
     def sensor_frame(self, x: State) -> SensorFrame: ...
     def euler_state(self, x: State) -> EulerState: ...
     def truth(self, x: State) -> tuple[float, float, float, float, float, float]: ...
@@ -74,6 +75,9 @@ class PaperPlant:
             x = paper_model.step(self.params, x, u, h, dist, dist, dist)
         return x
 
+    def prepare(self, probe_blas: bool = True) -> None:
+        """Nothing to load: the paper's plant runs as plain functions."""
+
     def sensor_frame(self, x: State) -> SensorFrame:
         return new_record(SensorFrame, paper_model.sensor_frame(x))
 
@@ -98,7 +102,8 @@ class PaperPlant:
 
 class RigidBodyPlant:
     """6-DOF rigid body: state (x, y, z, vx, vy, vz, qw, qx, qy, qz, p, q, r, w1..w6). Its step is the compiled one
-    (``sim.compiled``: the same floats, a fraction of the CPU) unless ``compiled`` is False."""
+    (``sim.compiled``: the same floats, a fraction of the CPU; loaded at the first step) unless ``compiled_step`` is
+    False."""
 
     name = "rigid_body"
     n_states = 19
@@ -106,17 +111,18 @@ class RigidBodyPlant:
     def __init__(self, vehicle: VehicleParams, compiled_step: bool = True):
         self.vehicle = vehicle
         self.params = RigidBody.of(vehicle)
-        self._steps = None
-        if compiled_step:
-            from sim import compiled  # noqa: PLC0415 - numba: loaded when a rigid body is first simulated
-            compiled.compile_for(self.params)
-            self._steps = compiled.steps
+        self._steps = _LATER if compiled_step else None      # the compiled step, loaded at the first step
         self._lag: tuple[float, tuple[float, float]] = (-1.0, (0.0, 0.0))     # (h, motor_lag(h))
         # The state one step ended in usually starts the next: the wrench of its rotor speeds is kept (state, wrench).
         self._end_wrench: tuple[tuple | None, tuple] = (None, ())
 
     def initial_state(self) -> State:
         return rigid_body.INITIAL_STATE
+
+    def prepare(self, probe_blas: bool = True) -> None:
+        """The compiled step loaded now (else at the first step; ``compiled_steps``)."""
+        if self._steps is _LATER:
+            self._steps = compiled_steps(self.params, probe_blas)
 
     def command(self, omega_sq: list[float] | tuple[float, ...]) -> tuple[float, ...]:
         """Rotor speed targets, limited to [omega_min, omega_max] (what the ESCs can do)."""
@@ -139,6 +145,8 @@ class RigidBodyPlant:
             self._lag = (h, lag)
         end, wrench = self._end_wrench
         f0 = wrench if x is end else rigid_body.start_wrench(P, x)
+        if self._steps is _LATER:
+            self.prepare()
         if self._steps is None:
             out, f1 = rigid_body.step(P, x, u, h, lag, dist_at(t), dist_at(t + 0.5 * h), dist_at(t + h), f0)
         else:
@@ -149,6 +157,8 @@ class RigidBodyPlant:
 
     def steps(self, x: State, u: tuple, h: float, n: int, dist: tuple) -> State:
         """``n`` steps under one constant disturbance: one call of the compiled loop, or ``step`` n times."""
+        if self._steps is _LATER:
+            self.prepare()
         if self._steps is None:
             for _ in range(n):
                 x = self.step(x, u, 0.0, h, lambda _t: dist)
@@ -190,6 +200,17 @@ class RigidBodyPlant:
     def quaternion(self, x: State) -> tuple[float, float, float, float]:
         """The attitude as a quaternion (w, x, y, z), body FLU -> world NWU (for an IMU, sim.imu)."""
         return x[6], x[7], x[8], x[9]
+
+
+_LATER = object()                 # a plant's compiled step before its first step
+
+
+def compiled_steps(P: RigidBody, probe_blas: bool = True):
+    """The compiled steps (``sim.compiled.steps``) ready for ``P``'s record types: numba and the cached code loaded
+    now if they were not (a few tenths of a second, once per process; ``sim.compiled.compile_for``)."""
+    from sim import compiled  # noqa: PLC0415 - numba: loaded when a rigid body is first simulated
+    compiled.compile_for(P, probe_blas)
+    return compiled.steps
 
 
 def _tuples(x, u) -> tuple[tuple, tuple]:

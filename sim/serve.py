@@ -204,6 +204,7 @@ class Session:
     def serve(self) -> None:
         link, stop = self.link, self.stop
         every = link.flush_every
+        link.sim.prepare(probe_blas=False)   # the compiled physics loaded before the first frame, not in a flight
         link.start()
         while not stop.stop and not link.finished():
             if not link.step():

@@ -89,6 +89,10 @@ class Simulator:
         return self.plant.quaternion(self.x)
 
     # --- time ----------------------------------------------------------------------------------
+    def prepare(self, probe_blas: bool = True) -> None:
+        """Have the plant's compiled step ready now rather than at the first step (``sim.plants``)."""
+        self.plant.prepare(probe_blas)
+
     def discharge(self, dt: float) -> None:
         """Draw ``dt`` seconds of the rotors' power (at their speeds now) from the battery. The pack never changes
         the physics, so the draw is noted now and made when the pack is next read (``battery``) or ``draw_pending``

@@ -103,7 +103,7 @@ EXPECTATIONS = {
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
 # sitl options a scenario may not set: the runner owns them
 RUNNER_OWNED = ("instance", "duration", "log_dir", "disturbances", "sensor_faults", "gcs", "firmware",
-                "ardupilot_bin")
+                "ardupilot_bin", "px4_bin")
 
 
 class ScenarioError(ValueError):

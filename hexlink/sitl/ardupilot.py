@@ -63,8 +63,8 @@ _EXEC_SHIM = (
 )
 
 # hexlink's controller options that mean nothing to ArduCopter: refused rather than silently ignored.
-_FC_ONLY = ("controller", "preset", "feedforward", "ideal_actuator", "airframe", "airframe_set", "reference", "gcs",
-            "params_save", "mission_file")
+FC_ONLY = ("controller", "preset", "feedforward", "ideal_actuator", "airframe", "airframe_set", "reference", "gcs",
+           "params_save", "mission_file")
 
 
 def arducopter_command(binary: str | Path, run_dir: str | Path, args: list[str]) -> list[str]:
@@ -238,7 +238,7 @@ class ArduPilotPair(Processes):
         if o.faults is not None:
             problems.append("--faults (the sim link is ArduPilot's JSON link; --gcs-faults works)")
         defaults = FcOptions()
-        for name in _FC_ONLY:
+        for name in FC_ONLY:
             if getattr(o.fc, name) != getattr(defaults, name):
                 problems.append(f"--{name.replace('_', '-')} (hexlink's controller only; ArduCopter takes "
                                 f"parameters: --params FILE.parm)")

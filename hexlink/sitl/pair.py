@@ -1,9 +1,9 @@
 """hexlink's own pair: its simulator and its flight controller as two OS processes, and the fault relays a
 fault spec asks for.
 
-The flight controller starts first (it listens), then the relays, then the simulator (it owns the clock); the
-pair is ready when the simulator reports its first answered frame. The simulator stops first, so the controller's
-last answer is in the simulator's log.
+The flight controller, the relays and the simulator (it owns the clock) start together, so their start-ups
+overlap; the pair is ready when each has said so and the simulator reports its first answered frame. The
+simulator stops first, so the controller's last answer is in the simulator's log.
 """
 
 from __future__ import annotations
@@ -32,11 +32,15 @@ class Pair(Processes):
         if self.opts.log_dir:
             Path(self.opts.log_dir).mkdir(parents=True, exist_ok=True)
         try:
-            self._launch("fc", self.opts.fc_argv(), "fc ready", timeout)
+            # All at once: each process's start-up (imports, the simulator's compiled physics) overlaps the others'.
+            # Until the controller answers, the simulator resends its first frame (link_attempts).
+            started = [(self._launch("fc", self.opts.fc_argv(), None, timeout), "fc ready")]
             for key, spec in (("relay", self.opts.faults), ("gcs_relay", self.opts.gcs_faults)):
                 if spec is not None:
-                    self._launch(key, self.opts.relay_argv(key), "relay ready", timeout)
+                    started.append((self._launch(key, self.opts.relay_argv(key), None, timeout), "relay ready"))
             sim = self._launch("sim", self.opts.sim_argv(), None, timeout)
+            for child, ready in started:
+                self._await_ready(child, ready, timeout)
             self._await_link(sim, timeout, sim)
         except BaseException:
             self.stop()

@@ -218,9 +218,14 @@ class Processes(abc.ABC):
         """Start one process as ``children[key]``; with ``ready``, wait for that line or name why it never came."""
         c = self.children[key] = child(key, argv, self.echo, self.opts.env if env is None else env)
         self._place(c)
-        if ready is not None and not c.wait_for(ready, timeout):
-            raise LaunchError(self._failure(c, "did not start"))
+        if ready is not None:
+            self._await_ready(c, ready, timeout)
         return c
+
+    def _await_ready(self, child: Child, ready: str, timeout: float) -> None:
+        """Wait for ``child``'s ``ready`` line, or name why it never came."""
+        if not child.wait_for(ready, timeout):
+            raise LaunchError(self._failure(child, "did not start"))
 
     def _place(self, child: Child) -> None:
         """Hold a process to the pair's CPUs (``--cpu``), if the pair keeps its processes together."""

@@ -34,7 +34,7 @@ from hexlink.link.config import apply_overrides
 from hexlink.link.endpoints import LOOPBACK, Instance
 from hexlink.link.logs import write_json
 from hexlink.link.options import to_argv
-from hexlink.sitl.ardupilot import _FC_ONLY, arducopter_command
+from hexlink.sitl.ardupilot import FC_ONLY, arducopter_command
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.processes import Child, Flight, LaunchError, Processes
 from sim.ardupilot_json import motor_map
@@ -139,7 +139,7 @@ class Px4Pair(Processes):
         if o.gcs_faults is not None:
             problems.append("--gcs-faults (PX4 opens its own ground-station ports)")
         defaults = FcOptions()
-        for name in _FC_ONLY:
+        for name in FC_ONLY:
             if getattr(o.fc, name) != getattr(defaults, name):
                 problems.append(f"--{name.replace('_', '-')} (hexlink's controller only; PX4 takes parameters: "
                                 f"--params FILE of px4 shell lines)")

@@ -82,7 +82,7 @@ class MavlinkLink:
         self.raw = RawSensors(vehicle, session.vehicle.sensor_faults) if args.sensors == "raw" else None
         if self.raw is not None:
             self.raw.observe(self.sim, self.sim.velocity(), rates.physics_dt)     # the sensors at t = 0
-        self.counts = dict(frames_sent=0, answers=0, resends=0, dropped_frames=0, late_answers=0,
+        self.counts = dict(frames_sent=0, answers=0, resends=0, link_attempts=0, dropped_frames=0, late_answers=0,
                            future_answers=0, rejected_answers=0, foreign_messages=0, foreign_datagrams=0,
                            other_messages=0, pwm_timeouts=0, stalls=0)
         self.ticks_paused = 0                 # realtime: ticks not simulated because the process was frozen
@@ -290,7 +290,8 @@ class MavlinkLink:
             if session.linked_at is not None and attempts > retries:
                 c["dropped_frames"] += 1
                 return None
-            c["resends"] += 1
+            # before the controller first answers, a resend is the wait for it to come up, not a lost frame
+            c["resends" if session.linked_at is not None else "link_attempts"] += 1
             link.send(datagram)
             self._settle()
             deadline = time.monotonic() + wait_s

@@ -198,12 +198,12 @@ def test_noise_rows_are_the_draws():
 
 def test_numba_loads_only_where_compiled_code_runs():
     """Importing the processes, the CLI and the in-process loop loads no numba (a ground-station command pays
-    nothing for it); the flight controller never loads it; the simulator does when it first simulates a rigid
-    body (its compiled step, sim.compiled), and not for the paper's plant."""
+    nothing for it); the flight controller never loads it; the simulator does at a rigid body's first step (its
+    compiled step, sim.compiled), and not for the paper's plant."""
     code = ("import sys, sim.process, firmware_model.process, hexlink.cli, hexlink.flight.closed_loop; "
             "print('numba' in sys.modules); from sim.simulator import Simulator; from sim.params import load_vehicle; "
-            "Simulator(load_vehicle(), 'paper'); print('numba' in sys.modules); Simulator(load_vehicle()); "
-            "print('numba' in sys.modules)")
+            "Simulator(load_vehicle(), 'paper').advance(2); s = Simulator(load_vehicle()); "
+            "print('numba' in sys.modules); s.advance(2); print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.split() == ["False", "False", "True"]
 

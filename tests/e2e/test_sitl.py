@@ -282,6 +282,8 @@ def test_sim_resends_then_holds_and_counts_a_dropped_frame(tmp_path, free_instan
         sock.close()
         if sim.poll() is None:
             sim.kill()
+    while seen[:2] == [0, 0]:                     # frame 0 again before its answer came: the wait for the link
+        seen.pop(0)
     assert seen == [0, 2500, 2500, 2500, 5000]      # the frame, two resends, then the next tick
     s = json.loads((log_dir / "sim_summary.json").read_text())
     assert s["dropped_frames"] == 1 and s["resends"] == 2 and s["answers"] == 2 and s["ticks"] == 3

@@ -5,6 +5,8 @@ with time, across state jumps and motor failures, and at a frame rate that chang
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
 
 import pytest
 
@@ -75,3 +77,11 @@ def test_a_changing_frame_rate_flies_the_same_floats():
             s.advance_by(dt, 1 + k % 2)
         assert fast.x == plain.x, k
     assert fast.x[2] > 0.5
+
+
+def test_the_simulator_process_loads_the_compiled_step_without_scipy_and_scipy_still_imports_after():
+    code = ("import sys; from sim.params import load_vehicle; from sim.simulator import Simulator; "
+            "s = Simulator(load_vehicle()); s.prepare(probe_blas=False); print('scipy.linalg' in sys.modules); "
+            "import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["False", "5.0"]
