@@ -358,7 +358,7 @@ def _run_bench_realtime(args) -> int:
 
 def _run_bench_ardupilot(args) -> int:
     from hexlink.bench import json_link
-    from hexlink.bench.ardupilot import bench_ardupilot
+    from hexlink.bench.ardupilot import bench_ardupilot, format_rows, measure
 
     binary = args.ardupilot_bin or os.environ.get("HEXLINK_ARDUCOPTER")
     if not binary and not args.sim_only:
@@ -367,10 +367,13 @@ def _run_bench_ardupilot(args) -> int:
               "to get one), or --sim-only for the simulator's rows alone", file=sys.stderr)
         return 2
     print(json_link.table(json_link.measure(frames=args.frames)), flush=True)
-    if args.sim_only:
-        return 0
-    print()
     px4_bin = _px4_given(args.px4_bin, "bench ardupilot", "no row \"PX4 on hexlink's physics\"")
+    print()
+    if args.sim_only:
+        if px4_bin:                    # PX4's row needs no ArduCopter: next to hexlink's own pair
+            rows = measure(None, args.seconds, args.instance, own=(), on=(), logs=False, px4_bin=px4_bin)
+            print(format_rows(rows, args.seconds))
+        return 0
     print(bench_ardupilot(binary, seconds=args.seconds, instance=args.instance, px4_bin=px4_bin))
     return 0
 
@@ -428,7 +431,8 @@ def _add_bench(sub) -> None:
     bap.add_argument("--frames", type=int, default=20000,
                      help="frames per run of the simulator against a peer that does no work (the first rows)")
     bap.add_argument("--sim-only", action="store_true",
-                     help="only the simulator's rows (against a peer that does no work): no ArduCopter needed")
+                     help="no ArduCopter: the simulator against a peer that does no work (and with --px4-bin, PX4 "
+                          "on hexlink's physics next to hexlink's own pair)")
     bap.set_defaults(func=_run_bench_ardupilot)
     bsc = bsub.add_parser("scenarios", help="the shipped scenario library in lockstep next to the in-process loop")
     bsc.add_argument("--instance", type=int, default=72, help="the instance every scenario uses in turn")
