@@ -6,12 +6,15 @@ the user's ``px4`` binary (a ``px4_sitl_default`` build), run as PX4's own ``non
 airframe whose simulator is ``simulator_mavlink``. PX4 connects to the simulator itself and serves ground stations
 itself (``px4_gcs_ports``): QGroundControl's UDP 14550, MAVSDK's UDP 14540 + N; its system id is N + 1, as hexlink's.
 
-The rotor geometry reaches PX4 through its startup script: PX4's posix ``rcS`` sources ``px4-rc.params`` from
-``PATH`` after the airframe's defaults ("user defined params for instances can be in PATH"), so the launcher writes
-``RUN_DIR/px4-rc.params`` (the vehicle's ``CA_ROTOR*`` lines from ``sim.links.px4.px4_rotor_params``, the six motor
-outputs, then the user's ``--params`` file) and puts ``RUN_DIR`` first in PX4's ``PATH``. ``RUN_DIR`` is PX4's
-working directory (its rootfs: ``eeprom/``, ``log/`` and an ``etc`` link), ``LOG_DIR/px4`` or a temporary one; the
-saved parameters of an earlier flight are removed first, so each flight starts from the airframe and this file.
+The vehicle reaches PX4 as an airframe: PX4's posix ``rcS`` runs the airframe file SYS_AUTOSTART names from
+``init.d-posix/airframes`` of its ROMFS, so the launcher links the build's ROMFS into ``RUN_DIR/romfs`` with one
+airframe more (``write_romfs``: PX4's 6011, then ``px4_vehicle_params``: the rotor geometry from
+``sim.links.px4.px4_rotor_params``, the six motor outputs, the thrust curve, yaw gains for the vehicle's yaw
+authority, the IMU rate, the GPS delay, the barometer for height; then the user's ``--params`` file) and runs PX4 on
+it. The same lines go to ``RUN_DIR/px4-rc.params``, first on PX4's ``PATH``, for PX4 releases before 2025, which
+source that file after the airframe. ``RUN_DIR`` is PX4's working directory (``eeprom/``, ``log/`` and an ``etc``
+link), ``LOG_DIR/px4`` or a temporary one; the saved parameters of an earlier flight are removed first, so each
+flight starts from the airframe.
 
 ``Px4Pair`` offers what ``hexlink.sitl.pair.Pair`` offers (start, ready_line, poll_dead, stop, flight, children,
 a context manager). The simulator starts first (it listens), then PX4 (through ``arducopter_command``'s shim: it
@@ -44,6 +47,10 @@ from sim.params import load_vehicle
 
 PX4_ENV = "HEXLINK_PX4"                       # the px4 binary, where an option does not give it
 AIRFRAME = 6011                               # PX4's SITL "Typhoon H480" (Hexarotor x, simulator_mavlink)
+HEXLINK_AIRFRAME = 6099                       # that airframe with the vehicle's rotors and tuning, in RUN_DIR/romfs
+HEXLINK_AIRFRAME_NAME = f"{HEXLINK_AIRFRAME}_hexlink_hexa"
+KM_TYPICAL = 0.05                             # a propeller's yaw moment per thrust [m], what PX4's yaw gains suit
+YAWRATE_PX4 = (0.2, 0.1)                      # PX4's multicopter defaults, MC_YAWRATE_P and _I
 SIM_MODEL = "gazebo-classic_typhoon_h480"     # that airframe by name, for PX4 releases that read PX4_SIM_MODEL only
 PARAMS_FILE = "px4-rc.params"                 # the name PX4's rcS sources from PATH
 MOTOR_FUNCTION = 101                          # PX4's output function "Motor 1" (PWM_MAIN_FUNCn in SITL)
@@ -73,15 +80,68 @@ def rootfs_data(binary: Path) -> Path:
     return binary.parent.parent / "etc"
 
 
-def px4_params_script(rotors, user_params: Path | None = None) -> str:
-    """``px4-rc.params``: the vehicle's rotor geometry and motor outputs as PX4 shell lines, then the user's file."""
+def px4_vehicle_params(vehicle) -> list[str]:
+    """PX4 shell lines for the simulated vehicle: its rotor geometry and motor outputs, PX4's thrust curve and yaw-rate
+    gains for its ESCs and propellers, and its IMU rate, GPS delay and height source. PX4's simulator scripts run
+    after an airframe and ``set-default`` these last ones for their own simulators, so they are ``param set``."""
+    rotors, sensors = vehicle.rotors, vehicle.sensors
     n = len(motor_map(rotors).rotor_of)
-    lines = ["#!/bin/sh", "# hexlink: the simulated vehicle's rotors, in the order the simulator link drives them",
-             *px4_rotor_params(rotors),
-             *(f"param set-default PWM_MAIN_FUNC{k + 1} {MOTOR_FUNCTION + k}" for k in range(n))]
+    km = abs(rotors.yaw_drag_coeff / rotors.thrust_coeff)
+    scale = min(1.0, KM_TYPICAL / km) if km > 0 else 1.0       # yaw authority this many times a propeller's
+    return ["# hexlink: the simulated vehicle's rotors, in the order the simulator link drives them",
+            *px4_rotor_params(rotors),
+            *(f"param set-default PWM_MAIN_FUNC{k + 1} {MOTOR_FUNCTION + k}" for k in range(n)),
+            "# its ESC curve (thrust = (1 - e) x + e x^2 of the command x) and its yaw authority",
+            f"param set-default THR_MDL_FAC {vehicle.esc.thrust_expo:g}",
+            f"param set-default MC_YAWRATE_P {YAWRATE_PX4[0] * scale:.4g}",
+            f"param set-default MC_YAWRATE_I {YAWRATE_PX4[1] * scale:.4g}",
+            "param set-default MC_YAWRATE_D 0",
+            "# its sensors: the IMU rate the link steps at, the GPS's latency, the barometer for height",
+            f"param set IMU_INTEG_RATE {sensors.imu.rate_hz:g}",
+            f"param set EKF2_GPS_DELAY {1000.0 * sensors.gps.latency_s:g}",
+            "param set EKF2_HGT_REF 0"]
+
+
+def px4_params_script(vehicle, user_params: Path | None = None) -> str:
+    """``px4-rc.params``: ``px4_vehicle_params``, then the user's file."""
+    lines = ["#!/bin/sh", *px4_vehicle_params(vehicle)]
     if user_params is not None:
         lines += [f"# --params {user_params}", user_params.read_text().rstrip("\n")]
     return "\n".join(lines) + "\n"
+
+
+def write_romfs(build_etc: Path, run_dir: Path, script: str) -> Path:
+    """``RUN_DIR/romfs``: PX4's ROMFS of the build, every entry linked, with one airframe more
+    (``HEXLINK_AIRFRAME_NAME``: PX4's ``AIRFRAME``, then ``script``). PX4 runs the airframe its SYS_AUTOSTART names,
+    so the vehicle's parameters come after the base airframe's defaults, in any PX4 that reads its airframes from
+    ``init.d-posix/airframes`` (PX4 no longer sources ``px4-rc.params`` since 2025)."""
+    romfs = run_dir / "romfs"
+    if romfs.exists():
+        shutil.rmtree(romfs)
+    airframes = romfs / "init.d-posix" / "airframes"
+    airframes.mkdir(parents=True)
+    for entry in build_etc.iterdir():
+        if entry.name != "init.d-posix":
+            (romfs / entry.name).symlink_to(entry)
+    for entry in (build_etc / "init.d-posix").iterdir():
+        if entry.name != "airframes":
+            (romfs / "init.d-posix" / entry.name).symlink_to(entry)
+    base = None
+    for entry in (build_etc / "init.d-posix" / "airframes").iterdir():
+        (airframes / entry.name).symlink_to(entry)
+        if entry.name.startswith(f"{AIRFRAME}_") and "." not in entry.name:
+            base = entry.name
+    if base is None:
+        raise LaunchError(f"{build_etc}: no PX4 airframe {AIRFRAME} (the SITL hexarotor x) in init.d-posix/airframes "
+                          f"({BUILD_HINT})")
+    body = script.split("\n", 1)[1] if script.startswith("#!") else script
+    (airframes / HEXLINK_AIRFRAME_NAME).write_text(
+        f"#!/bin/sh\n# @name hexlink's simulated vehicle on PX4's {base}\n. ${{R}}etc/init.d-posix/airframes/{base}\n"
+        + body)
+    post = build_etc / "init.d-posix" / "airframes" / f"{base}.post"
+    if post.exists():
+        (airframes / f"{HEXLINK_AIRFRAME_NAME}.post").symlink_to(post)
+    return romfs
 
 
 class Px4Child(Child):
@@ -113,6 +173,7 @@ class Px4Pair(Processes):
         self._temp_dir: str | None = None
         self.binary: Path | None = None
         self.params_file: Path | None = None
+        self.romfs: Path | None = None
         self.motor_map = None
 
     # --- what it runs ---------------------------------------------------------------------------------------
@@ -156,9 +217,9 @@ class Px4Pair(Processes):
         return apply_overrides(load_vehicle(self.opts.sim.vehicle), list(self.opts.sim.vehicle_set), "vehicle")
 
     def _write_params(self, run_dir: Path) -> Path:
-        rotors = self._vehicle().rotors
+        vehicle = self._vehicle()
         try:
-            self.motor_map = motor_map(rotors)
+            self.motor_map = motor_map(vehicle.rotors)
         except ValueError as exc:
             raise LaunchError(str(exc)) from None
         user = None
@@ -167,19 +228,19 @@ class Px4Pair(Processes):
             if not user.is_file():
                 raise LaunchError(f"--params {self.opts.fc.params}: no such file")
         path = run_dir / PARAMS_FILE
-        path.write_text(px4_params_script(rotors, user))
+        path.write_text(px4_params_script(vehicle, user))
+        self.romfs = write_romfs(rootfs_data(self.binary), run_dir, path.read_text())
         for old in (run_dir / "eeprom").glob("parameters*"):
             old.unlink()
         return path
 
     def px4_env(self) -> dict[str, str]:
         """PX4's environment: the airframe, and RUN_DIR first in PATH (where its rcS finds px4-rc.params)."""
-        return {**self.opts.env, "PX4_SYS_AUTOSTART": str(AIRFRAME), "PX4_SIM_MODEL": SIM_MODEL,
+        return {**self.opts.env, "PX4_SYS_AUTOSTART": str(HEXLINK_AIRFRAME), "PX4_SIM_MODEL": SIM_MODEL,
                 "PATH": f"{self.run_dir}{os.pathsep}{os.environ.get('PATH', os.defpath)}"}
 
     def px4_args(self) -> list[str]:
-        return ["-d", "-i", str(self.opts.instance), "-w", str(self.run_dir), str(rootfs_data(self.binary)),
-                *self.opts.extra_fc]
+        return ["-d", "-i", str(self.opts.instance), "-w", str(self.run_dir), str(self.romfs), *self.opts.extra_fc]
 
     def px4_argv(self) -> list[str]:
         return arducopter_command(self.binary, self.run_dir, self.px4_args())
@@ -212,7 +273,8 @@ class Px4Pair(Processes):
         frame = self.motor_map.name if self.motor_map else "?"
         return (f"hexlink sitl ready: instance {o.instance} (system {inst.system_id}); "
                 f"sim {LOOPBACK}:{PX4_SIM_PORT + o.instance} (TCP) <-> PX4 (simulator_mavlink, airframe "
-                f"{AIRFRAME}, rotors {frame} from {PARAMS_FILE}); GCS (PX4's own ports) QGroundControl udp "
+                f"{HEXLINK_AIRFRAME}: {AIRFRAME} with the vehicle's rotors {frame}); GCS (PX4's own ports) "
+                f"QGroundControl udp "
                 f"{LOOPBACK}:{ports['qgc']}, MAVSDK udp {LOOPBACK}:{ports['mavsdk']}; {clock}; "
                 f"pids sim {self.children['sim'].proc.pid} fc {self.children['fc'].proc.pid}"
                 + (f"; logs {o.log_dir}" if o.log_dir else ""))
@@ -229,7 +291,7 @@ class Px4Pair(Processes):
         px4 = self.children.get("fc")
         summary = self._summary(firmware="px4", clock="lockstep", speedup=o.sim.speedup, controller="px4",
                                 preset=None, reference=None)
-        summary["fc"] = {"process": "px4", "binary": str(self.binary), "airframe": AIRFRAME,
+        summary["fc"] = {"process": "px4", "binary": str(self.binary), "airframe": HEXLINK_AIRFRAME,
                          "params": str(self.params_file) if o.log_dir and self.params_file else None,
                          "run_dir": str(self.run_dir) if o.log_dir else None,
                          "motor_map": self.motor_map.describe() if self.motor_map else None,

@@ -210,6 +210,17 @@ def rc_params_on_path(path: str | None = None) -> Path | None:
     return None
 
 
+def airframe_file(romfs: str | Path, autostart: str | None) -> Path | None:
+    """The airframe PX4's rcS runs for SYS_AUTOSTART ``autostart``: ``init.d-posix/airframes/<autostart>_*`` of the
+    ROMFS, a name without a dot (a ``.post`` file is run later)."""
+    if not autostart:
+        return None
+    for f in sorted((Path(romfs) / "init.d-posix" / "airframes").glob(f"{autostart}_*")):
+        if "." not in f.name:
+            return f
+    return None
+
+
 def read_rc_params(path: Path) -> dict[str, float]:
     """The ``param set`` / ``param set-default NAME VALUE`` lines of a px4 shell script (later lines win)."""
     out: dict[str, float] = {}
@@ -218,6 +229,14 @@ def read_rc_params(path: Path) -> dict[str, float]:
         if len(words) == 4 and words[0] == "param" and words[1] in ("set", "set-default"):
             out[words[2]] = float(words[3])
     return out
+
+
+def _sourced(script: Path) -> str:
+    """The file a px4 shell script sources first (``. FILE``), as written, or "nothing"."""
+    for line in script.read_text().splitlines():
+        if line.startswith(". "):
+            return line[2:].strip()
+    return "nothing"
 
 
 class Telemetry:
@@ -274,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _setup(args) -> int | None:
-    """What px4 does with its arguments before it connects, in little: -w, the ROMFS, px4-rc.params on PATH."""
+    """What px4 does with its arguments before it connects, in little: -w, the ROMFS, the airframe of
+    PX4_SYS_AUTOSTART in it, px4-rc.params on PATH."""
     if args.rootfs is not None and not Path(args.rootfs).is_dir():
         print(f"px4_peer: ERROR no ROMFS directory {args.rootfs}", file=sys.stderr)
         return 1
@@ -284,6 +304,11 @@ def _setup(args) -> int | None:
         except OSError as exc:
             print(f"px4_peer: ERROR cannot change to {args.working_dir}: {exc.strerror}", file=sys.stderr)
             return 1
+    airframe = airframe_file(args.rootfs, os.environ.get("PX4_SYS_AUTOSTART")) if args.rootfs else None
+    if airframe is not None:
+        p = read_rc_params(airframe)
+        print(f"px4_peer: airframe {airframe.name}: CA_ROTOR_COUNT {p.get('CA_ROTOR_COUNT', 0):g}, IMU_INTEG_RATE "
+              f"{p.get('IMU_INTEG_RATE', 0):g}, sources {_sourced(airframe)}", flush=True)
     found = rc_params_on_path()
     if found is not None:
         p = read_rc_params(found)

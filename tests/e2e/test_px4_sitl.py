@@ -21,7 +21,7 @@ import pytest
 from pymavlink import mavutil
 
 from hexlink.bench.ardupilot import PX4_ROW, format_rows, measure
-from hexlink.sitl.px4 import AIRFRAME, PARAMS_FILE, PX4_ENV, gcs_urls, px4_gcs_ports
+from hexlink.sitl.px4 import AIRFRAME, HEXLINK_AIRFRAME, PARAMS_FILE, PX4_ENV, gcs_urls, px4_gcs_ports
 from hexlink.testing.px4_peer import read_rc_params
 from sim.links.px4 import PX4_ROTORS_FILE
 from tests.e2e.conftest import ROOT, read_until, run_cli
@@ -33,7 +33,11 @@ def stand_in(tmp_path: Path, *peer_args: str) -> Path:
     """``tmp/build/bin/px4``: runs the peer with px4's arguments (and ``peer_args`` first); ``tmp/build/etc``."""
     build = tmp_path / "build"
     (build / "bin").mkdir(parents=True, exist_ok=True)
-    (build / "etc").mkdir(exist_ok=True)
+    airframes = build / "etc" / "init.d-posix" / "airframes"
+    airframes.mkdir(parents=True, exist_ok=True)
+    (airframes / f"{AIRFRAME}_gazebo-classic_typhoon_h480").write_text("param set-default CA_ROTOR_COUNT 6\n")
+    (airframes / f"{AIRFRAME}_gazebo-classic_typhoon_h480.post").write_text("\n")
+    (build / "etc" / "init.d-posix" / "rcS").write_text("\n")
     fake = build / "bin" / "px4"
     fake.write_text(f"#!/bin/sh\nPYTHONPATH={shlex.quote(str(ROOT))} exec {shlex.quote(sys.executable)} "
                     f"-m hexlink.testing.px4_peer {' '.join(map(shlex.quote, peer_args))} \"$@\"\n")
@@ -49,15 +53,23 @@ def test_the_pair_runs_a_stand_in_px4_as_px4_is_run_in_lockstep_and_leaves_its_l
     line = pair.ready_line()
     mavsdk = px4_gcs_ports(n)["mavsdk"]
     assert f"instance {n} (system {n + 1})" in line and f"127.0.0.1:{4560 + n} (TCP) <-> PX4" in line, line
-    assert f"airframe {AIRFRAME}" in line and f"MAVSDK udp 127.0.0.1:{mavsdk}" in line and ":14550" in line, line
+    assert f"airframe {HEXLINK_AIRFRAME}: {AIRFRAME} with the vehicle's rotors" in line, line
+    assert f"MAVSDK udp 127.0.0.1:{mavsdk}" in line and ":14550" in line, line
     fc, sim = pair.children["fc"], pair.children["sim"]
     run_dir = (log_dir / "px4").resolve()
     argv = [a.decode() for a in Path(f"/proc/{fc.proc.pid}/cmdline").read_bytes().split(b"\0") if a]
-    assert argv[-6:] == ["-d", "-i", str(n), "-w", str(run_dir), str((tmp_path / "build" / "etc").resolve())], argv
+    assert argv[-6:] == ["-d", "-i", str(n), "-w", str(run_dir), str(run_dir / "romfs")], argv
     env = dict(e.split("=", 1) for e in Path(f"/proc/{fc.proc.pid}/environ").read_text().split("\0") if "=" in e)
-    assert env["PX4_SYS_AUTOSTART"] == str(AIRFRAME) and env["PATH"].split(os.pathsep)[0] == str(run_dir)
+    assert env["PX4_SYS_AUTOSTART"] == str(HEXLINK_AIRFRAME) and env["PATH"].split(os.pathsep)[0] == str(run_dir)
+    # the ROMFS PX4 runs is the build's, with hexlink's airframe beside PX4's: the base airframe, then the vehicle
+    base = f"${{R}}etc/init.d-posix/airframes/{AIRFRAME}_gazebo-classic_typhoon_h480"
+    assert fc.wait_for(f"airframe {HEXLINK_AIRFRAME}_hexlink_hexa: CA_ROTOR_COUNT 6, IMU_INTEG_RATE 400, sources "
+                       f"{base}", WALL_S), list(fc.lines)
+    romfs = run_dir / "romfs" / "init.d-posix"
+    assert (romfs / "rcS").resolve() == (tmp_path / "build" / "etc" / "init.d-posix" / "rcS").resolve()
+    assert (romfs / "airframes" / f"{HEXLINK_AIRFRAME}_hexlink_hexa.post").exists()
     assert fc.wait_for(f"{PARAMS_FILE} from PATH: CA_ROTOR_COUNT 6, MAV_TYPE 13, 6 motor outputs; airframe "
-                       f"{AIRFRAME}", WALL_S), list(fc.lines)
+                       f"{HEXLINK_AIRFRAME}", WALL_S), list(fc.lines)
     assert fc.wait_for("px4_peer: 1 s", WALL_S), list(fc.lines)
     assert pair.poll_dead() is None
     pair.stop()
@@ -65,7 +77,7 @@ def test_the_pair_runs_a_stand_in_px4_as_px4_is_run_in_lockstep_and_leaves_its_l
     assert any("px4_peer done" in x and "(signal SIGINT)" in x for x in fc.lines)      # PX4's stop: SIGINT
     flight = pair.flight()
     s = flight.summary
-    assert s["firmware"] == "px4" and s["fc"]["airframe"] == AIRFRAME and s["fc"]["run_dir"] == str(run_dir)
+    assert s["firmware"] == "px4" and s["fc"]["airframe"] == HEXLINK_AIRFRAME and s["fc"]["run_dir"] == str(run_dir)
     assert s["fc"]["motor_map"].startswith("HEXA PLUS") and "exited with code 0" in s["fc"]["exit"]
     link = s["sim"]
     assert link["protocol"] == "px4" and link["lockstep"] and link["connections"] == 1

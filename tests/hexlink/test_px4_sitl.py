@@ -96,17 +96,22 @@ def test_the_command_line_refuses_px4_bin_without_firmware_px4(capsys):
 
 
 def test_the_parameter_script_is_the_simulators_geometry_the_six_motors_then_the_users_file(tmp_path):
-    rotors = load_vehicle().rotors
+    vehicle = load_vehicle()
+    rotors = vehicle.rotors
     user = tmp_path / "mine.params"
     user.write_text("param set-default MPC_THR_HOVER 0.42\nparam set CA_ROTOR0_KM -0.05\n")
     script = tmp_path / "px4-rc.params"
-    script.write_text(px4_params_script(rotors, user))
+    script.write_text(px4_params_script(vehicle, user))
     lines = script.read_text().splitlines()
     assert lines[0] == "#!/bin/sh" and lines[2:2 + 21] == px4_rotor_params(rotors)
     p = read_rc_params(script)
     assert p["CA_ROTOR_COUNT"] == 6 and p["MAV_TYPE"] == 13 and p["MPC_THR_HOVER"] == 0.42
     assert p["CA_ROTOR0_KM"] == -0.05                                   # the user's file comes last: it wins
     assert [p[f"PWM_MAIN_FUNC{k}"] for k in range(1, 7)] == [101, 102, 103, 104, 105, 106]
+    # the ESC curve, the yaw authority (KM 1: a twentieth of PX4's yaw-rate gains), the IMU rate and the GPS delay
+    assert p["THR_MDL_FAC"] == vehicle.esc.thrust_expo and (p["MC_YAWRATE_P"], p["MC_YAWRATE_I"]) == (0.01, 0.005)
+    assert (p["IMU_INTEG_RATE"], p["EKF2_GPS_DELAY"], p["EKF2_HGT_REF"]) == (400, 150, 0)
+    assert "param set IMU_INTEG_RATE 400" in lines        # set, not set-default: PX4's simulator scripts run later
     later = tmp_path / "later"
     later.mkdir()
     (later / "px4-rc.params").write_text("param set-default CA_ROTOR_COUNT 4\n")
