@@ -100,6 +100,8 @@ class Child:
     def describe_exit(self) -> str:
         rc = self.proc.returncode
         how = f"was killed by {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exited with code {rc}"
+        if rc == 0:
+            return f"the {self.name} (pid {self.proc.pid}) {how}"      # a clean exit: its last error line is old news
         return f"the {self.name} (pid {self.proc.pid}) {how}: {self.last_error()}"
 
     def stop(self) -> None:
