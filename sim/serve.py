@@ -32,6 +32,8 @@ from sim.imu import ImuNoiseSpec
 from sim.noise import NoiseSpec
 from sim.options import SimOptions
 from sim.params import VehicleParams, load_vehicle
+from sim.plants import compiled_steps
+from sim.rigid_body import RigidBody
 from sim.sensors.faults import SensorFaultSpec, parse_sensor_faults
 from sim.simulator import Simulator
 
@@ -204,7 +206,7 @@ class Session:
     def serve(self) -> None:
         link, stop = self.link, self.stop
         every = link.flush_every
-        link.sim.prepare(probe_blas=False)   # the compiled physics loaded before the first frame, not in a flight
+        link.sim.prepare(probe_blas=False)   # the plant takes the compiled step loaded above before its first frame
         link.start()
         while not stop.stop and not link.finished():
             if not link.step():
@@ -266,6 +268,10 @@ def serve(opts: SimOptions, link_cls: type) -> int:
     """The simulator process on ``link_cls`` with these options; its exit code."""
     session = Session(opts, StopFlag())
     try:
+        if opts.plant == "rigid_body":
+            # The compiled step loaded (compiled, on a cold cache) before the link binds its port: no peer's frame
+            # waits in the socket meanwhile, and the loop's wall clock starts after it.
+            compiled_steps(RigidBody.of(session.vehicle.params), probe_blas=False)
         session.open(link_cls)
     except (ConfigError, ValueError, LinkError, OSError) as exc:
         log.error("%s", exc)
