@@ -62,6 +62,20 @@ def _sprayed(proc: subprocess.Popen, timeout: float = 60.0) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def _await_sigterm_handler(proc: subprocess.Popen, timeout: float = 30.0) -> None:
+    """Until ``proc`` catches SIGTERM (its handler is installed once its imports are done) or has ended."""
+    end = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < end:
+        try:
+            status = Path(f"/proc/{proc.pid}/status").read_text()
+        except OSError:
+            return
+        caught = next((int(line.split()[1], 16) for line in status.splitlines() if line.startswith("SigCgt:")), 0)
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.05)
+
+
 def _blob(flight) -> bytes:
     return (flight.log_dir / "sim_states.f64").read_bytes()
 
@@ -81,6 +95,7 @@ def _fly_under(pair, sprayer) -> tuple:
     # The flight is over: the junk stops with it. A controller whose simulator has been silent for 2 s takes the
     # next sender of a valid frame for a new simulator (docs/sitl.md), as it should, which junk outlasting a slow
     # flight on a loaded machine would otherwise count as resets.
+    _await_sigterm_handler(sprayer)          # on a loaded machine a short flight can end before it has started
     sprayer.send_signal(signal.SIGTERM)
     sent = _sprayed(sprayer)
     dead = pair.poll_dead()
