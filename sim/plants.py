@@ -136,15 +136,20 @@ class RigidBodyPlant:
         """Full 19-state derivative, motors included (continuous-time loops and the solve_ivp oracle)."""
         return rigid_body.derivative(self.params, x, u, dist)
 
+    def _start(self, x: State, h: float) -> tuple:
+        """The motor lag for ``h`` (kept while ``h`` stays) and the wrench at ``x`` (kept from the last step's end
+        unless ``x`` is another state, e.g. after a jump)."""
+        lag_h, lag = self._lag
+        if lag_h != h:
+            lag = rigid_body.motor_lag(self.params, h)
+            self._lag = (h, lag)
+        end, wrench = self._end_wrench
+        return lag, (wrench if x is end else rigid_body.start_wrench(self.params, x))
+
     def step(self, x: State, u: tuple, t: float, h: float, dist_at) -> State:
         """One RK4 step with the motor lag solved exactly (``sim.rigid_body.step``): the hot path."""
         P = self.params
-        lag_h, lag = self._lag
-        if lag_h != h:
-            lag = rigid_body.motor_lag(P, h)
-            self._lag = (h, lag)
-        end, wrench = self._end_wrench
-        f0 = wrench if x is end else rigid_body.start_wrench(P, x)
+        lag, f0 = self._start(x, h)
         if self._steps is _LATER:
             self.prepare()
         if self._steps is None:
@@ -163,15 +168,9 @@ class RigidBodyPlant:
             for _ in range(n):
                 x = self.step(x, u, 0.0, h, lambda _t: dist)
             return x
-        P = self.params
-        lag_h, lag = self._lag
-        if lag_h != h:
-            lag = rigid_body.motor_lag(P, h)
-            self._lag = (h, lag)
-        end, wrench = self._end_wrench
-        f0 = wrench if x is end else rigid_body.start_wrench(P, x)
+        lag, f0 = self._start(x, h)
         dist = tuple(dist)
-        out, f1 = self._steps(P, *_tuples(x, u), h, lag, dist, dist, dist, f0, n)
+        out, f1 = self._steps(self.params, *_tuples(x, u), h, lag, dist, dist, dist, f0, n)
         self._end_wrench = (out, f1)
         return out
 

@@ -144,6 +144,14 @@ class Run:
         return EVENT_AT["hexlink-realtime" if self.kind == "hexlink" and self.speedup == 1.0 else self.kind]
 
 
+# A real firmware's runs: --firmware, its binary's option, its parameter file's suffix and line, and the parameters.
+FIRMWARE_RUNS = {
+    "arducopter": ("ardupilot", "ardupilot_bin", "parm", "{} {:g}\n", arducopter_params),
+    "px4": ("px4", "px4_bin", "params", "param set-default {} {:g}\n", px4_params),
+}
+FIRMWARE_NAMES = {"arducopter": "ArduCopter", "px4": "PX4"}
+
+
 def _options(run: Run, arducopter_bin: str | None, preset: str, px4_bin: str | None = None) -> PairOptions:
     run.log_dir.mkdir(parents=True, exist_ok=True)
     kw: dict = {"instance": run.instance, "log_dir": str(run.log_dir), "quiet": True}
@@ -157,20 +165,15 @@ def _options(run: Run, arducopter_bin: str | None, preset: str, px4_bin: str | N
         kw.update(paper_disturbance="loss", disturbance_time=event)
     elif run.scenario == "gcs-faults":
         kw["gcs_faults"] = GCS_FAULTS
-    if run.kind == "arducopter":
-        if not arducopter_bin:
-            raise ValueError("the arducopter runs need --ardupilot-bin (or HEXLINK_ARDUCOPTER)")
-        p = run.log_dir / "vs-hexlink.parm"
-        p.write_text("# ArduCopter flying hexlink's flight settings (hexlink.experiments.vs_ardupilot)\n"
-                     + "".join(f"{k} {v:g}\n" for k, v in arducopter_params().items()))
-        kw.update(firmware="ardupilot", ardupilot_bin=arducopter_bin, params=str(p), speedup=run.speedup)
-    elif run.kind == "px4":
-        if not px4_bin:
-            raise ValueError("the px4 runs need --px4-bin (or HEXLINK_PX4)")
-        p = run.log_dir / "vs-hexlink.params"
-        p.write_text("# PX4 flying hexlink's flight settings (hexlink.experiments.vs_ardupilot)\n"
-                     + "".join(f"param set-default {k} {v:g}\n" for k, v in px4_params().items()))
-        kw.update(firmware="px4", px4_bin=px4_bin, params=str(p), speedup=run.speedup)
+    if run.kind in FIRMWARE_RUNS:
+        firmware, option, suffix, line, params = FIRMWARE_RUNS[run.kind]
+        binary = {"arducopter": arducopter_bin, "px4": px4_bin}[run.kind]
+        if not binary:
+            raise ValueError(f"the {run.kind} runs need --{option.replace('_', '-')} (or HEXLINK_{run.kind.upper()})")
+        p = run.log_dir / f"vs-hexlink.{suffix}"
+        p.write_text(f"# {FIRMWARE_NAMES[run.kind]} flying hexlink's flight settings "
+                     "(hexlink.experiments.vs_ardupilot)\n" + "".join(line.format(k, v) for k, v in params().items()))
+        kw.update({"firmware": firmware, option: binary, "params": str(p), "speedup": run.speedup})
     else:
         kw.update(controller=run.controller, preset=preset, speedup=run.speedup)
     return PairOptions.of(**kw)

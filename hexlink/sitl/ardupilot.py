@@ -29,14 +29,13 @@ import tempfile
 import threading
 from pathlib import Path
 
-from firmware_model.options import FcOptions
 from hexlink.link.config import apply_overrides
 from hexlink.link.endpoints import GCS_RELAY_PORT, GCS_TAP_PORT, GCS_TCP_PORT, GCS_UDP_PORT, Instance, format_addr
 from hexlink.link.logs import TlogWriter, write_json
 from hexlink.link.options import to_argv
 from hexlink.link.udp import MAX_DATAGRAM
 from hexlink.sitl.options import PairOptions
-from hexlink.sitl.processes import Child, Flight, LaunchError, Processes
+from hexlink.sitl.processes import Child, Flight, LaunchError, Processes, refuse_options
 from sim.ardupilot_json import motor_map
 from sim.options import SimOptions
 from sim.params import load_vehicle
@@ -61,11 +60,6 @@ _EXEC_SHIM = (
     "    sys.exit('the launcher is gone')\n"
     "os.execv(sys.argv[3], sys.argv[3:])\n"
 )
-
-# hexlink's controller options that mean nothing to ArduCopter: refused rather than silently ignored.
-FC_ONLY = ("controller", "preset", "feedforward", "ideal_actuator", "airframe", "airframe_set", "reference", "gcs",
-           "params_save", "mission_file")
-
 
 def arducopter_command(binary: str | Path, run_dir: str | Path, args: list[str]) -> list[str]:
     """The command line that runs ``binary args`` in ``run_dir``, killed if this process dies (the exec shim)."""
@@ -229,21 +223,12 @@ class ArduPilotPair(Processes):
         if not (binary.is_file() and os.access(binary, os.X_OK)):
             raise LaunchError(f"--ardupilot-bin {o.ardupilot_bin}: not an executable file ({BUILD_HINT})")
         self.binary = binary.resolve()
-        problems = []
-        if o.sim.clock != "lockstep":
-            problems.append("--clock realtime (ArduPilot's JSON link is lockstepped by its frame_count)")
-        if o.sim.rate is not None:
-            problems.append("--rate (ArduCopter's rates are its parameters SCHED_LOOP_RATE and SIM_RATE_HZ: give "
-                            "them in a --params file)")
-        if o.faults is not None:
-            problems.append("--faults (the sim link is ArduPilot's JSON link; --gcs-faults works)")
-        defaults = FcOptions()
-        for name in FC_ONLY:
-            if getattr(o.fc, name) != getattr(defaults, name):
-                problems.append(f"--{name.replace('_', '-')} (hexlink's controller only; ArduCopter takes "
-                                f"parameters: --params FILE.parm)")
-        if problems:
-            raise LaunchError("not with --firmware ardupilot: " + "; ".join(problems))
+        refuse_options(o, "ardupilot", {
+            "--clock realtime": "ArduPilot's JSON link is lockstepped by its frame_count",
+            "--rate": "ArduCopter's rates are its parameters SCHED_LOOP_RATE and SIM_RATE_HZ: give them in a --params "
+                      "file",
+            "--faults": "the sim link is ArduPilot's JSON link; --gcs-faults works"},
+            takes="ArduCopter takes parameters: --params FILE.parm")
 
     def sim_options(self) -> SimOptions:
         return dataclasses.replace(self.opts.sim, protocol="ardupilot-json", bind=None, fc=None)

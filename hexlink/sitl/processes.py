@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from firmware_model.options import FcOptions
 from hexlink.link.clock import StopFlag
 from hexlink.link.endpoints import MAX_INSTANCE, InstanceClaim, PairLock, claim_free_instance
 from hexlink.link.logs import load_states
@@ -39,11 +40,30 @@ STOP_GRACE_S = 5.0
 INSTANCE_START_ENV = "HEXLINK_INSTANCE_START"   # --instance auto searches from here (default 0)
 
 
+# hexlink's controller options that mean nothing to a real firmware: refused rather than silently ignored.
+FC_ONLY = ("controller", "preset", "feedforward", "ideal_actuator", "airframe", "airframe_set", "reference", "gcs",
+           "params_save", "mission_file")
+
+
 AUTO_ATTEMPTS = 3              # --instance auto: a port taken between the probe and the bind moves to the next one
 
 
 class LaunchError(RuntimeError):
     """A process failed to start, died, or the pair never linked; the message says which and why."""
+
+
+def refuse_options(opts: PairOptions, firmware: str, reasons: dict[str, str], takes: str) -> None:
+    """One LaunchError naming every option given that ``firmware`` cannot honour: those of ``reasons`` (a flag of
+    --clock realtime, --rate, --faults, --gcs-faults mapped to why) and hexlink's controller options (``FC_ONLY``;
+    ``takes`` says what the firmware takes instead)."""
+    given = {"--clock realtime": opts.sim.clock != "lockstep", "--rate": opts.sim.rate is not None,
+             "--faults": opts.faults is not None, "--gcs-faults": opts.gcs_faults is not None}
+    problems = [f"{flag} ({why})" for flag, why in reasons.items() if given[flag]]
+    defaults = FcOptions()
+    problems += [f"--{name.replace('_', '-')} (hexlink's controller only; {takes})" for name in FC_ONLY
+                 if getattr(opts.fc, name) != getattr(defaults, name)]
+    if problems:
+        raise LaunchError(f"not with --firmware {firmware}: " + "; ".join(problems))
 
 
 class Child:

@@ -32,14 +32,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-from firmware_model.options import FcOptions
 from hexlink.link.config import apply_overrides
 from hexlink.link.endpoints import LOOPBACK, Instance
 from hexlink.link.logs import write_json
 from hexlink.link.options import to_argv
-from hexlink.sitl.ardupilot import FC_ONLY, arducopter_command
+from hexlink.sitl.ardupilot import arducopter_command
 from hexlink.sitl.options import PairOptions
-from hexlink.sitl.processes import Child, Flight, LaunchError, Processes
+from hexlink.sitl.processes import Child, Flight, LaunchError, Processes, refuse_options
 from sim.ardupilot_json import motor_map
 from sim.links.px4 import PX4_SIM_PORT, px4_rotor_params
 from sim.options import SimOptions
@@ -189,23 +188,13 @@ class Px4Pair(Processes):
             raise LaunchError(f"--px4-bin {o.px4_bin}: no {rootfs_data(binary.resolve())} (the etc/ directory a "
                               f"PX4 SITL build has beside its bin/; {BUILD_HINT})")
         self.binary = binary.resolve()
-        problems = []
-        if o.sim.clock != "lockstep":
-            problems.append("--clock realtime (PX4's simulator link is lockstepped by HIL_SENSOR time)")
-        if o.sim.rate is not None:
-            problems.append("--rate (PX4's loops run at its own parameters; the link steps at the IMU rate, "
-                            "--set sensors.imu.rate_hz=250 as PX4's own simulators)")
-        if o.faults is not None:
-            problems.append("--faults (the sim link is PX4's TCP link, not hexlink's UDP one)")
-        if o.gcs_faults is not None:
-            problems.append("--gcs-faults (PX4 opens its own ground-station ports)")
-        defaults = FcOptions()
-        for name in FC_ONLY:
-            if getattr(o.fc, name) != getattr(defaults, name):
-                problems.append(f"--{name.replace('_', '-')} (hexlink's controller only; PX4 takes parameters: "
-                                f"--params FILE of px4 shell lines)")
-        if problems:
-            raise LaunchError("not with --firmware px4: " + "; ".join(problems))
+        refuse_options(o, "px4", {
+            "--clock realtime": "PX4's simulator link is lockstepped by HIL_SENSOR time",
+            "--rate": "PX4's loops run at its own parameters; the link steps at the IMU rate, --set "
+                      "sensors.imu.rate_hz=250 as PX4's own simulators",
+            "--faults": "the sim link is PX4's TCP link, not hexlink's UDP one",
+            "--gcs-faults": "PX4 opens its own ground-station ports"},
+            takes="PX4 takes parameters: --params FILE of px4 shell lines")
 
     def sim_options(self) -> SimOptions:
         return dataclasses.replace(self.opts.sim, protocol="px4", bind=None, fc=None)
