@@ -40,8 +40,11 @@ class SimOptions(ProcessOptions):
                                              "[sensor_faults] table (docs/sensors.md)", metavar="SPEC|FILE")
     seed: int = option(0, "the random seed of the noise and the disturbances")
     duration: float | None = option(None, "stop after this many simulated seconds", metavar="S")
-    answer_timeout: float = option(0.1, "lockstep: resend a frame after this long without its answer [s]",
-                                   metavar="S")
+    answer_timeout: float = option(0.1, "lockstep: resend a frame after this long without its answer [s] (with "
+                                        "--answer-timeout-min: the longest wait)", metavar="S")
+    answer_timeout_min: float | None = option(None, "lockstep: adaptive resends, after the measured round trip + 4 "
+                                                    "deviations, at least S, doubled per resend (the launcher sets it "
+                                                    "through a fault relay; docs/faults.md)", metavar="S")
     retries: int = option(3, "lockstep: resends before a frame counts as dropped")
     link_timeout: float = option(30.0, "give up if the flight controller never answers within this [s]", metavar="S")
     pwm_timeout: float = option(0.5, "no motor answer for this long [s] (simulated time in lockstep): the ESCs stop "
@@ -53,7 +56,7 @@ class SimOptions(ProcessOptions):
         super().__post_init__()
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
             raise ValueError(f"--speedup: speed-up must be >= 0 (0 = as fast as possible), got {self.speedup}")
-        for name in ("answer_timeout", "link_timeout", "peer_timeout", "pwm_timeout", "duration"):
+        for name in ("answer_timeout", "answer_timeout_min", "link_timeout", "peer_timeout", "pwm_timeout", "duration"):
             positive(name, getattr(self, name))
         if self.retries < 0:
             raise ValueError(f"--retries must be >= 0, got {self.retries}")

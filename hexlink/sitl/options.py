@@ -17,6 +17,10 @@ from hexlink.link.faults import REORDER_EXTRA_S, parse_faults
 from hexlink.link.options import ProcessOptions, fields_of, from_args, option, to_argv
 from sim.options import SimOptions
 
+# Through a fault relay the simulator's resends adapt to the round trip, never sooner than this after the worst
+# injected round trip (hexlink.link.resend): scheduler noise, not loss, on a loaded machine.
+RELAY_RESEND_FLOOR_S = 0.005
+
 PAIR_MANAGED = ("fc", "bind", "listen")   # the launcher wires the two processes to each other itself
 
 
@@ -133,12 +137,13 @@ class PairOptions:
         sim = self.sim
         if self.faults is not None:
             f = parse_faults(self.faults)
-            # resend a lost frame soon after its answer is overdue: twice the worst injected one-way delay (unless
-            # the user chose the timeout)
-            overdue = 2 * (f.delay_s + 2 * f.jitter_s + (REORDER_EXTRA_S if f.reorder else 0.0)) + 0.01
-            timeout = sim.answer_timeout if sim.answer_timeout != SimOptions.answer_timeout else \
-                round(max(0.02, overdue), 4)
-            sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}", answer_timeout=timeout)
+            # resend a lost frame no sooner than its answer can be overdue: the worst injected round trip (unless
+            # the user chose the wait)
+            worst = 2 * (f.delay_s + 2 * f.jitter_s + (REORDER_EXTRA_S if f.reorder else 0.0))
+            least = sim.answer_timeout_min if sim.answer_timeout_min is not None else \
+                round(RELAY_RESEND_FLOOR_S + worst, 4)
+            sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}",
+                                      answer_timeout_min=least)
         return sim
 
     def fc_options(self) -> FcOptions:

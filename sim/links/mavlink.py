@@ -30,6 +30,7 @@ from hexlink.link.clock import DeadlineLoop, Pacer
 from hexlink.link.endpoints import Instance, format_addr, parse_addr, resolve_addr
 from hexlink.link.linkstats import LinkStats
 from hexlink.link.logs import StateLog, TlogWriter
+from hexlink.link.resend import ResendTimer
 from hexlink.link.stats import Histogram, percentiles_ms
 from hexlink.link.udp import PeerLock, UdpLink
 from hexlink.link.wire import (
@@ -95,6 +96,7 @@ class MavlinkLink:
         self.sent_wall: dict[int, float] = {}
         self.round_trip = Histogram()
         self.peer_lost = False                # lockstep: the controller stopped answering; frames go out unwaited
+        self.resend = ResendTimer(args.answer_timeout, args.answer_timeout_min, args.retries)
         self.ticks = 0
         self.rate = rates.controller_hz
         self.battery_every = max(1, int(round(rates.controller_hz / BATTERY_REPORT_HZ)))   # ticks
@@ -250,6 +252,7 @@ class MavlinkLink:
     # --- lockstep ------------------------------------------------------------------------------------------
     def _exchange(self, t_us: int, datagram: bytes):
         link, args, c, session = self.link, self.args, self.counts, self.session
+        sent = time.monotonic()
         link.send(datagram)
         self._settle()
         attempts = 0
@@ -261,9 +264,8 @@ class MavlinkLink:
             self.peer_lost = True
             link_log.warning("the flight controller has not answered for %.2f s: frames go out without waiting "
                              "(t=%.3f s)", time.monotonic() - session.last_heard, self.sim.t)
-        wait_s = self.tick_s if lost else args.answer_timeout
         retries = 0 if lost else args.retries
-        deadline = time.monotonic() + wait_s
+        deadline = sent + (self.tick_s if lost else self.resend.wait_s(0, session.linked_at is not None))
         while True:
             self.stop.blocking = True
             try:
@@ -275,7 +277,10 @@ class MavlinkLink:
                     age = echo_age_us(t_us, ans)
                     if age == 0:
                         c["answers"] += 1
-                        session.heard(time.monotonic())
+                        now = time.monotonic()
+                        session.heard(now)
+                        if attempts == 0:
+                            self.resend.observe(now - sent)
                         if self.peer_lost:
                             self.peer_lost = False
                             link_log.info("the flight controller answers again at t=%.3f s", self.sim.t)
@@ -294,7 +299,8 @@ class MavlinkLink:
             c["resends" if session.linked_at is not None else "link_attempts"] += 1
             link.send(datagram)
             self._settle()
-            deadline = time.monotonic() + wait_s
+            deadline = time.monotonic() + (self.tick_s if lost else
+                                           self.resend.wait_s(attempts, session.linked_at is not None))
 
     def _step_lockstep(self) -> bool:
         sim = self.sim
@@ -361,6 +367,8 @@ class MavlinkLink:
         self.rx_stats.rejected = self.codec.rejected + c["rejected_answers"] + c["foreign_datagrams"]
         tail["link_in"] = self.rx_stats.summary(wall_s)
         tail["frame_to_pwm_ms"] = percentiles_ms(self.round_trip)
+        if self.lockstep:
+            tail["resend_wait"] = self.resend.summary()
         if self.loop is not None:
             tail["overruns"] = self.loop.overruns
             tail["skipped_ticks"] = self.loop.skipped

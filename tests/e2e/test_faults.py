@@ -41,6 +41,20 @@ def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_p
     assert blob(resent) == blob(clean)
 
 
+@pytest.mark.slow
+def test_lockstep_through_loss_resends_at_the_measured_round_trip_not_the_fixed_timeout(fly_pair):
+    """Through the relay the simulator resends a lost frame after the round trip it measured (at least 5 ms), so a
+    flight through 10 % loss costs a fraction of the 0.1 s a fixed wait spends on each resend."""
+    f = fly_pair(reference="z=5", duration=3.0, faults="loss=0.1,seed=2")
+    sim = f.summary["sim"]
+    wait = sim["resend_wait"]
+    assert wait["mode"] == "adaptive" and wait["floor_ms"] == 5.0 and wait["srtt_ms"] < wait["floor_ms"]
+    assert sim["resends"] > 100
+    # each resend waited about 5 ms: the whole flight takes well under half of what the fixed waits alone would
+    assert sim["wall_time_s"] < 0.5 * sim["resends"] * 0.1
+    assert f.states[-1, 3] > 1.0                                              # climbing to 5 m
+
+
 def _ready(v: Vehicle) -> Vehicle:
     v.wait(lambda v: v.prearm_ok and "GLOBAL_POSITION_INT" in v.latest, 15, "pre-arm ok")
     return v
