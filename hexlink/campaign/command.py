@@ -5,11 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hexlink.campaign.report import summary_table, write_plots
-from hexlink.campaign.runner import run_campaign
-from hexlink.campaign.spec import ENGINES, CampaignError, load_campaign, resolve, shipped, shipped_dir
-from hexlink.campaign.table import ResultStore
-from hexlink.campaign.tune import report_text, tune, write_outputs
+from hexlink.campaign.catalog import ENGINES, shipped_dir
 
 
 def add_parser(sub) -> None:
@@ -54,6 +50,8 @@ def add_tune_parser(sub) -> None:
 
 
 def tune_command(args) -> int:
+    from hexlink.campaign.spec import CampaignError, load_campaign, resolve
+    from hexlink.campaign.tune import report_text, tune, write_outputs
     if args.generations < 1 or args.popsize < 1:
         print("hexlink tune: --generations and --popsize must be >= 1", file=sys.stderr)
         return 2
@@ -71,6 +69,7 @@ def tune_command(args) -> int:
 
 
 def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
+    from hexlink.campaign.report import summary_table, write_plots
     print(summary_table(rows, spec))
     if plots:
         for path in write_plots(rows, spec, directory / "plots"):
@@ -78,6 +77,9 @@ def _report(rows: list[dict], spec, directory: Path, plots: bool) -> None:
 
 
 def run_command(args) -> int:
+    from hexlink.campaign.runner import run_campaign
+    from hexlink.campaign.spec import CampaignError, load_campaign, resolve
+    from hexlink.campaign.table import ResultStore
     try:
         spec = load_campaign(resolve(args.spec))
     except CampaignError as e:
@@ -98,6 +100,8 @@ def run_command(args) -> int:
 
 
 def report_command(args) -> int:
+    from hexlink.campaign.spec import CampaignError, load_campaign, resolve
+    from hexlink.campaign.table import ResultStore
     directory = Path(args.dir)
     try:
         spec = load_campaign(resolve(args.spec) if args.spec else directory / "campaign.toml")
@@ -111,6 +115,7 @@ def report_command(args) -> int:
 
 
 def list_command(args) -> int:
+    from hexlink.campaign.spec import load_campaign, shipped
     for name, path in shipped().items():
         spec = load_campaign(path)
         print(f"{name:<20} {len(spec.flights()):>6} flights  engine {spec.engine:<9} {spec.description}")

@@ -36,10 +36,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hexlink.campaign.catalog import ENGINES, shipped_dir
 from hexlink.campaign.flights import INPUTS, canonical, check_inputs
 from sim.sensors.faults import SensorFaultError, parse_sensor_faults
 
-ENGINES = ("auto", "kernel", "inprocess", "wire", "sitl")
 DISTRIBUTIONS = {
     "uniform": "[low, high]: uniform",
     "loguniform": "[low, high]: uniform in log (both > 0)",
@@ -302,10 +302,6 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     except tomllib.TOMLDecodeError as e:
         raise CampaignError(f"{p}: not TOML: {e}") from None
     return from_dict(data, str(p))
-
-
-def shipped_dir() -> Path:
-    return Path(__file__).resolve().parent.parent / "data" / "campaigns"
 
 
 def shipped() -> dict[str, Path]:

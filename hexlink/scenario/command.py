@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from hexlink.scenario import report
-from hexlink.scenario.runner import run_many
-from hexlink.scenario.spec import Scenario, ScenarioError, library, load
+if TYPE_CHECKING:
+    from hexlink.scenario.spec import Scenario
 
 DEFAULT_INSTANCE = 100
 
@@ -35,6 +35,7 @@ def add_parser(sub) -> None:
 
 
 def expand(files: list[str], with_library: bool, controllers: str | None) -> list[Scenario]:
+    from hexlink.scenario.spec import ScenarioError, library, load
     paths = [Path(f) for f in files] + (library() if with_library else [])
     if not paths:
         raise ScenarioError("no scenario files given (FILE.toml ... or --library)")
@@ -48,6 +49,9 @@ def expand(files: list[str], with_library: bool, controllers: str | None) -> lis
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from hexlink.scenario import report
+    from hexlink.scenario.runner import run_many
+    from hexlink.scenario.spec import ScenarioError
     if args.workers < 1:
         print("hexlink scenario run: --workers must be at least 1", file=sys.stderr)
         return 2
@@ -72,6 +76,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def list_command(args: argparse.Namespace) -> int:
+    from hexlink.scenario.spec import library, load
     for path in library():
         sc = load(path)
         print(f"{path.stem}: {sc.description}")

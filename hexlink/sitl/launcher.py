@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 
-from hexlink.sitl.firmwares import FIRMWARES
+from hexlink.sitl.firmwares import FIRMWARES, firmware_pair
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.processes import Flight, LaunchError, Processes
 
@@ -48,7 +48,7 @@ def fly(opts: PairOptions, timeout_s: float = 600.0, echo: bool = False,
 def make_pair(opts: PairOptions, echo: bool = False, instance_start: int | None = None) -> Processes:
     """The pair of ``opts.firmware`` (``hexlink.sitl.firmwares``). ``opts.instance`` None: a free instance is
     claimed now, searched from ``instance_start`` (default ``$HEXLINK_INSTANCE_START`` or 0)."""
-    pair = FIRMWARES.get(opts.firmware)
+    pair = firmware_pair(opts.firmware)
     if pair is None:
         raise LaunchError(f"--firmware {opts.firmware!r}: expected one of {', '.join(FIRMWARES)}")
     return pair(opts, echo, instance_start)

@@ -75,3 +75,16 @@ def test_bad_process_options_are_refused_clearly(args, message):
     proc = _hexlink(*args, timeout=60)
     assert proc.returncode == 2
     assert message in proc.stderr
+
+
+def test_the_command_line_loads_only_what_the_command_runs():
+    """Every `hexlink` command builds the whole parser: the campaign, scenario, experiment machinery and the real
+    firmwares' launchers load only when their command runs (about 0.5 s of start-up for `hexlink param get`)."""
+    probe = ("import sys, hexlink.cli; hexlink.cli.build_parser(); "
+             "print(' '.join(sorted(m for m in sys.modules if m.startswith(('hexlink', 'sim', 'scipy', 'numba')))))")
+    loaded = set(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
+                                check=True).stdout.split())
+    assert "hexlink.cli" in loaded and "hexlink.campaign.catalog" in loaded
+    heavy = {"hexlink.campaign.spec", "hexlink.campaign.runner", "hexlink.scenario.runner", "hexlink.scenario.spec",
+             "hexlink.sitl.ardupilot", "hexlink.sitl.px4", "hexlink.flight.closed_loop", "numba", "scipy"}
+    assert not heavy & loaded, heavy & loaded

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from hexlink.cli import main
-from hexlink.sitl.firmwares import FIRMWARES
+from hexlink.sitl.firmwares import firmware_pair
 from hexlink.sitl.launcher import make_pair
 from hexlink.sitl.options import PairOptions
 from hexlink.sitl.processes import LaunchError
@@ -131,4 +131,4 @@ def test_a_missing_params_file_is_refused(tmp_path):
 
 
 def test_the_registry_names_the_px4_pair():
-    assert FIRMWARES["px4"] is Px4Pair
+    assert firmware_pair("px4") is Px4Pair
