@@ -10,6 +10,10 @@ from hexlink.link.options import ProcessOptions, option, positive
 
 PLANTS = ("rigid_body", "paper")
 PAPER_DISTURBANCES = ("none", "jump", "load", "loss")
+PHYSICS_STEPS = ("auto", "compiled", "plain")
+# Loading the compiled step costs about 0.7 s of CPU; it saves about 9 ms of CPU per simulated second, so in a
+# lockstep flight as fast as possible it pays for itself after about a minute of simulated time.
+COMPILED_FROM_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -23,6 +27,11 @@ class SimOptions(ProcessOptions):
     speedup: float = option(1.0, "lockstep pacing: F x wall clock; 0 = as fast as possible", metavar="F")
     physics_substeps: int | None = option(None, "RK4 physics steps per controller tick (default 2, from rates.toml)",
                                           metavar="N")
+    physics_step: str = option("auto", "the rigid body's step: compiled (numba: a quarter of the CPU a tick, about "
+                                        "0.7 s to load), plain (the same floats in Python, nothing to load), or "
+                                        "auto: compiled where it pays, a real firmware's link or lockstep as fast as "
+                                        f"possible for {COMPILED_FROM_S:g} simulated s or more (or no --duration)",
+                               choices=PHYSICS_STEPS)
     plant: str = option("rigid_body", "plant fidelity: rigid_body (6-DOF, motors, ground) or paper (eqs 2-7)",
                         choices=PLANTS)
     vehicle: str | None = option(None, "the simulated vehicle (default: the shipped hexacopter)",
@@ -62,5 +71,16 @@ class SimOptions(ProcessOptions):
             raise ValueError(f"--retries must be >= 0, got {self.retries}")
         if self.physics_substeps is not None and not 1 <= self.physics_substeps <= 100:
             raise ValueError(f"--physics-substeps must be in 1..100, got {self.physics_substeps}")
+        if self.physics_step not in PHYSICS_STEPS:
+            raise ValueError(f"--physics-step must be one of {PHYSICS_STEPS}, got {self.physics_step!r}")
         if self.plant not in PLANTS:
             raise ValueError(f"--plant must be one of {PLANTS}, got {self.plant!r}")
+
+    def compiled_physics(self) -> bool:
+        """Whether the rigid body flies the compiled step (``--physics-step``; auto: where loading it pays)."""
+        if self.physics_step != "auto":
+            return self.physics_step == "compiled"
+        if self.protocol != "mavlink":          # a real firmware's link: long flights (its EKF warms up first)
+            return True
+        return self.clock == "lockstep" and self.speedup == 0 and (self.duration is None or
+                                                                     self.duration >= COMPILED_FROM_S)

@@ -60,9 +60,10 @@ class Vehicle:
     noise: NoiseSpec | None               # the sensor frame's, seeded by --seed (--noise)
     imu_noise: ImuNoiseSpec | None        # an IMU's, for a link that sends specific force (--noise)
     sensor_faults: SensorFaultSpec | None = None   # the raw sensors' faults (--sensor-faults)
+    compiled: bool = True                 # the rigid body's step compiled (--physics-step)
 
     def simulator(self, physics_dt: float) -> Simulator:
-        return Simulator(self.params, self.plant, physics_dt, self.disturbances, self.noise)
+        return Simulator(self.params, self.plant, physics_dt, self.disturbances, self.noise, self.compiled)
 
 
 def build_vehicle(opts: SimOptions) -> Vehicle:
@@ -71,7 +72,8 @@ def build_vehicle(opts: SimOptions) -> Vehicle:
     if opts.seed:                        # --seed moves the raw sensors' streams too
         params = replace(params, sensors=replace(params.sensors, seed=params.sensors.seed + opts.seed))
     return Vehicle(params, opts.plant, dist, NoiseSpec(seed=opts.seed) if opts.noise else None,
-                   ImuNoiseSpec(seed=opts.seed) if opts.noise else None, sensor_faults_from_options(opts))
+                   ImuNoiseSpec(seed=opts.seed) if opts.noise else None, sensor_faults_from_options(opts),
+                   opts.compiled_physics())
 
 
 def sensor_faults_from_options(opts: SimOptions) -> SensorFaultSpec | None:
@@ -268,7 +270,7 @@ def serve(opts: SimOptions, link_cls: type) -> int:
     """The simulator process on ``link_cls`` with these options; its exit code."""
     session = Session(opts, StopFlag())
     try:
-        if opts.plant == "rigid_body":
+        if opts.plant == "rigid_body" and opts.compiled_physics():
             # The compiled step loaded (compiled, on a cold cache) before the link binds its port: no peer's frame
             # waits in the socket meanwhile, and the loop's wall clock starts after it.
             compiled_steps(RigidBody.of(session.vehicle.params), probe_blas=False)

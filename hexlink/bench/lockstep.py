@@ -159,7 +159,9 @@ def lockstep_run(seconds: float, log: bool, instance: int, env: dict[str, str] |
     """The real pair at speed-up 0: ticks per wall second (measured by the simulator over its loop) and each
     process's loop CPU per tick [s] (their ``done`` lines)."""
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
+        # the compiled step, as a flight long enough to pay for loading it flies (--physics-step auto)
         opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds, controller=controller,
+                              physics_step="compiled",
                               log_dir=(log_dir or tmp) if log else None, env=env or {})
         pair = Pair(opts)
         pair.start()

@@ -117,7 +117,11 @@ class MavlinkLink:
     def ready(self) -> str:
         return (f"{format_addr(self.link.local)} -> flight controller {format_addr(self.fc_addr)}, "
                 f"{self.args.clock}, {self.rates.controller_hz:g} Hz x {self.rates.physics_substeps}, "
-                f"plant {self.args.plant}")
+                f"plant {self.args.plant}"
+                + (f" ({self._step_kind()} step)" if self.args.plant == "rigid_body" else ""))
+
+    def _step_kind(self) -> str:
+        return "compiled" if self.session.vehicle.compiled else "plain"
 
     def start(self) -> None:
         if not self.lockstep:
@@ -353,6 +357,7 @@ class MavlinkLink:
         args, c = self.args, self.counts
         head = {"clock": args.clock, "speedup": args.speedup, "rate_hz": self.rates.controller_hz,
                 "physics_substeps": self.rates.physics_substeps, "plant": args.plant,
+                "physics_step": self._step_kind() if args.plant == "rigid_body" else None,
                 "system_id": self.codec.system_id,
                 "sim_link": {"bind": format_addr(self.link.local), "fc": format_addr(self.fc_addr)}}
         if self.raw is not None:

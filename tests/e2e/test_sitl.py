@@ -353,3 +353,13 @@ def test_bench_realtime_profiles_both_processes_in_a_run_of_their_own(free_insta
     for text in ("the pair (pid step to 5 m", "controller period error p99 [ms]", "targets:", " simulator:",
                  " flight controller:", "by part (us per tick)", "ground-station side", "physics"):
         assert text in out, out
+
+
+def test_the_plain_and_the_compiled_step_fly_the_pair_bit_for_bit(fly_pair):
+    """A short flight takes the plain step (--physics-step auto: loading numba would cost more than it saves), a
+    long one the compiled step: the same floats either way."""
+    plain = fly_pair(reference="z=5", duration=1.0)
+    compiled = fly_pair(reference="z=5", duration=1.0, physics_step="compiled")
+    assert plain.summary["sim"]["physics_step"] == "plain" and compiled.summary["sim"]["physics_step"] == "compiled"
+    assert (plain.log_dir / "sim_states.f64").read_bytes() == (compiled.log_dir / "sim_states.f64").read_bytes()
+

@@ -85,3 +85,18 @@ def test_the_simulator_process_loads_the_compiled_step_without_scipy_and_scipy_s
             "import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.split() == ["False", "5.0"]
+
+
+def test_auto_flies_the_compiled_step_only_where_loading_it_pays():
+    from sim.options import COMPILED_FROM_S, SimOptions
+    fast = dict(clock="lockstep", speedup=0.0)
+    assert SimOptions(**fast).compiled_physics()                                  # no --duration: may be long
+    assert SimOptions(**fast, duration=COMPILED_FROM_S).compiled_physics()
+    assert not SimOptions(**fast, duration=20.0).compiled_physics()               # a short flight: plain
+    assert not SimOptions(clock="lockstep", speedup=1.0).compiled_physics()       # paced: the CPU is idle anyway
+    assert not SimOptions(clock="realtime").compiled_physics()
+    assert SimOptions(protocol="ardupilot-json").compiled_physics()               # a real firmware's long flights
+    assert SimOptions(**fast, duration=1.0, physics_step="compiled").compiled_physics()
+    assert not SimOptions(**fast, physics_step="plain").compiled_physics()
+    with pytest.raises(ValueError, match="--physics-step"):
+        SimOptions(physics_step="fast")
