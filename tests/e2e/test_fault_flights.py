@@ -54,7 +54,9 @@ def test_each_sim_link_fault_model_is_flown_and_measured(start_pair, faults):
     if faults.startswith("corrupt"):
         assert _between(fwd["corrupted"] / packets, 0.05, 0.3, 0.01)
         rejected = fc["bad_data"] + fc["unknown_ids"] + fc["mavlink1_rejected"]
-        assert fwd["corrupted"] <= rejected <= 3 * fwd["corrupted"]          # one to three messages per datagram
+        # one to three messages per datagram; the relay may have sent the last one or two as the pair stopped,
+        # after the controller's last read (a realtime link runs until then)
+        assert fwd["corrupted"] - 2 <= rejected <= 3 * fwd["corrupted"]
     elif faults.startswith("dup"):
         # a datagram again: its last message is a duplicate by sequence number, the two before it arrive "late"
         assert _between(link["duplicates"], fwd["duplicated"], 0.1, 10)
