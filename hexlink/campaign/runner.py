@@ -89,6 +89,11 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
         p.terminate()
     for p in procs:
         p.join(timeout=5)
+    # The pool's manager thread closes its wake-up pipe as it ends; until it has, the interpreter's exit hook may
+    # write to the pipe as it closes ("Bad file descriptor" and a traceback after Ctrl-C): wait for it here.
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=5)
 
 
 @contextmanager

@@ -48,10 +48,11 @@ def test_lockstep_through_loss_resends_at_the_measured_round_trip_not_the_fixed_
     f = fly_pair(reference="z=5", duration=3.0, faults="loss=0.1,seed=2")
     sim = f.summary["sim"]
     wait = sim["resend_wait"]
-    assert wait["mode"] == "adaptive" and wait["floor_ms"] == 5.0 and wait["srtt_ms"] < wait["floor_ms"]
+    assert wait["mode"] == "adaptive" and wait["floor_ms"] == 5.0 and wait["cap_ms"] == 100.0
     assert sim["resends"] > 100
-    # each resend waited about 5 ms: the whole flight takes well under half of what the fixed waits alone would
-    assert sim["wall_time_s"] < 0.5 * sim["resends"] * 0.1
+    # each resend waited a few ms (5 idle, the round trip + 4 deviations on a loaded machine): the whole flight
+    # takes less than the fixed waits alone would (idle here: 1-2 s against 23 s; with 4 test workers: 13 s)
+    assert sim["wall_time_s"] < sim["resends"] * 0.1
     assert f.states[-1, 3] > 1.0                                              # climbing to 5 m
 
 

@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from sim.disturbances import DisturbanceSpec, ForceTorque, MotorFailure, StateJump, ThrustScale, Wind
+from sim.options import COMPILED_FROM_S, SimOptions
 from sim.params import load_vehicle
 from sim.simulator import Simulator
 
@@ -88,7 +89,6 @@ def test_the_simulator_process_loads_the_compiled_step_without_scipy_and_scipy_s
 
 
 def test_auto_flies_the_compiled_step_only_where_loading_it_pays():
-    from sim.options import COMPILED_FROM_S, SimOptions
     fast = dict(clock="lockstep", speedup=0.0)
     assert SimOptions(**fast).compiled_physics()                                  # no --duration: may be long
     assert SimOptions(**fast, duration=COMPILED_FROM_S).compiled_physics()
