@@ -14,7 +14,9 @@ import numpy as np
 from hexlink.link.logs import STATE_COLUMNS, load_states
 from hexlink.sitl.report import build_report, format_report, write_plots
 
-GPS_LOST_S = 24.0              # simulated time the GPS fails (the vehicle hovers by then)
+# Simulated time the GPS fails: the vehicle hovers by then. At --speedup 0 each of the ground station's commands
+# costs simulated seconds on a loaded machine (a fresh-clone CI run reached the hold after 22 s), so with room.
+GPS_LOST_S = 34.0
 Z = STATE_COLUMNS.index("z")
 
 
@@ -47,6 +49,7 @@ def test_a_raw_sensor_flight_arms_on_the_estimate_holds_on_it_and_lands_when_the
     states = load_states(Path(pair.opts.log_dir) / "sim_states.f64")
     t = states[:, 0]
     hold = states[(t > t_hold + 2.0) & (t < GPS_LOST_S)]
+    assert t_hold + 4.0 < GPS_LOST_S, f"the hold began at {t_hold:.1f} s, too late to be judged"
     assert len(hold) and np.all(np.abs(hold[:, Z] - 5.0) < 1.0)        # the truth, flown on the estimate
     assert math.isclose(states[-1, Z], 0.0, abs_tol=0.05)               # landed
     rep = build_report(pair.opts.log_dir)                                # the estimate beside the truth
