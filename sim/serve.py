@@ -270,7 +270,7 @@ def serve(opts: SimOptions, link_cls: type) -> int:
     """The simulator process on ``link_cls`` with these options; its exit code."""
     session = Session(opts, StopFlag())
     try:
-        if opts.plant == "rigid_body" and opts.compiled_physics():
+        if opts.plant == "rigid_body" and session.vehicle.compiled:
             # The compiled step loaded (compiled, on a cold cache) before the link binds its port: no peer's frame
             # waits in the socket meanwhile, and the loop's wall clock starts after it.
             compiled_steps(RigidBody.of(session.vehicle.params), probe_blas=False)

@@ -144,12 +144,12 @@ class Run:
         return EVENT_AT["hexlink-realtime" if self.kind == "hexlink" and self.speedup == 1.0 else self.kind]
 
 
-# A real firmware's runs: --firmware, its binary's option, its parameter file's suffix and line, and the parameters.
+# A real firmware's runs: its name, --firmware, its binary's option, its parameter file's suffix and line, and the
+# parameters.
 FIRMWARE_RUNS = {
-    "arducopter": ("ardupilot", "ardupilot_bin", "parm", "{} {:g}\n", arducopter_params),
-    "px4": ("px4", "px4_bin", "params", "param set-default {} {:g}\n", px4_params),
+    "arducopter": ("ArduCopter", "ardupilot", "ardupilot_bin", "parm", "{} {:g}\n", arducopter_params),
+    "px4": ("PX4", "px4", "px4_bin", "params", "param set-default {} {:g}\n", px4_params),
 }
-FIRMWARE_NAMES = {"arducopter": "ArduCopter", "px4": "PX4"}
 
 
 def _options(run: Run, arducopter_bin: str | None, preset: str, px4_bin: str | None = None) -> PairOptions:
@@ -166,12 +166,12 @@ def _options(run: Run, arducopter_bin: str | None, preset: str, px4_bin: str | N
     elif run.scenario == "gcs-faults":
         kw["gcs_faults"] = GCS_FAULTS
     if run.kind in FIRMWARE_RUNS:
-        firmware, option, suffix, line, params = FIRMWARE_RUNS[run.kind]
+        name, firmware, option, suffix, line, params = FIRMWARE_RUNS[run.kind]
         binary = {"arducopter": arducopter_bin, "px4": px4_bin}[run.kind]
         if not binary:
             raise ValueError(f"the {run.kind} runs need --{option.replace('_', '-')} (or HEXLINK_{run.kind.upper()})")
         p = run.log_dir / f"vs-hexlink.{suffix}"
-        p.write_text(f"# {FIRMWARE_NAMES[run.kind]} flying hexlink's flight settings "
+        p.write_text(f"# {name} flying hexlink's flight settings "
                      "(hexlink.experiments.vs_ardupilot)\n" + "".join(line.format(k, v) for k, v in params().items()))
         kw.update({"firmware": firmware, option: binary, "params": str(p), "speedup": run.speedup})
     else:

@@ -217,8 +217,9 @@ class Px4Pair(Processes):
             if not user.is_file():
                 raise LaunchError(f"--params {self.opts.fc.params}: no such file")
         path = run_dir / PARAMS_FILE
-        path.write_text(px4_params_script(vehicle, user))
-        self.romfs = write_romfs(rootfs_data(self.binary), run_dir, path.read_text())
+        script = px4_params_script(vehicle, user)
+        path.write_text(script)
+        self.romfs = write_romfs(rootfs_data(self.binary), run_dir, script)
         for old in (run_dir / "eeprom").glob("parameters*"):
             old.unlink()
         return path

@@ -263,13 +263,14 @@ class MavlinkLink:
         # The controller silent for --pwm-timeout of wall clock (dead or frozen): stop waiting for it. Each frame
         # then goes out once and waits a single period, so simulated time runs on about the wall clock, the ESC
         # timeout stops the motors and the vehicle falls as physics says, until answers return.
-        lost = session.linked_at is not None and time.monotonic() - session.last_heard > args.pwm_timeout
+        linked = session.linked_at is not None          # until an answer to this frame comes, which returns
+        lost = linked and time.monotonic() - session.last_heard > args.pwm_timeout
         if lost and not self.peer_lost:
             self.peer_lost = True
             link_log.warning("the flight controller has not answered for %.2f s: frames go out without waiting "
                              "(t=%.3f s)", time.monotonic() - session.last_heard, self.sim.t)
         retries = 0 if lost else args.retries
-        deadline = sent + (self.tick_s if lost else self.resend.wait_s(0, session.linked_at is not None))
+        deadline = sent + (self.tick_s if lost else self.resend.wait_s(0, linked))
         while True:
             self.stop.blocking = True
             try:
@@ -296,15 +297,14 @@ class MavlinkLink:
                 return None
             session.check_peer()
             attempts += 1
-            if session.linked_at is not None and attempts > retries:
+            if linked and attempts > retries:
                 c["dropped_frames"] += 1
                 return None
             # before the controller first answers, a resend is the wait for it to come up, not a lost frame
-            c["resends" if session.linked_at is not None else "link_attempts"] += 1
+            c["resends" if linked else "link_attempts"] += 1
             link.send(datagram)
             self._settle()
-            deadline = time.monotonic() + (self.tick_s if lost else
-                                           self.resend.wait_s(attempts, session.linked_at is not None))
+            deadline = time.monotonic() + (self.tick_s if lost else self.resend.wait_s(attempts, linked))
 
     def _step_lockstep(self) -> bool:
         sim = self.sim
