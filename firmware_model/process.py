@@ -106,6 +106,7 @@ class FcProcess:
         self.codec = Codec(inst.system_id, FC_COMPONENT_ID, mavlink2_only=True)
         listen = parse_addr(args.listen) if args.listen else inst.fc_sim_addr
         self.link = UdpLink(listen, what="sim link")
+        self.link.spin = args.spin_wait()
         self.peer = PeerLock(PEER_RELEASE_S)
         self.log_dir = Path(args.log_dir) if args.log_dir else None
         specs = [parse_gcs_url(u) for u in args.gcs if u.lower() != "none"]
@@ -395,6 +396,8 @@ class FcProcess:
         self.rx_stats.rejected = self._rejected()
         out["link_in"] = self.rx_stats.summary(wall)
         out["loop"] = self.timing.summary()
+        if self.link.spin is not None:
+            out["spin_wait"] = self.link.spin.summary()
         if self.frame_latency:
             out["sim_frame_latency_above_best_ms"] = percentiles_ms(self.frame_latency)
         if self.loop is not None:

@@ -1,10 +1,13 @@
 """`hexlink bench lockstep`: lockstep SITL ticks per second against the wire limit measured in the same run.
 
 - wire limit, raw: two processes bounce the same datagrams (ATTITUDE + LOCAL_POSITION_NED + SYSTEM_TIME
-  out, SERVO_OUTPUT_RAW back), pre-encoded: only system calls and process wake-ups.
+  out, SERVO_OUTPUT_RAW back), pre-encoded: only system calls and process wake-ups. Each side sleeps in the
+  kernel for the other, or (the pair's way, ``--spin-wait-us``) polls first.
 - wire limit, codec: the same ping-pong, each side packing and parsing its messages with the sim link's
-  own code (hexlink.link.wire), but no physics and no control. This is the limit a lockstep tick can reach.
-- lockstep: the real pair (``hexlink.sitl.launcher``) at speed-up 0, with and without logs.
+  own code (hexlink.link.wire), but no physics and no control, waiting as the pair does.
+- busy floors: the raw exchange with each side holding the CPU for the pair's loop CPU per tick first.
+- lockstep: the real pair (``hexlink.sitl.launcher``) at speed-up 0, with and without logs, and with logs off
+  sleeping for its peer (``--spin-wait-us 0``, on one CPU as ``--cpu auto`` then holds it).
 - ``--profile``: both processes under cProfile; a tick's time split into codec, system calls, physics,
   control, logging and the rest.
 """
@@ -26,7 +29,9 @@ from hexlink.bench import codec, profiling
 from hexlink.bench.load import cpu_load
 from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
+from hexlink.link.options import ProcessOptions
 from hexlink.link.rates import load_rates
+from hexlink.link.spin import poll
 from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -54,7 +59,16 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 0.0) -> None:
+def _recv(sock: socket.socket, spin_s: float) -> tuple[bytes, tuple[str, int]]:
+    """A datagram, polled for ``spin_s`` first (as the pair waits), then waited for asleep."""
+    got = poll(sock, spin_s, 65535) if spin_s else None
+    if got is None:
+        sock.settimeout(5.0)
+        got = sock.recvfrom(65535)
+    return got
+
+
+def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 0.0, spin_s: float = 0.0) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # a terminal's Ctrl-C reaches it too: the parent ends it
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((LOOPBACK, 0))
@@ -64,7 +78,7 @@ def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 
     if answer is None:
         answer = encode_servo_output(codec, 0, PWM)
     for _ in range(n):
-        data, addr = sock.recvfrom(65535)
+        data, addr = _recv(sock, spin_s)
         if codec_on:
             frames, _ = asm.feed(codec.parse(data))
             answer = encode_servo_output(codec, frames[0].t_us, PWM)
@@ -75,13 +89,14 @@ def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 
 
 
 def _exchange_rate(n: int, codec_on: bool, out: bytes | None = None, answer: bytes | None = None,
-                   work_s: tuple[float, float] = (0.0, 0.0), cpus: set[int] | None = None) -> float:
+                   work_s: tuple[float, float] = (0.0, 0.0), cpus: set[int] | None = None,
+                   spin_s: float = 0.0) -> float:
     """Exchanges per second between this process and an echo process over loopback UDP: the sim link's frames
     (packed and parsed with ``codec_on``), or the datagrams ``out`` and ``answer`` as they are; with ``work_s``,
     each side holds the CPU that long (this side, the echo) before it sends; with ``cpus``, both sides are held
-    to those CPUs, as ``--cpu`` holds the pair."""
+    to those CPUs, as ``--cpu`` holds the pair; each side polls for ``spin_s`` before it sleeps."""
     with _held_to(cpus):
-        return _exchange(n, codec_on, out, answer, work_s)
+        return _exchange(n, codec_on, out, answer, work_s, spin_s)
 
 
 @contextlib.contextmanager
@@ -98,16 +113,16 @@ def _held_to(cpus: set[int] | None):
         os.sched_setaffinity(0, before)
 
 
-def _exchange(n: int, codec_on: bool, out: bytes | None, answer: bytes | None, work_s: tuple[float, float]) -> float:
+def _exchange(n: int, codec_on: bool, out: bytes | None, answer: bytes | None, work_s: tuple[float, float],
+              spin_s: float) -> float:
     ctx = mp.get_context("fork")
     q = ctx.Queue()
     warm = 200
-    p = ctx.Process(target=_echo, args=(q, n + warm, codec_on, answer, work_s[1]), daemon=True)
+    p = ctx.Process(target=_echo, args=(q, n + warm, codec_on, answer, work_s[1], spin_s), daemon=True)
     p.start()
     port = q.get(timeout=10)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((LOOPBACK, 0))
-    sock.settimeout(5.0)
     target = (LOOPBACK, port)
     codec = Codec(1, SIM_COMPONENT_ID)
     fixed = out if out is not None else b"".join(encode_sensor_frame(codec, 0, FRAME))
@@ -117,30 +132,32 @@ def _exchange(n: int, codec_on: bool, out: bytes | None, answer: bytes | None, w
             t0 = time.perf_counter()
         if codec_on:
             sock.sendto(b"".join(encode_sensor_frame(codec, i * 2500, FRAME)), target)
-            data = sock.recv(65535)
+            data, _ = _recv(sock, spin_s)
             for m in codec.parse(data):
                 decode_motor_answer(m)
         else:
             if work_s[0]:
                 _busy(work_s[0])
             sock.sendto(fixed, target)
-            sock.recv(65535)
+            _recv(sock, spin_s)
     rate = n / (time.perf_counter() - t0)
     sock.close()
     p.join(5)
     return rate
 
 
-def ping_pong(n: int, codec_on: bool, cpus: set[int] | None = None) -> float:
+def ping_pong(n: int, codec_on: bool, cpus: set[int] | None = None, spin_s: float = 0.0) -> float:
     """Exchanges per second of the sim link's datagrams between this process and an echo process (both held to
-    ``cpus`` if given)."""
-    return _exchange_rate(n, codec_on, cpus=cpus)
+    ``cpus`` if given; each polling for ``spin_s`` before it sleeps)."""
+    return _exchange_rate(n, codec_on, cpus=cpus, spin_s=spin_s)
 
 
-def working_ping_pong(n: int, work_s: tuple[float, float], cpus: set[int] | None = None) -> float:
+def working_ping_pong(n: int, work_s: tuple[float, float], cpus: set[int] | None = None,
+                      spin_s: float = 0.0) -> float:
     """The sim link's datagrams exchanged as they are, each side first holding the CPU for its share of ``work_s``
-    (the simulator's, the controller's): the raw exchange sleeping and waking as the pair's processes do."""
-    return _exchange_rate(n, False, work_s=work_s, cpus=cpus)
+    (the simulator's, the controller's): the raw exchange sleeping (or polling) and waking as the pair's processes
+    do."""
+    return _exchange_rate(n, False, work_s=work_s, cpus=cpus, spin_s=spin_s)
 
 
 def raw_ping_pong(n: int, out_bytes: int, answer_bytes: int) -> float:
@@ -155,13 +172,15 @@ def lockstep_rate(seconds: float, log: bool, instance: int, env: dict[str, str] 
 
 
 def lockstep_run(seconds: float, log: bool, instance: int, env: dict[str, str] | None = None,
-                 log_dir: str | None = None, controller: str = "smc") -> dict:
+                 log_dir: str | None = None, controller: str = "smc", spin_wait_us: float | None = None) -> dict:
     """The real pair at speed-up 0: ticks per wall second (measured by the simulator over its loop) and each
-    process's loop CPU per tick [s] (their ``done`` lines)."""
+    process's loop CPU per tick [s] (their ``done`` lines; a process that polls for its peer counts the polling
+    too). ``spin_wait_us`` None: the default ``--spin-wait-us``."""
     with tempfile.TemporaryDirectory(prefix="hexlink-bench-") as tmp:
         # the compiled step, as a flight long enough to pay for loading it flies (--physics-step auto)
         opts = PairOptions.of(instance=instance, speedup=0.0, reference="z=5", duration=seconds, controller=controller,
-                              physics_step="compiled",
+                              physics_step="compiled", **({} if spin_wait_us is None else
+                                                          {"spin_wait_us": spin_wait_us}),
                               log_dir=(log_dir or tmp) if log else None, env=env or {})
         pair = Pair(opts)
         pair.start()
@@ -186,22 +205,31 @@ def lockstep_run(seconds: float, log: bool, instance: int, env: dict[str, str] |
 
 def measure(seconds: float = 20.0, repeat: int = 3, exchanges: int = 20000, instance: int = BENCH_INSTANCE,
             controller: str = "smc") -> dict:
-    """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second; the pair's loop CPU
-    per tick [s] of each process (logs off, the best run's), and the raw exchange with that CPU on each side."""
-    cpus = PairOptions.of(instance=instance, speedup=0.0).cpus()          # where the pair runs (--cpu auto)
+    """The figures of the benchmark, each the best of ``repeat``: exchanges or ticks per second; the loop CPU per
+    tick [s] of each process of the pair sleeping for its peer (logs off, the best run's), and the raw exchange
+    with that CPU on each side, sleeping as that pair does and polling as the default pair does."""
+    spin_s = ProcessOptions().spin_wait_us * 1e-6                            # how the pair waits by default
+    cpus = PairOptions.of(instance=instance, speedup=0.0, spin_wait_us=0.0).cpus()    # where it sleeps on one CPU
+
+    def best(run) -> float:
+        return max(run() for _ in range(repeat))
+
     out = {"seconds": seconds, "repeat": repeat, "exchanges": exchanges, "rate_hz": load_rates().controller_hz,
-           "codec": codec.measure(), "cpus": cpus,
-           "raw": max(ping_pong(exchanges, codec_on=False) for _ in range(repeat)),
-           "raw_one_cpu": max(ping_pong(exchanges, codec_on=False, cpus=cpus) for _ in range(repeat))
-           if cpus else float("nan"),
-           "wire": max(ping_pong(exchanges, codec_on=True) for _ in range(repeat))}
-    plain = max((lockstep_run(seconds, False, instance, controller=controller) for _ in range(repeat)),
-                key=lambda r: r["rate"])
-    work = (plain["sim_cpu_s"], plain["fc_cpu_s"])
-    out.update(plain=plain["rate"], work_s=work,
-               logged=max(lockstep_rate(seconds, True, instance, controller=controller) for _ in range(repeat)),
-               working=max(working_ping_pong(max(100, exchanges // 4), work, cpus) for _ in range(repeat))
-               if all(w == w for w in work) else float("nan"))
+           "codec": codec.measure(), "cpus": cpus, "spin_us": spin_s * 1e6,
+           "raw": best(lambda: ping_pong(exchanges, codec_on=False)),
+           "raw_polling": best(lambda: ping_pong(exchanges, codec_on=False, spin_s=spin_s)),
+           "raw_one_cpu": best(lambda: ping_pong(exchanges, codec_on=False, cpus=cpus)) if cpus else float("nan"),
+           "wire": best(lambda: ping_pong(exchanges, codec_on=True, spin_s=spin_s))}
+    sleeping = max((lockstep_run(seconds, False, instance, controller=controller, spin_wait_us=0.0)
+                    for _ in range(repeat)), key=lambda r: r["rate"])
+    work = (sleeping["sim_cpu_s"], sleeping["fc_cpu_s"])
+    n = max(100, exchanges // 4)
+    measured = all(w == w for w in work)
+    out.update(sleeping=sleeping["rate"], work_s=work,
+               plain=best(lambda: lockstep_rate(seconds, False, instance, controller=controller)),
+               logged=best(lambda: lockstep_rate(seconds, True, instance, controller=controller)),
+               working=best(lambda: working_ping_pong(n, work, cpus)) if measured else float("nan"),
+               working_polling=best(lambda: working_ping_pong(n, work, spin_s=spin_s)) if measured else float("nan"))
     return out
 
 
@@ -211,25 +239,31 @@ def bench_lockstep(seconds: float = 20.0, repeat: int = 3, exchanges: int = 2000
     with cpu_load(load):
         m = measure(seconds, repeat, exchanges, controller=controller)
     raw, wire, plain, logged, working = m["raw"], m["wire"], m["plain"], m["logged"], m["working"]
-    where = f"on CPU {','.join(map(str, sorted(m['cpus'])))} as the pair" if m["cpus"] else "where the pair runs"
+    where = f"on CPU {','.join(map(str, sorted(m['cpus'])))}" if m["cpus"] else "where it runs"
+    spin = f"polling {m['spin_us']:g} us"
     hz = rates.controller_hz
     w_sim, w_fc = (w * 1e6 for w in m["work_s"])
     lines = [f"Lockstep SITL at speed-up 0: controller {hz:g} Hz, physics {rates.physics_hz:g} Hz "
              f"(rigid body, {controller}), {seconds:g} simulated s per run, best of {repeat}; wire limits from "
              f"{exchanges} exchanges in the same run" + (f"; {load} CPU-bound processes beside it" if load else ""),
              f"{'':52}{'per s':>10}{'vs raw':>8}{'vs wire':>9}{'x real time':>13}"]
-    for name, rate in (("wire limit, raw datagrams (no codec)", raw),
-                       *((("raw datagrams, both on one CPU (as the pair)", m["raw_one_cpu"]),) if m["cpus"] else ()),
-                       ("wire limit, same frames packed and parsed", wire),
-                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first", working),
-                       ("lockstep pair, no logs", plain), ("lockstep pair, tlog + state log", logged)):
+    for name, rate in (("wire limit, raw datagrams, sleeping", raw),
+                       (f"raw datagrams, {spin} first", m["raw_polling"]),
+                       *((("raw datagrams, sleeping, both on one CPU", m["raw_one_cpu"]),) if m["cpus"] else ()),
+                       (f"wire limit, packed and parsed, {spin}", wire),
+                       (f"raw, each side busy {w_sim:.0f} / {w_fc:.0f} us, sleeping {where}", working),
+                       (f"raw, each side busy {w_sim:.0f} / {w_fc:.0f} us, {spin}", m["working_polling"]),
+                       ("pair, no logs, sleeping (--spin-wait-us 0)", m["sleeping"]),
+                       (f"pair, no logs, {spin} (the default)", plain), (f"pair, tlog + state log, {spin}", logged)):
         lines.append(f"{name:<52}{rate:>10.0f}{rate / raw:>8.2f}{rate / wire:>9.2f}{rate / hz:>13.1f}")
-    lines += [f"the pair's loop CPU per tick: simulator {w_sim:.1f} us, flight controller {w_fc:.1f} us (the busy "
-              f"floor holds the CPU that long on each side, {where}: the raw exchange sleeping and waking as the "
-              f"pair does; the pair at {plain / working:.2f} of it)",
+    lines += [f"the loop CPU per tick of the pair sleeping for its peer: simulator {w_sim:.1f} us, flight controller "
+              f"{w_fc:.1f} us (the busy floors hold the CPU that long on each side: the raw exchange computing, "
+              f"sleeping and waking as that pair does, or polling as the default pair does; the pairs at "
+              f"{m['sleeping'] / working:.2f} and {plain / m['working_polling']:.2f} of them)",
               f"targets: >= {PLAIN_TARGET:.2f} of the raw-datagram rate with logs off, >= {LOGGED_TARGET:.2f} with "
-              f"logs ({'met' if plain >= PLAIN_TARGET * raw and logged >= LOGGED_TARGET * raw else 'NOT met'}: "
-              f"{plain / raw:.2f}, {logged / raw:.2f}), "
+              f"logs ({'met' if plain >= PLAIN_TARGET * raw and logged >= LOGGED_TARGET * raw else 'NOT met'} "
+              f"against the sleeping raw exchange: {plain / raw:.2f}, {logged / raw:.2f}; against the polling one "
+              f"{plain / m['raw_polling']:.2f}, {logged / m['raw_polling']:.2f}), "
               f">= 5x real time at 400 Hz = 2000 ticks/s ({'met' if plain >= 2000 else 'NOT met'})",
               "", codec.table(m["codec"])]
     if profile:

@@ -23,6 +23,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from hexlink.link.spin import SpinWait
+
 T = TypeVar("T")
 ON_OFF = ("on", "off")
 
@@ -160,6 +162,7 @@ def fields_of(*classes: type) -> set[str]:
 CLOCKS = ("lockstep", "realtime")
 SENSOR_LINKS = ("state", "raw")      # --sensors: the sim link's frames
 RATE_RANGE_HZ = (1.0, 10000.0)
+MAX_SPIN_WAIT_US = 10000.0
 AUTO = "auto"
 
 
@@ -187,6 +190,9 @@ class ProcessOptions:
                                    "controller estimates its state, docs/sensors.md)", choices=SENSOR_LINKS)
     rate: float | None = option(None, "controller tick rate [Hz] (default 400, from rates.toml); both processes "
                                       "must use the same", metavar="HZ")
+    spin_wait_us: float = option(500.0, "lockstep: a wait for the peer polls this long before it sleeps [us], "
+                                        "backing off where the peer is slow (0: always sleep; docs/sitl.md)",
+                                 metavar="US")
     log_dir: str | None = option(None, "write the logs here (.tlog files, state and loop logs, JSON summaries)",
                                  metavar="DIR")
     verbose: bool = option(False, "say more (debug messages)", flags=("-v", "--verbose"))
@@ -200,10 +206,16 @@ class ProcessOptions:
         if self.rate is not None and not (math.isfinite(self.rate)
                                           and RATE_RANGE_HZ[0] <= self.rate <= RATE_RANGE_HZ[1]):
             raise ValueError(f"--rate must be in [{RATE_RANGE_HZ[0]:g}, {RATE_RANGE_HZ[1]:g}] Hz, got {self.rate}")
+        if not (math.isfinite(self.spin_wait_us) and 0 <= self.spin_wait_us <= MAX_SPIN_WAIT_US):
+            raise ValueError(f"--spin-wait-us must be in [0, {MAX_SPIN_WAIT_US:g}] us, got {self.spin_wait_us}")
         if self.clock not in CLOCKS:
             raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
         if self.sensors not in SENSOR_LINKS:
             raise ValueError(f"--sensors must be one of {SENSOR_LINKS}, got {self.sensors!r}")
+
+    def spin_wait(self) -> SpinWait | None:
+        """The lockstep waits' polling (None in realtime, whose waits are the clock's)."""
+        return SpinWait(self.spin_wait_us * 1e-6) if self.clock == "lockstep" else None
 
 
 def positive(name: str, value: float | None, allow_none: bool = True) -> None:

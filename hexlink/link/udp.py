@@ -6,6 +6,8 @@ from __future__ import annotations
 import errno
 import socket
 
+from hexlink.link.spin import SpinWait, poll
+
 MAX_DATAGRAM = 65535
 
 
@@ -29,6 +31,7 @@ class UdpLink:
         self._timeout: float | None = -1.0
         self.datagrams_in = self.datagrams_out = self.bytes_in = self.bytes_out = 0
         self.send_errors = 0
+        self.spin: SpinWait | None = None      # lockstep: poll a while before sleeping (hexlink.link.spin)
 
     def send(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
         target = addr or self.peer
@@ -45,16 +48,32 @@ class UdpLink:
         self.bytes_out += len(data)
 
     def recv(self, timeout: float | None) -> bytes | None:
-        """One datagram, waiting at most ``timeout`` seconds (None: forever); None on timeout."""
-        if timeout != self._timeout:
-            self.sock.settimeout(timeout)
-            self._timeout = timeout
+        """One datagram, waiting at most ``timeout`` seconds (None: forever); None on timeout. With ``spin`` set
+        the wait polls first for the spin's budget, then sleeps for the rest."""
         try:
-            data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            got = None
+            if self.spin is not None and timeout != 0.0:
+                budget = self.spin.budget()
+                if budget > 0.0:
+                    if timeout is not None:
+                        budget = min(budget, timeout)
+                    got = poll(self.sock, budget, MAX_DATAGRAM)
+                    self._timeout = 0.0
+                    self.spin.outcome(got is not None)
+                    if got is None and timeout is not None:
+                        timeout -= budget
+                        if timeout <= 0.0:
+                            return None
+            if got is None:
+                if timeout != self._timeout:
+                    self.sock.settimeout(timeout)
+                    self._timeout = timeout
+                got = self.sock.recvfrom(MAX_DATAGRAM)
         except (TimeoutError, BlockingIOError):
             return None
         except ConnectionRefusedError:
             return None
+        data, addr = got
         self.last_sender = addr
         self.datagrams_in += 1
         self.bytes_in += len(data)

@@ -42,10 +42,11 @@ class PairOptions:
     ardupilot_bin: str | None = option(None, "--firmware ardupilot: the arducopter SITL binary", metavar="PATH")
     px4_bin: str | None = option(None, "--firmware px4: the px4 binary of a PX4 SITL build (its bin/px4)",
                                  metavar="PATH")
-    cpu: str = option("auto", "where the pair's processes run: auto (in lockstep, all of them on one CPU, chosen by "
-                              "instance: they take turns, and waking a process on the CPU that woke it costs a "
-                              "fraction of a wake-up across CPUs; in realtime, anywhere), any (anywhere the scheduler "
-                              "puts them) or a CPU number", metavar="auto|any|N")
+    cpu: str = option("auto", "where the pair's processes run: auto (in lockstep with --spin-wait-us 0, all of them "
+                              "on one CPU, chosen by instance: they take turns, and waking a process on the CPU that "
+                              "woke it costs a fraction of a wake-up across CPUs; otherwise anywhere, each polling "
+                              "for the other on its own CPU), any (anywhere the scheduler puts them) or a CPU number",
+                      metavar="auto|any|N")
     env: dict[str, str] = field(default_factory=dict)   # added to every process's environment
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
@@ -113,7 +114,7 @@ class PairOptions:
         if self.cpu != "auto":
             return {int(self.cpu)}
         allowed = sorted(usable_cpus())
-        if self.sim.clock != "lockstep" or len(allowed) < 2 or self.instance is None:
+        if self.sim.clock != "lockstep" or self.sim.spin_wait_us > 0 or len(allowed) < 2 or self.instance is None:
             return None
         return {allowed[self.instance % len(allowed)]}
 
@@ -128,6 +129,8 @@ class PairOptions:
              "--target", format_addr(target), "--faults", spec or ""]
         if key == "gcs_relay":
             a.append("--wall-time")
+        elif self.sim.clock == "lockstep" and self.sim.spin_wait_us > 0:
+            a += ["--spin-wait-us", repr(self.sim.spin_wait_us)]
         if self.log_dir:
             a += ["--summary", str(Path(self.log_dir) / f"{key}_summary.json")]
         return a

@@ -27,6 +27,8 @@ from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import format_addr, parse_addr
 from hexlink.link.faults import FaultModel, FaultSpec, FaultSpecError, parse_faults
 from hexlink.link.logs import write_json
+from hexlink.link.options import MAX_SPIN_WAIT_US
+from hexlink.link.spin import SpinWait
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.udp import MAX_DATAGRAM, LinkError
 from hexlink.link.wire import Codec
@@ -53,7 +55,7 @@ def packet_time_us(codec: Codec, data: bytes) -> int | None:
 
 class Relay:
     def __init__(self, listen: tuple[str, int], target: tuple[str, int], forward: FaultSpec,
-                 backward: FaultSpec | None = None, sim_time: bool = True):
+                 backward: FaultSpec | None = None, sim_time: bool = True, spin_wait_s: float = 0.0):
         self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -77,6 +79,7 @@ class Relay:
         self.t0 = time.monotonic()
         self.lateness = array("d")
         self.bytes = [0, 0]
+        self.spin = SpinWait(spin_wait_s)     # a lockstep pair's relay polls for the next packet as the pair does
 
     def _link_time(self, data: bytes, now: float) -> tuple[float, int | None]:
         """(the link's time for blackouts, the packet's own time for keyed decisions). The link's time is the
@@ -88,12 +91,15 @@ class Relay:
                 return self.newest_t_us / 1e6, t_us
         return now - self.t0, None
 
-    def _receive(self, sock: socket.socket, direction: int, now: float) -> None:
+    def _receive(self, sock: socket.socket, direction: int, now: float) -> int:
+        """Every datagram waiting on ``sock`` given its fate; how many there were."""
+        got = 0
         while True:
             try:
                 data, addr = sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, ConnectionRefusedError, OSError):
-                return
+                return got
+            got += 1
             if direction == FORWARD:
                 self.peer_a = addr
             self.bytes[direction] += len(data)
@@ -102,6 +108,16 @@ class Relay:
             for delay, payload in fate.copies:
                 self.n += 1
                 heapq.heappush(self.heap, (now + delay, self.n, direction, payload))
+
+    def _poll(self, budget_s: float) -> bool:
+        """Both sockets polled for up to ``budget_s``; whether anything came."""
+        end = time.monotonic() + budget_s
+        while True:
+            now = time.monotonic()
+            if self._receive(self.a, FORWARD, now) + self._receive(self.b, BACKWARD, now):
+                return True
+            if now >= end:
+                return False
 
     def _deliver(self, now: float) -> None:
         while self.heap and self.heap[0][0] <= now:
@@ -121,6 +137,15 @@ class Relay:
             now = time.monotonic()
             self._deliver(now)
             wait = 0.2 if not self.heap else max(0.0, self.heap[0][0] - time.monotonic())
+            budget = self.spin.budget() if wait > 0.0 else 0.0
+            if budget > 0.0:
+                caught = self._poll(min(budget, wait))
+                self.spin.outcome(caught)
+                if caught or wait <= budget:
+                    self._deliver(time.monotonic())
+                    stop.check_parent()
+                    continue
+                wait -= budget
             try:
                 ready, _, _ = select.select([self.a, self.b], [], [], min(wait, 0.2))
             except InterruptedError:
@@ -138,7 +163,7 @@ class Relay:
             "listen": format_addr(self.listen), "target": format_addr(self.target),
             "faults": {NAMES[i]: m.spec.describe() for i, m in enumerate(self.models)},
             **{NAMES[i]: {**m.counts, "bytes": self.bytes[i]} for i, m in enumerate(self.models)},
-            "own_lateness_ms": percentiles_ms(self.lateness),
+            "own_lateness_ms": percentiles_ms(self.lateness), "spin_wait": self.spin.summary(),
         }
 
     def close(self) -> None:
@@ -153,6 +178,8 @@ def add_relay_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--back-faults", metavar="SPEC", help="faults target -> A, if different")
     p.add_argument("--wall-time", action="store_true", help="blackouts in wall time even for sim-link packets")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--spin-wait-us", type=float, default=0.0, metavar="US",
+                   help="poll this long for the next packet before sleeping, as a lockstep pair does (default 0)")
     p.add_argument("--summary", metavar="FILE.json", help="write the relay's counts here on exit")
     p.add_argument("-v", "--verbose", action="store_true", help="say more (debug messages)")
     p.add_argument("--quiet", action="store_true", help="say less: warnings, errors and the ready / done lines only")
@@ -170,7 +197,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         fwd = parse_faults(args.faults)
         back = parse_faults(args.back_faults) if args.back_faults is not None else None
-        relay = Relay(parse_addr(args.listen), parse_addr(args.target), fwd, back, sim_time=not args.wall_time)
+        if not 0.0 <= args.spin_wait_us <= MAX_SPIN_WAIT_US:
+            raise ValueError(f"--spin-wait-us must be in [0, {MAX_SPIN_WAIT_US:g}] us, got {args.spin_wait_us}")
+        relay = Relay(parse_addr(args.listen), parse_addr(args.target), fwd, back, sim_time=not args.wall_time,
+                      spin_wait_s=args.spin_wait_us * 1e-6)
     except (FaultSpecError, ValueError, LinkError) as exc:
         log.error("%s", exc)
         return 2

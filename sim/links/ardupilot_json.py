@@ -8,45 +8,16 @@ has the contract.
 from __future__ import annotations
 
 import os
-import select
-import time
 
 from hexlink.link.endpoints import Instance, format_addr, parse_addr
 from hexlink.link.logs import StateLog
 from hexlink.link.stats import percentiles_ms
-from hexlink.link.udp import MAX_DATAGRAM, UdpLink
+from hexlink.link.udp import UdpLink
 from sim.ardupilot_json import JsonPhysics
 from sim.serve import Diverged, Session, SummaryParts
 from sim.simulator import Simulator
 
-SPIN_S = 0.0005     # at full speed ArduPilot answers within ~0.1 ms: wait for it awake rather than asleep
 IDLE_S = 0.5        # a receive this long without a datagram: check the peer's silence and the launcher
-
-
-def _receive(link: UdpLink, spin_s: float, timeout_s: float) -> bytes | None:
-    """One datagram: polled for ``spin_s`` first (a process woken from a blocking wait costs about as long as a
-    physics step: spinning through ArduPilot's short turn makes lockstep about 1.5x faster), then ``select``."""
-    sock = link.sock
-    end = time.perf_counter() + spin_s
-    while True:
-        try:
-            data, addr = sock.recvfrom(MAX_DATAGRAM)
-            break
-        except (BlockingIOError, ConnectionRefusedError):
-            pass
-        if time.perf_counter() >= end:
-            ready, _, _ = select.select([sock], [], [], timeout_s)
-            if not ready:
-                return None
-            try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, ConnectionRefusedError):
-                return None
-            break
-    link.last_sender = addr
-    link.datagrams_in += 1
-    link.bytes_in += len(data)
-    return data
 
 
 class JsonLink:
@@ -68,8 +39,7 @@ class JsonLink:
                                 session.state_log_path)
         bind = parse_addr(opts.bind) if opts.bind else Instance(opts.instance).fc_sim_addr
         self.link = UdpLink(bind, None, what="ArduPilot JSON link")
-        self.link.sock.setblocking(False)
-        self.spin = 0.0          # spin only while ArduPilot answers quickly (not when it paces, or stalls)
+        self.link.spin = opts.spin_wait()       # at full speed ArduPilot answers within about 0.1 ms
 
     @property
     def sim(self) -> Simulator:
@@ -116,9 +86,7 @@ class JsonLink:
         link, phys, stop = self.link, self.phys, self.stop
         stop.blocking = True
         try:
-            sent = time.perf_counter()
-            data = _receive(link, self.spin, IDLE_S)
-            self.spin = SPIN_S if time.perf_counter() - sent < SPIN_S else 0.0
+            data = link.recv(IDLE_S)
         finally:
             stop.blocking = False
         if data is None:
@@ -141,7 +109,7 @@ class JsonLink:
                   "answers": c["frames"], "resends": c["duplicates"], "dropped_frames": c["frames_missed"],
                   "datagrams_in": link.datagrams_in, "datagrams_out": link.datagrams_out,
                   "send_errors": link.send_errors, "motor_map": phys.map.describe(), "json_link": phys.link_summary()}
-        return SummaryParts(head, counts, {"pid": os.getpid()})
+        return SummaryParts(head, counts, {"pid": os.getpid(), "spin_wait": link.spin.summary()})
 
     def flush(self) -> None:
         pass                                        # the state log is its only log

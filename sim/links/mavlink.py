@@ -72,6 +72,7 @@ class MavlinkLink:
         self.fc_addr = resolve_addr(parse_addr(args.fc) if args.fc else inst.fc_sim_addr)
         bind = parse_addr(args.bind) if args.bind else inst.sim_addr
         self.link = UdpLink(bind, self.fc_addr, what="sim link")
+        self.link.spin = args.spin_wait()
         self.peer = PeerLock(0.0, fixed=self.fc_addr)     # only the controller it sends to is ever read
         esc = vehicle.esc
         self.pwm_range = (esc.pwm_min_us, esc.pwm_max_us)
@@ -374,6 +375,7 @@ class MavlinkLink:
         tail["frame_to_pwm_ms"] = percentiles_ms(self.round_trip)
         if self.lockstep:
             tail["resend_wait"] = self.resend.summary()
+            tail["spin_wait"] = self.link.spin.summary()
         if self.loop is not None:
             tail["overruns"] = self.loop.overruns
             tail["skipped_ticks"] = self.loop.skipped

@@ -1,9 +1,11 @@
-"""The pair's hot path as the processes run it: --cpu (in lockstep the pair's processes share one CPU, chosen by
-instance; in realtime and with --cpu any they run anywhere; a CPU the launcher may not use is refused before
-anything starts), and the simulator's bookkeeping done after each frame has gone out."""
+"""The pair's hot path as the processes run it: --cpu (in lockstep with --spin-wait-us 0 the pair's processes share
+one CPU, chosen by instance; polling for each other, in realtime and with --cpu any they run anywhere; a CPU the
+launcher may not use is refused before anything starts), lockstep waits that poll before they sleep (the same
+flight, bit for bit), and the simulator's bookkeeping done after each frame has gone out."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import pytest
@@ -23,19 +25,21 @@ def _placement(opts: PairOptions) -> dict[str, set[int]]:
 
 
 @placement
-def test_a_lockstep_pair_and_its_relay_share_the_cpu_of_their_instance(free_instance):
+def test_a_lockstep_pair_that_sleeps_for_its_peer_and_its_relay_share_the_cpu_of_their_instance(free_instance):
     n = free_instance()
     cpus = sorted(usable_cpus())
-    got = _placement(PairOptions.of(instance=n, speedup=0.0, duration=2.0, faults="loss=0.01,seed=1"))
+    got = _placement(PairOptions.of(instance=n, speedup=0.0, duration=2.0, faults="loss=0.01,seed=1",
+                                    spin_wait_us=0.0))
     assert set(got) == {"sim", "fc", "relay"}
     assert all(c == {cpus[n % len(cpus)]} for c in got.values()), got
 
 
 @placement
-def test_realtime_and_cpu_any_leave_the_processes_to_the_scheduler(free_instance):
+def test_polling_realtime_and_cpu_any_leave_the_processes_to_the_scheduler(free_instance):
     everywhere = usable_cpus()
-    for opts in (PairOptions.of(instance=free_instance(), clock="realtime", duration=2.0),
-                 PairOptions.of(instance=free_instance(), speedup=0.0, duration=2.0, cpu="any")):
+    for opts in (PairOptions.of(instance=free_instance(), speedup=0.0, duration=2.0),
+                 PairOptions.of(instance=free_instance(), clock="realtime", duration=2.0),
+                 PairOptions.of(instance=free_instance(), speedup=0.0, duration=2.0, cpu="any", spin_wait_us=0.0)):
         assert all(c == everywhere for c in _placement(opts).values())
 
 
@@ -65,3 +69,28 @@ def test_the_bookkeeping_after_the_send_keeps_the_tlog_in_order_and_counts_every
     sim = flight.summary["sim"]
     assert sim["link_in"]["received"] == sim["answers"] == 400
     assert sim["battery"]["consumed_mah"] > 0
+
+
+def test_waits_that_poll_fly_the_same_flight_bit_for_bit_and_say_how_their_polls_went(free_instance, tmp_path):
+    runs = {}
+    for us in (0.0, 500.0):
+        logs = tmp_path / f"spin{us:g}"
+        opts = PairOptions.of(instance=free_instance(), speedup=0.0, duration=1.0, reference="z=5",
+                              spin_wait_us=us, log_dir=str(logs))
+        with Pair(opts) as pair:
+            pair.start()
+            pair.children["sim"].proc.wait(60)
+        runs[us] = logs
+    assert (runs[0.0] / "sim_states.f64").read_bytes() == (runs[500.0] / "sim_states.f64").read_bytes()
+    for us, logs in runs.items():
+        sim = json.loads((logs / "sim_summary.json").read_text())
+        fc = json.loads((logs / "fc_summary.json").read_text())
+        for spin in (sim["spin_wait"], fc["spin_wait"]):
+            assert spin["budget_us"] == us
+            polled = spin["caught"] + spin["missed"]
+            assert polled == 0 if us == 0 else polled > 0, spin
+        waits = sim["spin_wait"]
+        if us:
+            # every answer was waited for once, polling or asleep at once (the first frames' waits for the
+            # controller to come up are more)
+            assert waits["caught"] + waits["missed"] + waits["slept_at_once"] >= sim["answers"], waits

@@ -340,8 +340,10 @@ def test_paper_via_sitl_matches_the_inprocess_wire_run():
 def test_bench_lockstep_runs_and_reports_ratios():
     """A smoke run of the benchmark (its figures are printed, never asserted)."""
     out = bench_lockstep(seconds=0.5, repeat=1, exchanges=300, profile=True)
-    for text in ("wire limit, raw", "wire limit, same frames", "lockstep pair, no logs", "vs wire", "targets:",
-                 "raw datagrams, each side busy", "the pair's loop CPU per tick: simulator",
+    for text in ("wire limit, raw datagrams, sleeping", "raw datagrams, polling 500 us first",
+                 "wire limit, packed and parsed", "pair, no logs, sleeping (--spin-wait-us 0)",
+                 "pair, no logs, polling 500 us (the default)", "pair, tlog + state log", "vs wire", "targets:",
+                 "raw, each side busy", "sleeping for its peer: simulator", "against the polling one",
                  " simulator:", " flight controller:", "by part (us per tick)", "physics", "control",
                  "sim link codec, per exchange", "one exchange (all four)", "precompiled <= 1/5 of pymavlink"):
         assert text in out, out
