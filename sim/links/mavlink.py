@@ -93,6 +93,7 @@ class MavlinkLink:
         self.motors_cut = False
         self.rx_stats = LinkStats("fc->sim")
         self._unsettled: list = []            # (messages, bytes) received and (buffers, SENT) sent: for _settle
+        self._unlogged: list = []             # (t, state) of the physics steps the state log has yet to take
         self._round_trip_start: float | None = None
         self.sent_wall: dict[int, float] = {}
         self.round_trip = Histogram()
@@ -169,7 +170,8 @@ class MavlinkLink:
 
     def _settle(self) -> None:
         """The bookkeeping of what came in and went out since the last call, in the order it happened: the receive
-        statistics, the .tlog, the round-trip times, the send times kept (after a frame has gone out)."""
+        statistics, the .tlog, the state log, the battery's draw, the round-trip times, the send times kept (after
+        a frame has gone out)."""
         for item, nbytes in self._unsettled:
             if nbytes != SENT:
                 self.rx_stats.observe(item, nbytes)
@@ -178,6 +180,11 @@ class MavlinkLink:
             else:
                 self.tlog.write_many(item)
         self._unsettled.clear()
+        if self._unlogged:
+            states, euler_state = self.states, self.sim.plant.euler_state
+            for t, x in self._unlogged:
+                states.append(t, euler_state(x))
+            self._unlogged.clear()
         self.sim.draw_pending()
         if self._round_trip_start is not None:
             self.round_trip.add(self._round_trip_end - self._round_trip_start)
@@ -250,7 +257,7 @@ class MavlinkLink:
                 if raw is not None:
                     raw.observe(sim, v0, sim.dt)
                 if states is not None:
-                    states.append(sim.t, sim.euler_state())
+                    self._unlogged.append((sim.t, sim.x))     # logged by _settle, after the frame has gone
         sim.discharge(self.tick_s)
         self.ticks += 1
 
