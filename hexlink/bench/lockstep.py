@@ -31,7 +31,7 @@ from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.options import ProcessOptions
 from hexlink.link.rates import load_rates
-from hexlink.link.spin import poll
+from hexlink.link.spin import SpinWait, poll
 from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -59,9 +59,12 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def _recv(sock: socket.socket, spin_s: float) -> tuple[bytes, tuple[str, int]]:
-    """A datagram, polled for ``spin_s`` first (as the pair waits), then waited for asleep."""
-    got = poll(sock, spin_s, 65535) if spin_s else None
+def _recv(sock: socket.socket, spin: SpinWait) -> tuple[bytes, tuple[str, int]]:
+    """A datagram, polled for first as the pair's waits poll (backing off alike), then waited for asleep."""
+    budget = spin.budget()
+    got = poll(sock, budget, 65535) if budget else None
+    if budget:
+        spin.outcome(got is not None)
     if got is None:
         sock.settimeout(5.0)
         got = sock.recvfrom(65535)
@@ -75,10 +78,11 @@ def _echo(port_q, n: int, codec_on: bool, answer: bytes | None, work_s: float = 
     port_q.put(sock.getsockname()[1])
     codec = Codec(1, FC_COMPONENT_ID)
     asm = FrameAssembler()
+    spin = SpinWait(spin_s)
     if answer is None:
         answer = encode_servo_output(codec, 0, PWM)
     for _ in range(n):
-        data, addr = _recv(sock, spin_s)
+        data, addr = _recv(sock, spin)
         if codec_on:
             frames, _ = asm.feed(codec.parse(data))
             answer = encode_servo_output(codec, frames[0].t_us, PWM)
@@ -126,20 +130,21 @@ def _exchange(n: int, codec_on: bool, out: bytes | None, answer: bytes | None, w
     target = (LOOPBACK, port)
     codec = Codec(1, SIM_COMPONENT_ID)
     fixed = out if out is not None else b"".join(encode_sensor_frame(codec, 0, FRAME))
+    spin = SpinWait(spin_s)
     t0 = 0.0
     for i in range(n + warm):
         if i == warm:
             t0 = time.perf_counter()
         if codec_on:
             sock.sendto(b"".join(encode_sensor_frame(codec, i * 2500, FRAME)), target)
-            data, _ = _recv(sock, spin_s)
+            data, _ = _recv(sock, spin)
             for m in codec.parse(data):
                 decode_motor_answer(m)
         else:
             if work_s[0]:
                 _busy(work_s[0])
             sock.sendto(fixed, target)
-            _recv(sock, spin_s)
+            _recv(sock, spin)
     rate = n / (time.perf_counter() - t0)
     sock.close()
     p.join(5)

@@ -42,11 +42,11 @@ class PairOptions:
     ardupilot_bin: str | None = option(None, "--firmware ardupilot: the arducopter SITL binary", metavar="PATH")
     px4_bin: str | None = option(None, "--firmware px4: the px4 binary of a PX4 SITL build (its bin/px4)",
                                  metavar="PATH")
-    cpu: str = option("auto", "where the pair's processes run: auto (in lockstep with --spin-wait-us 0, all of them "
-                              "on one CPU, chosen by instance: they take turns, and waking a process on the CPU that "
-                              "woke it costs a fraction of a wake-up across CPUs; otherwise anywhere, each polling "
-                              "for the other on its own CPU), any (anywhere the scheduler puts them) or a CPU number",
-                      metavar="auto|any|N")
+    cpu: str = option("auto", "where the pair's processes run: auto (in lockstep, polling for each other, anywhere, "
+                              "given a CPU for each; else sleeping, all of them on one CPU, chosen by instance: they "
+                              "take turns, and waking a process on the CPU that woke it costs a fraction of a "
+                              "wake-up across CPUs; in realtime, anywhere), any (anywhere the scheduler puts them) or "
+                              "a CPU number", metavar="auto|any|N")
     env: dict[str, str] = field(default_factory=dict)   # added to every process's environment
     extra_sim: tuple[str, ...] = ()
     extra_fc: tuple[str, ...] = ()
@@ -114,9 +114,15 @@ class PairOptions:
         if self.cpu != "auto":
             return {int(self.cpu)}
         allowed = sorted(usable_cpus())
-        if self.sim.clock != "lockstep" or self.sim.spin_wait_us > 0 or len(allowed) < 2 or self.instance is None:
+        if self.sim.clock != "lockstep" or self.polls() or len(allowed) < 2 or self.instance is None:
             return None
         return {allowed[self.instance % len(allowed)]}
+
+    def polls(self) -> bool:
+        """Whether the lockstep waits poll (``--spin-wait-us``): only with a CPU for each process on the link (the
+        pair, and a fault relay between them); else they sleep, on one CPU (``cpus``)."""
+        needed = 3 if self.faults is not None else 2
+        return self.sim.clock == "lockstep" and self.sim.spin_wait_us > 0 and len(usable_cpus()) >= needed
 
     # --- the processes' command lines ------------------------------------------------------------------
     def relay_argv(self, key: str) -> list[str]:
@@ -129,7 +135,7 @@ class PairOptions:
              "--target", format_addr(target), "--faults", spec or ""]
         if key == "gcs_relay":
             a.append("--wall-time")
-        elif self.sim.clock == "lockstep" and self.sim.spin_wait_us > 0:
+        elif self.polls():
             a += ["--spin-wait-us", repr(self.sim.spin_wait_us)]
         if self.log_dir:
             a += ["--summary", str(Path(self.log_dir) / f"{key}_summary.json")]
@@ -147,7 +153,7 @@ class PairOptions:
                 round(RELAY_RESEND_FLOOR_S + worst, 4)
             sim = dataclasses.replace(sim, fc=f"127.0.0.1:{self._inst().port(SIM_RELAY_PORT)}",
                                       answer_timeout_min=least)
-        return sim
+        return sim if self.polls() else dataclasses.replace(sim, spin_wait_us=0.0)
 
     def fc_options(self) -> FcOptions:
         """The controller as the launcher starts it: its UDP ground-station link through the relay if faulty."""
@@ -156,7 +162,7 @@ class PairOptions:
             inst = self._inst()
             fc = dataclasses.replace(fc, gcs=("none", f"udpout:127.0.0.1:{inst.port(GCS_RELAY_PORT)}",
                                               f"tcpin:{format_addr(inst.gcs_tcp_addr)}") + fc.gcs)
-        return fc
+        return fc if self.polls() else dataclasses.replace(fc, spin_wait_us=0.0)
 
     def sim_argv(self) -> list[str]:
         self._inst()                # an instance left to choose ('auto') would reach the process as 0

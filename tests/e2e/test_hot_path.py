@@ -10,6 +10,7 @@ import os
 
 import pytest
 
+import hexlink.sitl.options as options
 from hexlink.sitl.options import PairOptions, usable_cpus
 from hexlink.sitl.pair import Pair
 from hexlink.sitl.report import read_tlog
@@ -94,3 +95,16 @@ def test_waits_that_poll_fly_the_same_flight_bit_for_bit_and_say_how_their_polls
             # every answer was waited for once, polling or asleep at once (the first frames' waits for the
             # controller to come up are more)
             assert waits["caught"] + waits["missed"] + waits["slept_at_once"] >= sim["answers"], waits
+
+
+def test_the_waits_poll_only_with_a_cpu_for_each_process_on_the_link(monkeypatch):
+    for cpus, faults, polls in ((2, None, True), (2, "loss=0.1", False), (3, "loss=0.1", True), (1, None, False)):
+        monkeypatch.setattr(options, "usable_cpus", lambda n=cpus: set(range(n)))
+        opts = PairOptions.of(instance=3, speedup=0.0, faults=faults)
+        assert opts.polls() == polls, (cpus, faults)
+        assert (opts.sim_options().spin_wait_us, opts.fc_options().spin_wait_us) == ((500.0,) * 2 if polls else
+                                                                                      (0.0,) * 2)
+        assert ("--spin-wait-us" in opts.relay_argv("relay")) == polls
+        assert opts.cpus() == (None if polls or cpus < 2 else {3 % cpus})
+    monkeypatch.setattr(options, "usable_cpus", lambda: {0, 1})
+    assert not PairOptions.of(clock="realtime").polls() and not PairOptions.of(spin_wait_us=0.0).polls()

@@ -7,13 +7,14 @@ import time
 
 import pytest
 
+from hexlink.link import spin
 from hexlink.link.options import ProcessOptions
-from hexlink.link.spin import MAX_SKIP, SpinWait
+from hexlink.link.spin import MAX_SKIP, RunDelay, SpinWait
 from hexlink.link.udp import UdpLink
 
 
-def test_each_poll_that_runs_out_doubles_the_waits_that_sleep_at_once_and_each_catch_halves_them():
-    s = SpinWait(0.0005)
+def test_each_poll_that_runs_out_doubles_the_waits_that_sleep_at_once_and_each_catch_halves_them(tmp_path):
+    s = SpinWait(0.0005, RunDelay(str(tmp_path / "none")))     # never crowded
     assert s.budget() == 0.0005
     s.outcome(False)                                    # ran out: the next wait sleeps at once
     assert [s.budget() for _ in range(2)] == [0.0, 0.0005]
@@ -57,6 +58,7 @@ def pair_of_links():
 def test_a_datagram_sent_while_polling_is_caught_polling_and_read_as_a_plain_receive_reads_it(pair_of_links):
     a, b = pair_of_links
     a.spin = SpinWait(0.5)                              # long enough that the send below always lands in it
+    a.spin.run_delay = None
     b.send(b"frame 1")
     assert a.recv(1.0) == b"frame 1" and a.last_sender == b.local and a.datagrams_in == 1 and a.bytes_in == 7
     assert a.spin.caught == 1 and a.spin.missed == 0
@@ -79,3 +81,47 @@ def test_a_poll_that_runs_out_sleeps_only_for_the_rest_of_the_timeout(pair_of_li
     assert a.spin.missed == 1 and time.monotonic() - t < 0.05
     assert a.recv(0.0) is None and a.spin.missed == 1   # a drain never polls
 
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_window_spent_waiting_for_a_cpu_stops_polling_for_a_hold_that_doubles_while_it_stays_crowded(
+        tmp_path, monkeypatch):
+    clock = _Clock()
+    monkeypatch.setattr(spin.time, "monotonic", clock)
+    stat = tmp_path / "schedstat"
+    stat.write_text("5000000 0 10\n")                   # cpu time, run delay [ns], timeslices: as Linux writes it
+    s = SpinWait(0.0005, RunDelay(str(stat)))
+
+    def window(delay_ns: int) -> float:
+        stat.write_text(f"5000000 {delay_ns} 10\n")
+        clock.t += spin.WINDOW_S * 1.001
+        return s.budget()
+
+    assert s.budget() == 0.0005                         # within the first window: polls
+    assert window(int(0.01 * spin.WINDOW_S * 1e9)) == 0.0005      # 1 % of the window waiting for a CPU: polls
+    crowded_ns = int(0.5 * spin.WINDOW_S * 1e9)
+    total = int(0.01 * spin.WINDOW_S * 1e9) + crowded_ns
+    assert window(total) == 0.0                         # half the window: crowded, the hold begins
+    assert s.holds == 1 and s.hold_s == 2 * spin.HOLD_S
+    clock.t += spin.HOLD_S - 0.01
+    assert s.budget() == 0.0                            # still held
+    clock.t += 0.02 - spin.WINDOW_S
+    total += crowded_ns
+    assert window(total) == 0.0 and s.holds == 2 and s.hold_s == 4 * spin.HOLD_S   # crowded again: longer
+    clock.t += 2 * spin.HOLD_S
+    assert window(total) == 0.0005                      # a quiet window after the hold: polling again
+    assert s.hold_s == 2 * spin.HOLD_S
+    assert s.summary()["crowded_holds"] == 2 and s.summary()["slept_crowded"] >= 3
+
+
+def test_where_the_kernel_does_not_say_the_machine_is_never_crowded(tmp_path):
+    d = RunDelay(str(tmp_path / "absent"))
+    assert d.fd is None and d.crowded(1e9) is None
+    assert SpinWait(0.0005, d).budget() == 0.0005
