@@ -13,7 +13,7 @@ polling all but stops; on a quiet one nearly every wait is caught polling.
 Polling needs a CPU for each process that polls. Where the CPUs are taken (a CPU-bound job beside the pair, as on
 a shared CI runner), a poller holds a CPU its peer is waiting for, and the pair runs slower than asleep. The
 kernel says so: the time this process spent runnable but waiting for a CPU (its run delay, Linux's
-/proc/self/schedstat). Over each window of ``WINDOW_S``, a run delay above ``CROWDED`` of the window stops polling
+/proc/self/schedstat). Two windows of ``WINDOW_S`` running with a run delay above ``CROWDED`` stop polling
 for a hold (``HOLD_S``, doubling while it stays crowded, up to ``MAX_HOLD_S``); then polling is tried again.
 What arrives is the same either way: only the wall time changes, never a trajectory.
 """
@@ -25,7 +25,10 @@ import time
 
 MAX_SKIP = 64                 # a poll at least every 65 waits: back within about 130 waits of the peer turning quick
 WINDOW_S = 0.02               # how often the run delay is read (about 1 us a read)
-CROWDED = 0.1                 # of a window spent waiting for a CPU: the machine has none to spare for polling
+# Of a window spent waiting for a CPU, twice running: the machine has none to spare for polling. Measured on a
+# 2-core VM: a polling pair beside a CPU-bound process waits 30-40 % of each window; beside a ground station that
+# parses its telemetry (a scenario flight), up to about 6 %.
+CROWDED = 0.2
 HOLD_S, MAX_HOLD_S = 0.5, 30.0
 SCHEDSTAT = "/proc/self/schedstat"
 
@@ -40,6 +43,7 @@ class RunDelay:
             self.fd = None
         self.t0 = time.monotonic()
         self.delay0 = self._delay_s()
+        self.over = False              # the last window was over CROWDED
 
     def _delay_s(self) -> float:
         if self.fd is None:
@@ -55,7 +59,8 @@ class RunDelay:
         if self.fd is None or now - self.t0 < WINDOW_S:
             return None
         delay = self._delay_s()
-        verdict = delay - self.delay0 > CROWDED * (now - self.t0)
+        over = delay - self.delay0 > CROWDED * (now - self.t0)
+        verdict, self.over = over and self.over, over
         self.t0, self.delay0 = now, delay
         return verdict
 

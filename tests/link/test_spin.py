@@ -91,32 +91,31 @@ class _Clock:
         return self.t
 
 
-def test_a_window_spent_waiting_for_a_cpu_stops_polling_for_a_hold_that_doubles_while_it_stays_crowded(
+def test_two_windows_spent_waiting_for_a_cpu_stop_polling_for_a_hold_that_doubles_while_it_stays_crowded(
         tmp_path, monkeypatch):
     clock = _Clock()
     monkeypatch.setattr(spin.time, "monotonic", clock)
     stat = tmp_path / "schedstat"
-    stat.write_text("5000000 0 10\n")                   # cpu time, run delay [ns], timeslices: as Linux writes it
+    stat.write_text("5000000 0 10\n")                  # cpu time, run delay [ns], timeslices: as Linux writes it
     s = SpinWait(0.0005, RunDelay(str(stat)))
+    delay_ns = 0
 
-    def window(delay_ns: int) -> float:
+    def window(fraction: float, length_s: float = spin.WINDOW_S * 1.001) -> float:
+        nonlocal delay_ns
+        delay_ns += int(fraction * length_s * 1e9)
         stat.write_text(f"5000000 {delay_ns} 10\n")
-        clock.t += spin.WINDOW_S * 1.001
+        clock.t += length_s
         return s.budget()
 
     assert s.budget() == 0.0005                         # within the first window: polls
-    assert window(int(0.01 * spin.WINDOW_S * 1e9)) == 0.0005      # 1 % of the window waiting for a CPU: polls
-    crowded_ns = int(0.5 * spin.WINDOW_S * 1e9)
-    total = int(0.01 * spin.WINDOW_S * 1e9) + crowded_ns
-    assert window(total) == 0.0                         # half the window: crowded, the hold begins
+    assert window(0.01) == 0.0005                       # 1 % of the window waiting for a CPU: polls
+    assert window(0.5) == 0.0005                        # one window crowded (a burst): still polls
+    assert window(0.01) == 0.0005 and window(0.5) == 0.0005
+    assert window(0.5) == 0.0                           # two running: the hold begins
     assert s.holds == 1 and s.hold_s == 2 * spin.HOLD_S
-    clock.t += spin.HOLD_S - 0.01
-    assert s.budget() == 0.0                            # still held
-    clock.t += 0.02 - spin.WINDOW_S
-    total += crowded_ns
-    assert window(total) == 0.0 and s.holds == 2 and s.hold_s == 4 * spin.HOLD_S   # crowded again: longer
-    clock.t += 2 * spin.HOLD_S
-    assert window(total) == 0.0005                      # a quiet window after the hold: polling again
+    assert window(0.5, spin.HOLD_S - 0.01) == 0.0       # still held, crowded all along
+    assert window(0.5) == 0.0 and s.holds == 2 and s.hold_s == 4 * spin.HOLD_S   # crowded at its end: longer
+    assert window(0.0, 2 * spin.HOLD_S) == 0.0005       # a quiet window after the hold: polling again
     assert s.hold_s == 2 * spin.HOLD_S
     assert s.summary()["crowded_holds"] == 2 and s.summary()["slept_crowded"] >= 3
 
