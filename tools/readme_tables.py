@@ -181,12 +181,16 @@ def bench(args) -> int:
     out += ["| | exchanges or ticks per s | vs raw datagrams | vs the wire limit | x real time at 400 Hz |",
             "|---|---|---|---|---|"]
     w_sim, w_fc = (w * 1e6 for w in m["work_s"])
-    for label, key in (("wire limit, raw datagrams", "raw"),
-                       ("raw datagrams, both on the pair's one CPU", "raw_one_cpu"),
-                       ("wire limit, the same frames packed and parsed", "wire"),
-                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first (the pair's loop CPU)",
-                        "working"),
-                       ("lockstep pair, no logs", "plain"), ("lockstep pair, .tlog + state log", "logged")):
+    for label, key in (("wire limit, raw datagrams, sleeping", "raw"),
+                       (f"raw datagrams, polling {m['spin_us']:g} us first", "raw_polling"),
+                       ("raw datagrams, sleeping, both on one CPU", "raw_one_cpu"),
+                       ("wire limit, the same frames packed and parsed, polling", "wire"),
+                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first (the pair's loop CPU), "
+                        "sleeping on one CPU", "working"),
+                       (f"raw datagrams, each side busy {w_sim:.0f} / {w_fc:.0f} us first, polling", "working_polling"),
+                       ("lockstep pair, no logs, sleeping (`--spin-wait-us 0`)", "sleeping"),
+                       ("lockstep pair, no logs, polling (the default)", "plain"),
+                       ("lockstep pair, .tlog + state log, polling", "logged")):
         if m[key] == m[key]:                     # NaN: not measured (one CPU only, no affinity)
             out.append(f"| {label} | {m[key]:,.0f} | {m[key] / raw:.2f} | {m[key] / wire:.2f} | {m[key] / hz:.1f} |")
     out += ["", "| sim link codec, per exchange | pymavlink [us] | precompiled [us] | ratio |", "|---|---|---|---|"]

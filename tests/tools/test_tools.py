@@ -88,7 +88,8 @@ def test_readme_tables_bench_prints_the_three_tables():
     r = _run("readme_tables.py", "bench", "--seconds", "0.3", "--repeat", "1", "--exchanges", "200",
              "--realtime-seconds", "2", "--instance", "92", timeout=240)
     assert r.returncode == 0, r.stderr
-    for text in ("| configuration | simulated s per wall s", "| lockstep pair, no logs |",
+    for text in ("| configuration | simulated s per wall s", "| lockstep pair, no logs, polling (the default) |",
+                 "| lockstep pair, no logs, sleeping (`--spin-wait-us 0`) |", "| raw datagrams, polling 500 us first |",
                  "| controller period error p99 [ms] |", "| sim link codec, per exchange |",
                  "| one exchange (all four) |", "| controller compute per tick p99 [ms] |", "| vs raw datagrams |"):
         assert text in r.stdout, r.stdout
