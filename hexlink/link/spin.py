@@ -69,6 +69,8 @@ class RunDelay:
             os.close(self.fd)
             self.fd = None
 
+    __del__ = close
+
 
 class SpinWait:
     def __init__(self, budget_s: float, run_delay: RunDelay | None = None):

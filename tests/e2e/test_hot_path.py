@@ -92,9 +92,10 @@ def test_waits_that_poll_fly_the_same_flight_bit_for_bit_and_say_how_their_polls
             assert polled == 0 if us == 0 else polled > 0, spin
         waits = sim["spin_wait"]
         if us:
-            # every answer was waited for once, polling or asleep at once (the first frames' waits for the
-            # controller to come up are more)
-            assert waits["caught"] + waits["missed"] + waits["slept_at_once"] >= sim["answers"], waits
+            # every answer was waited for once: polling, or asleep at once after a poll ran out or on a crowded
+            # machine (the first frames' waits for the controller to come up are more)
+            assert waits["caught"] + waits["missed"] + waits["slept_at_once"] + waits["slept_crowded"] \
+                >= sim["answers"], waits
 
 
 def test_the_waits_poll_only_with_a_cpu_for_each_process_on_the_link(monkeypatch):
