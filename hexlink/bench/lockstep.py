@@ -31,7 +31,7 @@ from hexlink.link.clock import PROFILE_DIR_ENV
 from hexlink.link.endpoints import LOOPBACK
 from hexlink.link.options import ProcessOptions
 from hexlink.link.rates import load_rates
-from hexlink.link.spin import SpinWait, poll
+from hexlink.link.spin import SpinWait
 from hexlink.link.wire import (
     FC_COMPONENT_ID,
     SIM_COMPONENT_ID,
@@ -61,10 +61,7 @@ def _busy(seconds: float) -> None:
 
 def _recv(sock: socket.socket, spin: SpinWait) -> tuple[bytes, tuple[str, int]]:
     """A datagram, polled for first as the pair's waits poll (backing off alike), then waited for asleep."""
-    budget = spin.budget()
-    got = poll(sock, budget, 65535) if budget else None
-    if budget:
-        spin.outcome(got is not None)
+    got, _ = spin.poll_socket(sock, 65535, None)
     if got is None:
         sock.settimeout(5.0)
         got = sock.recvfrom(65535)

@@ -206,8 +206,7 @@ class ProcessOptions:
         if self.rate is not None and not (math.isfinite(self.rate)
                                           and RATE_RANGE_HZ[0] <= self.rate <= RATE_RANGE_HZ[1]):
             raise ValueError(f"--rate must be in [{RATE_RANGE_HZ[0]:g}, {RATE_RANGE_HZ[1]:g}] Hz, got {self.rate}")
-        if not (math.isfinite(self.spin_wait_us) and 0 <= self.spin_wait_us <= MAX_SPIN_WAIT_US):
-            raise ValueError(f"--spin-wait-us must be in [0, {MAX_SPIN_WAIT_US:g}] us, got {self.spin_wait_us}")
+        check_spin_wait_us(self.spin_wait_us)
         if self.clock not in CLOCKS:
             raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
         if self.sensors not in SENSOR_LINKS:
@@ -216,6 +215,12 @@ class ProcessOptions:
     def spin_wait(self) -> SpinWait | None:
         """The lockstep waits' polling (None in realtime, whose waits are the clock's)."""
         return SpinWait(self.spin_wait_us * 1e-6) if self.clock == "lockstep" else None
+
+
+def check_spin_wait_us(value: float) -> None:
+    """A ValueError unless ``value`` is a ``--spin-wait-us`` (the pair's processes and the relay take it)."""
+    if not (math.isfinite(value) and 0 <= value <= MAX_SPIN_WAIT_US):
+        raise ValueError(f"--spin-wait-us must be in [0, {MAX_SPIN_WAIT_US:g}] us, got {value}")
 
 
 def positive(name: str, value: float | None, allow_none: bool = True) -> None:

@@ -3,7 +3,7 @@
 In lockstep each process waits for the other twice a tick. On a quiet machine the peer answers within tens of
 microseconds from another CPU, but a process asleep in the kernel pays the wake-up, and in a virtual machine,
 whose idle virtual CPU halts, that costs about 30 us each way: on a 2-core VM a blocking round trip of raw
-datagrams takes about 70 us, one that polls about 11 us. So a wait first polls for up to the budget.
+datagrams takes 70-80 us, one that polls 10-15 us. So a wait first polls for up to the budget.
 
 A poll that runs out found the peer slow (descheduled on a busy machine, or a long tick): its budget is spent
 for nothing. After one, the next ``skip`` waits sleep at once, and ``skip`` doubles with each poll that runs out
@@ -114,6 +114,18 @@ class SpinWait:
             self.missed += 1
             self.next_skip = min(MAX_SKIP, max(1, 2 * self.next_skip))
             self.skip = self.next_skip
+
+    def poll_socket(self, sock, bufsize: int, timeout: float | None):
+        """``sock.recvfrom`` polled for this wait's budget, within ``timeout`` (None: no limit): (the datagram and
+        its sender, or None if none came, and the timeout left to sleep for)."""
+        budget = self.budget()
+        if budget <= 0.0:
+            return None, timeout
+        if timeout is not None:
+            budget = min(budget, timeout)
+        got = poll(sock, budget, bufsize)
+        self.outcome(got is not None)
+        return got, (None if timeout is None else timeout - budget)
 
     def summary(self) -> dict:
         polled = self.caught + self.missed

@@ -6,7 +6,7 @@ from __future__ import annotations
 import errno
 import socket
 
-from hexlink.link.spin import SpinWait, poll
+from hexlink.link.spin import SpinWait
 
 MAX_DATAGRAM = 65535
 
@@ -28,7 +28,6 @@ class UdpLink:
         self.local = self.sock.getsockname()
         self.peer = peer
         self.last_sender: tuple[str, int] | None = None
-        self._timeout: float | None = -1.0
         self.datagrams_in = self.datagrams_out = self.bytes_in = self.bytes_out = 0
         self.send_errors = 0
         self.spin: SpinWait | None = None      # lockstep: poll a while before sleeping (hexlink.link.spin)
@@ -53,21 +52,12 @@ class UdpLink:
         try:
             got = None
             if self.spin is not None and timeout != 0.0:
-                budget = self.spin.budget()
-                if budget > 0.0:
-                    if timeout is not None:
-                        budget = min(budget, timeout)
-                    got = poll(self.sock, budget, MAX_DATAGRAM)
-                    self._timeout = 0.0
-                    self.spin.outcome(got is not None)
-                    if got is None and timeout is not None:
-                        timeout -= budget
-                        if timeout <= 0.0:
-                            return None
+                got, timeout = self.spin.poll_socket(self.sock, MAX_DATAGRAM, timeout)
+                if got is None and timeout is not None and timeout <= 0.0:
+                    return None
             if got is None:
-                if timeout != self._timeout:
+                if timeout != self.sock.gettimeout():
                     self.sock.settimeout(timeout)
-                    self._timeout = timeout
                 got = self.sock.recvfrom(MAX_DATAGRAM)
         except (TimeoutError, BlockingIOError):
             return None

@@ -27,7 +27,7 @@ from hexlink.link.console import NOTICE, process_logger
 from hexlink.link.endpoints import format_addr, parse_addr
 from hexlink.link.faults import FaultModel, FaultSpec, FaultSpecError, parse_faults
 from hexlink.link.logs import write_json
-from hexlink.link.options import MAX_SPIN_WAIT_US
+from hexlink.link.options import check_spin_wait_us
 from hexlink.link.spin import SpinWait
 from hexlink.link.stats import percentiles_ms
 from hexlink.link.udp import MAX_DATAGRAM, LinkError
@@ -109,15 +109,21 @@ class Relay:
                 self.n += 1
                 heapq.heappush(self.heap, (now + delay, self.n, direction, payload))
 
-    def _poll(self, budget_s: float) -> bool:
-        """Both sockets polled for up to ``budget_s``; whether anything came."""
-        end = time.monotonic() + budget_s
+    def _poll(self, wait: float) -> float | None:
+        """Both sockets polled for the spin's budget, within ``wait``: None if something came or the poll took the
+        whole wait, else the wait left."""
+        budget = self.spin.budget() if wait > 0.0 else 0.0
+        if budget <= 0.0:
+            return wait
+        budget = min(budget, wait)
+        end = time.monotonic() + budget
         while True:
             now = time.monotonic()
-            if self._receive(self.a, FORWARD, now) + self._receive(self.b, BACKWARD, now):
-                return True
-            if now >= end:
-                return False
+            caught = self._receive(self.a, FORWARD, now) + self._receive(self.b, BACKWARD, now) > 0
+            if caught or now >= end:
+                break
+        self.spin.outcome(caught)
+        return None if caught or wait <= budget else wait - budget
 
     def _deliver(self, now: float) -> None:
         while self.heap and self.heap[0][0] <= now:
@@ -137,24 +143,17 @@ class Relay:
             now = time.monotonic()
             self._deliver(now)
             wait = 0.2 if not self.heap else max(0.0, self.heap[0][0] - time.monotonic())
-            budget = self.spin.budget() if wait > 0.0 else 0.0
-            if budget > 0.0:
-                caught = self._poll(min(budget, wait))
-                self.spin.outcome(caught)
-                if caught or wait <= budget:
-                    self._deliver(time.monotonic())
-                    stop.check_parent()
+            left = self._poll(wait)
+            if left is not None:                # nothing came polling: sleep for the rest of the wait
+                try:
+                    ready, _, _ = select.select([self.a, self.b], [], [], min(left, 0.2))
+                except InterruptedError:
                     continue
-                wait -= budget
-            try:
-                ready, _, _ = select.select([self.a, self.b], [], [], min(wait, 0.2))
-            except InterruptedError:
-                continue
-            now = time.monotonic()
-            if self.a in ready:
-                self._receive(self.a, FORWARD, now)
-            if self.b in ready:
-                self._receive(self.b, BACKWARD, now)
+                now = time.monotonic()
+                if self.a in ready:
+                    self._receive(self.a, FORWARD, now)
+                if self.b in ready:
+                    self._receive(self.b, BACKWARD, now)
             self._deliver(time.monotonic())
             stop.check_parent()
 
@@ -197,8 +196,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         fwd = parse_faults(args.faults)
         back = parse_faults(args.back_faults) if args.back_faults is not None else None
-        if not 0.0 <= args.spin_wait_us <= MAX_SPIN_WAIT_US:
-            raise ValueError(f"--spin-wait-us must be in [0, {MAX_SPIN_WAIT_US:g}] us, got {args.spin_wait_us}")
+        check_spin_wait_us(args.spin_wait_us)
         relay = Relay(parse_addr(args.listen), parse_addr(args.target), fwd, back, sim_time=not args.wall_time,
                       spin_wait_s=args.spin_wait_us * 1e-6)
     except (FaultSpecError, ValueError, LinkError) as exc:
