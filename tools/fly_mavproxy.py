@@ -109,9 +109,20 @@ def fly(args) -> dict:
                 con.expect(r"Setup signing key", 10, con.send(f"signing setup {args.signing_passphrase}"))
             seen["parameters"] = int(con.expect(r"Received (\d+) parameters", args.timeout).group(1))
             con.retry("mode GUIDED", r"Mode GUIDED", args.timeout)
-            con.retry("arm throttle", r"\bARMED\b", args.timeout, each_s=5.0)   # pre-arm checks may refuse a while
-            # A retry after a lost ACK finds the first takeoff under way: "already flying" is then its answer.
-            con.retry(f"takeoff {args.alt:g}", r"NAV_TAKEOFF: ACCEPTED|Takeoff: already flying", args.timeout)
+            end = time.monotonic() + args.timeout
+            while True:
+                con.retry("arm throttle", r"\bARMED\b", args.timeout, each_s=5.0)   # pre-arm checks may refuse
+                # A retry after a lost ACK finds the first takeoff under way: "already flying" is then its answer.
+                # Lost takeoffs can outlast DISARM_DELAY, and the vehicle disarms on the ground: arm again, as a
+                # pilot would.
+                m = con.retry(f"takeoff {args.alt:g}",
+                              r"NAV_TAKEOFF: ACCEPTED|Takeoff: already flying|Takeoff: not armed",
+                              max(0.1, end - time.monotonic()))
+                if "not armed" not in m.group(0):
+                    break
+                seen["rearmed"] = seen.get("rearmed", 0) + 1
+                if time.monotonic() >= end:
+                    raise RuntimeError("the vehicle disarmed before every takeoff")
             alt_mm, end = 0, time.monotonic() + args.timeout
             while time.monotonic() < end and alt_mm < 1000 * (args.alt - 0.2):
                 alt_mm = int(con.expect(r"relative_alt : (-?\d+)", 5, con.send("status GLOBAL_POSITION_INT")).group(1))
