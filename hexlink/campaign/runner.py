@@ -83,7 +83,9 @@ class CampaignInterrupted(KeyboardInterrupt):
 def _abandon(pool: ProcessPoolExecutor) -> None:
     """Stop a pool at once: no more tasks, and its workers ended rather than waited for (a chunk can take
     minutes). The pool's own list of its processes is the only handle on them."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())     # shutdown forgets them
+    # shutdown forgets the processes and the manager thread, so both are taken first
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         p.terminate()
@@ -91,7 +93,6 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
         p.join(timeout=5)
     # The pool's manager thread closes its wake-up pipe as it ends; until it has, the interpreter's exit hook may
     # write to the pipe as it closes ("Bad file descriptor" and a traceback after Ctrl-C): wait for it here.
-    manager = getattr(pool, "_executor_manager_thread", None)
     if manager is not None:
         manager.join(timeout=5)
 

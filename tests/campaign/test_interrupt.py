@@ -10,10 +10,12 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
 
+from hexlink.campaign.runner import _abandon
 from tests.conftest import as_a_terminal_job
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -51,3 +53,27 @@ def test_ctrl_c_keeps_the_flown_chunks_says_so_and_the_same_command_resumes(tmp_
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert again.returncode == 0, again.stderr
     assert f"{FLIGHTS} flights, {kept} already done, {FLIGHTS - kept} flown" in again.stdout, again.stdout
+
+
+def _sleep(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+def test_abandoning_a_pool_waits_for_its_manager_thread():
+    """The interpreter's exit hook writes to the pool's wake-up pipe unless the manager thread has closed it, and
+    a write as it closes is the traceback after Ctrl-C: ``_abandon`` ends the workers and waits for that thread,
+    which ``shutdown`` forgets, so it must be taken first."""
+    pool = ProcessPoolExecutor(max_workers=2)
+    futures = [pool.submit(_sleep, 30.0) for _ in range(4)]
+    end = time.monotonic() + 30
+    while not any(f.running() for f in futures):
+        assert time.monotonic() < end, "no task started"
+        time.sleep(0.01)
+    manager = pool._executor_manager_thread
+    joined, join = [], manager.join
+    manager.join = lambda timeout=None: (joined.append(timeout), join(timeout))
+    t0 = time.monotonic()
+    _abandon(pool)
+    assert joined and not manager.is_alive(), "the manager thread was not waited for"
+    assert time.monotonic() - t0 < 15                  # the tasks were not waited for
