@@ -1,5 +1,5 @@
-"""What every test directory shares: the real ArduCopter SITL binary for the tests that fly one, and free instances
-for processes a test starts on its own.
+"""What every test directory shares: the real ArduCopter SITL binary for the tests that fly one, free instances
+for processes a test starts on its own, and a bytecode cache for the processes the tests start.
 
 The binary is the user's own, named by ``$HEXLINK_ARDUCOPTER``; the project neither builds nor looks for one. Without
 it those tests skip and say where ArduPilot explains how to get one.
@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import os
 import queue
+import shutil
 import signal
 import subprocess
+import sys
+import tempfile
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -23,6 +26,22 @@ from hexlink.testing.pytest_plugin import _instance_start
 ARDUCOPTER_ENV = "HEXLINK_ARDUCOPTER"
 SKIP_MESSAGE = ("no ArduCopter SITL binary: set HEXLINK_ARDUCOPTER=/path/to/arducopter (ArduPilot's \"Building the "
                 "code\" guide and its SITL setup guide, on ardupilot.org, say how to get one; docs/ardupilot.md)")
+
+
+BYTECODE_CACHE_ENV = "PYTHONPYCACHEPREFIX"
+
+
+def pytest_configure(config) -> None:
+    """Under ``PYTHONDONTWRITEBYTECODE`` (set on some CI machines) every process a test starts would compile the
+    project from source again: about 0.4 s of CPU for a pair and its launcher. The test run's own processes (its
+    workers and everything they start) share a bytecode cache in a temporary directory instead, removed at the end;
+    nothing is written beside the sources."""
+    if not sys.dont_write_bytecode or BYTECODE_CACHE_ENV in os.environ or hasattr(config, "workerinput"):
+        return
+    cache = tempfile.mkdtemp(prefix="hexlink-test-pycache-")
+    config.add_cleanup(lambda: shutil.rmtree(cache, ignore_errors=True))
+    os.environ[BYTECODE_CACHE_ENV] = cache
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
 def find_arducopter() -> Path | None:
