@@ -60,6 +60,9 @@ class SimOptions(ProcessOptions):
                                      "the motors, until answers return", metavar="S")
     peer_timeout: float = option(5.0, "give up if the flight controller stops answering for this long [s]",
                                  metavar="S")
+    wait_for_start: bool = option(False, "lockstep: bind and say ready, then send the first frame only on SIGUSR1 "
+                                         "(a harness connects its ground station first, so simulated time starts "
+                                         "with it; docs/testing.md)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -75,6 +78,9 @@ class SimOptions(ProcessOptions):
             raise ValueError(f"--physics-step must be one of {PHYSICS_STEPS}, got {self.physics_step!r}")
         if self.plant not in PLANTS:
             raise ValueError(f"--plant must be one of {PLANTS}, got {self.plant!r}")
+        if self.wait_for_start and (self.clock != "lockstep" or self.protocol != "mavlink"):
+            raise ValueError("--wait-for-start holds the first frame of a lockstep sim link (--clock lockstep, "
+                             "--protocol mavlink), whose frames make simulated time")
 
     def compiled_physics(self) -> bool:
         """Whether the rigid body flies the compiled step (``--physics-step``; auto: where loading it pays)."""

@@ -14,6 +14,8 @@ Exit codes: 0 done (duration or signal), 2 a bad option or address, 3 the peer s
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -171,6 +173,7 @@ class Session:
         self.last_heard = 0.0                 # and last heard
         self.exit_reason = "running"
         self.loop_cpu_s = 0.0                 # CPU time [s] of the serve loop (start-up left out)
+        self.go: threading.Event | None = None   # --wait-for-start: set by SIGUSR1
 
     @cached_property
     def vehicle(self) -> Vehicle:
@@ -205,10 +208,26 @@ class Session:
             raise PeerSilent(f"{self.link.fell_silent(now - self.last_heard)} (sim time {self.link.sim.t:.3f} s)")
 
     # --- the loop ---------------------------------------------------------------------------------------------
+    def wait_for_start(self) -> bool:
+        """``--wait-for-start``: until SIGUSR1 (True), a stop signal or the launcher gone (False). The wall clock of
+        the link's timeouts and of the summary starts after it."""
+        go = self.go
+        while not go.is_set():
+            if self.stop.stop:
+                return False
+            self.stop.check_parent()
+            go.wait(0.2)
+        log.info("start signal: the first frame goes out")
+        self.wall0 = time.monotonic()
+        return True
+
     def serve(self) -> None:
         link, stop = self.link, self.stop
         every = link.flush_every
         link.sim.prepare(probe_blas=False)   # the plant takes the compiled step loaded above before its first frame
+        if self.go is not None and not self.wait_for_start():
+            self.exit_reason = f"signal {stop.signal} before the start signal"
+            return
         link.start()
         while not stop.stop and not link.finished():
             if not link.step():
@@ -225,7 +244,10 @@ class Session:
     def run(self) -> int:
         """Serve until the end; close, write the summary, say done; the exit code."""
         link = self.link
-        log.log(NOTICE, "ready: %s", link.ready())
+        if self.opts.wait_for_start:            # before the ready line: a harness sends SIGUSR1 after it
+            self.go = threading.Event()
+            signal.signal(signal.SIGUSR1, lambda signum, frame: self.go.set())
+        log.log(NOTICE, "ready: %s%s", link.ready(), "; waiting for SIGUSR1 to start" if self.go else "")
         rc = 0
         freeze_startup_objects()
         cpu0 = time.process_time()

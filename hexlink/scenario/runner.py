@@ -238,6 +238,8 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         path = log_dir / "sensor_faults.toml"
         path.write_text(dump_toml({"sensor_faults": faults}))
         extra["sensor_faults"] = str(path)
+    if sc.sitl.get("clock", "lockstep") == "lockstep" and sc.sitl.get("firmware", "hexlink") == "hexlink":
+        extra["wait_for_start"] = True          # simulated time starts once the ground station is connected
     opts = sc.options(instance=instance, log_dir=str(log_dir), **extra)
     flown = Flown()
     t0 = time.monotonic()
@@ -247,7 +249,9 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
     pair = make_pair(opts, instance_start=instance_start)
     v: _Station | None = None
     # The ground station connects while the pair starts (the controller's heartbeat comes before the simulator's
-    # first frame), so at --speedup 0 the timeline starts with the flight rather than seconds into it.
+    # first frame). In lockstep the simulator holds its first frame until then (--wait-for-start), so simulated
+    # time starts with the ground station however long it took to connect: on a busy machine the pair once ran
+    # 12 s of a flight at --speedup 0 before the timeline's first step could be sent.
     connected: list = []
     connecting = threading.Thread(target=_connect, args=(pair.opts.instance, flown, connected), daemon=True)
     connecting.start()
@@ -261,6 +265,8 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         if not connected or isinstance(connected[0], Exception):
             raise ClientError(f"the ground station did not connect: {connected[0] if connected else 'timed out'}")
         v = connected[0]
+        if pair.opts.sim.wait_for_start:
+            pair.go()
         start_wall = time.monotonic() - t0
         sim = pair.children["sim"]
         bound = wall_bound_s(sc)

@@ -2,12 +2,14 @@
 fault spec asks for.
 
 The flight controller, the relays and the simulator (it owns the clock) start together, so their start-ups
-overlap; the pair is ready when each has said so and the simulator reports its first answered frame. The
-simulator stops first, so the controller's last answer is in the simulator's log.
+overlap; the pair is ready when each has said so and the simulator reports its first answered frame. With
+``--wait-for-start`` it is ready before that frame, and ``go`` starts simulated time. The simulator stops first,
+so the controller's last answer is in the simulator's log.
 """
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 from firmware_model.control.gains import load_preset
@@ -17,7 +19,7 @@ from hexlink.flight.metrics import iae_from_states
 from hexlink.link.endpoints import Instance, format_addr
 from hexlink.link.logs import write_json
 from hexlink.link.rates import load_rates
-from hexlink.sitl.processes import Flight, Processes
+from hexlink.sitl.processes import START_TIMEOUT_S, Flight, Processes
 
 
 class Pair(Processes):
@@ -39,12 +41,25 @@ class Pair(Processes):
                 if spec is not None:
                     started.append((self._launch(key, self.opts.relay_argv(key), None, timeout), "relay ready"))
             sim = self._launch("sim", self.opts.sim_argv(), None, timeout)
+            if self.opts.sim.wait_for_start:
+                started.append((sim, "sim ready"))
             for child, ready in started:
                 self._await_ready(child, ready, timeout)
-            self._await_link(sim, timeout, sim)
+            if not self.opts.sim.wait_for_start:
+                self._await_link(sim, timeout, sim)
         except BaseException:
             self.stop()
             raise
+
+    def go(self, timeout: float = START_TIMEOUT_S) -> None:
+        """Started with ``--wait-for-start``: send the simulator its start signal and wait for its first answered
+        frame (LaunchError naming a dead process if it never comes)."""
+        sim = self.children["sim"]
+        try:
+            sim.proc.send_signal(signal.SIGUSR1)
+        except ProcessLookupError:
+            pass                                 # it died: _await_link says how
+        self._await_link(sim, timeout, self.children["fc"])
 
     def ready_line(self) -> str:
         o, inst = self.opts, Instance(self.opts.instance)

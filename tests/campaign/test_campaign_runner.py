@@ -300,7 +300,7 @@ def test_a_scenario_file_is_a_campaign_axis_flown_by_real_sitl_pairs(tmp_path):
     assert {r["controller"] for r in rows} == {"smc", "pid"}
     for r in rows:
         assert r["engine"] == "sitl" and r["error"] is None
-        assert r["verdict"] == "PASS" and r["checks"] >= 3 and r["failsafes"] == 0 and r["sim_s"] > 30
+        assert r["verdict"] == "PASS" and r["checks"] >= 3 and r["failsafes"] == 0 and r["sim_s"] > 30, r
     with pytest.raises(Exception, match="scenario flight takes only"):
         from_dict({"name": "x", "base": {"scenario": "takeoff-hold-land", "mass_kg": 2.0}})
     with pytest.raises(Exception, match="sitl.<option> inputs are for scenario flights"):
