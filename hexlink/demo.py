@@ -49,6 +49,12 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
     vehicle = None
     pace = max(speedup, 1e-9) if speedup > 0 else 20.0       # wall seconds per simulated second, roughly 1/pace
     wall = lambda sim_s: timeout_scale * (5.0 + sim_s / pace)  # noqa: E731 - a bound for a step of sim_s seconds
+
+    def within(predicate, sim_s: float, what: str):
+        """The flight's waits count simulated seconds: a pair slower than --speedup (a busy machine) only takes
+        longer. The wall clock is the backstop for a pair whose time stopped."""
+        return vehicle.wait_sim_until(predicate, sim_s, what, 4.0 * wall(sim_s))
+
     try:
         vehicle = Vehicle(default_url(instance), timeout_s=20)      # TCP: a station on UDP 14550 keeps its telemetry
         _log(f"connected to system {vehicle.target_system} on {vehicle.url}: {vehicle.mode}, "
@@ -62,20 +68,20 @@ def run_demo(out_dir: str = "out/demo", controller: str = "smc", speedup: float 
                 raise ClientError(f"{name} refused (MAV_RESULT {result}): {list(vehicle.statustexts)[-1:]}")
             _log(f"{name}: accepted")
         t0 = _sim_time(vehicle)
-        vehicle.wait(lambda v: v.altitude_m > TAKEOFF_ALT_M - SETTLE_BAND_M, wall(15), "the takeoff altitude")
+        within(lambda v: v.altitude_m > TAKEOFF_ALT_M - SETTLE_BAND_M, 15, "the takeoff altitude")
         steps["reached_s"] = _sim_time(vehicle) - t0
         _log(reached_line(vehicle.altitude_m, steps["reached_s"]))
         vehicle.pump(HOLD_S / pace if speedup > 0 else 0.5)
         vehicle.goto_local(MOVE_NORTH_M, 0.0, TAKEOFF_ALT_M)
         _log(f"GUIDED target {MOVE_NORTH_M:g} m north")
-        vehicle.wait(lambda v: abs(v.local_ned[0] - MOVE_NORTH_M) < 0.2 and abs(v.local_ned[1]) < 0.2, wall(20),
-                     "the GUIDED target")
+        within(lambda v: abs(v.local_ned[0] - MOVE_NORTH_M) < 0.2 and abs(v.local_ned[1]) < 0.2, 20,
+               "the GUIDED target")
         vehicle.pump(3.0 / pace if speedup > 0 else 0.3)
         result = vehicle.set_mode("LAND")
         if result != 0:
             raise ClientError(f"mode LAND refused (MAV_RESULT {result})")
         _log("mode LAND: accepted")
-        vehicle.wait(lambda v: not v.armed, wall(30), "the vehicle to land and disarm itself")
+        within(lambda v: not v.armed, 30, "the vehicle to land and disarm itself")
         vehicle.pump(0.3)
         _log(f"landed and disarmed at {vehicle.altitude_m:.2f} m: {list(vehicle.statustexts)[-1:]}")
         gcs_rx, gcs_rate = vehicle.received, vehicle.received / max(1e-9, time.monotonic() - vehicle.first_rx)

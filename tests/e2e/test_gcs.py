@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from hexlink.demo import run_demo
 from hexlink.gcs.client import Vehicle
 from hexlink.link.endpoints import Instance
 from hexlink.link.logs import load_states
+from hexlink.sitl.options import PairOptions
 from tests.e2e.conftest import gcs_tcp, gcs_udp
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -216,6 +218,17 @@ def test_demo_command_flies_and_reports(tmp_path, free_instance):
     assert summary["touchdown_speed_mps"] < 0.8 and summary["link"]["sim_frames_lost"] == 0
     assert (out / "demo_flight.png").stat().st_size > 10_000
     assert "settle time" in proc.stdout and "touchdown speed" in proc.stdout
+
+
+@pytest.mark.slow
+def test_the_demo_waits_in_simulated_time_for_a_pair_slower_than_its_speedup(tmp_path, free_instance, monkeypatch):
+    """A busy machine holds the pair below --speedup. The demo believes 8x here while the pair is paced at 1x: its
+    landing takes about 10 s of wall clock, beyond a wall-clock bound for 30 simulated s at 8x (8.75 s)."""
+    of = PairOptions.of
+    monkeypatch.setattr(PairOptions, "of", staticmethod(lambda **kw: of(**{**kw, "speedup": 1.0})))
+    assert run_demo(str(tmp_path / "demo"), speedup=8.0, instance=free_instance(), plots=False) == 0
+    summary = json.loads((tmp_path / "demo" / "demo.json").read_text())
+    assert summary["result"] == "ok" and summary["final_position_m"]["up"] < 0.05
 
 
 @pytest.mark.slow
