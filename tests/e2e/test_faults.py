@@ -155,7 +155,9 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     # Round trips matched from the two .tlogs: 0.81 of the frames survive 10 % loss both ways; a loaded machine
     # makes the realtime controller skip some (0.62 of the frames measured in a loaded suite run)
     assert rep["sim_link"]["round_trip_ms"]["n"] > 0.4 * flight.summary["sim"]["ticks"]
-    assert rep["loop"]["ticks"] > 1200 and rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
+    # every tick the controller counted, whatever a loaded machine made it skip (1,168 of 1,600 in one CI run)
+    assert rep["loop"]["ticks"] == flight.summary["fc"]["ticks"] > 0
+    assert rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
     for name in ("altitude", "loss", "latency", "loop"):
         assert (log_dir / "report" / f"report_{name}.png").stat().st_size > 5000
     assert "Controller loop" in r.stdout and "round trip" in r.stdout
