@@ -445,8 +445,9 @@ def upload(v: Vehicle, items: Sequence[Item], mission_type: int | str = MISSION,
     """Upload ``items`` as the vehicle's ``mission_type`` plan (an empty list clears it). Returns the MISSION_ACK's
     MAV_MISSION_RESULT (0 ACCEPTED; ``RESULT_NAMES``). The count is sent again (the upload restarted) when nothing
     answers it for ``retry_s``, when no MISSION_ACK follows the last item within ``retry_s`` (it was lost), and when
-    the vehicle stops asking for ``tries`` x ``retry_s``. TransferError after ``tries`` counts, or when the whole
-    upload takes more than ``timeout_s`` of wall clock."""
+    the vehicle stops asking for ``tries`` x ``retry_s``. TransferError after ``tries`` counts in a row that no item
+    request answered (a restart the vehicle answers is progress: over a lossy link a lost MISSION_ACK restarts an
+    upload that was whole), or when the whole upload takes more than ``timeout_s`` of wall clock."""
     t = _type(mission_type)
     items = check_items(items, f"the {TYPE_NAMES[t]} to upload")
     _need_mavlink2(v, t)
@@ -460,7 +461,8 @@ def upload(v: Vehicle, items: Sequence[Item], mission_type: int | str = MISSION,
     while time.monotonic() < end:
         if not asked:
             if counts >= tries:
-                raise _error(f"{TYPE_NAMES[t]} upload: no MISSION_ACK after {tries} MISSION_COUNTs")
+                raise _error(f"{TYPE_NAMES[t]} upload: no MISSION_ACK, and {tries} MISSION_COUNTs in a row not "
+                             "answered")
             _send(v, "mission_count", t, *target, len(items))
             counts += 1
         msg = _next(v, kinds, t, min(retry_s, max(0.0, end - time.monotonic())))
@@ -474,7 +476,7 @@ def upload(v: Vehicle, items: Sequence[Item], mission_type: int | str = MISSION,
         silent = 0
         if msg.get_type() == "MISSION_ACK":
             return int(msg.type)
-        asked = True
+        asked, counts = True, 0
         if 0 <= msg.seq < len(items):
             _send(v, "mission_item_int", t, *items[msg.seq].fields(msg.seq, target))
             last = msg.seq

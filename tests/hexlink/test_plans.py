@@ -268,8 +268,8 @@ ITEMS = [Item(16, m.MAV_FRAME_GLOBAL, x=HOME.latitude_deg, y=HOME.longitude_deg,
          Item(16, x=-35.3625, y=149.1651, z=20.0)]
 
 
-def _uploads(drop_first_ack: bool = False, old_requests: bool = False):
-    """A vehicle's side of uploads: each item asked for in turn; the first MISSION_ACK lost if asked."""
+def _uploads(drop_acks: int = 0, old_requests: bool = False):
+    """A vehicle's side of uploads: each item asked for in turn; the first ``drop_acks`` MISSION_ACKs lost."""
     state = {"count": 0, "acks": 0}
 
     def request(seq, msg):
@@ -284,7 +284,7 @@ def _uploads(drop_first_ack: bool = False, old_requests: bool = False):
             if msg.seq + 1 < state["count"]:
                 return [request(msg.seq + 1, msg)]
             state["acks"] += 1
-            if drop_first_ack and state["acks"] == 1:
+            if state["acks"] <= drop_acks:
                 return []
             return [m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)]
         return []
@@ -292,7 +292,7 @@ def _uploads(drop_first_ack: bool = False, old_requests: bool = False):
 
 
 def test_an_upload_whose_ack_is_lost_starts_over_and_is_acknowledged(peer):
-    p, v = peer(_uploads(drop_first_ack=True))
+    p, v = peer(_uploads(drop_acks=1))
     t0 = time.monotonic()
     assert v.upload_mission(ITEMS) == 0
     assert time.monotonic() - t0 < 2.5                       # one RETRY_S after the last item, not tries of them
@@ -300,6 +300,14 @@ def test_an_upload_whose_ack_is_lost_starts_over_and_is_acknowledged(peer):
     sent = [msg for msg in p.got if msg.get_type() == "MISSION_ITEM_INT"]
     assert [msg.seq for msg in sent] == [0, 1, 2, 0, 1, 2]
     assert all(Item.of_message(msg).same_as(ITEMS[msg.seq]) and msg.mission_type == MISSION for msg in sent)
+
+
+def test_restarts_the_vehicle_answers_do_not_use_up_the_tries(peer):
+    """Through a lossy link the MISSION_ACK can be lost again and again: each restart is answered, so the upload
+    goes on (within its timeout) rather than failing after ``tries`` counts."""
+    p, v = peer(_uploads(drop_acks=3))
+    assert plans.upload(v, ITEMS, MISSION, retry_s=0.2, tries=3) == 0
+    assert [msg.get_type() for msg in p.got].count("MISSION_COUNT") == 4
 
 
 def test_the_old_mission_request_is_answered_with_mission_item_int_and_types_are_kept(peer):
@@ -313,7 +321,7 @@ def test_the_old_mission_request_is_answered_with_mission_item_int_and_types_are
 def test_a_silent_vehicle_fails_the_upload_in_bounded_time(peer):
     p, v = peer(lambda msg: [])
     t0 = time.monotonic()
-    with pytest.raises(plans.TransferError, match="no MISSION_ACK after 3 MISSION_COUNTs"):
+    with pytest.raises(plans.TransferError, match="no MISSION_ACK, and 3 MISSION_COUNTs in a row not answered"):
         plans.upload(v, ITEMS, MISSION, retry_s=0.2, tries=3)
     assert time.monotonic() - t0 < 2.0
     with pytest.raises(plans.TransferError, match="no MISSION_COUNT after 2 requests"):
