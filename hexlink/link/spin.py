@@ -115,17 +115,24 @@ class SpinWait:
             self.next_skip = min(MAX_SKIP, max(1, 2 * self.next_skip))
             self.skip = self.next_skip
 
-    def poll_socket(self, sock, bufsize: int, timeout: float | None):
-        """``sock.recvfrom`` polled for this wait's budget, within ``timeout`` (None: no limit): (the datagram and
-        its sender, or None if none came, and the timeout left to sleep for)."""
+    def poll(self, probe, timeout: float | None):
+        """``probe()`` (a look that never blocks: what it found, or None) repeated for this wait's budget, within
+        ``timeout`` (None: no limit): (what it found or None, and the timeout left to sleep for)."""
         budget = self.budget()
         if budget <= 0.0:
             return None, timeout
         if timeout is not None:
             budget = min(budget, timeout)
-        got = poll(sock, budget, bufsize)
+        end = time.monotonic() + budget
+        while (got := probe()) is None and time.monotonic() < end:
+            pass
         self.outcome(got is not None)
         return got, (None if timeout is None else timeout - budget)
+
+    def poll_socket(self, sock, bufsize: int, timeout: float | None):
+        """``poll`` of ``sock.recvfrom``: (the datagram and its sender, or None, and the timeout left). A socket it
+        polls is left non-blocking (timeout 0)."""
+        return self.poll(lambda: _datagram_now(sock, bufsize), timeout)
 
     def summary(self) -> dict:
         polled = self.caught + self.missed
@@ -134,14 +141,11 @@ class SpinWait:
                 "caught_fraction": round(self.caught / polled, 4) if polled else None}
 
 
-def poll(sock, budget_s: float, bufsize: int):
-    """``sock.recvfrom`` polled without sleeping for up to ``budget_s``; None if nothing came. The socket is left
-    non-blocking (timeout 0)."""
-    sock.settimeout(0.0)
-    end = time.monotonic() + budget_s
-    while True:
-        try:
-            return sock.recvfrom(bufsize)
-        except (BlockingIOError, ConnectionRefusedError):   # nothing yet; an old send's refusal, reported once
-            if time.monotonic() >= end:
-                return None
+def _datagram_now(sock, bufsize: int):
+    """The datagram waiting on ``sock`` (made non-blocking), or None."""
+    if sock.gettimeout() != 0.0:
+        sock.settimeout(0.0)
+    try:
+        return sock.recvfrom(bufsize)
+    except (BlockingIOError, ConnectionRefusedError):   # nothing yet; an old send's refusal, reported once
+        return None

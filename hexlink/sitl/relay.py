@@ -109,21 +109,10 @@ class Relay:
                 self.n += 1
                 heapq.heappush(self.heap, (now + delay, self.n, direction, payload))
 
-    def _poll(self, wait: float) -> float | None:
-        """Both sockets polled for the spin's budget, within ``wait``: None if something came or the poll took the
-        whole wait, else the wait left."""
-        budget = self.spin.budget() if wait > 0.0 else 0.0
-        if budget <= 0.0:
-            return wait
-        budget = min(budget, wait)
-        end = time.monotonic() + budget
-        while True:
-            now = time.monotonic()
-            caught = self._receive(self.a, FORWARD, now) + self._receive(self.b, BACKWARD, now) > 0
-            if caught or now >= end:
-                break
-        self.spin.outcome(caught)
-        return None if caught or wait <= budget else wait - budget
+    def _receive_both(self) -> int | None:
+        """What waits on both sockets given its fate: how many datagrams, None if none (``SpinWait.poll``'s probe)."""
+        now = time.monotonic()
+        return self._receive(self.a, FORWARD, now) + self._receive(self.b, BACKWARD, now) or None
 
     def _deliver(self, now: float) -> None:
         while self.heap and self.heap[0][0] <= now:
@@ -143,8 +132,8 @@ class Relay:
             now = time.monotonic()
             self._deliver(now)
             wait = 0.2 if not self.heap else max(0.0, self.heap[0][0] - time.monotonic())
-            left = self._poll(wait)
-            if left is not None:                # nothing came polling: sleep for the rest of the wait
+            caught, left = self.spin.poll(self._receive_both, wait) if wait > 0.0 else (None, 0.0)
+            if caught is None and (left > 0.0 or wait == 0.0):    # nothing came polling: sleep for the rest
                 try:
                     ready, _, _ = select.select([self.a, self.b], [], [], min(left, 0.2))
                 except InterruptedError:
