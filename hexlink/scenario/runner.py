@@ -16,7 +16,7 @@ import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -238,9 +238,10 @@ def run(sc: Scenario, instance: int | None = None, log_dir: str | Path | None = 
         path = log_dir / "sensor_faults.toml"
         path.write_text(dump_toml({"sensor_faults": faults}))
         extra["sensor_faults"] = str(path)
-    if sc.sitl.get("clock", "lockstep") == "lockstep" and sc.sitl.get("firmware", "hexlink") == "hexlink":
-        extra["wait_for_start"] = True          # simulated time starts once the ground station is connected
     opts = sc.options(instance=instance, log_dir=str(log_dir), **extra)
+    if opts.sim.clock == "lockstep" and opts.firmware == "hexlink":
+        # simulated time starts once the ground station is connected
+        opts = replace(opts, sim=replace(opts.sim, wait_for_start=True))
     flown = Flown()
     t0 = time.monotonic()
     start_wall = flight_wall = math.nan
