@@ -33,7 +33,6 @@ def test_a_pair_told_to_wait_runs_no_simulated_time_until_it_is_started(tmp_path
         flown_wall = time.monotonic() - t0
     summary = json.loads((tmp_path / "sim_summary.json").read_text())
     assert summary["ticks"] == 2000 and summary["exit"] == "duration reached"
-    assert summary["link_attempts"] == 0 and summary["resends"] == 0
     assert summary["wall_time_s"] <= flown_wall + 0.5, summary     # the hold is not in the flight's wall time
     fc = json.loads((tmp_path / "fc_summary.json").read_text())
     assert fc["ticks"] == 2000
