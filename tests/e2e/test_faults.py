@@ -31,14 +31,23 @@ def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_p
     blob = lambda f: (f.log_dir / "sim_states.f64").read_bytes()  # noqa: E731
     a, b, c = run(3, "a", 0), run(3, "b", 0), run(4, "c", 0)
     assert blob(a) == blob(b) and blob(a) != blob(c)
-    ra, rb = a.summary["relay"], b.summary["relay"]
-    assert ra["forward"] == rb["forward"] and ra["backward"] == rb["backward"]
+    assert _relay_fates(a) == _relay_fates(b)
     assert a.summary["sim"]["dropped_frames"] > 10 and a.summary["sim"]["resends"] <= 1   # frame 0 waits for the link
     assert abs(a.states[-1, 3] - 5.0) < 1.5
     clean = fly_pair(reference="z=5", duration=1.5, log_dir=str(tmp_path / "clean"))
     resent = run(3, "d", 3)
     assert resent.summary["sim"]["resends"] > 10 and resent.summary["sim"]["dropped_frames"] == 0
     assert blob(resent) == blob(clean)
+
+
+def _relay_fates(flight) -> dict:
+    """What the relay's faults did to the flight once linked. The link-up is left out: the simulator sends its first
+    frame again until the controller listens (link_attempts), as often as the start-up takes, and each copy draws
+    its own fate."""
+    sim, fc = flight.summary["sim"], flight.summary["fc"]
+    return {"frames_sent": flight.summary["relay"]["forward"]["packets"] - sim["link_attempts"] - sim["resends"],
+            **{k: sim[k] for k in ("answers", "dropped_frames", "late_answers")},
+            **{k: fc[k] for k in ("ticks", "frames_missed", "gaps")}}
 
 
 @pytest.mark.slow
