@@ -260,6 +260,14 @@ def test_time_fields_wrap_at_32_bits():
     assert tm.system_time(status(t_s=3.0)).time_boot_ms == 3000
 
 
+@pytest.mark.parametrize("t_s, ms", [(8.9775, 8977), (8.9785, 8978), (2.03, 2030), (0.0025, 2), (12.345, 12345)])
+def test_time_boot_ms_counts_whole_milliseconds_never_ahead_of_the_simulator(t_s, ms):
+    """A ground station's clock read from the telemetry is never ahead of the simulator's (a 400 Hz tick ends on
+    half a millisecond every other time); a tick on a whole millisecond is that millisecond."""
+    assert tm.attitude(status(t_s=t_s)).time_boot_ms == ms
+    assert tm.global_position_int(status(t_s=t_s), HOME).time_boot_ms == ms
+
+
 @pytest.mark.parametrize("text, sent", [
     ("PreArm: no sensor frames from the simulator", "PreArm: no sensor frames from the simulator"),
     ("x" * 80, "x" * 50),
