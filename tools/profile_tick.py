@@ -18,25 +18,31 @@ import pstats
 import sys
 import time
 
+from firmware_model.airframe import load_fc_airframe
 from firmware_model.reference import parse_reference
 from hexlink.bench.profiling import report
 from hexlink.flight.closed_loop import RunSpec, run
+from sim.params import load_vehicle
 
 
-def spec(seconds: float, wire: bool) -> RunSpec:
+def spec(seconds: float, wire: bool, vehicle=None, model=None) -> RunSpec:
     return RunSpec(controller="smc", preset="default", fidelity="rigid_body", rate_hz=400.0, substeps=2,
-                   duration_s=seconds, wire=wire, reference=parse_reference("z=5"), record_every=1000)
+                   duration_s=seconds, wire=wire, reference=parse_reference("z=5"), record_every=1000,
+                   vehicle=vehicle, model=model)
 
 
 def profile(seconds: float, wire: bool, top: int) -> str:
     ticks = int(round(seconds * 400.0))
     run(spec(0.05, wire))                   # start-up (the compiled physics loaded) kept out of the tick
+    # The configurations read once, outside the profile: in a short run their parsing outweighed whole parts
+    # of the tick.
+    flight = spec(seconds, wire, load_vehicle(), load_fc_airframe())
     t0 = time.perf_counter()
-    run(spec(seconds, wire))
+    run(flight)
     plain_us = (time.perf_counter() - t0) / ticks * 1e6
     prof = cProfile.Profile()
     prof.enable()
-    run(spec(seconds, wire))
+    run(flight)
     prof.disable()
     stats = pstats.Stats(prof)
     total = sum(tottime for (_cc, _nc, tottime, _ct, _callers) in stats.stats.values())
