@@ -161,9 +161,12 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     injected = back["dropped_loss"] / back["packets"]
     measured = rep["sim_link"]["received"]["loss_fraction"]
     assert abs(measured - injected) < 0.01 and abs(measured - 0.1) < 0.04
-    # Round trips matched from the two .tlogs: 0.81 of the frames survive 10 % loss both ways; a loaded machine
-    # makes the realtime controller skip some (0.62 of the frames measured in a loaded suite run)
-    assert rep["sim_link"]["round_trip_ms"]["n"] > 0.4 * flight.summary["sim"]["ticks"]
+    # Round trips matched from the two .tlogs: one per frame the controller answered (its ticks on a new frame, not
+    # those repeating the last: a loaded machine makes the realtime controller miss frames), 0.9 of them surviving
+    # the 10 % loss on the way back. Counted against the frames sent, a loaded CI run had 565 of 1,600.
+    fc = flight.summary["fc"]
+    answered = fc["ticks"] - fc["stale_ticks"] - fc["failsafe_ticks"]
+    assert rep["sim_link"]["round_trip_ms"]["n"] > 0.8 * answered > 0
     # every tick the controller counted, whatever a loaded machine made it skip (1,168 of 1,600 in one CI run)
     assert rep["loop"]["ticks"] == flight.summary["fc"]["ticks"] > 0
     assert rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
