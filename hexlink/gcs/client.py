@@ -214,9 +214,10 @@ class Vehicle:
     # --- waits in simulated time ------------------------------------------------------------------------
     @property
     def sim_time_s(self) -> float:
-        """The vehicle's simulated time [s] as its telemetry last stamped it (time_boot_ms; NaN before any). In
-        lockstep it is the simulator's clock; it advances only as telemetry arrives (10 Hz of wall clock by
-        default, so at speed-up F in steps of about F / 10 simulated seconds: ``set_message_rate`` refines it)."""
+        """The vehicle's simulated time [s] as its telemetry last stamped it (time_boot_ms, whole milliseconds, never
+        ahead of the simulator; NaN before any). In lockstep it is the simulator's clock; it advances only as
+        telemetry arrives (10 Hz of wall clock by default, so at speed-up F in steps of about F / 10 simulated
+        seconds: ``set_message_rate`` refines it)."""
         return math.nan if self._sim_ms is None else self._sim_ms / 1000.0
 
     def wait_sim_until(self, predicate, timeout: float | None, what: str, wall_timeout_s: float | None = None):
