@@ -55,7 +55,7 @@ def heartbeat(st: Status):
 def _ms(st: Status) -> int:
     """The whole milliseconds elapsed, as a boot clock counts them: never ahead of the simulator's time (rounded,
     8.9775 s would be 8978 ms). Through whole microseconds, so 2.03 s (2029.999... ms as a float) is 2030."""
-    return _u64(round(st.t_s * 1e6) // 1000) & 0xFFFFFFFF
+    return (_u64(st.t_s * 1e6) // 1000) & 0xFFFFFFFF         # clamped first: a NaN or infinite time still packs
 
 
 def sys_status(st: Status, drop_rate: float, errors: int):

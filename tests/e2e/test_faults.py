@@ -42,11 +42,11 @@ def test_lockstep_through_a_lossy_jittery_relay_is_deterministic(tmp_path, fly_p
 
 def _relay_fates(flight) -> dict:
     """What the relay's faults did to the flight once linked. The link-up is left out: the simulator sends its first
-    frame again until the controller listens (link_attempts), as often as the start-up takes, and each copy draws
-    its own fate."""
+    frame again until the controller listens (link_attempts), as often as the start-up takes. Each copy draws its
+    own fate, and the controller may answer two of them (the second answer is late)."""
     sim, fc = flight.summary["sim"], flight.summary["fc"]
     return {"frames_sent": flight.summary["relay"]["forward"]["packets"] - sim["link_attempts"] - sim["resends"],
-            **{k: sim[k] for k in ("answers", "dropped_frames", "late_answers")},
+            **{k: sim[k] for k in ("answers", "dropped_frames")},
             **{k: fc[k] for k in ("ticks", "frames_missed", "gaps")}}
 
 
@@ -165,7 +165,7 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     # those repeating the last: a loaded machine makes the realtime controller miss frames), 0.9 of them surviving
     # the 10 % loss on the way back. Counted against the frames sent, a loaded CI run had 565 of 1,600.
     fc = flight.summary["fc"]
-    answered = fc["ticks"] - fc["stale_ticks"] - fc["failsafe_ticks"]
+    answered = fc["ticks"] - fc["stale_ticks"] + fc["failsafe_ticks"]     # a failsafe tick is stale, not a tick
     assert rep["sim_link"]["round_trip_ms"]["n"] > 0.8 * answered > 0
     # every tick the controller counted, whatever a loaded machine made it skip (1,168 of 1,600 in one CI run)
     assert rep["loop"]["ticks"] == flight.summary["fc"]["ticks"] > 0

@@ -268,6 +268,11 @@ def test_time_boot_ms_counts_whole_milliseconds_never_ahead_of_the_simulator(t_s
     assert tm.global_position_int(status(t_s=t_s), HOME).time_boot_ms == ms
 
 
+def test_a_time_that_is_not_a_number_still_packs():
+    assert tm.attitude(status(t_s=math.nan)).time_boot_ms == 0
+    roundtrip(tm.attitude(status(t_s=math.inf)))
+
+
 @pytest.mark.parametrize("text, sent", [
     ("PreArm: no sensor frames from the simulator", "PreArm: no sensor frames from the simulator"),
     ("x" * 80, "x" * 50),
