@@ -168,7 +168,7 @@ def test_report_recovers_loss_and_timing_from_the_logs(tmp_path, fly_pair):
     answered = fc["ticks"] - fc["stale_ticks"] + fc["failsafe_ticks"]     # a failsafe tick is stale, not a tick
     assert rep["sim_link"]["round_trip_ms"]["n"] > 0.8 * answered > 0
     # every tick the controller counted, whatever a loaded machine made it skip (1,168 of 1,600 in one CI run)
-    assert rep["loop"]["ticks"] == flight.summary["fc"]["ticks"] > 0
+    assert rep["loop"]["ticks"] == fc["ticks"] > 0
     assert rep["loop"]["compute_ms"]["p50"] < rep["loop"]["period_error_ms"]["max"] + 50
     for name in ("altitude", "loss", "latency", "loop"):
         assert (log_dir / "report" / f"report_{name}.png").stat().st_size > 5000
