@@ -80,6 +80,9 @@ def max_stable_gain(delay_periods: float) -> float:
     return _max_stable_gain(round(delay_periods, 4))
 
 
+# The two searches are pure functions of their arguments and cost hundreds of microseconds; the autopilot asks
+# again on every arming attempt (its pre-arm warnings), so they are kept.
+@lru_cache(maxsize=1024)
 def min_stable_rate(a_over_delta: float, delay_s: float, f_max: float = MAX_RATE_HZ) -> float:
     """Lowest controller rate f [Hz] with (a / delta) / f below the stability limit for delay D (inf: none)."""
     def stable(f: float) -> bool:
@@ -148,6 +151,7 @@ def pid_stable_in_continuous_time(gains: PidAxis, b: float) -> bool:
     return bool(np.max(np.linalg.eigvals(pid_continuous_matrix(gains, b)).real) < 0.0)
 
 
+@lru_cache(maxsize=1024)
 def pid_min_stable_rate(gains: PidAxis, b: float, f_max: float = MAX_RATE_HZ) -> float:
     """The lowest rate [Hz] from which every higher rate (on a 2 % grid, refined by bisection) is stable; inf when
     the loop is unstable even in continuous time or still at ``f_max``."""

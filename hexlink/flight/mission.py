@@ -157,12 +157,15 @@ def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: flo
     sim = Simulator(vehicle, "rigid_body", 1.0 / (RATE_HZ * SUBSTEPS))
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     ticks = int(max_s * RATE_HZ)
-    frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
+    if spec.empty:           # a clean link delivers every frame and answer at once: no fault model to draw from
+        frames, answers = Frames(RATE_HZ), Answers()
+    else:
+        frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
+        answers = Answers(faults=FaultModel(spec, ANSWER_DIRECTION))
     side = AutopilotSide(ap, clock) if sensors is None else \
         RawSensorSide(ap, clock, sim, vehicle, airframe.home, parse_sensor_faults(sensors.faults) if sensors.faults
                       else None)
-    loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, Answers(faults=FaultModel(spec, ANSWER_DIRECTION)),
-                       clock=clock)
+    loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, answers, clock=clock)
     return ap, side, loop, ticks
 
 
