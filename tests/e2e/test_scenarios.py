@@ -12,11 +12,13 @@ from pathlib import Path
 
 import pytest
 
+from hexlink.bench import scenarios as scenario_bench
 from hexlink.bench.scenarios import measure, table
 from hexlink.gcs import plans
 from hexlink.link.airframe import Home
 from hexlink.scenario.command import expand
 from hexlink.scenario.spec import library, library_dir
+from hexlink.scenario.spec import load as load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
@@ -83,6 +85,22 @@ def test_scenario_list_names_every_shipped_scenario():
     for path in library():
         assert f"{path.stem}: " in r.stdout
     assert "expects altitude" in r.stdout
+
+
+def test_the_scenario_bench_leaves_out_what_waits_on_the_wall_clock_and_floors_raw_sensors_on_the_estimator(
+        monkeypatch):
+    """A sim-link blackout in lockstep waits out resends and the sensor failsafe on the wall clock: paced, left out.
+    A scenario on raw sensors is compared with the autopilot in-process on its estimator, not the wire-mode loop,
+    which flies on the true state."""
+    m = measure(instance=74, names=("link-blackout", "gcs-loss", "sensor-link-loss"))
+    assert m["rows"] == [] and sorted(m["paced"]) == ["gcs-loss", "link-blackout", "sensor-link-loss"]
+    flown = []
+    monkeypatch.setattr(scenario_bench, "fly_seconds", lambda c, s, sensors: flown.append(("estimator", c, sensors)))
+    monkeypatch.setattr(scenario_bench, "run_inprocess", lambda spec: flown.append(("wire", spec.controller)))
+    by_name = {p.stem: load_scenario(p) for p in library()}
+    for name in ("ekf-gps-loss", "takeoff-hold-land"):
+        assert scenario_bench.floor_x(by_name[name], 1.0) > 0
+    assert [f[0] for f in flown] == ["estimator", "wire"] and flown[0][2] is not None
 
 
 def test_the_scenario_bench_reports_the_pair_next_to_its_floor_and_the_harness_apart():
