@@ -17,6 +17,7 @@ from firmware_model.estimator.rotation import quat_from_rotvec, quat_matrix, qua
 P_, V_, TH, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 N = 15
 I3 = np.eye(3)
+NOISY = np.arange(3, N)       # the error states the process noise drives (all but dp)
 
 
 class Fusion(NamedTuple):
@@ -62,10 +63,7 @@ class ErrorStateEkf:
         F[TH, TH] = I3 - skew(gyro - self.bg) * dt
         F[TH, BG] = -I3 * dt
         P = F @ self.P @ F.T
-        q = (noise * dt) ** 2
-        idx = np.arange(3)
-        for block, var in ((3, q[0]), (6, q[1]), (9, q[2]), (12, q[3])):
-            P[block + idx, block + idx] += var
+        P[NOISY, NOISY] += np.repeat((noise * dt) ** 2, 3)     # dv, dtheta, db_g, db_a: three each
         self.P = 0.5 * (P + P.T)
 
     # --- measurement update ----------------------------------------------------------------------------

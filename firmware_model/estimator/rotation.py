@@ -1,5 +1,8 @@
 """Small rotation helpers on numpy arrays: quaternions (w, x, y, z), body FLU -> world NWU, as
-``hexlink.link.kinematics`` (which has the Euler conversions and the rotation matrix these build on)."""
+``hexlink.link.kinematics`` (which has the Euler conversions and the rotation matrix these build on).
+
+Their arithmetic is on the elements as Python floats (``tolist``): the same IEEE operations as on numpy's scalars,
+so the same results, at a fraction of the cost per operation (the estimator calls them on every IMU sample)."""
 
 from __future__ import annotations
 
@@ -12,12 +15,13 @@ from hexlink.link.kinematics import rotation_matrix
 
 def skew(v: np.ndarray) -> np.ndarray:
     """The cross-product matrix [v]x: skew(a) @ b == cross(a, b)."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    x, y, z = v.tolist()
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+    aw, ax, ay, az = a.tolist()
+    bw, bx, by, bz = b.tolist()
     return np.array([aw * bw - ax * bx - ay * by - az * bz,
                      aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx,
@@ -26,13 +30,14 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
     """The quaternion of a rotation by |v| about v (the exponential map)."""
-    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    x, y, z = v.tolist()
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-9:
-        return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
+        return np.array([1.0, 0.5 * x, 0.5 * y, 0.5 * z])
     s = math.sin(0.5 * angle) / angle
-    return np.array([math.cos(0.5 * angle), s * v[0], s * v[1], s * v[2]])
+    return np.array([math.cos(0.5 * angle), s * x, s * y, s * z])
 
 
 def quat_matrix(q: np.ndarray) -> np.ndarray:
     """Body -> world rotation matrix."""
-    return np.array(rotation_matrix(*q)).reshape(3, 3)
+    return np.array(rotation_matrix(*q.tolist())).reshape(3, 3)
