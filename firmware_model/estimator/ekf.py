@@ -23,9 +23,12 @@ I15 = np.eye(N)
 
 def _inverse(S: np.ndarray) -> np.ndarray:
     """S^-1. A one-row measurement's is 1 / s: the float LAPACK gives for a 1 x 1 matrix (checked on 700,000 values),
-    without numpy's linear-algebra call around it (about 15 of a fusion's 55 us); a zero still raises as inv does."""
-    if S.shape == (1, 1) and S[0, 0] != 0.0:
-        return 1.0 / S
+    without numpy's linear-algebra call around it (about 15 of a fusion's 55 us). Python's division, as LAPACK's, is
+    silent where 1 / s overflows; a zero still raises as inv does."""
+    if S.shape == (1, 1):
+        s = float(S[0, 0])
+        if s != 0.0:
+            return np.array([[1.0 / s]])
     return np.linalg.inv(S)
 
 

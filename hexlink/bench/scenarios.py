@@ -3,7 +3,9 @@ second, next to the in-process wire-mode loop flying the same simulated seconds 
 physics (the floor, measured in the same run), with the harness's own overhead (starting the pair and connecting
 a ground station; stopping, merging the logs and judging) apart. A scenario on raw sensors has no wire-mode loop
 to compare with (that loop flies on the true state): its floor is the autopilot flying in-process on its estimator,
-the simulator's sensors packed and parsed as on the link (``hexlink.flight.mission.fly_seconds``), marked ``*``.
+the simulator's sensors packed and parsed as on the link (``hexlink.flight.mission.fly_seconds``), marked ``*``:
+a takeoff and hold on the default gains with its GPS throughout, not the scenario's own timeline or sensor faults,
+so it stands for the same work a tick, not the same flight.
 
 Scenarios paced on the wall clock by design (a real-time clock, or a failsafe timed on the wall clock) are listed
 and left out of the figures. A sim-link blackout in lockstep is one: the simulator waits out its resends and the
@@ -74,7 +76,8 @@ def measure(instance: int = BENCH_INSTANCE, names: tuple[str, ...] | None = None
 def table(m: dict) -> str:
     rows = m["rows"]
     lines = ["hexlink bench scenarios: the shipped library in lockstep at --speedup 0 (default rates), each flown "
-             "once; floor = the in-process wire-mode loop, same controller, physics and simulated seconds, same run",
+             "once; floor = the in-process wire-mode loop (* below: the autopilot on its estimator), same controller, "
+             "physics and simulated seconds, same run",
              f"{'scenario':<22}{'sim s':>7}{'pair x':>9}{'floor x':>9}{'pair/floor':>12}{'start-up s':>12}"
              f"{'stop+judge s':>14}{'overall x':>11}"]
     for r in rows:
@@ -96,7 +99,7 @@ def table(m: dict) -> str:
                      f"judging); {sum(not r['passed'] for r in rows)} of {len(rows)} failed an expectation (SMC)")
     if any(r.get("raw") for r in rows):
         lines.append("* on raw sensors: the floor is the autopilot in-process on its estimator (no wire-mode loop "
-                     "flies on one)")
+                     "flies on one), a takeoff and hold with its GPS throughout and no sensor faults")
     if m["paced"]:
         lines.append("paced on the wall clock by design, left out: " + ", ".join(m["paced"]))
     return "\n".join(lines)

@@ -199,13 +199,14 @@ def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, senso
                if sensors is not None else {})}
 
 
-def fly_seconds(controller: str, seconds: float, sensors: Sensors | None = None) -> None:
+def fly_seconds(controller: str, seconds: float, sensors: Sensors | None = None) -> int:
     """The takeoff-hold-land cell on a clean link for exactly ``seconds`` of simulated time: the pilot's part, then
-    the vehicle left as it is (the scenario bench's floor for flights on the estimator)."""
+    the vehicle left as it is (the scenario bench's floor for flights on the estimator). The ticks flown."""
     ap, side, loop, _ = _flight(controller, 0.0, 0.0, 0, seconds, sensors)
     ticks = int(round(seconds * RATE_HZ))
     loop.fly(ticks, TakeoffHoldLand(ap, side).after_tick)
     loop.fly(ticks - loop.tick)
+    return loop.tick
 
 
 def square_plan(side_m: float = SQUARE_M, alt_m: float = ALT_M) -> tuple[PlanItem, ...]:

@@ -12,7 +12,8 @@ from hexlink.campaign.runner import run_campaign
 from hexlink.campaign.spec import from_dict
 from hexlink.campaign.table import read_results
 from hexlink.flight.metrics import cross_track, cross_track_stats
-from hexlink.flight.mission import MISSIONS, SQUARE_M, Sensors, fly_cell, fly_waypoints, square_plan
+from hexlink.flight.mission import MISSIONS, SQUARE_M, Sensors, fly_cell, fly_seconds, fly_waypoints, square_plan
+from hexlink.link.faults import FaultSpec
 
 
 def test_cross_track_is_the_distance_from_the_legs_line():
@@ -87,6 +88,19 @@ def test_a_gps_lost_in_the_hold_sets_off_the_ekf_failsafe_and_the_vehicle_still_
     row = fly_cell("pid", 0.0, 0.0, 0, Sensors(faults="gps_lost@28"))
     assert row["ekf_failsafe"] and row["landed"]
     assert not fly_cell("pid", 0.0, 0.0, 0, Sensors())["ekf_failsafe"]
+
+
+def test_a_clean_link_flies_as_the_fault_model_with_no_faults_would(monkeypatch):
+    """A clean link delivers every frame and answer at once, without the fault model: the same flight to the last
+    digit as through the model."""
+    shortcut = fly_cell("smc", 0.0, 0.0, 0), fly_waypoints("pid", 0.0, 0.0, 0)
+    monkeypatch.setattr(FaultSpec, "empty", property(lambda self: False))
+    assert (fly_cell("smc", 0.0, 0.0, 0), fly_waypoints("pid", 0.0, 0.0, 0)) == shortcut
+
+
+def test_fly_seconds_flies_exactly_that_long_past_the_pilots_end_and_on_the_estimator():
+    assert fly_seconds("smc", 35.0) == 14000          # the cell lands and disarms before 35 s: the rest on the ground
+    assert fly_seconds("pid", 0.5, Sensors()) == 200
 
 
 def test_raw_sensor_inputs_are_checked_before_any_flight():
