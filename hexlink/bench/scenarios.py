@@ -4,8 +4,8 @@ physics (the floor, measured in the same run), with the harness's own overhead (
 a ground station; stopping, merging the logs and judging) apart. A scenario on raw sensors has no wire-mode loop
 to compare with (that loop flies on the true state): its floor is the autopilot flying in-process on its estimator,
 the simulator's sensors packed and parsed as on the link (``hexlink.flight.mission.fly_seconds``), marked ``*``:
-a takeoff and hold on the default gains with its GPS throughout, not the scenario's own timeline or sensor faults,
-so it stands for the same work a tick, not the same flight.
+a takeoff and hold on the default gains with the scenario's sensor faults, not its timeline: the same sensors and
+work a tick, not the same flight.
 
 Scenarios paced on the wall clock by design (a real-time clock, or a failsafe timed on the wall clock) are listed
 and left out of the figures. A sim-link blackout in lockstep is one: the simulator waits out its resends and the
@@ -42,7 +42,7 @@ def floor_x(sc: Scenario, seconds: float) -> float:
     sensors, of the autopilot in-process on its estimator."""
     if on_raw_sensors(sc):
         t0 = time.perf_counter()
-        fly_seconds(str(sc.sitl.get("controller", "smc")), seconds, Sensors())
+        fly_seconds(str(sc.sitl.get("controller", "smc")), seconds, Sensors(faults=sc.sensor_fault_spec()))
         return seconds / (time.perf_counter() - t0)
     rates = load_rates()
     spec = RunSpec(controller=str(sc.sitl.get("controller", "smc")), preset=str(sc.sitl.get("preset", "default")),
@@ -99,7 +99,7 @@ def table(m: dict) -> str:
                      f"judging); {sum(not r['passed'] for r in rows)} of {len(rows)} failed an expectation (SMC)")
     if any(r.get("raw") for r in rows):
         lines.append("* on raw sensors: the floor is the autopilot in-process on its estimator (no wire-mode loop "
-                     "flies on one), a takeoff and hold with its GPS throughout and no sensor faults")
+                     "flies on one): a takeoff and hold, the scenario's sensor faults, not its timeline")
     if m["paced"]:
         lines.append("paced on the wall clock by design, left out: " + ", ".join(m["paced"]))
     return "\n".join(lines)

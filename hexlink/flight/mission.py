@@ -49,7 +49,7 @@ from hexlink.flight.sensor_link import ANSWER_DIRECTION, frame_sources, sensor_d
 from hexlink.link.faults import FaultModel, parse_faults
 from hexlink.link.state import SensorFrame
 from sim.params import load_vehicle
-from sim.sensors.faults import parse_sensor_faults
+from sim.sensors.faults import SensorFaultSpec, parse_sensor_faults
 from sim.simulator import Simulator
 
 RATE_HZ = 400.0
@@ -163,8 +163,7 @@ def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: flo
         frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
         answers = Answers(faults=FaultModel(spec, ANSWER_DIRECTION))
     side = AutopilotSide(ap, clock) if sensors is None else \
-        RawSensorSide(ap, clock, sim, vehicle, airframe.home, parse_sensor_faults(sensors.faults) if sensors.faults
-                      else None)
+        RawSensorSide(ap, clock, sim, vehicle, airframe.home, sensor_faults(sensors.faults))
     loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, answers, clock=clock)
     return ap, side, loop, ticks
 
@@ -175,7 +174,14 @@ class Sensors(NamedTuple):
     imu_noise_x: float = 1.0
     gps_rate_hz: float | None = None
     gps_latency_s: float | None = None
-    faults: str | None = None           # sensor faults, inline (``sim.sensors.faults``): "gps_lost@28"
+    faults: str | SensorFaultSpec | None = None    # sensor faults, inline (``sim.sensors.faults``): "gps_lost@28"
+
+
+def sensor_faults(faults: str | SensorFaultSpec | None) -> SensorFaultSpec | None:
+    """``Sensors.faults`` as a spec: an inline text parsed, a spec as it is."""
+    if isinstance(faults, str):
+        return parse_sensor_faults(faults) if faults else None
+    return faults
 
 
 def fly_cell(controller: str, loss: float, delay_ms: float, seed: int = 0, sensors: Sensors | None = None) -> dict:

@@ -100,7 +100,8 @@ def test_the_scenario_bench_leaves_out_what_waits_on_the_wall_clock_and_floors_r
     by_name = {p.stem: load_scenario(p) for p in library()}
     for name in ("ekf-gps-loss", "takeoff-hold-land"):
         assert scenario_bench.floor_x(by_name[name], 1.0) > 0
-    assert [f[0] for f in flown] == ["estimator", "wire"] and flown[0][2] is not None
+    assert [f[0] for f in flown] == ["estimator", "wire"]
+    assert flown[0][2].faults.gps_lost                    # the scenario's GPS loss, flown in the floor too
 
 
 def test_the_scenario_bench_reports_the_pair_next_to_its_floor_and_the_harness_apart():
