@@ -40,17 +40,23 @@ def on_raw_sensors(sc: Scenario) -> bool:
 def floor_x(sc: Scenario, seconds: float) -> float:
     """Simulated s per wall s of the in-process loop through the sim link's codec (no processes, no sockets); on raw
     sensors, of the autopilot in-process on its estimator."""
+    controller = str(sc.sitl.get("controller", "smc"))
     if on_raw_sensors(sc):
-        t0 = time.perf_counter()
-        fly_seconds(str(sc.sitl.get("controller", "smc")), seconds, Sensors(faults=sc.sensor_fault_spec()))
-        return seconds / (time.perf_counter() - t0)
-    rates = load_rates()
-    spec = RunSpec(controller=str(sc.sitl.get("controller", "smc")), preset=str(sc.sitl.get("preset", "default")),
-                   fidelity=str(sc.sitl.get("plant", "rigid_body")), rate_hz=rates.controller_hz,
-                   substeps=rates.physics_substeps, duration_s=seconds, wire=True,
-                   reference=parse_reference("z=5"), record_every=1000)
+        sensors = Sensors(faults=sc.sensor_fault_spec())
+
+        def fly() -> None:
+            fly_seconds(controller, seconds, sensors)
+    else:
+        rates = load_rates()
+        spec = RunSpec(controller=controller, preset=str(sc.sitl.get("preset", "default")),
+                       fidelity=str(sc.sitl.get("plant", "rigid_body")), rate_hz=rates.controller_hz,
+                       substeps=rates.physics_substeps, duration_s=seconds, wire=True,
+                       reference=parse_reference("z=5"), record_every=1000)
+
+        def fly() -> None:
+            run_inprocess(spec)
     t0 = time.perf_counter()
-    run_inprocess(spec)
+    fly()
     return seconds / (time.perf_counter() - t0)
 
 

@@ -157,11 +157,9 @@ def _flight(controller: str, loss: float, delay_ms: float, seed: int, max_s: flo
     sim = Simulator(vehicle, "rigid_body", 1.0 / (RATE_HZ * SUBSTEPS))
     spec = parse_faults(f"loss={loss},delay={delay_ms}ms,jitter={0.3 * delay_ms}ms,seed={seed}")
     ticks = int(max_s * RATE_HZ)
-    if spec.empty:           # a clean link delivers every frame and answer at once: no fault model to draw from
-        frames, answers = Frames(RATE_HZ), Answers()
-    else:
-        frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
-        answers = Answers(faults=FaultModel(spec, ANSWER_DIRECTION))
+    frames = Frames(RATE_HZ, frame_sources(sensor_deliveries(spec, ticks, RATE_HZ), RATE_HZ))
+    # a clean link applies each answer at once, as the fault model would, without drawing its fate
+    answers = Answers() if spec.empty else Answers(faults=FaultModel(spec, ANSWER_DIRECTION))
     side = AutopilotSide(ap, clock) if sensors is None else \
         RawSensorSide(ap, clock, sim, vehicle, airframe.home, sensor_faults(sensors.faults))
     loop = SampledLoop(sim, RATE_HZ, SUBSTEPS, side, frames, answers, clock=clock)

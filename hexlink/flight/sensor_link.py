@@ -23,6 +23,8 @@ READY_SLACK_S = 1e-12            # a frame or answer due at a tick's time is the
 
 def sensor_deliveries(spec: FaultSpec, ticks: int, rate_hz: float) -> np.ndarray:
     """The arrival time [s] of the sensor frame of each tick (inf when it is lost)."""
+    if spec.empty:               # a clean link: each frame arrives when it is sent, no fate to draw
+        return np.array([frame_time_s(frame_time_us(tick, rate_hz)) for tick in range(ticks)])
     model = FaultModel(spec, SENSOR_DIRECTION)
     out = np.full(ticks, math.inf)
     for tick in range(ticks):

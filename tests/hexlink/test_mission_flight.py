@@ -13,7 +13,8 @@ from hexlink.campaign.spec import from_dict
 from hexlink.campaign.table import read_results
 from hexlink.flight.metrics import cross_track, cross_track_stats
 from hexlink.flight.mission import MISSIONS, SQUARE_M, Sensors, fly_cell, fly_seconds, fly_waypoints, square_plan
-from hexlink.link.faults import FaultSpec
+from hexlink.flight.sensor_link import sensor_deliveries
+from hexlink.link.faults import FaultSpec, parse_faults
 
 
 def test_cross_track_is_the_distance_from_the_legs_line():
@@ -96,6 +97,13 @@ def test_a_clean_link_flies_as_the_fault_model_with_no_faults_would(monkeypatch)
     shortcut = fly_cell("smc", 0.0, 0.0, 0), fly_waypoints("pid", 0.0, 0.0, 0)
     monkeypatch.setattr(FaultSpec, "empty", property(lambda self: False))
     assert (fly_cell("smc", 0.0, 0.0, 0), fly_waypoints("pid", 0.0, 0.0, 0)) == shortcut
+
+
+def test_a_clean_links_frames_arrive_when_sent_as_the_fault_model_says(monkeypatch):
+    spec = parse_faults("loss=0,delay=0ms,seed=4")
+    shortcut = sensor_deliveries(spec, 4000, 400.0)
+    monkeypatch.setattr(FaultSpec, "empty", property(lambda self: False))
+    assert spec.empty is False and shortcut.tobytes() == sensor_deliveries(spec, 4000, 400.0).tobytes()
 
 
 def test_fly_seconds_flies_exactly_that_long_past_the_pilots_end_and_on_the_estimator():
